@@ -1,0 +1,3 @@
+from eplab.cli import main
+
+main()

@@ -1,0 +1,204 @@
+# Compiled drivers: every method runs through one of the two loops below.
+#
+# This file is not imported as a module. eplab.kernels appends its source to each generated
+# model module, where `energy`, `kick` and `coupling` are that model's functions and
+# `rk_step(method, s, h, c)` is the Runge-Kutta steps written out from their tableaus, so
+# numba compiles these loops with the model inlined (and caches them per model).
+# `eplab.integrate` is the Python side: it allocates the arrays and runs the loops in chunks.
+import math
+
+import numpy as np
+from numba import njit
+
+# the exact flows of the splitting H = H^1 + H^2 + H^3 (paper sec. 4.1)
+KICK, COUPLING, ROTATE = 0, 1, 2
+FLOWS = {"H1": KICK, "H2": COUPLING, "H3": ROTATE}
+# fixed-step families
+COMPOSITION, RUNGE_KUTTA = 0, 1
+# what the probe watches
+NO_OBSERVABLE, ENERGY_ERROR, NORMAL_MODE_ERROR = 0, 1, 2
+# probe: [observable, H(0), envelope bin width, tail start, x0 (4)]
+P_OBSERVABLE, P_H0, P_BIN, P_TAIL, P_X0 = 0, 1, 2, 3, 4
+# counters: [tail rows, samples taken, status, accepted steps, rejected steps]
+N_TAIL, N_SAMPLES, STATUS, N_ACCEPTED, N_REJECTED = 0, 1, 2, 3, 4
+RUNNING, NONFINITE, STEP_UNDERFLOW = 0, 1, 2
+# adaptive clock: [t, compensation of t, proposed h, smallest h, largest h, time of failure]
+K_T, K_COMP, K_H, K_HMIN, K_HMAX, K_FAIL = 0, 1, 2, 3, 4, 5
+# adaptive control: [rtol, atol, h_min, h_max, safety, smallest and largest factor, exponent]
+R_RTOL, R_ATOL, R_HMIN, R_HMAX, R_SAFETY, R_FMIN, R_FMAX, R_EXPONENT = 0, 1, 2, 3, 4, 5, 6, 7
+
+
+@njit(cache=True, nogil=True)
+def finite(s):
+    return math.isfinite(s[0] + s[1] + s[2] + s[3])
+
+
+@njit(cache=True, nogil=True)
+def energy_rows(states, c):
+    out = np.empty(states.shape[0])
+    for i in range(states.shape[0]):
+        out[i] = energy(states[i, 0], states[i, 1], states[i, 2], states[i, 3], c)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def field_array(y, c):
+    return np.array(field(y[0], y[1], y[2], y[3], c))
+
+
+# ---------------------------------------------------------------- splitting compositions
+
+
+@njit(cache=True, nogil=True)
+def rotation_table(coefs, h, w):
+    """cos and sin of each stage's rotation angles, computed once per step size."""
+    trig = np.empty((coefs.size, 4))
+    for i in range(coefs.size):
+        t = coefs[i] * h
+        trig[i, 0], trig[i, 1] = math.cos(w[0] * t), math.sin(w[0] * t)
+        trig[i, 2], trig[i, 3] = math.cos(w[1] * t), math.sin(w[1] * t)
+    return trig
+
+
+@njit(cache=True, nogil=True, inline="always")
+def flow(kind, t, trig, s, c):
+    """Exact flow of H^1, H^2 or H^3 for time t (for H^3, angles pre-tabulated in trig)."""
+    Z, Phi, P_z, P_phi = s
+    if kind == KICK:
+        dZ, dPhi = kick(Z, Phi, c)
+        return (Z, Phi, P_z - t * dZ, P_phi - t * dPhi)
+    if kind == COUPLING:
+        g, dg = coupling(Z, c)
+        return (Z, Phi + 2.0 * t * g * P_phi, P_z - t * dg * P_phi * P_phi, P_phi)
+    cz, sz, cp, sp = trig
+    return (cz * Z + sz * P_z, cp * Phi + sp * P_phi, cz * P_z - sz * Z, cp * P_phi - sp * Phi)
+
+
+@njit(cache=True, nogil=True)
+def composition_step(s, h, kinds, coefs, trig, c):
+    for i in range(kinds.size):
+        s = flow(kinds[i], coefs[i] * h, (trig[i, 0], trig[i, 1], trig[i, 2], trig[i, 3]), s, c)
+    return s
+
+
+# ---------------------------------------------------------------- observation
+
+
+@njit(cache=True, nogil=True, inline="always")
+def observe(t, s, probe, env, tail, counters, c, w):
+    """Fold the watched quantity at time t into the envelope; keep the row if in the tail."""
+    if probe[P_OBSERVABLE] == NO_OBSERVABLE:
+        return
+    if probe[P_OBSERVABLE] == ENERGY_ERROR:
+        v = energy(s[0], s[1], s[2], s[3], c) - probe[P_H0]
+    else:  # Z against the exact normal mode, which is the H2 flow of x0
+        v = s[0] - (math.cos(w[0] * t) * probe[P_X0] + math.sin(w[0] * t) * probe[P_X0 + 2])
+    b = min(int(t / probe[P_BIN]), env.shape[0] - 1)
+    env[b, 0] = min(env[b, 0], v)
+    env[b, 1] = max(env[b, 1], v)
+    n = counters[N_TAIL]
+    if t >= probe[P_TAIL] and n < tail.shape[0]:
+        tail[n, 0] = t
+        tail[n, 1], tail[n, 2], tail[n, 3], tail[n, 4] = s
+        tail[n, 5] = v
+        counters[N_TAIL] = n + 1
+
+
+# ---------------------------------------------------------------- the drivers
+
+
+@njit(cache=True, nogil=True)
+def run_fixed(x, n0, n1, h, family, kinds, coefs, tableau, c, w, probe, env, tail, samples, sampled, counters):
+    """Steps n0..n1-1 of size h at t = n h (no accumulated sum); x is updated in place.
+
+    A sample time between grid points is reached by a partial step of the method itself
+    from the grid point before it; the orbit continues from the grid.
+    """
+    trig = rotation_table(coefs, h, w)
+    s = (x[0], x[1], x[2], x[3])
+    x0, x1, x2, x3 = s
+    done = n1
+    for n in range(n0, n1):
+        t = n * h
+        while counters[N_SAMPLES] < samples.size and samples[counters[N_SAMPLES]] < t + h * (1.0 - 1e-9):
+            i = counters[N_SAMPLES]
+            tau = samples[i] - t
+            y = s
+            if tau > 1e-9 * h:
+                if family == COMPOSITION:
+                    y = composition_step(s, tau, kinds, coefs, rotation_table(coefs, tau, w), c)
+                else:
+                    y = rk_step(tableau, s, tau, c)[0]
+            sampled[i, 0], sampled[i, 1], sampled[i, 2], sampled[i, 3] = y
+            counters[N_SAMPLES] = i + 1
+        if family == COMPOSITION:
+            s = composition_step(s, h, kinds, coefs, trig, c)
+        else:
+            s = rk_step(tableau, s, h, c)[0]
+        if not finite(s):
+            counters[STATUS] = NONFINITE
+            done = n
+            break
+        x0, x1, x2, x3 = s  # the last finite state; x is written once, after the loop
+        observe((n + 1) * h, s, probe, env, tail, counters, c, w)
+    x[0], x[1], x[2], x[3] = x0, x1, x2, x3
+    return done
+
+
+@njit(cache=True, nogil=True)
+def run_adaptive(x, clock, t_stop, t_end, tableau, control, c, w, probe, env, tail, samples, sampled, counters):
+    """Embedded-pair steps with error control until t_stop; steps land on samples and t_end.
+
+    Time is a compensated (Kahan) sum of the accepted steps. Step statistics leave out the
+    steps shortened to land on an output time.
+    """
+    s = (x[0], x[1], x[2], x[3])
+    t, comp, h = clock[K_T], clock[K_COMP], clock[K_H]
+    while t < t_stop:
+        target = t_end
+        if counters[N_SAMPLES] < samples.size:
+            target = min(target, samples[counters[N_SAMPLES]])
+        h_try = min(h, control[R_HMAX])
+        landing = t + h_try >= target - 1e-12 * abs(target)
+        if landing:
+            h_try = target - t
+        new, err = rk_step(tableau, s, h_try, c)
+        norm = 0.0
+        for q in range(4):
+            scale = control[R_ATOL] + control[R_RTOL] * max(abs(s[q]), abs(new[q]))
+            norm = max(norm, abs(err[q]) / scale)
+        if not (norm <= 1.0 and finite(new)):
+            counters[N_REJECTED] += 1
+            factor = control[R_FMIN]
+            if math.isfinite(norm):
+                factor = max(factor, control[R_SAFETY] * norm ** (-control[R_EXPONENT]))
+            h = h_try * factor
+            if h < control[R_HMIN]:
+                counters[STATUS] = STEP_UNDERFLOW if finite(new) else NONFINITE
+                clock[K_FAIL] = t
+                break
+            continue
+        if landing:
+            t, comp = target, 0.0
+        else:
+            y = h_try - comp
+            tn = t + y
+            comp = (tn - t) - y
+            t = tn
+            if counters[N_ACCEPTED] > 0:  # the first step is the starting guess, not the controller's
+                clock[K_HMIN] = min(clock[K_HMIN], h_try)
+                clock[K_HMAX] = max(clock[K_HMAX], h_try)
+        counters[N_ACCEPTED] += 1
+        s = new
+        i = counters[N_SAMPLES]
+        if landing and i < samples.size and t == samples[i]:
+            sampled[i, 0], sampled[i, 1], sampled[i, 2], sampled[i, 3] = s
+            counters[N_SAMPLES] = i + 1
+        observe(t, s, probe, env, tail, counters, c, w)
+        factor = control[R_FMAX] if norm == 0.0 else min(control[R_FMAX], control[R_SAFETY] * norm ** (-control[R_EXPONENT]))
+        if not landing:  # a shortened step says nothing about the step the solution allows
+            h = h_try * factor
+        if t >= t_end:
+            break
+    x[0], x[1], x[2], x[3] = s
+    clock[K_T], clock[K_COMP], clock[K_H] = t, comp, h

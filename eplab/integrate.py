@@ -1,0 +1,215 @@
+"""Run one method on one model: the Python side of the compiled drivers.
+
+The drivers (eplab/drivers.py) advance in chunks so that progress can be shown and a stop
+request honoured between chunks; what every chunk observed is kept, so a stopped or failed
+run still returns everything it computed.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from eplab.errors import EplabError
+from eplab.methods.base import Composition, RungeKutta, Scipy
+from eplab.model import Model
+
+OBSERVABLES = ("none", "energy", "normal_mode")
+FIXED_CHUNK = 1 << 19  # steps per call: tens of milliseconds, so progress moves and stops are prompt
+ADAPTIVE_CHUNKS = 400
+ADAPTIVE_TAIL_ROWS = 1 << 18
+
+
+@dataclass(frozen=True)
+class Probe:
+    """What a run keeps: an envelope of one observable, a full-resolution tail, samples.
+
+    observable: "energy" (H - H(0)), "normal_mode" (Z minus the exact normal mode), or
+        "none" (only the final state and samples, as in benchmarks and convergence tests).
+    bins: min/max envelope bins over the whole run.
+    tail: the last `tail` seconds are kept at every step.
+    samples: times at which the state is wanted exactly (sorted, within the run).
+    """
+
+    observable: str = "energy"
+    bins: int = 5000
+    tail: float = 10.0
+    samples: np.ndarray = field(default_factory=lambda: np.empty(0))
+
+
+@dataclass
+class Trajectory:
+    method: str
+    status: str  # complete | interrupted | nonfinite | step_underflow
+    t: float
+    state: np.ndarray
+    steps: int
+    rejected: int
+    step_min: float
+    step_max: float
+    cpu_s: float
+    bin_width: float
+    envelope: np.ndarray  # (bins, 2): min, max of the observable per bin; NaN where not reached
+    tail: np.ndarray  # (n, 6): t, Z, Phi, P_z, P_phi, observable
+    sample_t: np.ndarray
+    sampled: np.ndarray  # (len(sample_t), 4); NaN rows where the run never got there
+    failed_at: float | None = None
+
+    @property
+    def complete(self) -> bool:
+        return self.status == "complete"
+
+
+def _probe_vector(probe: Probe, model: Model, x0: np.ndarray, t_end: float) -> np.ndarray:
+    kernels = model.kernels
+    kind = {"none": kernels.NO_OBSERVABLE, "energy": kernels.ENERGY_ERROR, "normal_mode": kernels.NORMAL_MODE_ERROR}[
+        probe.observable
+    ]
+    h0 = float(model.energy(x0)[0])
+    return np.array([kind, h0, t_end / probe.bins, t_end - probe.tail, *x0], dtype=float)
+
+
+def integrate(
+    model: Model,
+    method,
+    x0,
+    t_end: float,
+    *,
+    dt: float | None = None,
+    rtol: float = 1e-12,
+    atol: float = 1e-12,
+    h0: float = 0.01,
+    h_max: float = np.inf,
+    probe: Probe = Probe(),
+    progress: Callable[[float], None] | None = None,
+    stop: threading.Event | None = None,
+) -> Trajectory:
+    """Integrate x0 from t = 0 to t_end with `method`, keeping what `probe` asks for."""
+    x0 = np.asarray(x0, dtype=float).copy()
+    if not t_end > 0:
+        raise EplabError(f"t_end = {t_end} must be positive")
+    if probe.observable not in OBSERVABLES:
+        raise EplabError(f"unknown observable {probe.observable!r}; known: {', '.join(OBSERVABLES)}")
+    samples = np.asarray(probe.samples, dtype=float)
+    if samples.size and (np.any(np.diff(samples) < 0) or samples[0] < 0 or samples[-1] > t_end * (1 + 1e-12)):
+        raise EplabError("sample times must be sorted and lie within [0, t_end]")
+    if isinstance(method, Scipy):
+        return _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, samples)
+    kernels = model.kernels
+    c, w = tuple(model.coefficients), model.frequencies  # a tuple: held in registers, never aliased
+    pvec = _probe_vector(probe, model, x0, t_end)
+    env = np.full((probe.bins, 2), [np.inf, -np.inf])
+    sampled = np.full((samples.size, 4), np.nan)
+    counters = np.zeros(5, dtype=np.int64)
+    x = x0.copy()
+    stop = stop or threading.Event()
+    progress = progress or (lambda fraction: None)
+    cpu0 = time.thread_time()
+    if method.adaptive:
+        tableau = kernels.RUNGE_KUTTA_METHODS.index(method.name)
+        tail = np.empty((ADAPTIVE_TAIL_ROWS, 6))
+        clock = np.array([0.0, 0.0, h0, np.inf, 0.0, np.nan])
+        control = np.array([rtol, atol, 1e-12 * t_end, h_max, 0.9, 0.2, 5.0, 1.0 / (method.order + 1)])
+        span = t_end / ADAPTIVE_CHUNKS
+        while clock[0] < t_end and counters[kernels.STATUS] == kernels.RUNNING and not stop.is_set():
+            t_stop = min(t_end, clock[0] + span)
+            kernels.run_adaptive(x, clock, t_stop, t_end, tableau, control, c, w, pvec, env, tail,
+                                 samples, sampled, counters)  # fmt: skip
+            progress(clock[0] / t_end)
+        t, steps = clock[0], int(counters[kernels.N_ACCEPTED])
+        step_min, step_max = clock[kernels.K_HMIN], clock[kernels.K_HMAX]
+        failed_at = clock[kernels.K_FAIL] if counters[kernels.STATUS] != kernels.RUNNING else None
+    else:
+        if dt is None or not dt > 0:
+            raise EplabError(f"dt = {dt} must be positive")
+        n_end = int(round(t_end / dt))
+        if n_end < 1 or abs(n_end * dt - t_end) > 1e-9 * t_end:
+            raise EplabError(f"t_end = {t_end:g} is not a whole number of steps of dt = {dt:g}")
+        tail = np.empty((int(np.ceil(probe.tail / dt)) + 2, 6))
+        if isinstance(method, Composition):
+            family, kinds, coefs = kernels.COMPOSITION, np.array([kernels.FLOWS[p] for p in method.parts]), method.fractions
+            tableau = -1
+        else:
+            family, kinds, coefs = kernels.RUNGE_KUTTA, np.empty(0, dtype=np.int64), np.empty(0)
+            tableau = kernels.RUNGE_KUTTA_METHODS.index(method.name)
+        n = 0
+        while n < n_end and counters[kernels.STATUS] == kernels.RUNNING and not stop.is_set():
+            n1 = min(n_end, n + FIXED_CHUNK)
+            n = kernels.run_fixed(x, n, n1, dt, family, kinds, coefs, tableau, c, w, pvec, env, tail,
+                                  samples, sampled, counters)  # fmt: skip
+            progress(n / n_end)
+        t, steps = n * dt, n
+        step_min = step_max = dt
+        failed_at = (n + 1) * dt if counters[kernels.STATUS] != kernels.RUNNING else None
+    status = {kernels.RUNNING: "complete", kernels.NONFINITE: "nonfinite", kernels.STEP_UNDERFLOW: "step_underflow"}[
+        int(counters[kernels.STATUS])
+    ]
+    if status == "complete" and t < t_end * (1 - 1e-12):
+        status = "interrupted"
+    if status == "complete":  # samples at the very end are the final state
+        done = counters[kernels.N_SAMPLES]
+        at_end = np.abs(samples[done:] - t) <= 1e-9 * max(t, 1.0)
+        sampled[done:][at_end] = x
+    env[~np.isfinite(env)] = np.nan
+    return Trajectory(
+        method=method.name,
+        status=status,
+        t=float(t),
+        state=x,
+        steps=steps,
+        rejected=int(counters[kernels.N_REJECTED]),
+        step_min=float(step_min),
+        step_max=float(step_max),
+        cpu_s=time.thread_time() - cpu0,
+        bin_width=t_end / probe.bins,
+        envelope=env,
+        tail=tail[: counters[kernels.N_TAIL]].copy(),
+        sample_t=samples,
+        sampled=sampled,
+        failed_at=failed_at,
+    )
+
+
+def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, samples) -> Trajectory:
+    """The same Trajectory from scipy's solve_ivp: every step observed, samples from dense output."""
+    from scipy.integrate import solve_ivp
+
+    if t_end > method.max_t_end:
+        raise EplabError(
+            f"{method.name} is scipy's Python-loop cross-check for short runs: t_end = {t_end:g} "
+            f"exceeds its limit {method.max_t_end:g}"
+        )
+    kernels = model.kernels
+    c, w = model.coefficients, model.frequencies
+    cpu0 = time.thread_time()
+    sol = solve_ivp(lambda t, y: kernels.field_array(y, c), (0.0, t_end), x0, method=method.scipy_name,
+                    rtol=rtol, atol=atol, first_step=h0, max_step=h_max, dense_output=True)  # fmt: skip
+    pvec = _probe_vector(probe, model, x0, t_end)
+    env = np.full((probe.bins, 2), [np.inf, -np.inf])
+    tail = np.empty((sol.t.size, 6))
+    counters = np.zeros(5, dtype=np.int64)
+    for i in range(1, sol.t.size):
+        kernels.observe(sol.t[i], tuple(sol.y[:, i]), pvec, env, tail, counters, c, w)
+    env[~np.isfinite(env)] = np.nan
+    steps = np.diff(sol.t)
+    return Trajectory(
+        method=method.name,
+        status="complete" if sol.success else "step_underflow",
+        t=float(sol.t[-1]),
+        state=sol.y[:, -1].copy(),
+        steps=int(steps.size),
+        rejected=0,
+        step_min=float(steps[:-1].min() if steps.size > 1 else steps.min()),
+        step_max=float(steps.max()),
+        cpu_s=time.thread_time() - cpu0,
+        bin_width=t_end / probe.bins,
+        envelope=env,
+        tail=tail[: counters[kernels.N_TAIL]].copy(),
+        sample_t=samples,
+        sampled=sol.sol(samples).T if samples.size else np.empty((0, 4)),
+        failed_at=None if sol.success else float(sol.t[-1]),
+    )

@@ -1,0 +1,17 @@
+"""The integrators, by name. Each is data (eplab.methods.base) run by a compiled driver."""
+
+from eplab.errors import EplabError
+from eplab.methods.dop853 import DOP853
+from eplab.methods.rk4 import RK4
+from eplab.methods.rkf78 import RKF78
+from eplab.methods.si import SI
+from eplab.methods.strang import STRANG
+
+METHODS = {m.name: m for m in (SI, STRANG, RK4, RKF78, DOP853)}
+
+
+def get_method(name: str):
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise EplabError(f"unknown method {name!r}; known: {', '.join(METHODS)}") from None
