@@ -64,6 +64,16 @@ class Trajectory:
         return self.status == "complete"
 
 
+def check_length(method, t_end: float) -> None:
+    """Refuse runs that a method cannot finish in reasonable time (scipy's Python loop)."""
+    limit = getattr(method, "max_t_end", None)
+    if limit is not None and t_end > limit:
+        raise EplabError(
+            f"{method.name} is scipy's Python-loop cross-check for short runs: "
+            f"t_end = {t_end:g} exceeds its limit {limit:g}"
+        )
+
+
 def _probe_vector(probe: Probe, model: Model, x0: np.ndarray, t_end: float) -> np.ndarray:
     kernels = model.kernels
     kind = {"none": kernels.NO_OBSERVABLE, "energy": kernels.ENERGY_ERROR, "normal_mode": kernels.NORMAL_MODE_ERROR}[
@@ -97,6 +107,7 @@ def integrate(
     samples = np.asarray(probe.samples, dtype=float)
     if samples.size and (np.any(np.diff(samples) < 0) or samples[0] < 0 or samples[-1] > t_end * (1 + 1e-12)):
         raise EplabError("sample times must be sorted and lie within [0, t_end]")
+    check_length(method, t_end)
     if isinstance(method, Scipy):
         return _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, samples)
     kernels = model.kernels
@@ -178,11 +189,6 @@ def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, sam
     """The same Trajectory from scipy's solve_ivp: every step observed, samples from dense output."""
     from scipy.integrate import solve_ivp
 
-    if t_end > method.max_t_end:
-        raise EplabError(
-            f"{method.name} is scipy's Python-loop cross-check for short runs: t_end = {t_end:g} "
-            f"exceeds its limit {method.max_t_end:g}"
-        )
     kernels = model.kernels
     c, w = model.coefficients, model.frequencies
     cpu0 = time.thread_time()

@@ -1,0 +1,163 @@
+"""The eplab command line: list, show and run recipes.
+
+Bad input is one line on stderr and exit code 2. Ctrl-C or SIGTERM stops the integrators at
+their next chunk; what they computed is written as a recording marked partial, and the exit
+code is 128 + the signal number.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from typer._click.exceptions import ClickException  # typer >= 0.29 vendors click
+
+from eplab import recipes
+from eplab.errors import EplabError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="A numerical laboratory for the elastic pendulum at higher-order resonance.",
+)
+
+
+@app.command("list")
+def list_recipes() -> None:
+    """The shipped recipes, one line each."""
+    for name, path in recipes.available().items():
+        r = recipes.load(str(path))
+        typer.echo(f"{name:<16} {r.study.name:<14} {r.title}")
+
+
+@app.command()
+def show(recipe: Annotated[str, typer.Argument(help="recipe name or path to a .toml file")]) -> None:
+    """The recipe's resolved parameters, with what each one means."""
+    r = recipes.load(recipe)
+    params = recipes.resolve(r)
+    typer.echo(f"# {r.name}: {r.title} (study {r.study.name}, {r.path})")
+    for name, value in params.items():
+        shown = ",".join(value) if isinstance(value, list) else value
+        typer.echo(f"{name:<10} = {shown!s:<20} # {r.study.parameters[name].help}")
+
+
+class ProgressReport:
+    """Per-method progress on stderr: bars on a terminal, a line per 10% elsewhere."""
+
+    def __init__(self, methods: list[str]):
+        self.lock = threading.Lock()
+        self.tty = sys.stderr.isatty()
+        self.shown = {m: -1 for m in methods}
+        if self.tty:
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self.bars = Progress(TextColumn("{task.description:<8}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
+                                 TimeElapsedColumn(), console=Console(stderr=True))  # fmt: skip
+            self.tasks = {m: self.bars.add_task(m, total=1.0) for m in methods}
+
+    def __enter__(self):
+        if self.tty:
+            self.bars.start()
+        return self
+
+    def __exit__(self, *exc):
+        if self.tty:
+            self.bars.stop()
+
+    def __call__(self, method: str, fraction: float) -> None:
+        if self.tty:
+            self.bars.update(self.tasks[method], completed=fraction)
+            return
+        tenth = int(fraction * 10)
+        with self.lock:
+            if tenth > self.shown[method]:
+                self.shown[method] = tenth
+                print(f"{method}: {10 * tenth}%", file=sys.stderr, flush=True)
+
+
+def _table(summary: dict) -> str:
+    rows = [("method", "status", "steps", "step range", "CPU s", *summary["headline"])]
+    for m, row in summary["methods"].items():
+        steps = f"{row['step_min']:.4g}" if row["step_min"] == row["step_max"] else f"{row['step_min']:.4g}..{row['step_max']:.4g}"
+        rows.append((m, row["status"], str(row["steps"]), steps, f"{row['cpu_s']:.2f}",
+                     *(f"{row[h]:.3e}" if row[h] is not None else "-" for h in summary["headline"])))  # fmt: skip
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows)
+
+
+@app.command()
+def run(
+    recipe: Annotated[str, typer.Argument(help="recipe name (see `eplab list`) or path to a .toml file")],
+    dt: Annotated[Optional[float], typer.Option(help="step of the fixed-step methods")] = None,
+    t_end: Annotated[Optional[float], typer.Option("--t-end", help="integration time")] = None,
+    eps: Annotated[Optional[float], typer.Option(help="the small parameter, in (0, 1)")] = None,
+    methods: Annotated[Optional[str], typer.Option(help="comma-separated, e.g. si,rk4,rk78")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="key=value for any other parameter")] = None,
+    out: Annotated[Path, typer.Option(help="directory for the recording")] = Path("recordings"),
+    as_json: Annotated[bool, typer.Option("--json", help="print the summary as one JSON object")] = False,
+) -> None:
+    """Run a recipe and write its recording."""
+    from eplab import recording
+    from eplab.studies.base import summary as summarise
+
+    r = recipes.load(recipe)
+    overrides = {k: v for k, v in (("dt", dt), ("t_end", t_end), ("eps", eps), ("methods", methods)) if v is not None}
+    overrides.update(recipes.parse_assignments(set_ or []))
+    params = recipes.resolve(r, overrides)
+    recording.check_writable(out)
+    stop, caught = threading.Event(), []
+
+    def on_signal(signum, frame):
+        caught.append(signum)
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    wall0 = time.perf_counter()
+    try:
+        with ProgressReport(params["methods"]) as progress:
+            result = r.study.run(params, progress=progress, stop=stop)
+        summary = {"recipe": r.name, **summarise(result), "wall_s": round(time.perf_counter() - wall0, 3)}
+        if caught:
+            summary["status"] = "partial"
+        summary["headline"] = list(next(iter(result.metrics.values())))
+        path = recording.output_path(out, r.name, overrides)
+        summary["recording"] = str(path)
+        command = shlex.join(["eplab", "run", *sys.argv[sys.argv.index(recipe) :]]) if recipe in sys.argv else "eplab run"
+        recording.write(result, path, summary, command)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    for m, row in summary["methods"].items():
+        if row["status"] in ("nonfinite", "step_underflow"):
+            what = "state became non-finite" if row["status"] == "nonfinite" else "step size fell below its minimum"
+            typer.echo(f"eplab: {m}: {what} at t = {row['failed_at']:.6g}; kept what it computed", err=True)
+    if as_json:
+        typer.echo(json.dumps(summary))
+    else:
+        typer.echo(_table(summary))
+        typer.echo(f"recording: {path}  ({summary['status']}, {summary['wall_s']:.1f} s wall)")
+    if caught:
+        typer.echo(f"eplab: interrupted by {signal.Signals(caught[0]).name}; recording is partial", err=True)
+        raise typer.Exit(128 + caught[0])
+
+
+def main() -> None:
+    try:
+        code = app(standalone_mode=False)
+    except EplabError as e:
+        print(f"eplab: error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except ClickException as e:  # usage errors, in one line like the rest
+        if e.format_message():  # empty when bare `eplab` has just printed its help
+            print(f"eplab: error: {e.format_message()}", file=sys.stderr)
+        sys.exit(2)
+    sys.exit(code if isinstance(code, int) else 0)

@@ -1,0 +1,73 @@
+"""Where a run came from: versions, git commit, and the manifest a recording carries."""
+
+from __future__ import annotations
+
+import platform
+import subprocess
+from functools import lru_cache
+from pathlib import Path
+
+import numba
+import numpy as np
+import scipy
+import sympy
+
+import eplab
+
+
+@lru_cache(maxsize=1)
+def git_commit() -> str:
+    """HEAD of the checkout eplab runs from, '+dirty' if it has local changes; 'unknown' outside git."""
+    here = Path(eplab.__file__).parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+        if head.returncode != 0:
+            return "unknown"
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                               capture_output=True, text=True, timeout=5).stdout.strip()  # fmt: skip
+        return head.stdout.strip() + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def provenance() -> dict[str, str]:
+    import rerun
+
+    return {
+        "eplab": eplab.__version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "sympy": sympy.__version__,
+        "numba": numba.__version__,
+        "rerun": rerun.__version__,
+        "git_commit": git_commit(),
+        "machine": f"{platform.machine()} {platform.system()}",
+    }
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, list):
+        return ", ".join(map(str, v))
+    return "-" if v is None else str(v)
+
+
+def manifest_markdown(summary: dict, info: dict[str, str], command: str) -> str:
+    lines = [
+        f"# {summary['recipe']}: {summary['status']}",
+        "",
+        f"`{command}`",
+        "",
+        "| parameter | value |",
+        "|---|---|",
+        *(f"| {k} | {_fmt(v)} |" for k, v in summary["parameters"].items()),
+        "",
+    ]
+    methods = summary["methods"]
+    columns = list(next(iter(methods.values())).keys()) if methods else []
+    lines += ["| method | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
+    lines += [f"| {m} | " + " | ".join(_fmt(row[c]) for c in columns) + " |" for m, row in methods.items()]
+    lines += ["", "| provenance | |", "|---|---|", *(f"| {k} | {v} |" for k, v in info.items())]
+    return "\n".join(lines)

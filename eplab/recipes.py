@@ -1,0 +1,98 @@
+"""Recipes: TOML files naming a study and every one of its parameters.
+
+The shipped recipes live in the repository's top-level recipes/ and are packaged as
+eplab/recipes, so both an editable and a normal install find them. A path to any .toml
+file works as a recipe too.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from eplab.errors import EplabError
+from eplab.model import Model, Resonance
+from eplab.studies import STUDIES
+from eplab.studies.base import Study, check_methods
+
+
+def recipe_dir() -> Path:
+    packaged = Path(__file__).parent / "recipes"
+    return packaged if packaged.is_dir() else Path(__file__).parent.parent / "recipes"
+
+
+def available() -> dict[str, Path]:
+    return {p.stem: p for p in sorted(recipe_dir().glob("*.toml"))}
+
+
+@dataclass(frozen=True)
+class Recipe:
+    name: str
+    path: Path
+    study: Study
+    title: str
+    parameters: dict[str, Any]
+
+
+def load(name_or_path: str) -> Recipe:
+    """A shipped recipe by name, or a recipe file by path."""
+    path = Path(name_or_path)
+    if not (path.suffix == ".toml" and path.is_file()):
+        known = available()
+        if name_or_path not in known:
+            raise EplabError(f"unknown recipe {name_or_path!r}; known: {', '.join(known)} (or a path to a .toml file)")
+        path = known[name_or_path]
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise EplabError(f"{path}: malformed TOML: {e}") from None
+    except OSError as e:
+        raise EplabError(f"{path}: cannot read: {e.strerror}") from None
+    study = data.get("study")
+    if study not in STUDIES:
+        raise EplabError(f"{path}: 'study' must be one of {', '.join(STUDIES)}, got {study!r}")
+    parameters = data.get("parameters", {})
+    if not isinstance(parameters, dict):
+        raise EplabError(f"{path}: [parameters] must be a table")
+    return Recipe(path.stem, path, STUDIES[study], data.get("title", path.stem), parameters)
+
+
+def parse_value(text: str) -> Any:
+    """A --set value: a TOML value where it parses as one (1e-3, true, [1, 2]), else the string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_assignments(items: list[str]) -> dict[str, Any]:
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise EplabError(f"--set takes key=value, got {item!r}")
+        out[key.strip()] = parse_value(value.strip())
+    return out
+
+
+def resolve(recipe: Recipe, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The recipe's parameters with overrides applied, typed and checked; degree 0 -> N."""
+    schema = recipe.study.parameters
+    raw = {**recipe.parameters, **(overrides or {})}
+    unknown = sorted(set(raw) - set(schema))
+    if unknown:
+        raise EplabError(
+            f"unknown parameter {unknown[0]!r} for study {recipe.study.name}; known: {', '.join(schema)}"
+        )
+    missing = sorted(set(schema) - set(raw))
+    if missing:
+        raise EplabError(f"{recipe.path}: parameter {missing[0]!r} is not set")
+    params = {name: schema[name].coerce(name, raw[name]) for name in schema}
+    resonance = Resonance.parse(params["resonance"])
+    if params["degree"] == 0:
+        params["degree"] = resonance.degree
+    Model(resonance, params["eps"], params["degree"])  # checks eps and degree
+    check_methods(params)
+    return params

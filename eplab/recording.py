@@ -1,0 +1,160 @@
+"""Draw a StudyResult as one Rerun recording (.rrd): series, blueprint, manifest.
+
+The only module that imports rerun. Entity paths are /<study>/<method>/<quantity>; every
+series goes out with send_columns in blocks the viewer can stream. The blueprint lays out
+the paper's figure: one row per panel, methods whose scales are comparable side by side on
+shared axes, a method whose scale would flatten the others (RK4) on its own axis. The file is
+written under a temporary name and renamed when complete, so a recording is never half-written.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import uuid
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from eplab.errors import EplabError
+from eplab.provenance import manifest_markdown, provenance
+from eplab.studies.base import Panel, Series, StudyResult
+
+APPLICATION_ID = "eplab"
+BLOCK = 65_536  # rows per send_columns call: ~2 MiB chunks stream well into the viewer
+SCALE_RATIO = 100.0  # methods more than this apart in scale get their own axis
+COLOURS = {
+    "si": (31, 119, 180),
+    "rk78": (44, 160, 44),
+    "rk4": (255, 127, 14),
+    "strang": (148, 103, 189),
+    "dop853": (214, 39, 40),
+}
+FALLBACK = ((140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
+
+
+def colour(method: str, index: int) -> tuple[int, int, int]:
+    return COLOURS.get(method, FALLBACK[index % len(FALLBACK)])
+
+
+def entity(study: str, series: Series) -> str:
+    return f"/{study.replace('-', '_')}/{series.method}/{series.quantity}"
+
+
+def output_path(out_dir: Path, recipe: str, overrides: dict) -> Path:
+    """recordings/<recipe>[_<key>=<value>...].rrd, with -2, -3 ... instead of overwriting."""
+    parts = [recipe] + [f"{k}={'+'.join(v) if isinstance(v, list) else v}" for k, v in overrides.items()]
+    stem = re.sub(r"[^A-Za-z0-9.=+_-]", "-", "_".join(parts))
+    path, n = out_dir / f"{stem}.rrd", 1
+    while path.exists():
+        n += 1
+        path = out_dir / f"{stem}-{n}.rrd"
+    return path
+
+
+def check_writable(out_dir: Path) -> None:
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / f".eplab-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise EplabError(f"--out {out_dir}: cannot write there ({e.strerror})") from None
+
+
+def group_by_scale(scales: dict[str, float]) -> list[list[str]]:
+    """Methods sorted by scale; a new group starts where the scale exceeds SCALE_RATIO x the first."""
+    groups: list[list[str]] = []
+    first = None
+    for name in sorted(scales, key=lambda m: scales[m]):
+        if groups and scales[name] <= SCALE_RATIO * first:
+            groups[-1].append(name)
+        else:
+            groups.append([name])
+            first = max(scales[name], np.finfo(float).tiny)
+    return groups
+
+
+def _y_range(values: list[np.ndarray]) -> tuple[float, float]:
+    v = np.concatenate(values) if values else np.zeros(1)
+    lo, hi = (float(v.min()), float(v.max())) if v.size else (0.0, 0.0)
+    pad = 0.05 * (hi - lo) or 0.05 * max(abs(hi), 1e-300)
+    return lo - pad, hi + pad
+
+
+def _view(study: str, panel: Panel, methods: list[str], series: list[Series]) -> rrb.TimeSeriesView:
+    mine = [s for s in series if s.quantity.startswith(panel.quantity) and s.method in methods]
+    t0, t1 = panel.t_range
+    return rrb.TimeSeriesView(
+        name=f"{panel.title}: {', '.join(methods)}",
+        origin="/",
+        contents=[entity(study, s) for s in mine],
+        axis_x=rrb.TimeAxis(
+            view_range=rr.TimeRange(
+                start=rrb.TimeRangeBoundary.absolute(seconds=t0), end=rrb.TimeRangeBoundary.absolute(seconds=t1)
+            )
+        ),
+        axis_y=rrb.ScalarAxis(range=_y_range([s.values for s in mine]), zoom_lock=False),
+        plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
+        time_ranges=[
+            rrb.VisibleTimeRange("t", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+        ],
+    )
+
+
+def blueprint(result: StudyResult) -> rrb.Blueprint:
+    rows = []
+    for panel in result.figure:
+        mine = [s for s in result.series if s.quantity.startswith(panel.quantity)]
+        scales = {m: max((float(np.max(np.abs(s.values))) for s in mine if s.method == m and s.values.size),
+                         default=0.0) for m in result.trajectories}  # fmt: skip
+        rows.append(rrb.Horizontal(*(_view(result.study, panel, g, mine) for g in group_by_scale(scales))))
+    rows.append(rrb.TextDocumentView(name="Manifest", origin="/manifest"))
+    return rrb.Blueprint(
+        rrb.Vertical(*rows, row_shares=[3] * len(result.figure) + [2]),
+        rrb.TimePanel(state="collapsed", play_state="paused"),
+        collapse_panels=True,
+    )
+
+
+def _seconds(t: np.ndarray) -> np.ndarray:
+    # round, never truncate, to integer nanoseconds (rerun's TimeColumn truncates floats)
+    return np.round(np.asarray(t) * 1e9).astype(np.int64).astype("timedelta64[ns]")
+
+
+def write(result: StudyResult, path: Path, summary: dict, command: str) -> Path:
+    """Write the recording to path (atomically). Returns path."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
+    info = provenance()
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"eplab:{path.stem}:{uuid.uuid4().hex[:12]}")
+    rec.save(str(tmp), default_blueprint=blueprint(result))
+    rec.set_log_time_enabled(False)
+    rec.send_recording_name(f"{summary['recipe']} ({summary['status']})")
+    methods = list(result.trajectories)
+    for i, s in enumerate(result.series):
+        path_ = entity(result.study, s)
+        rec.log(path_, rr.SeriesLines(colors=[colour(s.method, methods.index(s.method))], names=[s.label],
+                                      widths=[1.5]), static=True)  # fmt: skip
+        t = _seconds(s.t)
+        for a in range(0, len(t), BLOCK):
+            rec.send_columns(path_, indexes=[rr.TimeColumn("t", duration=t[a : a + BLOCK])],
+                             columns=rr.Scalars.columns(scalars=s.values[a : a + BLOCK]))  # fmt: skip
+    rec.log("/manifest", rr.TextDocument(manifest_markdown(summary, info, command), media_type=rr.MediaType.MARKDOWN),
+            static=True)  # fmt: skip
+    rec.send_property("manifest", rr.AnyValues(
+        recipe=summary["recipe"], study=result.study, status=summary["status"], command=command,
+        summary_json=json.dumps(summary), **{k: str(v) for k, v in info.items()},
+    ))  # fmt: skip
+    rec.send_property("parameters", rr.AnyValues(**{k: _property(v) for k, v in result.parameters.items()}))
+    rec.send_property("cpu_s", rr.AnyValues(**{m: summary["methods"][m]["cpu_s"] for m in methods}))
+    rec.flush()
+    rec.disconnect()
+    tmp.replace(path)
+    return path
+
+
+def _property(value):
+    return ",".join(value) if isinstance(value, list) else value

@@ -1,0 +1,190 @@
+"""What every study shares: typed parameters, running its methods side by side, its results.
+
+A study turns resolved parameters into a StudyResult (numbers only, nothing of rerun); the
+recording layer draws it. Methods of one run integrate in parallel threads: the compiled
+drivers release the GIL.
+"""
+
+from __future__ import annotations
+
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from eplab.errors import EplabError
+from eplab.integrate import Probe, Trajectory, check_length, integrate
+from eplab.methods import get_method
+from eplab.model import Model, Resonance
+
+Progress = Callable[[str, float], None]
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One recipe parameter: its type, what it means, and what values make sense."""
+
+    help: str
+    kind: type = float
+    positive: bool = False
+
+    def coerce(self, name: str, value: Any) -> Any:
+        if self.kind is list:
+            items = value.split(",") if isinstance(value, str) else value
+            if not isinstance(items, list) or not items or not all(isinstance(v, str) and v for v in items):
+                raise EplabError(f"{name} must be a non-empty list of names, got {value!r}")
+            return [v.strip() for v in items]
+        try:
+            if self.kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+                value = float(value)
+            elif self.kind is int and isinstance(value, int) and not isinstance(value, bool):
+                pass
+            elif self.kind is str and isinstance(value, str):
+                pass
+            else:
+                raise TypeError
+        except TypeError:
+            raise EplabError(f"{name} must be {self.kind.__name__}, got {value!r}") from None
+        if self.positive and not value > 0:
+            raise EplabError(f"{name} = {value} must be positive")
+        return value
+
+
+COMMON = {
+    "resonance": Parameter("w_z : w_phi as m:n", str),
+    "degree": Parameter("truncation degree of the expansion; 0 means the resonance order N", int),
+    "eps": Parameter("the small parameter (scaled amplitude), in (0, 1)"),
+    "t_end": Parameter("integration time", positive=True),
+    "dt": Parameter("step of the fixed-step methods", positive=True),
+    "methods": Parameter("integrators to compare", list),
+    "rtol": Parameter("relative tolerance of the adaptive methods", positive=True),
+    "atol": Parameter("absolute tolerance of the adaptive methods", positive=True),
+    "h0": Parameter("first trial step of the adaptive methods", positive=True),
+    "bins": Parameter("bins of the min/max envelope over the whole run", int, positive=True),
+}
+
+
+@dataclass
+class StudyResult:
+    """Everything a run computed: per-method trajectories and metrics, and the study's figure."""
+
+    study: str
+    parameters: dict[str, Any]
+    trajectories: dict[str, Trajectory]
+    metrics: dict[str, dict[str, float]]
+    figure: list[Panel]
+    series: list[Series] = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return all(t.status != "interrupted" for t in self.trajectories.values())
+
+
+@dataclass(frozen=True)
+class Series:
+    """One curve: a quantity of one method against time (a tail, samples, or an envelope edge)."""
+
+    method: str
+    quantity: str
+    t: np.ndarray
+    values: np.ndarray
+    label: str
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One plot of the paper's figure: a quantity for some methods, over a time range."""
+
+    title: str
+    quantity: str
+    t_range: tuple[float, float]
+
+
+def model_of(params: dict[str, Any]) -> Model:
+    resonance = Resonance.parse(params["resonance"])
+    return Model(resonance, params["eps"], params["degree"] or resonance.degree)
+
+
+def check_methods(params: dict[str, Any]) -> list:
+    methods = [get_method(name) for name in params["methods"]]
+    for m in methods:
+        check_length(m, params["t_end"])
+    return methods
+
+
+def run_methods(
+    model: Model,
+    methods: list,
+    x0: np.ndarray,
+    params: dict[str, Any],
+    probe: Probe,
+    progress: Progress | None = None,
+    stop: threading.Event | None = None,
+) -> dict[str, Trajectory]:
+    """Integrate x0 with every method, two at a time (one per core)."""
+    progress = progress or (lambda method, fraction: None)
+
+    def one(method):
+        return integrate(
+            model, method, x0, params["t_end"], dt=params["dt"], rtol=params["rtol"], atol=params["atol"],
+            h0=params["h0"], probe=probe, progress=lambda f: progress(method.name, f), stop=stop,
+        )  # fmt: skip
+
+    model.kernels  # compile (or load) once, before the threads start
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        return dict(zip((m.name for m in methods), pool.map(one, methods)))
+
+
+def envelope_series(method: str, trajectory: Trajectory, quantity: str) -> list[Series]:
+    """The min and max edges of a trajectory's envelope at the bin centres it reached."""
+    centres = (np.arange(trajectory.envelope.shape[0]) + 0.5) * trajectory.bin_width
+    reached = np.isfinite(trajectory.envelope[:, 0])
+    return [
+        Series(method, f"{quantity}/{edge}", centres[reached], trajectory.envelope[reached, i], f"{method} {edge}")
+        for i, edge in enumerate(("min", "max"))
+    ]
+
+
+def max_abs(values: np.ndarray) -> float:
+    values = values[np.isfinite(values)]
+    return float(np.max(np.abs(values))) if values.size else float("nan")
+
+
+@dataclass(frozen=True)
+class Study:
+    """A named kind of computation: its parameters and the function that runs it."""
+
+    name: str
+    title: str
+    parameters: dict[str, Parameter]
+    run: Callable[..., StudyResult]
+
+
+def _finite_or_none(v):
+    return v if not isinstance(v, float) or np.isfinite(v) else None
+
+
+def summary(result: StudyResult) -> dict[str, Any]:
+    """The run in plain JSON-ready values: status, parameters, per-method cost and metrics."""
+    methods = {}
+    for name, tr in result.trajectories.items():
+        row = {
+            "status": tr.status,
+            "t_reached": tr.t,
+            "failed_at": tr.failed_at,
+            "steps": tr.steps,
+            "rejected": tr.rejected,
+            "step_min": tr.step_min,
+            "step_max": tr.step_max,
+            "cpu_s": round(tr.cpu_s, 4),
+            **result.metrics[name],
+        }
+        methods[name] = {k: _finite_or_none(v) for k, v in row.items()}
+    return {
+        "study": result.study,
+        "status": "complete" if result.complete else "partial",
+        "parameters": result.parameters,
+        "methods": methods,
+    }
