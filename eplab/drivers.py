@@ -50,19 +50,42 @@ def field_array(y, c):
 
 
 @njit(cache=True, nogil=True)
+def shears(angle):
+    """A rotation by `angle` as three shears: (tan(a/2), sin a) and the sign of a rotation by k pi.
+
+    Each shear has determinant one whatever its rounded coefficient, so H2 is not scaled by
+    a fixed factor every step: cos^2 + sin^2 of the rounded cosine and sine is 1 - 1.5e-16
+    per SI step at dt = 0.01, a systematic energy drift of 6e-9 over 1e7 steps.
+    """
+    k = math.floor(angle / math.pi + 0.5)  # the rest lies in [-pi/2, pi/2]: |tan(a/2)| <= 0.42
+    rest = angle - k * math.pi
+    return math.tan(0.5 * rest), math.sin(rest), 1.0 - 2.0 * (k % 2)
+
+
+@njit(cache=True, nogil=True)
 def rotation_table(coefs, h, w):
-    """cos and sin of each stage's rotation angles, computed once per step size."""
-    trig = np.empty((coefs.size, 4))
+    """Shear coefficients of each stage's two rotations, computed once per step size."""
+    trig = np.empty((coefs.size, 6))
     for i in range(coefs.size):
-        t = coefs[i] * h
-        trig[i, 0], trig[i, 1] = math.cos(w[0] * t), math.sin(w[0] * t)
-        trig[i, 2], trig[i, 3] = math.cos(w[1] * t), math.sin(w[1] * t)
+        trig[i, 0], trig[i, 1], trig[i, 2] = shears(w[0] * coefs[i] * h)
+        trig[i, 3], trig[i, 4], trig[i, 5] = shears(w[1] * coefs[i] * h)
     return trig
 
 
 @njit(cache=True, nogil=True, inline="always")
+def rotate(q, p, tan_half, sine, sign):
+    """(q, p) -> (cos q + sin p, cos p - sin q), clockwise as the H2 flow turns."""
+    q = q + tan_half * p
+    p = p - sine * q
+    q = q + tan_half * p
+    if sign < 0.0:  # a branch, not a multiply: it stays off the dependency chain
+        return -q, -p
+    return q, p
+
+
+@njit(cache=True, nogil=True, inline="always")
 def flow(kind, t, trig, s, c):
-    """Exact flow of H^1, H^2 or H^3 for time t (for H^3, angles pre-tabulated in trig)."""
+    """Exact flow of H^1, H^2 or H^3 for time t (for H^3, shears pre-tabulated in trig)."""
     Z, Phi, P_z, P_phi = s
     if kind == KICK:
         dZ, dPhi = kick(Z, Phi, c)
@@ -70,14 +93,15 @@ def flow(kind, t, trig, s, c):
     if kind == COUPLING:
         g, dg = coupling(Z, c)
         return (Z, Phi + 2.0 * t * g * P_phi, P_z - t * dg * P_phi * P_phi, P_phi)
-    cz, sz, cp, sp = trig
-    return (cz * Z + sz * P_z, cp * Phi + sp * P_phi, cz * P_z - sz * Z, cp * P_phi - sp * Phi)
+    Z, P_z = rotate(Z, P_z, trig[0], trig[1], trig[2])
+    Phi, P_phi = rotate(Phi, P_phi, trig[3], trig[4], trig[5])
+    return (Z, Phi, P_z, P_phi)
 
 
 @njit(cache=True, nogil=True)
 def composition_step(s, h, kinds, coefs, trig, c):
     for i in range(kinds.size):
-        s = flow(kinds[i], coefs[i] * h, (trig[i, 0], trig[i, 1], trig[i, 2], trig[i, 3]), s, c)
+        s = flow(kinds[i], coefs[i] * h, (trig[i, 0], trig[i, 1], trig[i, 2], trig[i, 3], trig[i, 4], trig[i, 5]), s, c)
     return s
 
 

@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from eplab.errors import EplabError
-from eplab.methods.base import Composition, RungeKutta, Scipy
+from eplab.methods.base import Composition, Scipy
 from eplab.model import Model
 
 OBSERVABLES = ("none", "energy", "normal_mode")
@@ -141,12 +141,7 @@ def integrate(
         if n_end < 1 or abs(n_end * dt - t_end) > 1e-9 * t_end:
             raise EplabError(f"t_end = {t_end:g} is not a whole number of steps of dt = {dt:g}")
         tail = np.empty((int(np.ceil(probe.tail / dt)) + 2, 6))
-        if isinstance(method, Composition):
-            family, kinds, coefs = kernels.COMPOSITION, np.array([kernels.FLOWS[p] for p in method.parts]), method.fractions
-            tableau = -1
-        else:
-            family, kinds, coefs = kernels.RUNGE_KUTTA, np.empty(0, dtype=np.int64), np.empty(0)
-            tableau = kernels.RUNGE_KUTTA_METHODS.index(method.name)
+        family, kinds, coefs, tableau = _fixed_step_data(kernels, method)
         n = 0
         while n < n_end and counters[kernels.STATUS] == kernels.RUNNING and not stop.is_set():
             n1 = min(n_end, n + FIXED_CHUNK)
@@ -183,6 +178,24 @@ def integrate(
         sampled=sampled,
         failed_at=failed_at,
     )
+
+
+def _fixed_step_data(kernels, method):
+    """(family, flow kinds, flow fractions, tableau index) as the fixed-step driver takes them."""
+    if isinstance(method, Composition):
+        kinds = np.array([kernels.FLOWS[p] for p in method.parts], dtype=np.int64)
+        return kernels.COMPOSITION, kinds, method.fractions, -1
+    return kernels.RUNGE_KUTTA, np.empty(0, dtype=np.int64), np.empty(0), kernels.RUNGE_KUTTA_METHODS.index(method.name)
+
+
+def step(model: Model, method, x, h: float) -> np.ndarray:
+    """One step of size h (negative h steps backwards) from x, with the compiled kernels."""
+    kernels = model.kernels
+    family, kinds, coefs, tableau = _fixed_step_data(kernels, method)
+    s, c = tuple(float(v) for v in x), tuple(model.coefficients)
+    if family == kernels.COMPOSITION:
+        return np.array(kernels.composition_step(s, h, kinds, coefs, kernels.rotation_table(coefs, h, model.frequencies), c))
+    return np.array(kernels.rk_step(tableau, s, h, c)[0])
 
 
 def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, samples) -> Trajectory:

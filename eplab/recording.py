@@ -66,16 +66,18 @@ def check_writable(out_dir: Path) -> None:
 
 
 def group_by_scale(scales: dict[str, float]) -> list[list[str]]:
-    """Methods sorted by scale; a new group starts where the scale exceeds SCALE_RATIO x the first."""
+    """Methods in groups that share an axis: by increasing scale, a new group starts where the
+    scale exceeds SCALE_RATIO times the group's smallest. Within a group, the given order."""
     groups: list[list[str]] = []
-    first = None
+    first = 0.0
     for name in sorted(scales, key=lambda m: scales[m]):
         if groups and scales[name] <= SCALE_RATIO * first:
             groups[-1].append(name)
         else:
             groups.append([name])
             first = max(scales[name], np.finfo(float).tiny)
-    return groups
+    order = list(scales)
+    return [sorted(g, key=order.index) for g in groups]
 
 
 def _y_range(values: list[np.ndarray]) -> tuple[float, float]:
@@ -134,7 +136,7 @@ def write(result: StudyResult, path: Path, summary: dict, command: str) -> Path:
     rec.set_log_time_enabled(False)
     rec.send_recording_name(f"{summary['recipe']} ({summary['status']})")
     methods = list(result.trajectories)
-    for i, s in enumerate(result.series):
+    for s in result.series:
         path_ = entity(result.study, s)
         rec.log(path_, rr.SeriesLines(colors=[colour(s.method, methods.index(s.method))], names=[s.label],
                                       widths=[1.5]), static=True)  # fmt: skip

@@ -1,0 +1,138 @@
+"""Integrators: tableaus and compositions as data, measured orders, geometric properties."""
+
+import dataclasses
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from eplab.integrate import Probe, integrate, step
+from eplab.methods import METHODS
+from eplab.methods.base import Composition, RungeKutta
+from eplab.model import Model, Resonance
+
+SI, STRANG, RK4, RK78 = (METHODS[n] for n in ("si", "strang", "rk4", "rk78"))
+T1 = lambda x: x * np.array([1, -1, 1, -1])  # noqa: E731  T: (z, -phi, p_z, -p_phi)
+R1 = lambda x: x * np.array([1, 1, -1, -1])  # noqa: E731  R1: (z, phi, -p_z, -p_phi), t -> -t
+R2 = lambda x: x * np.array([1, -1, -1, 1])  # noqa: E731  R2: (z, -phi, -p_z, p_phi), t -> -t
+
+
+def quadrature_conditions(b, c, order):
+    """sum b_i c_i^(k-1) = 1/k for k = 1..order (the bushy-tree conditions), exactly."""
+    return all(sum(bi * ci ** (k - 1) for bi, ci in zip(b, c)) == Fraction(1, k) for k in range(1, order + 1))
+
+
+@pytest.mark.parametrize("method", [RK4, RK78], ids=lambda m: m.name)
+def test_tableau_is_consistent(method):
+    for i, row in enumerate(method.A):
+        assert sum(row, Fraction(0)) == method.c[i]  # row sums are the nodes
+    assert quadrature_conditions(method.b, method.c, method.order)
+    assert not quadrature_conditions(method.b, method.c, method.order + 2)
+    if method.b_hat is not None:
+        assert quadrature_conditions(method.b_hat, method.c, method.order + 1)
+
+
+def test_rkf78_error_estimate_uses_stages_1_11_12_13():
+    e = [x - y for x, y in zip(RK78.b, RK78.b_hat)]
+    assert [i + 1 for i, v in enumerate(e) if v] == [1, 11, 12, 13]
+    assert e[0] == Fraction(41, 840) and e[11] == Fraction(-41, 840)
+
+
+@pytest.mark.parametrize("method", [STRANG, SI], ids=lambda m: m.name)
+def test_composition_is_consistent_and_palindromic(method):
+    for part in ("H1", "H2", "H3"):
+        assert sum(a for p, a in method.flows if p == part) == pytest.approx(1.0, abs=1e-15)
+    assert method.flows == method.flows[::-1]
+
+
+def final_state(model, method, x0, t_end, dt):
+    return integrate(model, method, x0, t_end, dt=dt, probe=Probe("none")).state
+
+
+@pytest.fixture(scope="module")
+def strong():
+    """A strongly coupled model, so that every part of the splitting matters."""
+    return Model(Resonance.parse("4:1"), 0.3, 5)
+
+
+@pytest.fixture(scope="module")
+def strong_start(strong):
+    return strong.on_h2_surface(2.0, 0.1, 1.2, 0.3)
+
+
+@pytest.fixture(scope="module")
+def reference(strong, strong_start):
+    """x(T = 8) from RKF7(8) at tolerance 1e-15, checked against scipy's DOP853."""
+    ref = integrate(strong, RK78, strong_start, 8.0, rtol=1e-15, atol=1e-15, probe=Probe("none"))
+    dop = integrate(strong, METHODS["dop853"], strong_start, 8.0, rtol=1e-13, atol=1e-13, probe=Probe("none"))
+    assert np.abs(ref.state - dop.state).max() < 1e-10
+    return ref.state
+
+
+@pytest.mark.parametrize(
+    "method, dts",
+    [(STRANG, (0.04, 0.02)), (SI, (0.08, 0.04)), (RK4, (0.04, 0.02)), (dataclasses.replace(RK78, b_hat=None), (0.16, 0.08))],
+    ids=["strang", "si", "rk4", "rk78"],
+)
+def test_measured_convergence_order(method, dts, strong, strong_start, reference):
+    errors = [np.abs(final_state(strong, method, strong_start, 8.0, dt) - reference).max() for dt in dts]
+    measured = np.log2(errors[0] / errors[1])
+    assert errors[1] > 1e-12, "errors must stay above round-off for the order to mean anything"
+    assert abs(measured - method.order) < 0.3, (errors, measured)
+
+
+def test_si_is_time_symmetric(model41, energy_start, rng):
+    for h in (0.01, 0.05, 0.2):
+        x = energy_start + rng.normal(0, 0.1, 4)
+        assert np.abs(step(model41, SI, step(model41, SI, x, h), -h) - x).max() < 1e-14
+
+
+@pytest.mark.parametrize("R", [R1, R2], ids=["R1", "R2"])
+def test_si_is_reversible_and_rk4_is_not(R, model41, energy_start):
+    def defect(method):
+        # R reverses time: R o Phi_h o R o Phi_h = id for a reversible method
+        return np.abs(R(step(model41, method, R(step(model41, method, energy_start, 0.05)), 0.05)) - energy_start).max()
+
+    assert defect(SI) < 1e-14
+    assert defect(RK4) > 1e-9  # O(h^5) local defect: RK4 breaks R1 and R2
+
+
+@pytest.mark.parametrize("method", [SI, STRANG, RK4, RK78], ids=lambda m: m.name)
+def test_methods_are_t_equivariant(method, model41, energy_start):
+    assert np.abs(step(model41, method, T1(energy_start), 0.05) - T1(step(model41, method, energy_start, 0.05))).max() < 1e-15
+
+
+def jacobian(f, x, d=1e-3):
+    """Fourth-order central differences: truncation ~ d^4/30 |f'''''|, round-off ~ 1e-16/d."""
+    J = np.empty((4, 4))
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = d
+        J[:, j] = (f(x - 2 * e) - 8 * f(x - e) + 8 * f(x + e) - f(x + 2 * e)) / (12 * d)
+    return J
+
+
+OMEGA = np.block([[np.zeros((2, 2)), np.eye(2)], [-np.eye(2), np.zeros((2, 2))]])
+
+
+def test_si_is_symplectic_and_rk4_is_not(strong, strong_start):
+    def defect(method, h):
+        J = jacobian(lambda x: step(strong, method, x, h), strong_start)
+        return np.abs(J.T @ OMEGA @ J - OMEGA).max()
+
+    assert defect(SI, 0.1) < 1e-10
+    assert defect(RK4, 0.1) > 1e-7
+
+
+def test_si_reproduces_the_normal_mode_to_round_off(model41):
+    amplitude = np.sqrt(2.5)
+    s = np.linspace(900.0, 1000.0, 11)
+    tr = integrate(model41, SI, [0.0, 0.0, amplitude, 0.0], 1000.0, dt=0.025, probe=Probe("normal_mode", samples=s))
+    exact = amplitude * np.array([np.sin(4 * s), np.cos(4 * s)])
+    # every flow is exact on the normal mode, so only rounding remains: at most one unit
+    # round-off per flow and step (4e4 steps x 13 flows), against the exact sine
+    bound = 4e4 * len(SI.flows) * np.finfo(float).eps * amplitude
+    assert np.abs(tr.sampled[:, [0, 2]].T - exact).max() < bound  # about 9e-11
+    rk4 = integrate(model41, RK4, [0.0, 0.0, amplitude, 0.0], 1000.0, dt=0.025, probe=Probe("normal_mode", samples=s))
+    assert np.abs(rk4.sampled[:, 0] - exact[0]).max() > 1000 * bound  # a truncation error, for contrast
+    assert np.all(tr.sampled[:, [1, 3]] == 0.0)

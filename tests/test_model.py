@@ -1,0 +1,127 @@
+"""The symbolic model against the paper's printed formulas and the general-term table."""
+
+import numpy as np
+import pytest
+import sympy as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from eplab import kernels
+from eplab import model as m
+from eplab.errors import EplabError
+from eplab.model import NAMED_RESONANCES, Model, Resonance
+
+Z, Phi, P_z, P_phi, wz, wp = m.Z, m.Phi, m.P_z, m.P_phi, m.w_z, m.w_phi
+R = sp.Rational
+
+# Tuwankotta & Quispel, the expansion (eq. 4) as printed
+PAPER = {
+    2: R(1, 2) * wz * (Z**2 + P_z**2) + R(1, 2) * wp * (Phi**2 + P_phi**2),
+    3: wp / sp.sqrt(wz) * (R(1, 2) * Z * Phi**2 - Z * P_phi**2),
+    4: R(3, 2) * (wp / wz) * Z**2 * P_phi**2 - R(1, 24) * Phi**4,
+    5: -1 / sp.sqrt(wz) * (R(1, 24) * Z * Phi**4 + 2 * (wp / wz) * Z**3 * P_phi**2),
+}
+
+
+def general_term(d):
+    """physics.md's general term of degree d >= 3."""
+    n = d - 2
+    total = R(1, 2) * (-1) ** n * (n + 1) * wp * wz ** (-R(n, 2)) * Z**n * P_phi**2
+    if d % 2 == 0:
+        k = d // 2
+        total += (-1) ** (k + 1) * wp ** (2 - k) * Phi ** (2 * k) / sp.factorial(2 * k)
+    else:
+        k = (d - 1) // 2
+        total += (-1) ** (k + 1) * wp ** (2 - k) * wz ** R(-1, 2) * Z * Phi ** (2 * k) / sp.factorial(2 * k)
+    return total
+
+
+@pytest.mark.parametrize("d", [2, 3, 4, 5])
+def test_expansion_equals_the_papers_printed_terms(d):
+    assert sp.simplify(m.expansion(5)[d - 2] - PAPER[d]) == 0
+
+
+@pytest.mark.parametrize("resonance", NAMED_RESONANCES, ids=str)
+@pytest.mark.parametrize("d", range(3, 11))
+def test_general_term_table_holds(resonance, d):
+    values = {wz: resonance.m, wp: resonance.n}
+    derived = m.expansion(10)[d - 2].subs(values)
+    assert sp.expand(derived - general_term(d).subs(values)) == 0
+
+
+@pytest.mark.parametrize(
+    "text, order, exponent", [("4:1", 5, 0.5), ("6:1", 7, 1.5), ("4:3", 7, 1.5), ("3:1", 8, 2.0), ("5:2", 14, 5.0)]
+)
+def test_resonance_order_follows_the_t_symmetry_rule(text, order, exponent):
+    r = Resonance.parse(text)
+    assert (r.order, r.degree, r.analytic_exponent) == (order, order, exponent)
+
+
+@pytest.mark.parametrize("text", ["4:2", "0:1", "abc", "4", "-4:1", "4:1:1"])
+def test_bad_resonances_are_refused(text):
+    with pytest.raises(EplabError, match="positive coprime"):
+        Resonance.parse(text)
+
+
+def test_splitting_parts_have_the_papers_structure():
+    parts = m.split(m.truncated_hamiltonian(8))
+    assert sp.simplify(parts.h3 - PAPER[2]) == 0
+    assert parts.h1.free_symbols & {P_z, P_phi} == set()  # positions only
+    assert parts.g.free_symbols & {Phi, P_z, P_phi} == set()  # g(Z)
+    assert sp.expand(parts.total - m.truncated_hamiltonian(8)) == 0
+
+
+def test_full_model_coefficient_of_the_split_g_is_the_closed_form():
+    # physics.md: for the untruncated H, g(Z) = 1/2 w_phi ((1 + eps Z/sqrt(w_z))^-2 - 1)
+    closed = R(1, 2) * wp * ((1 + m.eps * Z / sp.sqrt(wz)) ** -2 - 1)
+    g = m.split(m.truncated_hamiltonian(9)).g
+    series = sp.series(closed, m.eps, 0, 8).removeO()
+    assert sp.expand(g - series) == 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    resonance=st.sampled_from(NAMED_RESONANCES),
+    eps=st.floats(0.01, 0.5),
+    state=st.lists(st.floats(-2, 2), min_size=4, max_size=4),
+)
+def test_compiled_energy_and_field_equal_the_symbolic_ones(resonance, eps, state):
+    model = Model(resonance, eps, resonance.degree)
+    H = m.truncated_hamiltonian(model.degree).subs({wz: resonance.m, wp: resonance.n, m.eps: eps})
+    point = dict(zip(m.STATE, state))
+    exact = float(H.subs(point))
+    assert model.energy(np.array(state))[0] == pytest.approx(exact, rel=1e-13, abs=1e-13)
+    grad = [float(sp.diff(H, s).subs(point)) for s in m.STATE]
+    field = model.kernels.field_array(np.array(state), tuple(model.coefficients))
+    np.testing.assert_allclose(field, [grad[2], grad[3], -grad[0], -grad[1]], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("resonance", NAMED_RESONANCES, ids=str)
+def test_each_exact_subflow_conserves_its_own_part(resonance, rng):
+    model = Model(resonance, 0.2, resonance.degree)
+    k, c, w = model.kernels, tuple(model.coefficients), model.frequencies
+    slots = kernels.slotted_splitting(model.degree)
+    values = dict(zip((kernels.C[i] for i in range(len(c))), c))
+    parts = {name: sp.lambdify(m.STATE, getattr(slots, name).subs(values)) for name in ("h1", "h2", "h3")}
+    for kind, part in ((k.KICK, "h1"), (k.COUPLING, "h2"), (k.ROTATE, "h3")):
+        for _ in range(20):
+            x = tuple(rng.uniform(-1.5, 1.5, 4))
+            t = rng.uniform(-1, 1)
+            trig = tuple(k.rotation_table(np.array([1.0]), t, w)[0])
+            y = k.flow(kind, t, trig, x, c)
+            before, after = parts[part](*x), parts[part](*y)
+            assert abs(after - before) <= 1e-14 * max(1.0, abs(before)), (part, x, t)
+    # and the three parts add up to the compiled energy
+    x = rng.uniform(-1, 1, 4)
+    assert sum(p(*x) for p in parts.values()) == pytest.approx(model.energy(x)[0], rel=1e-14)
+
+
+def test_model_refuses_eps_outside_the_unit_interval():
+    for eps in (0.0, 1.0, -0.1, 2.0):
+        with pytest.raises(EplabError, match="eps"):
+            Model(Resonance.parse("4:1"), eps, 5)
+
+
+def test_start_point_off_the_energy_surface_is_refused(model41):
+    with pytest.raises(EplabError, match="off the energy surface"):
+        model41.on_h2_surface(5.0, 0.0, 4.0, 0.0)
