@@ -1,18 +1,16 @@
 # Compiled drivers: every method runs through one of the two loops below.
 #
 # This file is not imported as a module. eplab.kernels appends its source to each generated
-# model module, where `energy`, `kick` and `coupling` are that model's functions and
-# `rk_step(method, s, h, c)` is the Runge-Kutta steps written out from their tableaus, so
-# numba compiles these loops with the model inlined (and caches them per model).
+# model module, where `energy`, `kick` and `coupling` are that model's functions, and
+# `composition_step(method, s, h, trig, c)`, `rotation_fractions(method)` and
+# `rk_step(method, s, h, c)` are the methods written out from their data, so numba compiles
+# these loops with model and method inlined (and caches them per model).
 # `eplab.integrate` is the Python side: it allocates the arrays and runs the loops in chunks.
 import math
 
 import numpy as np
 from numba import njit
 
-# the exact flows of the splitting H = H^1 + H^2 + H^3 (paper sec. 4.1)
-KICK, COUPLING, ROTATE = 0, 1, 2
-FLOWS = {"H1": KICK, "H2": COUPLING, "H3": ROTATE}
 # fixed-step families
 COMPOSITION, RUNGE_KUTTA = 0, 1
 # what the probe watches
@@ -28,12 +26,12 @@ K_T, K_COMP, K_H, K_HMIN, K_HMAX, K_FAIL = 0, 1, 2, 3, 4, 5
 R_RTOL, R_ATOL, R_HMIN, R_HMAX, R_SAFETY, R_FMIN, R_FMAX, R_EXPONENT = 0, 1, 2, 3, 4, 5, 6, 7
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
 def finite(s):
     return math.isfinite(s[0] + s[1] + s[2] + s[3])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath={"contract"})
 def energy_rows(states, c):
     out = np.empty(states.shape[0])
     for i in range(states.shape[0]):
@@ -41,7 +39,7 @@ def energy_rows(states, c):
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath={"contract"})
 def field_array(y, c):
     return np.array(field(y[0], y[1], y[2], y[3], c))
 
@@ -49,7 +47,7 @@ def field_array(y, c):
 # ---------------------------------------------------------------- splitting compositions
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath={"contract"})
 def shears(angle):
     """A rotation by `angle` as three shears: (tan(a/2), sin a) and the sign of a rotation by k pi.
 
@@ -62,9 +60,9 @@ def shears(angle):
     return math.tan(0.5 * rest), math.sin(rest), 1.0 - 2.0 * (k % 2)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath={"contract"})
 def rotation_table(coefs, h, w):
-    """Shear coefficients of each stage's two rotations, computed once per step size."""
+    """Shear coefficients of a composition's rotations (fractions of h), once per step size."""
     trig = np.empty((coefs.size, 6))
     for i in range(coefs.size):
         trig[i, 0], trig[i, 1], trig[i, 2] = shears(w[0] * coefs[i] * h)
@@ -72,7 +70,7 @@ def rotation_table(coefs, h, w):
     return trig
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
 def rotate(q, p, tan_half, sine, sign):
     """(q, p) -> (cos q + sin p, cos p - sin q), clockwise as the H2 flow turns."""
     q = q + tan_half * p
@@ -83,32 +81,35 @@ def rotate(q, p, tan_half, sine, sign):
     return q, p
 
 
-@njit(cache=True, nogil=True, inline="always")
-def flow(kind, t, trig, s, c):
-    """Exact flow of H^1, H^2 or H^3 for time t (for H^3, shears pre-tabulated in trig)."""
+@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+def kick_flow(t, s, c):
+    """Exact flow of H^1(Z, Phi) for time t: the momenta change, the positions stay."""
     Z, Phi, P_z, P_phi = s
-    if kind == KICK:
-        dZ, dPhi = kick(Z, Phi, c)
-        return (Z, Phi, P_z - t * dZ, P_phi - t * dPhi)
-    if kind == COUPLING:
-        g, dg = coupling(Z, c)
-        return (Z, Phi + 2.0 * t * g * P_phi, P_z - t * dg * P_phi * P_phi, P_phi)
-    Z, P_z = rotate(Z, P_z, trig[0], trig[1], trig[2])
-    Phi, P_phi = rotate(Phi, P_phi, trig[3], trig[4], trig[5])
+    dZ, dPhi = kick(Z, Phi, c)
+    return (Z, Phi, P_z - t * dZ, P_phi - t * dPhi)
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+def coupling_flow(t, s, c):
+    """Exact flow of H^2 = g(Z) P_phi^2 for time t: Z and P_phi stay."""
+    Z, Phi, P_z, P_phi = s
+    g, dg = coupling(Z, c)
+    return (Z, Phi + 2.0 * t * g * P_phi, P_z - t * dg * P_phi * P_phi, P_phi)
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+def rotation_flow(trig, i, s):
+    """Exact flow of H^3 = H2: both rotations of stage i, from the shear table."""
+    Z, Phi, P_z, P_phi = s
+    Z, P_z = rotate(Z, P_z, trig[i, 0], trig[i, 1], trig[i, 2])
+    Phi, P_phi = rotate(Phi, P_phi, trig[i, 3], trig[i, 4], trig[i, 5])
     return (Z, Phi, P_z, P_phi)
-
-
-@njit(cache=True, nogil=True)
-def composition_step(s, h, kinds, coefs, trig, c):
-    for i in range(kinds.size):
-        s = flow(kinds[i], coefs[i] * h, (trig[i, 0], trig[i, 1], trig[i, 2], trig[i, 3], trig[i, 4], trig[i, 5]), s, c)
-    return s
 
 
 # ---------------------------------------------------------------- observation
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
 def observe(t, s, probe, env, tail, counters, c, w):
     """Fold the watched quantity at time t into the envelope; keep the row if in the tail."""
     if probe[P_OBSERVABLE] == NO_OBSERVABLE:
@@ -131,14 +132,15 @@ def observe(t, s, probe, env, tail, counters, c, w):
 # ---------------------------------------------------------------- the drivers
 
 
-@njit(cache=True, nogil=True)
-def run_fixed(x, n0, n1, h, family, kinds, coefs, tableau, c, w, probe, env, tail, samples, sampled, counters):
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def run_fixed(x, n0, n1, h, family, method, c, w, probe, env, tail, samples, sampled, counters):
     """Steps n0..n1-1 of size h at t = n h (no accumulated sum); x is updated in place.
 
     A sample time between grid points is reached by a partial step of the method itself
     from the grid point before it; the orbit continues from the grid.
     """
-    trig = rotation_table(coefs, h, w)
+    rotations = rotation_fractions(method) if family == COMPOSITION else np.empty(0)
+    trig = rotation_table(rotations, h, w)
     s = (x[0], x[1], x[2], x[3])
     x0, x1, x2, x3 = s
     done = n1
@@ -150,15 +152,15 @@ def run_fixed(x, n0, n1, h, family, kinds, coefs, tableau, c, w, probe, env, tai
             y = s
             if tau > 1e-9 * h:
                 if family == COMPOSITION:
-                    y = composition_step(s, tau, kinds, coefs, rotation_table(coefs, tau, w), c)
+                    y = composition_step(method, s, tau, rotation_table(rotations, tau, w), c)
                 else:
-                    y = rk_step(tableau, s, tau, c)[0]
+                    y = rk_step(method, s, tau, c)[0]
             sampled[i, 0], sampled[i, 1], sampled[i, 2], sampled[i, 3] = y
             counters[N_SAMPLES] = i + 1
         if family == COMPOSITION:
-            s = composition_step(s, h, kinds, coefs, trig, c)
+            s = composition_step(method, s, h, trig, c)
         else:
-            s = rk_step(tableau, s, h, c)[0]
+            s = rk_step(method, s, h, c)[0]
         if not finite(s):
             counters[STATUS] = NONFINITE
             done = n
@@ -169,8 +171,8 @@ def run_fixed(x, n0, n1, h, family, kinds, coefs, tableau, c, w, probe, env, tai
     return done
 
 
-@njit(cache=True, nogil=True)
-def run_adaptive(x, clock, t_stop, t_end, tableau, control, c, w, probe, env, tail, samples, sampled, counters):
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def run_adaptive(x, clock, t_stop, t_end, method, control, c, w, probe, env, tail, samples, sampled, counters):
     """Embedded-pair steps with error control until t_stop; steps land on samples and t_end.
 
     Time is a compensated (Kahan) sum of the accepted steps. Step statistics leave out the
@@ -186,7 +188,7 @@ def run_adaptive(x, clock, t_stop, t_end, tableau, control, c, w, probe, env, ta
         landing = t + h_try >= target - 1e-12 * abs(target)
         if landing:
             h_try = target - t
-        new, err = rk_step(tableau, s, h_try, c)
+        new, err = rk_step(method, s, h_try, c)
         norm = 0.0
         for q in range(4):
             scale = control[R_ATOL] + control[R_RTOL] * max(abs(s[q]), abs(new[q]))

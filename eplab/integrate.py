@@ -64,8 +64,17 @@ class Trajectory:
         return self.status == "complete"
 
 
-def check_length(method, t_end: float) -> None:
-    """Refuse runs that a method cannot finish in reasonable time (scipy's Python loop)."""
+def check_run(method, t_end: float, dt: float | None) -> None:
+    """Refuse a run before it starts: non-positive lengths, a t_end that is not a whole
+    number of fixed steps, a run too long for scipy's Python loop."""
+    if not t_end > 0:
+        raise EplabError(f"t_end = {t_end} must be positive")
+    if not method.adaptive:
+        if dt is None or not dt > 0:
+            raise EplabError(f"dt = {dt} must be positive")
+        n_end = round(t_end / dt)
+        if n_end < 1 or abs(n_end * dt - t_end) > 1e-9 * t_end:
+            raise EplabError(f"t_end = {t_end:g} is not a whole number of steps of dt = {dt:g}")
     limit = getattr(method, "max_t_end", None)
     if limit is not None and t_end > limit:
         raise EplabError(
@@ -100,14 +109,12 @@ def integrate(
 ) -> Trajectory:
     """Integrate x0 from t = 0 to t_end with `method`, keeping what `probe` asks for."""
     x0 = np.asarray(x0, dtype=float).copy()
-    if not t_end > 0:
-        raise EplabError(f"t_end = {t_end} must be positive")
+    check_run(method, t_end, dt)
     if probe.observable not in OBSERVABLES:
         raise EplabError(f"unknown observable {probe.observable!r}; known: {', '.join(OBSERVABLES)}")
     samples = np.asarray(probe.samples, dtype=float)
     if samples.size and (np.any(np.diff(samples) < 0) or samples[0] < 0 or samples[-1] > t_end * (1 + 1e-12)):
         raise EplabError("sample times must be sorted and lie within [0, t_end]")
-    check_length(method, t_end)
     if isinstance(method, Scipy):
         return _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, samples)
     kernels = model.kernels
@@ -121,31 +128,27 @@ def integrate(
     progress = progress or (lambda fraction: None)
     cpu0 = time.thread_time()
     if method.adaptive:
-        tableau = kernels.RUNGE_KUTTA_METHODS.index(method.name)
+        index = _compiled(kernels, method)[1]
         tail = np.empty((ADAPTIVE_TAIL_ROWS, 6))
         clock = np.array([0.0, 0.0, h0, np.inf, 0.0, np.nan])
         control = np.array([rtol, atol, 1e-12 * t_end, h_max, 0.9, 0.2, 5.0, 1.0 / (method.order + 1)])
         span = t_end / ADAPTIVE_CHUNKS
         while clock[0] < t_end and counters[kernels.STATUS] == kernels.RUNNING and not stop.is_set():
             t_stop = min(t_end, clock[0] + span)
-            kernels.run_adaptive(x, clock, t_stop, t_end, tableau, control, c, w, pvec, env, tail,
+            kernels.run_adaptive(x, clock, t_stop, t_end, index, control, c, w, pvec, env, tail,
                                  samples, sampled, counters)  # fmt: skip
             progress(clock[0] / t_end)
         t, steps = clock[0], int(counters[kernels.N_ACCEPTED])
         step_min, step_max = clock[kernels.K_HMIN], clock[kernels.K_HMAX]
         failed_at = clock[kernels.K_FAIL] if counters[kernels.STATUS] != kernels.RUNNING else None
     else:
-        if dt is None or not dt > 0:
-            raise EplabError(f"dt = {dt} must be positive")
-        n_end = int(round(t_end / dt))
-        if n_end < 1 or abs(n_end * dt - t_end) > 1e-9 * t_end:
-            raise EplabError(f"t_end = {t_end:g} is not a whole number of steps of dt = {dt:g}")
+        n_end = round(t_end / dt)
         tail = np.empty((int(np.ceil(probe.tail / dt)) + 2, 6))
-        family, kinds, coefs, tableau = _fixed_step_data(kernels, method)
+        family, index = _compiled(kernels, method)
         n = 0
         while n < n_end and counters[kernels.STATUS] == kernels.RUNNING and not stop.is_set():
             n1 = min(n_end, n + FIXED_CHUNK)
-            n = kernels.run_fixed(x, n, n1, dt, family, kinds, coefs, tableau, c, w, pvec, env, tail,
+            n = kernels.run_fixed(x, n, n1, dt, family, index, c, w, pvec, env, tail,
                                   samples, sampled, counters)  # fmt: skip
             progress(n / n_end)
         t, steps = n * dt, n
@@ -180,22 +183,22 @@ def integrate(
     )
 
 
-def _fixed_step_data(kernels, method):
-    """(family, flow kinds, flow fractions, tableau index) as the fixed-step driver takes them."""
+def _compiled(kernels, method) -> tuple[int, int]:
+    """(family, index) of a method in the generated module."""
     if isinstance(method, Composition):
-        kinds = np.array([kernels.FLOWS[p] for p in method.parts], dtype=np.int64)
-        return kernels.COMPOSITION, kinds, method.fractions, -1
-    return kernels.RUNGE_KUTTA, np.empty(0, dtype=np.int64), np.empty(0), kernels.RUNGE_KUTTA_METHODS.index(method.name)
+        return kernels.COMPOSITION, kernels.COMPOSITION_METHODS.index(method.name)
+    return kernels.RUNGE_KUTTA, kernels.RUNGE_KUTTA_METHODS.index(method.name)
 
 
 def step(model: Model, method, x, h: float) -> np.ndarray:
     """One step of size h (negative h steps backwards) from x, with the compiled kernels."""
     kernels = model.kernels
-    family, kinds, coefs, tableau = _fixed_step_data(kernels, method)
+    family, index = _compiled(kernels, method)
     s, c = tuple(float(v) for v in x), tuple(model.coefficients)
     if family == kernels.COMPOSITION:
-        return np.array(kernels.composition_step(s, h, kinds, coefs, kernels.rotation_table(coefs, h, model.frequencies), c))
-    return np.array(kernels.rk_step(tableau, s, h, c)[0])
+        trig = kernels.rotation_table(kernels.rotation_fractions(index), h, model.frequencies)
+        return np.array(kernels.composition_step(index, s, h, trig, c))
+    return np.array(kernels.rk_step(index, s, h, c)[0])
 
 
 def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, samples) -> Trajectory:

@@ -1,11 +1,11 @@
-"""Compiled kernels generated from the symbolic model and the methods' tableaus.
+"""Compiled kernels generated from the symbolic model and the methods' data.
 
 For a truncation degree, the monomials of H get one coefficient slot each, c[i]; the
 generated module holds energy, the vector field, the H^1 kick and the H^2 coupling g(Z)
-written in those slots, every Runge-Kutta tableau of eplab.methods written out as
-straight-line code (only its non-zero entries, so no multiply by zero and no stage array),
-and then the source of `eplab.drivers`, so numba compiles the drivers with all of it
-inlined. The module depends only on the degree (every resonance and eps shares it); its
+written in those slots; every method of eplab.methods written out as straight-line code
+(a composition as its flows in order, a tableau as its stages with only the non-zero
+entries: no interpreter loop, no multiply by zero, no stage array); and then the source
+of `eplab.drivers`, so numba compiles the drivers with all of it inlined. The module depends only on the degree (every resonance and eps shares it); its
 file name is a hash of its text, and numba caches the machine code beside it: a model
 compiles once per machine.
 """
@@ -25,7 +25,7 @@ import sympy as sp
 
 from eplab import model as m
 from eplab.methods import METHODS
-from eplab.methods.base import RungeKutta
+from eplab.methods.base import Composition, RungeKutta
 
 C = sp.IndexedBase("c")
 ARGS = "Z, Phi, P_z, P_phi"
@@ -60,7 +60,7 @@ def _function(name: str, args: str, outputs: list[sp.Expr]) -> str:
     body = [f"    {s} = {sp.pycode(e)}" for s, e in shared]
     result = ", ".join(sp.pycode(e) for e in reduced)
     return "\n".join(
-        ["@njit(cache=True, nogil=True)", f"def {name}({args}):", *body, f"    return {result}"]
+        ['@njit(cache=True, nogil=True, fastmath={"contract"})', f"def {name}({args}):", *body, f"    return {result}"]
     )
 
 
@@ -96,9 +96,12 @@ def _weighted(weights, q: int) -> str:
     return " + ".join(f"{float(a)!r} * k{j + 1}[{q}]" for j, a in enumerate(weights) if a != 0) or "0.0"
 
 
+JIT = '@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")'
+
+
 def _rk_function(method: RungeKutta) -> str:
-    lines = ["@njit(cache=True, nogil=True, inline=\"always\")", f"def rk_{method.name}(s, h, c):",
-             "    y0, y1, y2, y3 = s"]  # fmt: skip
+    """rk_<name>(s, h, c) -> (new state, h * sum (b - b_hat)_i k_i), stage by stage."""
+    lines = [JIT, f"def rk_{method.name}(s, h, c):", "    y0, y1, y2, y3 = s"]
     for i, row in enumerate(method.A, start=1):
         stage = ", ".join(f"y{q} + h * ({_weighted(row, q)})" if any(row) else f"y{q}" for q in range(4))
         lines.append(f"    k{i} = field({stage}, c)")
@@ -112,15 +115,47 @@ def _rk_function(method: RungeKutta) -> str:
     return "\n".join(lines)
 
 
-def rk_source() -> str:
-    """Every Runge-Kutta method as rk_<name>(s, h, c) -> (new state, local error estimate)."""
-    tableaus = [mt for mt in METHODS.values() if isinstance(mt, RungeKutta)]
-    dispatch = ["@njit(cache=True, nogil=True, inline=\"always\")", "def rk_step(method, s, h, c):"]
-    for i, mt in enumerate(tableaus[:-1]):
-        dispatch += [f"    if method == {i}:", f"        return rk_{mt.name}(s, h, c)"]
-    dispatch.append(f"    return rk_{tableaus[-1].name}(s, h, c)")
-    names = f"RUNGE_KUTTA_METHODS = {tuple(mt.name for mt in tableaus)!r}"
-    return "\n\n\n".join([names, *map(_rk_function, tableaus), "\n".join(dispatch)]) + "\n"
+FLOW_CALLS = {"H1": "kick_flow({a!r} * h, s, c)", "H2": "coupling_flow({a!r} * h, s, c)"}
+
+
+def _composition_functions(method: Composition) -> str:
+    """step_<name>(s, h, trig, c): the flows in order; trig holds the rotations' shears."""
+    lines = [JIT, f"def step_{method.name}(s, h, trig, c):"]
+    rotations = []
+    for part, a in method.flows:
+        if part == "H3":
+            lines.append(f"    s = rotation_flow(trig, {len(rotations)}, s)")
+            rotations.append(a)
+        else:
+            lines.append("    s = " + FLOW_CALLS[part].format(a=a))
+    lines.append("    return s")
+    fractions = [JIT, f"def rotations_{method.name}():", f"    return np.array({rotations!r})"]
+    return "\n".join(lines) + "\n\n\n" + "\n".join(fractions)
+
+
+def _dispatcher(name: str, args: str, targets: list[str]) -> str:
+    """name(method, args...) calling targets[method]: numba inlines it, the branch is predictable."""
+    lines = [JIT, f"def {name}(method, {args}):" if args else f"def {name}(method):"]
+    for i, target in enumerate(targets[:-1]):
+        lines += [f"    if method == {i}:", f"        return {target}({args})"]
+    lines.append(f"    return {targets[-1]}({args})")
+    return "\n".join(lines)
+
+
+def methods_source() -> str:
+    """Every method of eplab.methods written out, with one dispatcher per family."""
+    rk = [mt for mt in METHODS.values() if isinstance(mt, RungeKutta)]
+    comp = [mt for mt in METHODS.values() if isinstance(mt, Composition)]
+    parts = [
+        f"RUNGE_KUTTA_METHODS = {tuple(mt.name for mt in rk)!r}",
+        f"COMPOSITION_METHODS = {tuple(mt.name for mt in comp)!r}",
+        *map(_rk_function, rk),
+        _dispatcher("rk_step", "s, h, c", [f"rk_{mt.name}" for mt in rk]),
+        *map(_composition_functions, comp),
+        _dispatcher("composition_step", "s, h, trig, c", [f"step_{mt.name}" for mt in comp]),
+        _dispatcher("rotation_fractions", "", [f"rotations_{mt.name}" for mt in comp]),
+    ]
+    return "\n\n\n".join(parts) + "\n"
 
 
 def cache_dir() -> Path:
@@ -132,7 +167,7 @@ def cache_dir() -> Path:
 def compile_model(degree: int):
     """Import (and on first use write) the generated module for this degree."""
     drivers = (Path(__file__).parent / "drivers.py").read_text()
-    source = "\n\n".join([model_source(degree), rk_source(), drivers])
+    source = "\n\n".join([model_source(degree), methods_source(), drivers])
     digest = hashlib.sha256((source + numba.__version__).encode()).hexdigest()[:12]
     name = f"eplab_model_d{degree}_{digest}"
     path = cache_dir() / f"{name}.py"

@@ -43,7 +43,9 @@ def test_envelope_holds_every_steps_extremes(model41, energy_start, method, kw):
     t_end, bins = 20.0, 8
     tr = integrate(model41, method, energy_start, t_end, probe=Probe("energy", bins=bins, tail=t_end), **kw)
     t, v = tr.tail[:, 0], tr.tail[:, 5]
-    np.testing.assert_allclose(v, model41.energy(tr.tail[:, 1:5]) - model41.energy(energy_start)[0], atol=0)
+    # the same compiled H; FMA contraction may round differently where it is inlined: a few ulps of H
+    h0 = model41.energy(energy_start)[0]
+    np.testing.assert_allclose(v, model41.energy(tr.tail[:, 1:5]) - h0, rtol=0, atol=4 * np.spacing(h0))
     b = np.minimum((t / (t_end / bins)).astype(int), bins - 1)
     for i in range(bins):
         assert tr.envelope[i, 0] == v[b == i].min() and tr.envelope[i, 1] == v[b == i].max()

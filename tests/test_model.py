@@ -103,13 +103,16 @@ def test_each_exact_subflow_conserves_its_own_part(resonance, rng):
     slots = kernels.slotted_splitting(model.degree)
     values = dict(zip((kernels.C[i] for i in range(len(c))), c))
     parts = {name: sp.lambdify(m.STATE, getattr(slots, name).subs(values)) for name in ("h1", "h2", "h3")}
-    for kind, part in ((k.KICK, "h1"), (k.COUPLING, "h2"), (k.ROTATE, "h3")):
+    flows = {
+        "h1": lambda t, x: k.kick_flow(t, x, c),
+        "h2": lambda t, x: k.coupling_flow(t, x, c),
+        "h3": lambda t, x: k.rotation_flow(k.rotation_table(np.array([1.0]), t, w), 0, x),
+    }
+    for part, flow in flows.items():
         for _ in range(20):
             x = tuple(rng.uniform(-1.5, 1.5, 4))
-            t = rng.uniform(-1, 1)
-            trig = tuple(k.rotation_table(np.array([1.0]), t, w)[0])
-            y = k.flow(kind, t, trig, x, c)
-            before, after = parts[part](*x), parts[part](*y)
+            t = rng.uniform(-3, 3)
+            before, after = parts[part](*x), parts[part](*flow(t, x))
             assert abs(after - before) <= 1e-14 * max(1.0, abs(before)), (part, x, t)
     # and the three parts add up to the compiled energy
     x = rng.uniform(-1, 1, 4)

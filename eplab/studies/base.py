@@ -15,7 +15,7 @@ from typing import Any, Callable
 import numpy as np
 
 from eplab.errors import EplabError
-from eplab.integrate import Probe, Trajectory, check_length, integrate
+from eplab.integrate import Probe, Trajectory, check_run, integrate
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
 
@@ -110,7 +110,7 @@ def model_of(params: dict[str, Any]) -> Model:
 def check_methods(params: dict[str, Any]) -> list:
     methods = [get_method(name) for name in params["methods"]]
     for m in methods:
-        check_length(m, params["t_end"])
+        check_run(m, params["t_end"], params["dt"])
     return methods
 
 

@@ -1,0 +1,120 @@
+"""The command line as a user meets it: real subprocesses, real recordings, real signals."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+RERUN = str(Path(sys.executable).parent / "rerun")
+SHORT = ["--t-end", "200", "--dt", "0.05"]
+
+
+def eplab(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "eplab", *args], capture_output=True, text=True, timeout=300, **kw)
+
+
+def test_list_and_show():
+    out = eplab("list").stdout
+    assert "energy-drift" in out and "error-vs-time" in out
+    shown = eplab("show", "error-vs-time").stdout
+    assert "dt         = 0.025" in shown and "degree     = 5" in shown
+
+
+def test_console_script_runs():
+    script = Path(sys.executable).parent / "eplab"
+    assert subprocess.run([str(script), "list"], capture_output=True).returncode == 0
+
+
+def test_run_prints_json_and_writes_the_recording(tmp_path):
+    r = eplab("run", "energy-drift", *SHORT, "--set", "bins=20", "--out", str(tmp_path), "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["recipe"] == "energy-drift" and summary["status"] == "complete"
+    assert summary["parameters"]["dt"] == 0.05 and summary["parameters"]["bins"] == 20
+    for name in ("si", "rk4", "rk78"):
+        row = summary["methods"][name]
+        assert row["steps"] > 0 and row["cpu_s"] >= 0
+        assert row["max_abs_energy_error"] >= abs(row["final_energy_error"])
+    assert Path(summary["recording"]).is_file()
+    again = json.loads(eplab("run", "energy-drift", *SHORT, "--set", "bins=20", "--out", str(tmp_path), "--json").stdout)
+    assert again["recording"] != summary["recording"] and Path(summary["recording"]).is_file()
+
+
+def test_run_prints_a_table_by_default(tmp_path):
+    r = eplab("run", "error-vs-time", "--t-end", "100", "--methods", "si,rk78", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert "max_abs_error" in r.stdout and "recording:" in r.stdout
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["run", "nope"], "unknown recipe"),
+        (["run", "energy-drift", "--methods", "si,leapfrog"], "unknown method"),
+        (["run", "energy-drift", "--set", "colour=red"], "unknown parameter"),
+        (["run", "energy-drift", "--dt", "0"], "must be positive"),
+        (["run", "energy-drift", "--t-end", "-5"], "must be positive"),
+        (["run", "energy-drift", "--eps", "1.2"], "(0, 1)"),
+        (["run", "energy-drift", "--set", "phi0=4.0"], "off the energy surface"),
+        (["run", "energy-drift", "--set", "resonance=4:2"], "coprime"),
+        (["run", "energy-drift", "--set", "resonance=four"], "coprime"),
+        (["run", "energy-drift", "--set", "methods=dop853"], "short runs"),
+        (["run", "energy-drift", "--dt", "0.03"], "whole number of steps"),
+        (["run", "energy-drift", "--set", "dt"], "key=value"),
+        (["run", "energy-drift", "--out", "/proc/eplab"], "cannot write"),
+        (["run", "energy-drift", "--frobnicate"], "No such option"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args, message, tmp_path):
+    if "--out" not in args:
+        args = [*args, "--out", str(tmp_path)]
+    r = eplab(*args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("eplab: error:") and message in lines[0], r.stderr
+    assert list(tmp_path.glob("*.rrd")) == []
+
+
+def test_malformed_recipe_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('study = "energy-drift"\n[parameters\n')
+    r = eplab("run", str(bad), "--out", str(tmp_path))
+    assert r.returncode == 2 and "malformed TOML" in r.stderr
+
+
+def test_a_diverging_method_stops_and_the_others_go_on(tmp_path):
+    # RK4 is unstable at w_z dt = 4; SI's exact rotations are not
+    r = eplab("run", "energy-drift", "--t-end", "1000", "--dt", "1.0", "--methods", "rk4,si", "--out", str(tmp_path), "--json")
+    assert r.returncode == 0, r.stderr
+    methods = json.loads(r.stdout)["methods"]
+    assert methods["rk4"]["status"] == "nonfinite" and 0 < methods["rk4"]["failed_at"] < 1000
+    assert methods["si"]["status"] == "complete"
+    assert "rk4: state became non-finite at t =" in r.stderr
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_interrupted_run_keeps_a_valid_partial_recording(sig, tmp_path):
+    args = ["run", "energy-drift", "--t-end", "1e7", "--methods", "si", "--out", str(tmp_path), "--json"]
+    p = subprocess.Popen([sys.executable, "-m", "eplab", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:  # wait until it integrates
+        line = p.stderr.readline()
+        if line.startswith("si:"):
+            break
+    time.sleep(0.5)
+    p.send_signal(sig)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 128 + sig, err
+    assert "interrupted" in err and "Traceback" not in err
+    summary = json.loads(out)
+    assert summary["status"] == "partial" and summary["methods"]["si"]["status"] == "interrupted"
+    assert 0 < summary["methods"]["si"]["t_reached"] < 1e7
+    path = Path(summary["recording"])
+    verify = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, env={**os.environ, "CI": "true"})
+    assert verify.returncode == 0
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left behind

@@ -1,0 +1,71 @@
+"""Recordings read back with rerun's own reader: what was logged is what was computed."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from rerun.chunk import RrdReader
+
+from eplab import recipes, recording
+from eplab.studies.base import summary
+
+RERUN = str(Path(sys.executable).parent / "rerun")
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    recipe = recipes.load("energy-drift")
+    params = recipes.resolve(recipe, {"t_end": 100.0, "dt": 0.05, "bins": 50})
+    result = recipe.study.run(params)
+    info = {"recipe": "energy-drift", **summary(result)}
+    path = recording.write(result, tmp_path_factory.mktemp("rec") / "short.rrd", info, "eplab run energy-drift")
+    return result, path
+
+
+def read_series(store, path):
+    tb = store.reader(index="t", contents=path).select("t", f"{path}:Scalars:scalars").to_arrow_table()
+    t = tb["t"].combine_chunks().cast(pa.int64()).to_numpy()
+    return t, tb[f"{path}:Scalars:scalars"].combine_chunks().flatten().to_numpy()
+
+
+def test_every_series_reads_back_bit_exact(short_run):
+    result, path = short_run
+    store = RrdReader(path).store().stream().collect()
+    assert len(result.series) == 9  # three methods: tail, envelope min and max
+    for s in result.series:
+        t, v = read_series(store, recording.entity(result.study, s))
+        np.testing.assert_array_equal(v, s.values)
+        np.testing.assert_array_equal(t, np.round(s.t * 1e9).astype(np.int64))
+
+
+def test_recording_has_the_app_id_a_blueprint_and_a_manifest(short_run):
+    result, path = short_run
+    reader = RrdReader(path)
+    assert [r.application_id for r in reader.recordings()] == ["eplab"]
+    assert len(reader.blueprints()) == 1
+    store = reader.store().stream().collect()
+    text = store.reader(index=None, contents="/manifest").to_arrow_table()["/manifest:TextDocument:text"][0][0].as_py()
+    assert "| dt | 0.05 |" in text and "energy-drift: complete" in text
+    props = store.reader(index=None, contents="/__properties/**").to_arrow_table()
+    assert props["property:manifest:status"][0].as_py() == ["complete"]
+    assert props["property:parameters:dt"][0].as_py() == [0.05]
+    logged = json.loads(props["property:manifest:summary_json"][0].as_py()[0])
+    assert logged["methods"]["si"]["steps"] == 2000
+    assert subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, env={"CI": "true"}).returncode == 0
+
+
+def test_blueprint_puts_a_swamping_method_on_its_own_axis():
+    assert recording.group_by_scale({"si": 2e-9, "rk4": 1e-3, "rk78": 3e-8}) == [["si", "rk78"], ["rk4"]]
+    assert recording.group_by_scale({"rk4": 0.5, "rk78": 5e-8, "si": 4e-10}) == [["si"], ["rk78"], ["rk4"]]
+    assert recording.group_by_scale({"si": 0.0, "rk78": 0.0}) == [["si", "rk78"]]
+
+
+def test_output_names_never_overwrite(tmp_path):
+    first = recording.output_path(tmp_path, "energy-drift", {"dt": 0.05, "methods": ["si", "rk4"]})
+    assert first.name == "energy-drift_dt=0.05_methods=si+rk4.rrd"
+    first.write_bytes(b"")
+    assert recording.output_path(tmp_path, "energy-drift", {"dt": 0.05, "methods": ["si", "rk4"]}).name.endswith("-2.rrd")
