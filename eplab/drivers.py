@@ -144,11 +144,14 @@ def run_fixed(x, n0, n1, h, family, method, c, w, probe, env, tail, samples, sam
     s = (x[0], x[1], x[2], x[3])
     x0, x1, x2, x3 = s
     done = n1
+    # kept in registers: the loop reads no memory it does not need
+    i = counters[N_SAMPLES]
+    next_sample = samples[i] if i < samples.size else np.inf
+    watching = probe[P_OBSERVABLE] != NO_OBSERVABLE
     for n in range(n0, n1):
         t = n * h
-        while counters[N_SAMPLES] < samples.size and samples[counters[N_SAMPLES]] < t + h * (1.0 - 1e-9):
-            i = counters[N_SAMPLES]
-            tau = samples[i] - t
+        while next_sample < t + h * (1.0 - 1e-9):
+            tau = next_sample - t
             y = s
             if tau > 1e-9 * h:
                 if family == COMPOSITION:
@@ -156,7 +159,8 @@ def run_fixed(x, n0, n1, h, family, method, c, w, probe, env, tail, samples, sam
                 else:
                     y = rk_step(method, s, tau, c)[0]
             sampled[i, 0], sampled[i, 1], sampled[i, 2], sampled[i, 3] = y
-            counters[N_SAMPLES] = i + 1
+            i += 1
+            next_sample = samples[i] if i < samples.size else np.inf
         if family == COMPOSITION:
             s = composition_step(method, s, h, trig, c)
         else:
@@ -166,8 +170,10 @@ def run_fixed(x, n0, n1, h, family, method, c, w, probe, env, tail, samples, sam
             done = n
             break
         x0, x1, x2, x3 = s  # the last finite state; x is written once, after the loop
-        observe((n + 1) * h, s, probe, env, tail, counters, c, w)
+        if watching:
+            observe((n + 1) * h, s, probe, env, tail, counters, c, w)
     x[0], x[1], x[2], x[3] = x0, x1, x2, x3
+    counters[N_SAMPLES] = i
     return done
 
 

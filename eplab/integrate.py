@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 
 from eplab.errors import EplabError
+from eplab.methods import METHODS
 from eplab.methods.base import Composition, Scipy
 from eplab.model import Model
 
@@ -184,7 +185,13 @@ def integrate(
 
 
 def _compiled(kernels, method) -> tuple[int, int]:
-    """(family, index) of a method in the generated module."""
+    """(family, index) of a method in the generated module, which holds eplab.methods' methods."""
+    known = METHODS.get(method.name)
+    same = known is not None and (
+        known.flows == method.flows if isinstance(method, Composition) else (known.A, known.b) == (method.A, method.b)
+    )
+    if not same:
+        raise EplabError(f"method {method.name!r} is not the one in eplab.methods, which the kernels are generated from")
     if isinstance(method, Composition):
         return kernels.COMPOSITION, kernels.COMPOSITION_METHODS.index(method.name)
     return kernels.RUNGE_KUTTA, kernels.RUNGE_KUTTA_METHODS.index(method.name)

@@ -147,21 +147,30 @@ NAMED_RESONANCES = tuple(Resonance.parse(r) for r in ("4:1", "6:1", "4:3", "3:1"
 
 @dataclass(frozen=True)
 class Model:
-    """The truncated, scaled Hamiltonian of one resonance at one eps: numbers for the kernels."""
+    """The truncated, scaled Hamiltonian of one resonance at one eps: numbers for the kernels.
+
+    The frequencies are (w_z, w_phi) = (m, n) unless given; given ones must stand in m:n.
+    """
 
     resonance: Resonance
     eps: float
     degree: int
+    w: tuple[float, float] | None = None
 
     def __post_init__(self):
         if not 0.0 < self.eps < 1.0:
             raise EplabError(f"eps = {self.eps} must lie in (0, 1)")
         if self.degree < 3:
             raise EplabError(f"degree = {self.degree} must be at least 3 (degree 2 is uncoupled)")
+        if self.w is not None:
+            wz, wp = self.w
+            m, n = self.resonance.m, self.resonance.n
+            if not (wz > 0 and wp > 0 and abs(wz * n - wp * m) <= 1e-12 * wz * n):
+                raise EplabError(f"frequencies w_z = {wz}, w_phi = {wp} are not in the ratio {self.resonance}")
 
     @property
     def frequencies(self) -> np.ndarray:
-        return np.array([float(self.resonance.m), float(self.resonance.n)])
+        return np.array(self.w if self.w is not None else (self.resonance.m, self.resonance.n), dtype=float)
 
     @cached_property
     def kernels(self):
@@ -175,7 +184,8 @@ class Model:
         """Values of the kernel coefficient vector c at this (w_z, w_phi, eps)."""
         from eplab.kernels import coefficient_values
 
-        return coefficient_values(self.degree, float(self.resonance.m), float(self.resonance.n), self.eps)
+        wz, wp = self.frequencies
+        return coefficient_values(self.degree, wz, wp, self.eps)
 
     def energy(self, states: np.ndarray) -> np.ndarray:
         """Compiled H at each row of an (n, 4) array of states."""

@@ -13,9 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from eplab.errors import EplabError
-from eplab.model import Model, Resonance
 from eplab.studies import STUDIES
-from eplab.studies.base import Study, check_methods
+from eplab.studies.base import Study, check_methods, model_of
 
 
 def recipe_dir() -> Path:
@@ -90,9 +89,6 @@ def resolve(recipe: Recipe, overrides: dict[str, Any] | None = None) -> dict[str
     if missing:
         raise EplabError(f"{recipe.path}: parameter {missing[0]!r} is not set")
     params = {name: schema[name].coerce(name, raw[name]) for name in schema}
-    resonance = Resonance.parse(params["resonance"])
-    if params["degree"] == 0:
-        params["degree"] = resonance.degree
-    Model(resonance, params["eps"], params["degree"])  # checks eps and degree
+    params["degree"] = model_of(params).degree  # checks resonance, eps, degree, frequencies; 0 -> N
     check_methods(params)
     return params

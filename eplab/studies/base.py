@@ -54,6 +54,8 @@ class Parameter:
 
 COMMON = {
     "resonance": Parameter("w_z : w_phi as m:n", str),
+    "w_z": Parameter("spring frequency; 0 means m of the resonance m:n"),
+    "w_phi": Parameter("swing frequency; 0 means n of the resonance m:n"),
     "degree": Parameter("truncation degree of the expansion; 0 means the resonance order N", int),
     "eps": Parameter("the small parameter (scaled amplitude), in (0, 1)"),
     "t_end": Parameter("integration time", positive=True),
@@ -62,6 +64,7 @@ COMMON = {
     "rtol": Parameter("relative tolerance of the adaptive methods", positive=True),
     "atol": Parameter("absolute tolerance of the adaptive methods", positive=True),
     "h0": Parameter("first trial step of the adaptive methods", positive=True),
+    "h_max": Parameter("largest step of the adaptive methods (inf: no bound)", positive=True),
     "bins": Parameter("bins of the min/max envelope over the whole run", int, positive=True),
 }
 
@@ -104,7 +107,9 @@ class Panel:
 
 def model_of(params: dict[str, Any]) -> Model:
     resonance = Resonance.parse(params["resonance"])
-    return Model(resonance, params["eps"], params["degree"] or resonance.degree)
+    given = params["w_z"] or params["w_phi"]
+    w = (params["w_z"] or resonance.m, params["w_phi"] or resonance.n) if given else None
+    return Model(resonance, params["eps"], params["degree"] or resonance.degree, w)
 
 
 def check_methods(params: dict[str, Any]) -> list:
@@ -129,7 +134,7 @@ def run_methods(
     def one(method):
         return integrate(
             model, method, x0, params["t_end"], dt=params["dt"], rtol=params["rtol"], atol=params["atol"],
-            h0=params["h0"], probe=probe, progress=lambda f: progress(method.name, f), stop=stop,
+            h0=params["h0"], h_max=params["h_max"], probe=probe, progress=lambda f: progress(method.name, f), stop=stop,
         )  # fmt: skip
 
     model.kernels  # compile (or load) once, before the threads start
@@ -166,6 +171,10 @@ def _finite_or_none(v):
     return v if not isinstance(v, float) or np.isfinite(v) else None
 
 
+def _json_value(v):
+    return str(v) if isinstance(v, float) and not np.isfinite(v) else v  # JSON has no inf: "inf"
+
+
 def summary(result: StudyResult) -> dict[str, Any]:
     """The run in plain JSON-ready values: status, parameters, per-method cost and metrics."""
     methods = {}
@@ -185,6 +194,6 @@ def summary(result: StudyResult) -> dict[str, Any]:
     return {
         "study": result.study,
         "status": "complete" if result.complete else "partial",
-        "parameters": result.parameters,
+        "parameters": {k: _json_value(v) for k, v in result.parameters.items()},
         "methods": methods,
     }
