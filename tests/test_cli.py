@@ -118,3 +118,23 @@ def test_interrupted_run_keeps_a_valid_partial_recording(sig, tmp_path):
     verify = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, env={**os.environ, "CI": "true"})
     assert verify.returncode == 0
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left behind
+
+
+def test_json_is_strict_json(tmp_path):
+    r = eplab("run", "energy-drift", *SHORT, "--out", str(tmp_path), "--json")
+
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+
+    summary = json.loads(r.stdout, parse_constant=refuse)
+    assert summary["parameters"]["h_max"] == "inf"
+
+
+def test_the_wheel_ships_the_recipes_and_the_driver_source(tmp_path):
+    root = Path(__file__).parent.parent
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(tmp_path),
+                    str(root)], check=True, capture_output=True)  # fmt: skip
+    import zipfile
+
+    names = zipfile.ZipFile(next(tmp_path.glob("*.whl"))).namelist()
+    assert {"eplab/recipes/energy-drift.toml", "eplab/recipes/error-vs-time.toml", "eplab/drivers.py"} <= set(names)

@@ -136,3 +136,18 @@ def test_si_reproduces_the_normal_mode_to_round_off(model41):
     rk4 = integrate(model41, RK4, [0.0, 0.0, amplitude, 0.0], 1000.0, dt=0.025, probe=Probe("normal_mode", samples=s))
     assert np.abs(rk4.sampled[:, 0] - exact[0]).max() > 1000 * bound  # a truncation error, for contrast
     assert np.all(tr.sampled[:, [1, 3]] == 0.0)
+
+
+def test_given_frequencies_set_the_normal_modes_period():
+    model = Model(Resonance.parse("4:1"), 0.05, 5, w=(8.0, 2.0))
+    amplitude = 1.0
+    s = np.array([10.0, 20.0])
+    tr = integrate(model, SI, [0.0, 0.0, amplitude, 0.0], 20.0, dt=0.01, probe=Probe("normal_mode", samples=s))
+    np.testing.assert_allclose(tr.sampled[:, 0], amplitude * np.sin(8.0 * s), atol=1e-12)
+
+
+def test_frequencies_out_of_the_resonance_ratio_are_refused():
+    from eplab.errors import EplabError
+
+    with pytest.raises(EplabError, match="not in the ratio 4:1"):
+        Model(Resonance.parse("4:1"), 0.05, 5, w=(8.0, 1.0))
