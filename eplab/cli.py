@@ -84,12 +84,13 @@ class ProgressReport:
                 print(f"{method}: {10 * tenth}%", file=sys.stderr, flush=True)
 
 
-def _table(summary: dict) -> str:
-    rows = [("method", "status", "steps", "step range", "CPU s", *summary["headline"])]
+def _table(summary: dict, metrics: list[str]) -> str:
+    rows = [("method", "status", "steps", "step range", "CPU s", *metrics)]
     for m, row in summary["methods"].items():
-        steps = f"{row['step_min']:.4g}" if row["step_min"] == row["step_max"] else f"{row['step_min']:.4g}..{row['step_max']:.4g}"
+        lo, hi = row["step_min"], row["step_max"]
+        steps = "-" if lo is None else f"{lo:.4g}" if lo == hi else f"{lo:.4g}..{hi:.4g}"
         rows.append((m, row["status"], str(row["steps"]), steps, f"{row['cpu_s']:.2f}",
-                     *(f"{row[h]:.3e}" if row[h] is not None else "-" for h in summary["headline"])))  # fmt: skip
+                     *(f"{row[h]:.3e}" if row[h] is not None else "-" for h in metrics)))  # fmt: skip
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows)
 
@@ -128,11 +129,9 @@ def run(
         summary = {"recipe": r.name, **summarise(result), "wall_s": round(time.perf_counter() - wall0, 3)}
         if caught:
             summary["status"] = "partial"
-        summary["headline"] = list(next(iter(result.metrics.values())))
         path = recording.output_path(out, r.name, overrides)
         summary["recording"] = str(path)
-        command = shlex.join(["eplab", "run", *sys.argv[sys.argv.index(recipe) :]]) if recipe in sys.argv else "eplab run"
-        recording.write(result, path, summary, command)
+        recording.write(result, path, summary, shlex.join(["eplab", *sys.argv[1:]]))
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -143,7 +142,7 @@ def run(
     if as_json:
         typer.echo(json.dumps(summary))
     else:
-        typer.echo(_table(summary))
+        typer.echo(_table(summary, list(r.study.metrics)))
         typer.echo(f"recording: {path}  ({summary['status']}, {summary['wall_s']:.1f} s wall)")
     if caught:
         typer.echo(f"eplab: interrupted by {signal.Signals(caught[0]).name}; recording is partial", err=True)

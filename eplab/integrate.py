@@ -68,8 +68,8 @@ class Trajectory:
 def check_run(method, t_end: float, dt: float | None) -> None:
     """Refuse a run before it starts: non-positive lengths, a t_end that is not a whole
     number of fixed steps, a run too long for scipy's Python loop."""
-    if not t_end > 0:
-        raise EplabError(f"t_end = {t_end} must be positive")
+    if not 0 < t_end < np.inf:
+        raise EplabError(f"t_end = {t_end} must be positive and finite")
     if not method.adaptive:
         if dt is None or not dt > 0:
             raise EplabError(f"dt = {dt} must be positive")

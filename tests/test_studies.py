@@ -90,3 +90,9 @@ def test_energy_drift_si_stays_bounded_close_to_rk78(energy_run):
     assert scale < (2e-8 if params["dt"] == 0.01 else 5e-6)
     assert result.metrics["rk78"]["max_abs_energy_error"] < 1e-6
     assert result.metrics["rk4"]["max_abs_energy_error"] > 100 * max(scale, result.metrics["rk78"]["max_abs_energy_error"])
+
+
+def test_each_study_reports_the_metrics_it_declares(error_run):
+    params, result = error_run
+    declared = recipes.load("error-vs-time").study.metrics
+    assert all(set(row) == set(declared) for row in result.metrics.values())

@@ -33,20 +33,13 @@ class Parameter:
     def coerce(self, name: str, value: Any) -> Any:
         if self.kind is list:
             items = value.split(",") if isinstance(value, str) else value
-            if not isinstance(items, list) or not items or not all(isinstance(v, str) and v for v in items):
+            if not isinstance(items, list) or not items or not all(isinstance(v, str) and v.strip() for v in items):
                 raise EplabError(f"{name} must be a non-empty list of names, got {value!r}")
             return [v.strip() for v in items]
-        try:
-            if self.kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
-                value = float(value)
-            elif self.kind is int and isinstance(value, int) and not isinstance(value, bool):
-                pass
-            elif self.kind is str and isinstance(value, str):
-                pass
-            else:
-                raise TypeError
-        except TypeError:
-            raise EplabError(f"{name} must be {self.kind.__name__}, got {value!r}") from None
+        accepted = (int, float) if self.kind is float else self.kind  # TOML's 1 is a fine float
+        if isinstance(value, bool) or not isinstance(value, accepted):
+            raise EplabError(f"{name} must be {self.kind.__name__}, got {value!r}")
+        value = self.kind(value)
         if self.positive and not value > 0:
             raise EplabError(f"{name} = {value} must be positive")
         return value
@@ -164,6 +157,7 @@ class Study:
     name: str
     title: str
     parameters: dict[str, Parameter]
+    metrics: dict[str, str]  # headline numbers per method, and what each means
     run: Callable[..., StudyResult]
 
 

@@ -59,4 +59,6 @@ def run(params, progress=None, stop=None) -> StudyResult:
     return StudyResult("energy-drift", dict(params), trajectories, metrics, figure, series)
 
 
-STUDY = Study("energy-drift", "Energy against time (paper Fig. 3)", PARAMETERS, run)
+METRICS = {"max_abs_energy_error": "max |H - H(0)| over the run", "final_energy_error": "H - H(0) at the end"}
+
+STUDY = Study("energy-drift", "Energy against time (paper Fig. 3)", PARAMETERS, METRICS, run)

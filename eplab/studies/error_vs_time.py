@@ -72,4 +72,9 @@ def run(params, progress=None, stop=None) -> StudyResult:
     return StudyResult("error-vs-time", dict(params), trajectories, metrics, figure, series)
 
 
-STUDY = Study("error-vs-time", "Error against time on the normal mode (paper Fig. 2)", PARAMETERS, run)
+METRICS = {
+    "max_abs_error": "max |zbar(s_n) - z(s_n)| over the sample times",
+    "max_abs_error_run": "max |zbar - z| over every step of the run",
+}
+
+STUDY = Study("error-vs-time", "Error against time on the normal mode (paper Fig. 2)", PARAMETERS, METRICS, run)
