@@ -107,7 +107,8 @@ def run(
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as one JSON object")] = False,
 ) -> None:
     """Run a recipe and write its recording."""
-    from eplab import recording
+    from eplab import recording  # rerun loads here, not for `eplab list`
+    from eplab.provenance import provenance
     from eplab.studies.base import summary as summarise
 
     r = recipes.load(recipe)
@@ -129,6 +130,7 @@ def run(
         summary = {"recipe": r.name, **summarise(result), "wall_s": round(time.perf_counter() - wall0, 3)}
         if caught:
             summary["status"] = "partial"
+        summary["versions"] = provenance()
         path = recording.output_path(out, r.name, overrides)
         summary["recording"] = str(path)
         recording.write(result, path, summary, shlex.join(["eplab", *sys.argv[1:]]))
@@ -147,6 +149,68 @@ def run(
     if caught:
         typer.echo(f"eplab: interrupted by {signal.Signals(caught[0]).name}; recording is partial", err=True)
         raise typer.Exit(128 + caught[0])
+
+
+@app.command()
+def view(
+    files: Annotated[list[Path], typer.Argument(help=".rrd recordings")],
+    port: Annotated[str, typer.Option(help="the viewer's gRPC port, or auto")] = "9876",
+) -> None:
+    """Open recordings in the rerun viewer, listening on 127.0.0.1 only."""
+    from eplab import review
+
+    raise typer.Exit(review.view(files, port))
+
+
+@app.command()
+def snapshot(
+    file: Annotated[Path, typer.Argument(help="an .rrd recording")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="the PNG to write")],
+) -> None:
+    """Render the recording's blueprint in the real viewer, headless, to a PNG."""
+    from eplab import review
+
+    typer.echo(f"snapshot: {review.snapshot(file, output)}")
+
+
+@app.command()
+def compare(
+    files: Annotated[list[Path], typer.Argument(help="two or more .rrd recordings of one recipe")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="the combined .rrd to write")],
+    as_json: Annotated[bool, typer.Option("--json", help="print the differences as one JSON object")] = False,
+) -> None:
+    """Overlay runs of one recipe in one recording; print how their series differ."""
+    from eplab import review
+
+    path, differences, differ = review.compare(files, output)
+    if as_json:
+        typer.echo(json.dumps({"recording": str(path), "differing_parameters": differ,
+                               "differences": [d.__dict__ for d in differences]}))  # fmt: skip
+        return
+    for k, v in differ.items():
+        typer.echo(f"{k}: " + " vs ".join(map(str, v)))
+    width = max((len(d.series) for d in differences), default=0)
+    for d in differences:
+        where = f"at t = {d.at_t:.6g}" + (" (interpolated)" if d.interpolated else "")
+        typer.echo(f"{d.series:<{width}}  {d.run}: max |difference| = {d.max_abs:.3e} {where}")
+    typer.echo(f"recording: {path}")
+
+
+@app.command()
+def replay(file: Annotated[Path, typer.Argument(help="an .rrd recording written by eplab run")]) -> None:
+    """Re-run a recording's recipe with its parameters; say whether the results are identical."""
+    from eplab import review
+
+    recorded = review.read(file)
+    with ProgressReport(recorded.summary["parameters"]["methods"]) as progress:
+        report = review.replay(file, progress=progress)
+    for name, (then, now) in report.versions_differ.items():
+        typer.echo(f"version of {name}: recorded {then}, now {now}")
+    for name, d, at in report.differences:
+        typer.echo(f"{name}: max |difference| = {d:.3e} at t = {at:.6g}")
+    verdict = "identical" if report.identical else f"{len(report.differences)} of {report.compared} series differ"
+    typer.echo(f"replay: {verdict}")
+    raise typer.Exit(0 if report.identical else 1)
 
 
 def main() -> None:

@@ -20,7 +20,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from eplab.errors import EplabError
-from eplab.provenance import manifest_markdown, provenance
+from eplab.provenance import manifest_markdown
 from eplab.studies.base import Panel, Series, StudyResult
 
 APPLICATION_ID = "eplab"
@@ -128,9 +128,9 @@ def _seconds(t: np.ndarray) -> np.ndarray:
 
 
 def write(result: StudyResult, path: Path, summary: dict, command: str) -> Path:
-    """Write the recording to path (atomically). Returns path."""
+    """Write the recording to path (atomically). summary: the run's summary, with its versions."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    info = provenance()
+    info = summary["versions"]
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"eplab:{path.stem}:{uuid.uuid4().hex[:12]}")
     rec.save(str(tmp), default_blueprint=blueprint(result))
     rec.set_log_time_enabled(False)

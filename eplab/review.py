@@ -1,0 +1,285 @@
+"""Reviewing recordings: read one back, open it, snapshot it, compare runs, replay a run.
+
+Everything here works on real .rrd files through rerun's own reader and viewer.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from rerun.chunk import RrdReader
+
+from eplab.errors import EplabError
+from eplab.provenance import provenance
+from eplab.recording import APPLICATION_ID, BLOCK, entity
+from eplab.studies import STUDIES
+
+RUN_COLOURS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75))
+SNAPSHOT_PACKAGES = "xvfb xauth mesa-vulkan-drivers libgl1-mesa-dri libvulkan1"
+
+
+@dataclass
+class Recorded:
+    """What a recording holds: its manifest (the run's summary) and every time series."""
+
+    path: Path
+    summary: dict
+    series: dict[str, tuple[np.ndarray, np.ndarray]]  # entity -> (t in ns, values)
+
+    @property
+    def study(self) -> str:
+        return self.summary["study"]
+
+
+def read(path: str | Path) -> Recorded:
+    path = Path(path)
+    if not path.is_file():
+        raise EplabError(f"{path}: no such recording")
+    try:
+        chunks = list(RrdReader(str(path)).stream().to_chunks())
+    except Exception as e:  # rerun raises plain exceptions for files that are not recordings
+        raise EplabError(f"{path}: not a readable .rrd recording ({e})") from None
+    summary, pieces = None, {}
+    for ch in chunks:
+        batch = ch.to_record_batch()
+        if ch.entity_path == "/__properties/manifest":
+            summary = json.loads(batch.column(batch.schema.names.index("summary_json")).to_pylist()[0][0])
+        elif not ch.is_static and "Scalars:scalars" in batch.schema.names:
+            t = batch.column(batch.schema.names.index("t")).cast("int64").to_numpy()
+            v = batch.column(batch.schema.names.index("Scalars:scalars")).flatten().to_numpy()
+            pieces.setdefault(ch.entity_path, []).append((t, v))
+    if summary is None:
+        raise EplabError(f"{path}: has no eplab manifest (not written by eplab run?)")
+    series = {}
+    for name, parts in pieces.items():
+        t = np.concatenate([p[0] for p in parts])
+        v = np.concatenate([p[1] for p in parts])
+        order = np.argsort(t, kind="stable")
+        series[name] = (t[order], v[order])
+    return Recorded(path, summary, series)
+
+
+def rerun_executable() -> str:
+    beside = Path(sys.executable).parent / "rerun"
+    found = str(beside) if beside.is_file() else shutil.which("rerun")
+    if found is None:
+        raise EplabError("the rerun viewer is not installed (it ships with rerun-sdk)")
+    return found
+
+
+def _check_files(files: list[Path]) -> None:
+    for f in files:
+        if not f.is_file() or f.suffix != ".rrd":
+            raise EplabError(f"{f}: not an .rrd recording")
+
+
+def view(files: list[Path], port: str = "9876") -> int:
+    """Open recordings in the viewer, listening on 127.0.0.1 only (its default is every interface)."""
+    _check_files(files)
+    return subprocess.call([rerun_executable(), "--bind", "127.0.0.1", "--port", port, *map(str, files)])
+
+
+def snapshot(file: Path, out: Path, size: str = "1600x900", timeout: float = 180.0) -> Path:
+    """Render the recording's blueprint in the real viewer under a virtual X server, to a PNG."""
+    _check_files([file])
+    if shutil.which("xvfb-run") is None:
+        raise EplabError(f"snapshot needs a virtual X server and Mesa: apt-get install {SNAPSHOT_PACKAGES}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.stem}.{os.getpid()}.png")
+    cmd = ["xvfb-run", "-a", "-s", f"-screen 0 {size}x24", rerun_executable(), "--bind", "127.0.0.1", "--port", "auto",
+           "--screenshot-to", str(tmp), "--window-size", size, str(file)]  # fmt: skip
+    env = {**os.environ, "CI": "true", "RUST_LOG": "error"}  # CI: no analytics, no first-run banner
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        raise EplabError(f"the viewer did not finish the snapshot within {timeout:g} s") from None
+    if done.returncode != 0 or not tmp.is_file() or tmp.stat().st_size == 0:
+        tmp.unlink(missing_ok=True)
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise EplabError(f"the viewer failed to take the snapshot (exit {done.returncode}): {last}")
+    tmp.replace(out)
+    return out
+
+
+# ---------------------------------------------------------------- comparing runs
+
+
+def differing_parameters(runs: list[Recorded]) -> dict[str, list]:
+    keys = list(runs[0].summary["parameters"])
+    return {k: [r.summary["parameters"].get(k) for r in runs] for k in keys
+            if len({json.dumps(r.summary["parameters"].get(k)) for r in runs}) > 1}  # fmt: skip
+
+
+def run_labels(runs: list[Recorded]) -> list[str]:
+    """A name per run from what differs between them, else from the file names; unique."""
+    differ = differing_parameters(runs)
+    labels = []
+    for i, r in enumerate(runs):
+        label = ",".join(f"{k}={_short(v[i])}" for k, v in differ.items()) or r.path.stem
+        labels.append(label if label not in labels else f"{label}#{i + 1}")
+    return labels
+
+
+def _short(v) -> str:
+    return "+".join(v) if isinstance(v, list) else f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def _slug(label: str) -> str:
+    return "run_" + re.sub(r"[^A-Za-z0-9_]", "_", label)
+
+
+@dataclass(frozen=True)
+class Difference:
+    series: str
+    run: str
+    max_abs: float
+    at_t: float
+    interpolated: bool
+
+
+def series_difference(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[float, float, bool]:
+    """max |b - a| over a's times and where; b is interpolated where the time grids differ."""
+    (ta, va), (tb, vb) = a, b
+    if ta.size == 0 or tb.size == 0:
+        return float("nan"), float("nan"), False
+    if np.array_equal(ta, tb):
+        d, t, interpolated = np.abs(vb - va), ta, False
+    else:
+        inside = (ta >= tb[0]) & (ta <= tb[-1])
+        if not inside.any():
+            return float("nan"), float("nan"), True
+        t = ta[inside]
+        d, interpolated = np.abs(np.interp(t, tb, vb) - va[inside]), True
+    i = int(np.argmax(d))
+    return float(d[i]), float(t[i]) / 1e9, interpolated
+
+
+def compare(files: list[Path], out: Path) -> tuple[Path, list[Difference], dict[str, list]]:
+    """One recording overlaying the runs, with a blueprint per common series; their differences."""
+    _check_files(files)
+    if len(files) < 2:
+        raise EplabError("compare needs at least two recordings")
+    runs = [read(f) for f in files]
+    recipes_ = {r.summary["recipe"] for r in runs}
+    if len(recipes_) > 1 or len({r.study for r in runs}) > 1:
+        raise EplabError(f"runs of different recipes cannot be compared: {', '.join(sorted(recipes_))}")
+    labels = run_labels(runs)
+    common = [name for name in runs[0].series if all(name in r.series for r in runs[1:])]
+    differences = [
+        Difference(name, labels[i], *series_difference(runs[0].series[name], r.series[name]))
+        for name in common
+        for i, r in enumerate(runs[1:], start=1)
+    ]
+    differ = differing_parameters(runs)
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"eplab:compare:{out.stem}:{os.getpid()}")
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
+    rec.save(str(tmp), default_blueprint=_compare_blueprint(common, labels, runs))
+    rec.set_log_time_enabled(False)
+    rec.send_recording_name(f"compare {runs[0].summary['recipe']}: {' vs '.join(labels)}")
+    for label, r in zip(labels, runs):
+        for name, (t, v) in r.series.items():
+            path = f"/{_slug(label)}{name}"
+            ns = t.astype("timedelta64[ns]")
+            for a in range(0, len(t), BLOCK):
+                rec.send_columns(path, indexes=[rr.TimeColumn("t", duration=ns[a : a + BLOCK])],
+                                 columns=rr.Scalars.columns(scalars=v[a : a + BLOCK]))  # fmt: skip
+    rec.log("/manifest", rr.TextDocument(_compare_markdown(runs, labels, differ, differences),
+                                         media_type=rr.MediaType.MARKDOWN), static=True)  # fmt: skip
+    rec.send_property("compare", rr.AnyValues(runs=[str(f) for f in files], labels=labels,
+                                              differing_json=json.dumps(differ)))  # fmt: skip
+    rec.flush()
+    rec.disconnect()
+    tmp.replace(out)
+    return out, differences, differ
+
+
+def _compare_blueprint(common: list[str], labels: list[str], runs: list[Recorded]) -> rrb.Blueprint:
+    """One overlay view per series family (a method's quantity; envelope edges together)."""
+    families: dict[str, list[str]] = {}
+    for name in common:
+        families.setdefault(name.rsplit("/", 1)[0] if name.endswith(("/min", "/max")) else name, []).append(name)
+    views = []
+    for family, names in families.items():
+        contents, overrides = [], {}
+        for i, label in enumerate(labels):
+            for name in names:
+                path = f"/{_slug(label)}{name}"
+                contents.append(path)
+                overrides[path] = rr.SeriesLines(colors=[RUN_COLOURS[i % len(RUN_COLOURS)]],
+                                                 names=[f"{label} {name.rsplit('/', 1)[-1]}"], widths=[1.5])  # fmt: skip
+        values = np.concatenate([r.series[n][1] for r in runs for n in names])
+        times = np.concatenate([r.series[n][0] for r in runs for n in names]) / 1e9
+        lo, hi = float(values.min()), float(values.max())
+        pad = 0.05 * (hi - lo) or 0.05 * max(abs(hi), 1e-300)
+        views.append(rrb.TimeSeriesView(
+            name=family.strip("/").replace("/", " "), origin="/", contents=contents, overrides=overrides,
+            axis_x=rrb.TimeAxis(view_range=rr.TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=float(times.min())),
+                                                        end=rrb.TimeRangeBoundary.absolute(seconds=float(times.max())))),
+            axis_y=rrb.ScalarAxis(range=(lo - pad, hi + pad), zoom_lock=False),
+            plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
+            time_ranges=[rrb.VisibleTimeRange("t", start=rrb.TimeRangeBoundary.infinite(),
+                                              end=rrb.TimeRangeBoundary.infinite())],
+        ))  # fmt: skip
+    return rrb.Blueprint(
+        rrb.Vertical(rrb.Grid(*views, grid_columns=2), rrb.TextDocumentView(name="Runs", origin="/manifest"),
+                     row_shares=[4, 1]),  # fmt: skip
+        rrb.TimePanel(state="collapsed", play_state="paused"),
+        collapse_panels=True,
+    )
+
+
+def _compare_markdown(runs, labels, differ, differences) -> str:
+    lines = [f"# compare {runs[0].summary['recipe']}", "", "| run | recording |", "|---|---|"]
+    lines += [f"| {label} | {r.path.name} |" for label, r in zip(labels, runs)]
+    lines += ["", "| parameter | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
+    lines += [f"| {k} | " + " | ".join(_short(x) for x in v) + " |" for k, v in differ.items()]
+    lines += ["", f"| series | run | max abs difference from {labels[0]} | at t |", "|---|---|---|---|"]
+    lines += [f"| {d.series} | {d.run} | {d.max_abs:.3e}{' (interpolated)' if d.interpolated else ''} | {d.at_t:.6g} |"
+              for d in differences]  # fmt: skip
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- replaying a run
+
+
+@dataclass(frozen=True)
+class ReplayReport:
+    identical: bool
+    versions_differ: dict[str, tuple[str, str]]
+    differences: list[tuple[str, float, float]]  # (series, max abs difference, at t) where not identical
+    compared: int
+
+
+def replay(file: Path, progress=None) -> ReplayReport:
+    """Re-run the recorded study with the recorded parameters; compare every series bit for bit."""
+    recorded = read(file)
+    summary = recorded.summary
+    if summary["status"] != "complete":
+        raise EplabError(f"{file}: the run was interrupted (status {summary['status']}); only complete runs replay")
+    study = STUDIES.get(summary["study"])
+    if study is None:
+        raise EplabError(f"{file}: unknown study {summary['study']!r}")
+    params = {k: float(v) if study.parameters[k].kind is float else v for k, v in summary["parameters"].items()}
+    result = study.run(params, progress=progress)
+    fresh = {entity(result.study, s): (np.round(s.t * 1e9).astype(np.int64), s.values) for s in result.series}
+    differences = []
+    for name, old in recorded.series.items():
+        new = fresh.get(name)
+        if new is None or not (np.array_equal(old[0], new[0]) and np.array_equal(old[1], new[1])):
+            d, at, _ = series_difference(old, new) if new is not None else (float("nan"), float("nan"), False)
+            differences.append((name, d, at))
+    missing = set(fresh) - set(recorded.series)
+    differences += [(name, float("nan"), float("nan")) for name in sorted(missing)]
+    then, now = summary.get("versions", {}), provenance()
+    versions = {k: (then[k], now[k]) for k in then if k in now and then[k] != now[k] and k != "git_commit"}
+    return ReplayReport(not differences, versions, differences, len(recorded.series))
