@@ -9,16 +9,16 @@
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 # fixed-step families
 COMPOSITION, RUNGE_KUTTA = 0, 1
 # what the probe watches
 NO_OBSERVABLE, ENERGY_ERROR, NORMAL_MODE_ERROR = 0, 1, 2
-# probe: [observable, H(0), envelope bin width, tail start, x0 (4)]
-P_OBSERVABLE, P_H0, P_BIN, P_TAIL, P_X0 = 0, 1, 2, 3, 4
-# counters: [tail rows, samples taken, status, accepted steps, rejected steps]
-N_TAIL, N_SAMPLES, STATUS, N_ACCEPTED, N_REJECTED = 0, 1, 2, 3, 4
+# probe: [observable, H(0), envelope bin width, tail start, section on/off, x0 (4)]
+P_OBSERVABLE, P_H0, P_BIN, P_TAIL, P_SECTION, P_X0 = 0, 1, 2, 3, 4, 5
+# counters: [tail rows, samples taken, status, accepted steps, rejected steps, crossings]
+N_TAIL, N_SAMPLES, STATUS, N_ACCEPTED, N_REJECTED, N_CROSSINGS = 0, 1, 2, 3, 4, 5
 RUNNING, NONFINITE, STEP_UNDERFLOW = 0, 1, 2
 # adaptive clock: [t, compensation of t, proposed h, smallest h, largest h, time of failure]
 K_T, K_COMP, K_H, K_HMIN, K_HMAX, K_FAIL = 0, 1, 2, 3, 4, 5
@@ -56,18 +56,22 @@ def shears(angle):
     per SI step at dt = 0.01, a systematic energy drift of 6e-9 over 1e7 steps.
     """
     k = math.floor(angle / math.pi + 0.5)  # the rest lies in [-pi/2, pi/2]: |tan(a/2)| <= 0.42
-    rest = angle - k * math.pi
-    return math.tan(0.5 * rest), math.sin(rest), 1.0 - 2.0 * (k % 2)
+    t = math.tan(0.5 * (angle - k * math.pi))
+    return t, 2.0 * t / (1.0 + t * t), 1.0 - 2.0 * (k % 2)
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"})
-def rotation_table(coefs, h, w):
-    """Shear coefficients of a composition's rotations (fractions of h), once per step size."""
-    trig = np.empty((coefs.size, 6))
+def fill_rotation_table(trig, coefs, h, w):
+    """Shear coefficients of a composition's rotations (fractions of h) for step size h."""
     for i in range(coefs.size):
         trig[i, 0], trig[i, 1], trig[i, 2] = shears(w[0] * coefs[i] * h)
         trig[i, 3], trig[i, 4], trig[i, 5] = shears(w[1] * coefs[i] * h)
     return trig
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def rotation_table(coefs, h, w):
+    return fill_rotation_table(np.empty((coefs.size, 6)), coefs, h, w)
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
@@ -129,18 +133,93 @@ def observe(t, s, probe, env, tail, counters, c, w):
         counters[N_TAIL] = n + 1
 
 
+# ---------------------------------------------------------------- the section z = 0, p_z > 0
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+def partial_step(family, method, s, tau, rotations, scratch, w, c):
+    """The method's own step of length tau (for an embedded pair, its propagated solution).
+
+    scratch: room for the rotation table of tau, so that a partial step allocates nothing.
+    """
+    if family == COMPOSITION:
+        return composition_step(method, s, tau, fill_rotation_table(scratch, rotations, tau, w), c)
+    return rk_step(method, s, tau, c)[0]
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def upward_crossing(s, new, h, family, method, rotations, scratch, w, c):
+    """The tau in (0, h] where the method's own step from s meets Z = 0 going up, or -1.
+
+    A sign change of Z brackets it. Without one, Z may still have risen through 0 and fallen
+    back within the step: the Hermite cubic through Z and dZ/dt = w_z P_z at both ends says
+    so, and the method's state at the cubic's peak brackets the upward crossing. Inside the
+    bracket, Newton steps on tau with dZ/dtau ~ w_z P_z, bisection where they leave it.
+    """
+    a, b = 0.0, h
+    if not (s[0] < 0.0 <= new[0]):
+        if not (s[0] < 0.0 and new[0] < 0.0 and s[2] > 0.0 and new[2] < 0.0):
+            return -1.0, s
+        m0, m1 = w[0] * s[2] * h, w[0] * new[2] * h  # slopes on the unit interval
+        z0, z1 = s[0], new[0]
+        # the cubic's slope, a quadratic in u, goes from m0 > 0 to m1 < 0: one root in (0, 1)
+        qa = 6.0 * z0 + 3.0 * m0 - 6.0 * z1 + 3.0 * m1
+        qb = -6.0 * z0 - 4.0 * m0 + 6.0 * z1 - 2.0 * m1
+        if qa == 0.0:
+            u = -m0 / qb
+        else:
+            root = math.sqrt(max(qb * qb - 4.0 * qa * m0, 0.0))
+            u = (-qb - root) / (2.0 * qa)
+            if not 0.0 < u < 1.0:
+                u = (-qb + root) / (2.0 * qa)
+        peak_cubic = z0 * (2 * u**3 - 3 * u**2 + 1) + m0 * (u**3 - 2 * u**2 + u) + z1 * (3 * u**2 - 2 * u**3) + m1 * (u**3 - u**2)
+        if peak_cubic <= 0.0:
+            return -1.0, s
+        peak = partial_step(family, method, s, u * h, rotations, scratch, w, c)
+        if peak[0] < 0.0:  # the cubic overshot; the method's own orbit stays below
+            return -1.0, s
+        b = u * h
+        new = peak
+    tau = a - s[0] * (b - a) / (new[0] - s[0])
+    y = new
+    for _ in range(60):
+        y = partial_step(family, method, s, tau, rotations, scratch, w, c)
+        if abs(y[0]) <= 1e-15 or b - a <= 4e-16 * h:
+            break
+        if y[0] < 0.0:
+            a = tau
+        else:
+            b = tau
+        newton = tau - y[0] / (w[0] * y[2]) if y[2] > 0.0 else -1.0
+        tau = newton if a < newton < b else 0.5 * (a + b)
+    return tau, y
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+def cross(t, s, new, h, family, method, rotations, scratch, w, c, probe, crossings, counters):
+    """Record the upward crossing of Z = 0 in the step from s (at t) to new, if there is one."""
+    if not (s[0] < 0.0 and (new[0] >= 0.0 or (s[2] > 0.0 and new[2] < 0.0))):
+        return  # the common case, decided here without a call
+    tau, y = upward_crossing(s, new, h, family, method, rotations, scratch, w, c)
+    n = counters[N_CROSSINGS]
+    if tau >= 0.0 and n < crossings.shape[0]:
+        crossings[n, 0] = t + tau
+        crossings[n, 1], crossings[n, 2], crossings[n, 3] = y[1], y[3], energy(y[0], y[1], y[2], y[3], c) - probe[P_H0]
+        counters[N_CROSSINGS] = n + 1
+
+
 # ---------------------------------------------------------------- the drivers
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"})
-def run_fixed(x, n0, n1, h, family, method, c, w, probe, env, tail, samples, sampled, counters):
+def run_fixed(x, n0, n1, h, family, method, c, w, probe, env, tail, samples, sampled, counters, crossings):
     """Steps n0..n1-1 of size h at t = n h (no accumulated sum); x is updated in place.
 
     A sample time between grid points is reached by a partial step of the method itself
     from the grid point before it; the orbit continues from the grid.
     """
     rotations = rotation_fractions(method) if family == COMPOSITION else np.empty(0)
-    trig = rotation_table(rotations, h, w)
+    trig, scratch = rotation_table(rotations, h, w), np.empty((rotations.size, 6))
     s = (x[0], x[1], x[2], x[3])
     x0, x1, x2, x3 = s
     done = n1
@@ -148,27 +227,26 @@ def run_fixed(x, n0, n1, h, family, method, c, w, probe, env, tail, samples, sam
     i = counters[N_SAMPLES]
     next_sample = samples[i] if i < samples.size else np.inf
     watching = probe[P_OBSERVABLE] != NO_OBSERVABLE
+    sectioning = probe[P_SECTION] != 0.0
     for n in range(n0, n1):
         t = n * h
         while next_sample < t + h * (1.0 - 1e-9):
             tau = next_sample - t
-            y = s
-            if tau > 1e-9 * h:
-                if family == COMPOSITION:
-                    y = composition_step(method, s, tau, rotation_table(rotations, tau, w), c)
-                else:
-                    y = rk_step(method, s, tau, c)[0]
+            y = partial_step(family, method, s, tau, rotations, scratch, w, c) if tau > 1e-9 * h else s
             sampled[i, 0], sampled[i, 1], sampled[i, 2], sampled[i, 3] = y
             i += 1
             next_sample = samples[i] if i < samples.size else np.inf
         if family == COMPOSITION:
-            s = composition_step(method, s, h, trig, c)
+            new = composition_step(method, s, h, trig, c)
         else:
-            s = rk_step(method, s, h, c)[0]
-        if not finite(s):
+            new = rk_step(method, s, h, c)[0]
+        if not finite(new):
             counters[STATUS] = NONFINITE
             done = n
             break
+        if sectioning:
+            cross(t, s, new, h, family, method, rotations, scratch, w, c, probe, crossings, counters)
+        s = new
         x0, x1, x2, x3 = s  # the last finite state; x is written once, after the loop
         if watching:
             observe((n + 1) * h, s, probe, env, tail, counters, c, w)
@@ -178,7 +256,8 @@ def run_fixed(x, n0, n1, h, family, method, c, w, probe, env, tail, samples, sam
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"})
-def run_adaptive(x, clock, t_stop, t_end, method, control, c, w, probe, env, tail, samples, sampled, counters):
+def run_adaptive(x, clock, t_stop, t_end, method, control, c, w, probe, env, tail, samples, sampled, counters,
+                 crossings):
     """Embedded-pair steps with error control until t_stop; steps land on samples and t_end.
 
     Time is a compensated (Kahan) sum of the accepted steps. Step statistics leave out the
@@ -186,6 +265,7 @@ def run_adaptive(x, clock, t_stop, t_end, method, control, c, w, probe, env, tai
     """
     s = (x[0], x[1], x[2], x[3])
     t, comp, h = clock[K_T], clock[K_COMP], clock[K_H]
+    none, none2 = np.empty(0), np.empty((0, 6))  # no rotations: a Runge-Kutta method
     while t < t_stop:
         target = t_end
         if counters[N_SAMPLES] < samples.size:
@@ -210,6 +290,8 @@ def run_adaptive(x, clock, t_stop, t_end, method, control, c, w, probe, env, tai
                 clock[K_FAIL] = t
                 break
             continue
+        if probe[P_SECTION] != 0.0:
+            cross(t, s, new, h_try, RUNGE_KUTTA, method, none, none2, w, c, probe, crossings, counters)
         if landing:
             t, comp = target, 0.0
         else:
@@ -234,3 +316,25 @@ def run_adaptive(x, clock, t_stop, t_end, method, control, c, w, probe, env, tai
             break
     x[0], x[1], x[2], x[3] = s
     clock[K_T], clock[K_COMP], clock[K_H] = t, comp, h
+
+
+# ---------------------------------------------------------------- ensembles: one orbit per core at a time
+
+
+@njit(cache=True, parallel=True)
+def run_fixed_ensemble(X, done, n1, h, family, method, c, w, probes, env, tail, samples, sampled, counters, crossings):
+    """run_fixed for every running orbit (row of X) from its done[i] to n1, in parallel."""
+    for i in prange(X.shape[0]):
+        if counters[i, STATUS] == RUNNING:
+            done[i] = run_fixed(X[i], done[i], n1, h, family, method, c, w, probes[i], env[i], tail[i],
+                                samples, sampled[i], counters[i], crossings[i])  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def run_adaptive_ensemble(X, clocks, t_stop, t_end, method, control, c, w, probes, env, tail, samples, sampled,
+                          counters, crossings):  # fmt: skip
+    """run_adaptive for every running orbit until t_stop, in parallel."""
+    for i in prange(X.shape[0]):
+        if counters[i, STATUS] == RUNNING:
+            run_adaptive(X[i], clocks[i], t_stop, t_end, method, control, c, w, probes[i], env[i], tail[i],
+                         samples, sampled[i], counters[i], crossings[i])  # fmt: skip

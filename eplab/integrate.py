@@ -34,12 +34,15 @@ class Probe:
     bins: min/max envelope bins over the whole run.
     tail: the last `tail` seconds are kept at every step.
     samples: times at which the state is wanted exactly (sorted, within the run).
+    section: keep every upward crossing of Z = 0 (the paper's Sigma), located to the
+        method's own accuracy by root-finding on its partial step.
     """
 
     observable: str = "energy"
     bins: int = 5000
     tail: float = 10.0
     samples: np.ndarray = field(default_factory=lambda: np.empty(0))
+    section: bool = False
 
 
 @dataclass
@@ -58,6 +61,7 @@ class Trajectory:
     tail: np.ndarray  # (n, 6): t, Z, Phi, P_z, P_phi, observable
     sample_t: np.ndarray
     sampled: np.ndarray  # (len(sample_t), 4); NaN rows where the run never got there
+    crossings: np.ndarray  # (n, 4): t, Phi, P_phi, H - H(0) at each upward crossing of Z = 0
     failed_at: float | None = None
 
     @property
@@ -84,19 +88,32 @@ def check_run(method, t_end: float, dt: float | None) -> None:
         )
 
 
+def crossing_capacity(model: Model, t_end: float) -> int:
+    """Room for the crossings of Z = 0: one per spring period 2 pi / w_z, with margin."""
+    return int(1.25 * t_end * model.frequencies[0] / (2 * np.pi)) + 64
+
+
 def _probe_vector(probe: Probe, model: Model, x0: np.ndarray, t_end: float) -> np.ndarray:
     kernels = model.kernels
     kind = {"none": kernels.NO_OBSERVABLE, "energy": kernels.ENERGY_ERROR, "normal_mode": kernels.NORMAL_MODE_ERROR}[
         probe.observable
     ]
     h0 = float(model.energy(x0)[0])
-    return np.array([kind, h0, t_end / probe.bins, t_end - probe.tail, *x0], dtype=float)
+    return np.array([kind, h0, t_end / probe.bins, t_end - probe.tail, float(probe.section), *x0], dtype=float)
 
 
-def integrate(
+def integrate(model: Model, method, x0, t_end: float, **options) -> Trajectory:
+    """Integrate x0 from t = 0 to t_end with `method`, keeping what `probe` asks for.
+
+    Options as for integrate_ensemble; one orbit runs on the calling thread.
+    """
+    return integrate_ensemble(model, method, np.asarray(x0, dtype=float)[None, :], t_end, **options)[0]
+
+
+def integrate_ensemble(
     model: Model,
     method,
-    x0,
+    X0,
     t_end: float,
     *,
     dt: float | None = None,
@@ -107,9 +124,13 @@ def integrate(
     probe: Probe = Probe(),
     progress: Callable[[float], None] | None = None,
     stop: threading.Event | None = None,
-) -> Trajectory:
-    """Integrate x0 from t = 0 to t_end with `method`, keeping what `probe` asks for."""
-    x0 = np.asarray(x0, dtype=float).copy()
+) -> list[Trajectory]:
+    """Integrate every row of X0 (orbits, 4) to t_end; more than one orbit runs on all cores.
+
+    For an ensemble each Trajectory's cpu_s is its share of the process CPU time.
+    """
+    X = np.array(X0, dtype=float).reshape(-1, 4)
+    n = X.shape[0]
     check_run(method, t_end, dt)
     if probe.observable not in OBSERVABLES:
         raise EplabError(f"unknown observable {probe.observable!r}; known: {', '.join(OBSERVABLES)}")
@@ -117,44 +138,69 @@ def integrate(
     if samples.size and (np.any(np.diff(samples) < 0) or samples[0] < 0 or samples[-1] > t_end * (1 + 1e-12)):
         raise EplabError("sample times must be sorted and lie within [0, t_end]")
     if isinstance(method, Scipy):
-        return _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, samples)
+        if probe.section:
+            raise EplabError(f"{method.name} does not draw Poincare sections (its steps are scipy's)")
+        return [_integrate_scipy(model, method, x, t_end, rtol, atol, h0, h_max, probe, samples) for x in X]
     kernels = model.kernels
     c, w = tuple(model.coefficients), model.frequencies  # a tuple: held in registers, never aliased
-    pvec = _probe_vector(probe, model, x0, t_end)
-    env = np.full((probe.bins, 2), [np.inf, -np.inf])
-    sampled = np.full((samples.size, 4), np.nan)
-    counters = np.zeros(5, dtype=np.int64)
-    x = x0.copy()
+    X0 = X.copy()
+    probes = np.array([_probe_vector(probe, model, x, t_end) for x in X])
+    env = np.full((n, probe.bins, 2), [np.inf, -np.inf])
+    sampled = np.full((n, samples.size, 4), np.nan)
+    counters = np.zeros((n, 6), dtype=np.int64)
+    crossings = np.empty((n, crossing_capacity(model, t_end) if probe.section else 0, 4))
     stop = stop or threading.Event()
     progress = progress or (lambda fraction: None)
-    cpu0 = time.thread_time()
+    clock_of = time.thread_time if n == 1 else time.process_time
+    cpu0 = clock_of()
+    running = lambda: np.any(counters[:, kernels.STATUS] == kernels.RUNNING)  # noqa: E731
     if method.adaptive:
         index = _compiled(kernels, method)[1]
-        tail = np.empty((ADAPTIVE_TAIL_ROWS, 6))
-        clock = np.array([0.0, 0.0, h0, np.inf, 0.0, np.nan])
+        tail = np.empty((n, ADAPTIVE_TAIL_ROWS, 6))
+        clocks = np.tile([0.0, 0.0, h0, np.inf, 0.0, np.nan], (n, 1))
         control = np.array([rtol, atol, 1e-12 * t_end, h_max, 0.9, 0.2, 5.0, 1.0 / (method.order + 1)])
         span = t_end / ADAPTIVE_CHUNKS
-        while clock[0] < t_end and counters[kernels.STATUS] == kernels.RUNNING and not stop.is_set():
-            t_stop = min(t_end, clock[0] + span)
-            kernels.run_adaptive(x, clock, t_stop, t_end, index, control, c, w, pvec, env, tail,
-                                 samples, sampled, counters)  # fmt: skip
-            progress(clock[0] / t_end)
-        t, steps = clock[0], int(counters[kernels.N_ACCEPTED])
-        step_min, step_max = clock[kernels.K_HMIN], clock[kernels.K_HMAX]
-        failed_at = clock[kernels.K_FAIL] if counters[kernels.STATUS] != kernels.RUNNING else None
+        t_stop = 0.0
+        while t_stop < t_end and running() and not stop.is_set():
+            t_stop = min(t_end, t_stop + span)
+            if n == 1:
+                kernels.run_adaptive(X[0], clocks[0], t_stop, t_end, index, control, c, w, probes[0], env[0], tail[0],
+                                     samples, sampled[0], counters[0], crossings[0])  # fmt: skip
+            else:
+                kernels.run_adaptive_ensemble(X, clocks, t_stop, t_end, index, control, c, w, probes, env, tail,
+                                              samples, sampled, counters, crossings)  # fmt: skip
+            progress(float(clocks[:, 0].min()) / t_end)
+        t = clocks[:, kernels.K_T]
+        steps = counters[:, kernels.N_ACCEPTED]
+        step_min, step_max = clocks[:, kernels.K_HMIN], clocks[:, kernels.K_HMAX]
+        failed_at = clocks[:, kernels.K_FAIL]
     else:
         n_end = round(t_end / dt)
-        tail = np.empty((int(np.ceil(probe.tail / dt)) + 2, 6))
+        tail = np.empty((n, int(np.ceil(probe.tail / dt)) + 2, 6))
         family, index = _compiled(kernels, method)
-        n = 0
-        while n < n_end and counters[kernels.STATUS] == kernels.RUNNING and not stop.is_set():
-            n1 = min(n_end, n + FIXED_CHUNK)
-            n = kernels.run_fixed(x, n, n1, dt, family, index, c, w, pvec, env, tail,
-                                  samples, sampled, counters)  # fmt: skip
-            progress(n / n_end)
-        t, steps = n * dt, n
-        step_min = step_max = dt
-        failed_at = (n + 1) * dt if counters[kernels.STATUS] != kernels.RUNNING else None
+        done = np.zeros(n, dtype=np.int64)
+        n1 = 0
+        while n1 < n_end and running() and not stop.is_set():
+            n1 = min(n_end, n1 + max(1, FIXED_CHUNK // n))
+            if n == 1:
+                done[0] = kernels.run_fixed(X[0], done[0], n1, dt, family, index, c, w, probes[0], env[0], tail[0],
+                                            samples, sampled[0], counters[0], crossings[0])  # fmt: skip
+            else:
+                kernels.run_fixed_ensemble(X, done, n1, dt, family, index, c, w, probes, env, tail,
+                                           samples, sampled, counters, crossings)  # fmt: skip
+            progress(n1 / n_end)
+        t = done * dt
+        steps = done
+        step_min = step_max = np.full(n, dt)
+        failed_at = (done + 1) * dt
+    cpu = (clock_of() - cpu0) / n
+    return [_trajectory(kernels, method, probe, samples, t_end, cpu, X[i], float(t[i]), int(steps[i]),
+                        float(step_min[i]), float(step_max[i]), float(failed_at[i]), env[i], tail[i], sampled[i],
+                        counters[i], crossings[i]) for i in range(n)]  # fmt: skip
+
+
+def _trajectory(kernels, method, probe, samples, t_end, cpu, x, t, steps, step_min, step_max, failed_at,
+                env, tail, sampled, counters, crossings) -> Trajectory:  # fmt: skip
     status = {kernels.RUNNING: "complete", kernels.NONFINITE: "nonfinite", kernels.STEP_UNDERFLOW: "step_underflow"}[
         int(counters[kernels.STATUS])
     ]
@@ -164,23 +210,24 @@ def integrate(
         done = counters[kernels.N_SAMPLES]
         at_end = np.abs(samples[done:] - t) <= 1e-9 * max(t, 1.0)
         sampled[done:][at_end] = x
-    env[~np.isfinite(env)] = np.nan
+    env = np.where(np.isfinite(env), env, np.nan)
     return Trajectory(
         method=method.name,
         status=status,
-        t=float(t),
-        state=x,
+        t=t,
+        state=x.copy(),
         steps=steps,
         rejected=int(counters[kernels.N_REJECTED]),
-        step_min=float(step_min),
-        step_max=float(step_max),
-        cpu_s=time.thread_time() - cpu0,
+        step_min=step_min,
+        step_max=step_max,
+        cpu_s=cpu,
         bin_width=t_end / probe.bins,
         envelope=env,
         tail=tail[: counters[kernels.N_TAIL]].copy(),
         sample_t=samples,
         sampled=sampled,
-        failed_at=failed_at,
+        crossings=crossings[: counters[kernels.N_CROSSINGS]].copy(),
+        failed_at=failed_at if status in ("nonfinite", "step_underflow") else None,
     )
 
 
@@ -220,7 +267,7 @@ def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, sam
     pvec = _probe_vector(probe, model, x0, t_end)
     env = np.full((probe.bins, 2), [np.inf, -np.inf])
     tail = np.empty((sol.t.size, 6))
-    counters = np.zeros(5, dtype=np.int64)
+    counters = np.zeros(6, dtype=np.int64)
     for i in range(1, sol.t.size):
         kernels.observe(sol.t[i], tuple(sol.y[:, i]), pvec, env, tail, counters, c, w)
     env[~np.isfinite(env)] = np.nan
@@ -240,5 +287,6 @@ def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, sam
         tail=tail[: counters[kernels.N_TAIL]].copy(),
         sample_t=samples,
         sampled=sol.sol(samples).T if samples.size else np.empty((0, 4)),
+        crossings=np.empty((0, 4)),
         failed_at=None if sol.success else float(sol.t[-1]),
     )

@@ -11,6 +11,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from eplab import recipes, recording
+from eplab.provenance import provenance
 from eplab.studies.base import summary
 
 RERUN = str(Path(sys.executable).parent / "rerun")
@@ -21,7 +22,7 @@ def short_run(tmp_path_factory):
     recipe = recipes.load("energy-drift")
     params = recipes.resolve(recipe, {"t_end": 100.0, "dt": 0.05, "bins": 50})
     result = recipe.study.run(params)
-    info = {"recipe": "energy-drift", **summary(result)}
+    info = {"recipe": "energy-drift", **summary(result), "versions": provenance()}
     path = recording.write(result, tmp_path_factory.mktemp("rec") / "short.rrd", info, "eplab run energy-drift")
     return result, path
 

@@ -1,0 +1,75 @@
+"""Crossings of Sigma = {z = 0, p_z > 0}: located to the method's own accuracy, in ensembles."""
+
+import numpy as np
+import pytest
+
+from eplab.integrate import Probe, integrate, integrate_ensemble
+from eplab.methods import METHODS
+from eplab.model import Model, Resonance
+
+SI, RK78 = METHODS["si"], METHODS["rk78"]
+SECTION = Probe("energy", bins=10, tail=0.0, section=True)
+
+
+@pytest.fixture(scope="module")
+def decoupled():
+    """eps = 1e-12: the coupling moves an orbit by ~eps t, far below what the test resolves."""
+    return Model(Resonance.parse("4:1"), 1e-12, 5)
+
+
+def exact_crossings(x0, k):
+    """From Z = 0, P_z > 0: Z = P_z sin 4t rises through 0 at t = 2 pi k / 4; (Phi, P_phi) turn at rate 1."""
+    t = 2 * np.pi * k / 4
+    return t, x0[1] * np.cos(t) + x0[3] * np.sin(t), x0[3] * np.cos(t) - x0[1] * np.sin(t)
+
+
+@pytest.mark.parametrize("method, kw, tol", [(SI, {"dt": 0.05}, 1e-12), (RK78, {"rtol": 1e-14, "atol": 1e-14}, 1e-10)],
+                         ids=["si", "rk78"])  # fmt: skip
+def test_decoupled_crossings_are_the_exact_ones(decoupled, method, kw, tol):
+    x0 = decoupled.on_h2_surface(5.0, 0.0, 1.0, 0.5)
+    tr = integrate(decoupled, method, x0, 100.0, probe=SECTION, **kw)
+    t, phi, p_phi = exact_crossings(x0, np.arange(1, len(tr.crossings) + 1))
+    assert len(tr.crossings) == 63  # 100 / (pi / 2) crossings
+    assert np.abs(tr.crossings[:, 0] - t).max() < tol
+    assert np.abs(tr.crossings[:, 1] - phi).max() < tol and np.abs(tr.crossings[:, 2] - p_phi).max() < tol
+
+
+def test_crossing_points_lie_on_the_energy_surface_to_the_methods_energy_error(model41, energy_start):
+    tr = integrate(model41, SI, energy_start, 500.0, dt=0.05, probe=Probe("energy", bins=50, section=True))
+    along = np.nanmax(np.abs(tr.envelope))
+    assert len(tr.crossings) > 300
+    assert np.abs(tr.crossings[:, 3]).max() <= 1.5 * along  # partial steps err like full ones
+
+
+@pytest.mark.parametrize("method, kw", [(SI, {"dt": 0.05}), (RK78, {"rtol": 1e-12, "atol": 1e-12})], ids=["si", "rk78"])
+def test_the_section_of_a_mirrored_start_is_the_mirror_image(model41, method, kw):
+    x0 = model41.on_h2_surface(5.0, 0.0, 1.2, 0.4)
+    T = np.array([1, -1, 1, -1])
+    a = integrate(model41, method, x0, 300.0, probe=SECTION, **kw).crossings
+    b = integrate(model41, method, x0 * T, 300.0, probe=SECTION, **kw).crossings
+    assert a.shape == b.shape
+    np.testing.assert_allclose(b[:, [0, 3]], a[:, [0, 3]], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(b[:, [1, 2]], -a[:, [1, 2]], rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("method, kw", [(SI, {"dt": 1.0}), (RK78, {"rtol": 1e-13, "atol": 1e-13, "h0": 1.0})],
+                         ids=["si", "rk78"])  # fmt: skip
+def test_a_double_crossing_within_one_step_is_found(decoupled, method, kw):
+    # Z = -0.1 cos 4t + 0.3 sin 4t rises through 0 at t = atan2(0.1, 0.3)/4 = 0.080 and falls
+    # back at 0.866: with dt = 1 both ends of the step have Z < 0 and no sign change
+    x0 = np.array([-0.1, 0.0, 0.3, 0.0])
+    tr = integrate(decoupled, method, x0, 1.0, probe=SECTION, **kw)
+    if method is SI:
+        assert tr.steps == 1
+    assert len(tr.crossings) == 1
+    assert tr.crossings[0, 0] == pytest.approx(np.arctan2(0.1, 0.3) / 4, abs=1e-10)
+
+
+@pytest.mark.parametrize("method, kw", [(SI, {"dt": 0.05}), (RK78, {"rtol": 1e-12, "atol": 1e-12})], ids=["si", "rk78"])
+def test_an_ensemble_is_its_orbits_run_one_by_one(model41, method, kw):
+    X0 = np.array([model41.on_h2_surface(5.0, 0.0, p, 0.0) for p in np.linspace(0.3, 2.8, 5)])
+    ensemble = integrate_ensemble(model41, method, X0, 200.0, probe=SECTION, **kw)
+    for x0, tr in zip(X0, ensemble):
+        one = integrate(model41, method, x0, 200.0, probe=SECTION, **kw)
+        np.testing.assert_array_equal(one.crossings, tr.crossings)
+        np.testing.assert_array_equal(one.state, tr.state)
