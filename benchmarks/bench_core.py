@@ -78,7 +78,7 @@ def studies(repeat: int) -> None:
             walls.append(time.perf_counter() - t0)
         print(f"{name} {overrides or ''}: wall {statistics.median(walls):.2f} s (2 threads)")
         for m in params["methods"]:
-            cpu = statistics.median(r.trajectories[m].cpu_s for r in runs)
+            cpu = statistics.median(r.trajectories[m][0].cpu_s for r in runs)
             ref = paper.get(m)
             ratio = f"{ref / cpu:8.0f}x faster than the paper's {ref} s" if ref else ""
             print(f"  {m:<6} {cpu:7.3f} s CPU  {ratio}")

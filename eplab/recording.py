@@ -40,8 +40,21 @@ def colour(method: str, index: int) -> tuple[int, int, int]:
     return COLOURS.get(method, FALLBACK[index % len(FALLBACK)])
 
 
-def entity(study: str, series: Series) -> str:
-    return f"/{study.replace('-', '_')}/{series.method}/{series.quantity}"
+def orbit_colour(k: int) -> tuple[int, int, int]:
+    """Well-separated hues for neighbouring orbits (golden-angle steps around the wheel)."""
+    import colorsys
+
+    r, g, b = colorsys.hsv_to_rgb((k * 0.618034) % 1.0, 0.75, 0.95)
+    return int(255 * r), int(255 * g), int(255 * b)
+
+
+def root(study: str) -> str:
+    return f"/{study.replace('-', '_')}"
+
+
+def entity(study: str, series) -> str:
+    """/<study>/<method>/<quantity> of a Series or a PointSet."""
+    return f"{root(study)}/{series.method}/{series.quantity}"
 
 
 def output_path(out_dir: Path, recipe: str, overrides: dict) -> Path:
@@ -107,13 +120,26 @@ def _view(study: str, panel: Panel, methods: list[str], series: list[Series]) ->
     )
 
 
+def _section_view(study: str, panel: Panel, method: str) -> rrb.Spatial2DView:
+    x0, x1, y0, y1 = panel.box
+    return rrb.Spatial2DView(
+        name=f"{panel.title}: {method}",
+        origin=f"{root(study)}/{method}/{panel.quantity}",
+        visual_bounds=rrb.VisualBounds2D(x_range=(x0, x1), y_range=(y0, y1)),
+    )
+
+
 def blueprint(result: StudyResult) -> rrb.Blueprint:
     rows = []
     for panel in result.figure:
+        if panel.box is not None:  # section points: the methods side by side, identical bounds
+            rows.append(rrb.Horizontal(*(_section_view(result.study, panel, m) for m in result.trajectories)))
+            continue
         mine = [s for s in result.series if s.quantity.startswith(panel.quantity)]
         scales = {m: max((float(np.max(np.abs(s.values))) for s in mine if s.method == m and s.values.size),
                          default=0.0) for m in result.trajectories}  # fmt: skip
-        rows.append(rrb.Horizontal(*(_view(result.study, panel, g, mine) for g in group_by_scale(scales))))
+        groups = sorted(group_by_scale(scales), key=lambda g: list(scales).index(g[0]))  # in the methods' order
+        rows.append(rrb.Horizontal(*(_view(result.study, panel, g, mine) for g in groups)))
     rows.append(rrb.TextDocumentView(name="Manifest", origin="/manifest"))
     return rrb.Blueprint(
         rrb.Vertical(*rows, row_shares=[3] * len(result.figure) + [2]),
@@ -130,20 +156,41 @@ def _seconds(t: np.ndarray) -> np.ndarray:
 def write(result: StudyResult, path: Path, summary: dict, command: str) -> Path:
     """Write the recording to path (atomically). summary: the run's summary, with its versions."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    info = summary["versions"]
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"eplab:{path.stem}:{uuid.uuid4().hex[:12]}")
+    try:
+        _write(rec, tmp, result, summary, command)
+    except BaseException:
+        rec.disconnect()
+        tmp.unlink(missing_ok=True)
+        raise
+    tmp.replace(path)
+    return path
+
+
+def _write(rec, tmp: Path, result: StudyResult, summary: dict, command: str) -> None:
+    info = summary["versions"]
     rec.save(str(tmp), default_blueprint=blueprint(result))
     rec.set_log_time_enabled(False)
     rec.send_recording_name(f"{summary['recipe']} ({summary['status']})")
     methods = list(result.trajectories)
     for s in result.series:
         path_ = entity(result.study, s)
-        rec.log(path_, rr.SeriesLines(colors=[colour(s.method, methods.index(s.method))], names=[s.label],
-                                      widths=[1.5]), static=True)  # fmt: skip
+        rgb = colour(s.method, methods.index(s.method)) if s.orbit is None else orbit_colour(s.orbit)
+        rec.log(path_, rr.SeriesLines(colors=[rgb], names=[s.label], widths=[1.5]), static=True)
         t = _seconds(s.t)
         for a in range(0, len(t), BLOCK):
             rec.send_columns(path_, indexes=[rr.TimeColumn("t", duration=t[a : a + BLOCK])],
                              columns=rr.Scalars.columns(scalars=s.values[a : a + BLOCK]))  # fmt: skip
+    if result.points:
+        orbits = 1 + max((int(p.orbit.max()) for p in result.points if p.orbit.size), default=-1)
+        rec.log(root(result.study), rr.AnnotationContext(
+            [rr.AnnotationInfo(id=k, label=f"orbit {k}", color=orbit_colour(k)) for k in range(orbits)]), static=True)
+    for p in result.points:
+        # static: the viewer (0.41) draws temporal points with visible time ranges on two
+        # timelines at 45 s a frame for three methods; each crossing's time is in the
+        # orbit's energy series, on the `t` timeline
+        rec.log(entity(result.study, p), rr.Points2D(p.xy, class_ids=p.orbit, radii=rr.Radius.ui_points(1.5)),
+                static=True)  # fmt: skip
     rec.log("/manifest", rr.TextDocument(manifest_markdown(summary, info, command), media_type=rr.MediaType.MARKDOWN),
             static=True)  # fmt: skip
     rec.send_property("manifest", rr.AnyValues(
@@ -154,9 +201,9 @@ def write(result: StudyResult, path: Path, summary: dict, command: str) -> Path:
     rec.send_property("cpu_s", rr.AnyValues(**{m: summary["methods"][m]["cpu_s"] for m in methods}))
     rec.flush()
     rec.disconnect()
-    tmp.replace(path)
-    return path
 
 
 def _property(value):
-    return ",".join(value) if isinstance(value, list) else value
+    if isinstance(value, list):
+        return ",".join(value) if all(isinstance(v, str) for v in value) else json.dumps(value)
+    return value

@@ -9,6 +9,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -99,14 +100,19 @@ def snapshot(file: Path, out: Path, size: str = "1600x900", timeout: float = 180
     cmd = ["xvfb-run", "-a", "-s", f"-screen 0 {size}x24", rerun_executable(), "--bind", "127.0.0.1", "--port", "auto",
            "--screenshot-to", str(tmp), "--window-size", size, str(file)]  # fmt: skip
     env = {**os.environ, "CI": "true", "RUST_LOG": "error"}  # CI: no analytics, no first-run banner
+    # a session of its own, so that a timeout ends the viewer and the X server, not only xvfb-run
+    viewer = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                              start_new_session=True)  # fmt: skip
     try:
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+        _, stderr = viewer.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
+        os.killpg(viewer.pid, signal.SIGKILL)
+        viewer.communicate()
         raise EplabError(f"the viewer did not finish the snapshot within {timeout:g} s") from None
-    if done.returncode != 0 or not tmp.is_file() or tmp.stat().st_size == 0:
+    if viewer.returncode != 0 or not tmp.is_file() or tmp.stat().st_size == 0:
         tmp.unlink(missing_ok=True)
-        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
-        raise EplabError(f"the viewer failed to take the snapshot (exit {done.returncode}): {last}")
+        last = (stderr.strip().splitlines() or ["no output"])[-1]
+        raise EplabError(f"the viewer failed to take the snapshot (exit {viewer.returncode}): {last}")
     tmp.replace(out)
     return out
 

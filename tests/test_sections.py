@@ -73,3 +73,45 @@ def test_an_ensemble_is_its_orbits_run_one_by_one(model41, method, kw):
         one = integrate(model41, method, x0, 200.0, probe=SECTION, **kw)
         np.testing.assert_array_equal(one.crossings, tr.crossings)
         np.testing.assert_array_equal(one.state, tr.state)
+
+
+def test_section_recipe_records_every_crossing_as_points(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from rerun.chunk import RrdReader
+
+    r = subprocess.run([sys.executable, "-m", "eplab", "run", "section-4-1", "--t-end", "300", "--methods", "si,rk78",
+                        "--out", str(tmp_path), "--json"], capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["methods"]["si"]["orbits"] == 20 and summary["methods"]["si"]["crossings"] > 20 * 180
+    counts = {}
+    for ch in RrdReader(summary["recording"]).stream().to_chunks():
+        if ch.entity_path.endswith("/section"):
+            batch = ch.to_record_batch()
+            counts[ch.entity_path] = len(batch.column(batch.schema.names.index("Points2D:positions")).to_pylist()[0])
+    assert counts == {f"/poincare_section/{m}/section": summary["methods"][m]["crossings"] for m in ("si", "rk78")}
+
+
+@pytest.mark.parametrize(
+    "setting, message",
+    [("points=[[4.0, 0.0]]", "start point 0: start point (z=0.0, phi=4.0, p_phi=0.0) is off the energy surface"),
+     ("points=[[1.0, 0.0, 2.0]]", "[x, y] pairs"),
+     ("surface=H3", "must be 'H2' or 'H'"),
+     ("start=grid", "must be 'ray' or 'points'")],
+)  # fmt: skip
+def test_bad_start_points_name_the_point(setting, message, tmp_path):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "eplab", "run", "section-4-1", "--set", setting, "--out", str(tmp_path)],
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 2 and message in r.stderr, r.stderr
+
+
+def test_start_points_on_the_true_energy_surface(model41):
+    x = model41.in_section(5.0, 1.2, 0.3, surface="H")
+    assert x[0] == 0.0 and x[2] > 0 and model41.energy(x)[0] == pytest.approx(5.0, rel=1e-14)
+    assert model41.h2(x) != pytest.approx(5.0, rel=1e-6)  # a different surface from the paper's

@@ -35,7 +35,7 @@ def rk4_linear_factor(hw):
 def test_error_vs_time_rk78_matches_the_papers_steps_and_error(error_run):
     params, result = error_run
     rk78 = result.metrics["rk78"]
-    tr = result.trajectories["rk78"]
+    tr = result.trajectories["rk78"][0]
     assert 0.0215 < tr.step_min <= tr.step_max < 0.0245  # the paper: 0.0228 .. 0.0238
     assert 1e-8 < rk78["max_abs_error"] < 1e-6  # the paper: of order 1e-7
 
@@ -58,7 +58,7 @@ def test_error_vs_time_rk4_is_its_linear_amplification_factor(error_run):
     n = np.round(s / params["dt"])
     amplitude = np.sqrt(2 * params["E0"] / 4)
     predicted = amplitude * np.abs(R) ** n * np.sin(n * np.angle(R))
-    computed = result.trajectories["rk4"].sampled[:, 0]
+    computed = result.trajectories["rk4"][0].sampled[:, 0]
     rounding = n.max() * 4 * np.finfo(float).eps * amplitude  # about one rounding per stage and step
     assert np.abs(computed - predicted).max() < rounding  # measured 1.1e-9 against 5.6e-9
     assert result.metrics["rk4"]["max_abs_error"] > 0.1  # the paper's "poor"
@@ -66,7 +66,7 @@ def test_error_vs_time_rk4_is_its_linear_amplification_factor(error_run):
 
 def test_energy_drift_rk4_decays_at_its_linear_rate(energy_run):
     params, result = energy_run
-    rk4 = result.trajectories["rk4"]
+    rk4 = result.trajectories["rk4"][0]
     h2_z = 0.5 * 4 * rk4_start_pz(params) ** 2
     steps = params["t_end"] / params["dt"]
     # the spring mode loses energy by |R(4i dt)|^2 per step; the swing's loss is 1e4 times smaller
@@ -82,7 +82,7 @@ def rk4_start_pz(params):
 
 def test_energy_drift_si_stays_bounded_close_to_rk78(energy_run):
     params, result = energy_run
-    si = result.trajectories["si"].envelope
+    si = result.trajectories["si"][0].envelope
     tenth = len(si) // 10
     early, late = np.abs(si[:tenth]).max(), np.abs(si[-tenth:]).max()
     assert late < 1.5 * early  # no secular drift: the modified energy is conserved

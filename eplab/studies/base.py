@@ -29,13 +29,22 @@ class Parameter:
     help: str
     kind: type = float
     positive: bool = False
+    item: type = str  # for kind=list: names (str), numbers (float), or [x, y] pairs (list)
 
     def coerce(self, name: str, value: Any) -> Any:
-        if self.kind is list:
+        if self.kind is list and self.item is str:
             items = value.split(",") if isinstance(value, str) else value
             if not isinstance(items, list) or not items or not all(isinstance(v, str) and v.strip() for v in items):
                 raise EplabError(f"{name} must be a non-empty list of names, got {value!r}")
             return [v.strip() for v in items]
+        if self.kind is list:
+            number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
+            fits = (lambda v: number(v)) if self.item is float else (lambda v: isinstance(v, list) and len(v) == 2
+                                                                     and all(map(number, v)))  # fmt: skip
+            if not isinstance(value, list) or not value or not all(map(fits, value)):
+                what = "numbers" if self.item is float else "[x, y] pairs"
+                raise EplabError(f"{name} must be a non-empty list of {what}, got {value!r}")
+            return [float(v) if self.item is float else [float(v[0]), float(v[1])] for v in value]
         accepted = (int, float) if self.kind is float else self.kind  # TOML's 1 is a fine float
         if isinstance(value, bool) or not isinstance(value, accepted):
             raise EplabError(f"{name} must be {self.kind.__name__}, got {value!r}")
@@ -64,18 +73,19 @@ COMMON = {
 
 @dataclass
 class StudyResult:
-    """Everything a run computed: per-method trajectories and metrics, and the study's figure."""
+    """Everything a run computed: per-method orbits and metrics, and the study's figure."""
 
     study: str
     parameters: dict[str, Any]
-    trajectories: dict[str, Trajectory]
+    trajectories: dict[str, list[Trajectory]]  # method -> its orbits (one, or an ensemble)
     metrics: dict[str, dict[str, float]]
     figure: list[Panel]
     series: list[Series] = field(default_factory=list)
+    points: list[PointSet] = field(default_factory=list)
 
     @property
     def complete(self) -> bool:
-        return all(t.status != "interrupted" for t in self.trajectories.values())
+        return all(t.status != "interrupted" for orbits in self.trajectories.values() for t in orbits)
 
 
 @dataclass(frozen=True)
@@ -87,15 +97,29 @@ class Series:
     t: np.ndarray
     values: np.ndarray
     label: str
+    orbit: int | None = None  # drawn in the orbit's colour, as its section points are
+
+
+@dataclass(frozen=True)
+class PointSet:
+    """Section points of one method: (x, y) with the orbit each belongs to and its time."""
+
+    method: str
+    quantity: str
+    xy: np.ndarray  # (n, 2)
+    orbit: np.ndarray  # (n,) orbit index
+    t: np.ndarray  # (n,) crossing time
 
 
 @dataclass(frozen=True)
 class Panel:
-    """One plot of the paper's figure: a quantity for some methods, over a time range."""
+    """One plot of the paper's figure: a quantity for every method, over a time range or,
+    for point sets, over a box (x_lo, x_hi, y_lo, y_hi)."""
 
     title: str
     quantity: str
-    t_range: tuple[float, float]
+    t_range: tuple[float, float] = (0.0, 0.0)
+    box: tuple[float, float, float, float] | None = None
 
 
 def model_of(params: dict[str, Any]) -> Model:
@@ -132,7 +156,7 @@ def run_methods(
 
     model.kernels  # compile (or load) once, before the threads start
     with ThreadPoolExecutor(max_workers=2) as pool:
-        return dict(zip((m.name for m in methods), pool.map(one, methods)))
+        return {m.name: [tr] for m, tr in zip(methods, pool.map(one, methods))}
 
 
 def envelope_series(method: str, trajectory: Trajectory, quantity: str) -> list[Series]:
@@ -172,16 +196,19 @@ def _json_value(v):
 def summary(result: StudyResult) -> dict[str, Any]:
     """The run in plain JSON-ready values: status, parameters, per-method cost and metrics."""
     methods = {}
-    for name, tr in result.trajectories.items():
+    for name, orbits in result.trajectories.items():
+        failures = [t.failed_at for t in orbits if t.failed_at is not None]
+        statuses = [t.status for t in orbits]
         row = {
-            "status": tr.status,
-            "t_reached": tr.t,
-            "failed_at": tr.failed_at,
-            "steps": tr.steps,
-            "rejected": tr.rejected,
-            "step_min": tr.step_min,
-            "step_max": tr.step_max,
-            "cpu_s": round(tr.cpu_s, 4),
+            "status": next((s for s in ("interrupted", "nonfinite", "step_underflow") if s in statuses), "complete"),
+            "orbits": len(orbits),
+            "t_reached": min(t.t for t in orbits),
+            "failed_at": min(failures) if failures else None,
+            "steps": sum(t.steps for t in orbits),
+            "rejected": sum(t.rejected for t in orbits),
+            "step_min": min(t.step_min for t in orbits),
+            "step_max": max(t.step_max for t in orbits),
+            "cpu_s": round(sum(t.cpu_s for t in orbits), 4),
             **result.metrics[name],
         }
         methods[name] = {k: _finite_or_none(v) for k, v in row.items()}

@@ -44,7 +44,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
     probe = Probe("energy", bins=params["bins"], tail=params["tail"])
     trajectories = run_methods(model, methods, x0, params, probe, progress, stop)
     metrics, series = {}, []
-    for name, tr in trajectories.items():
+    for name, (tr,) in trajectories.items():
         metrics[name] = {
             "max_abs_energy_error": max_abs(tr.envelope),
             "final_energy_error": float(model.energy(tr.state)[0] - h0),

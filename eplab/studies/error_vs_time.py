@@ -58,7 +58,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
     probe = Probe("normal_mode", bins=params["bins"], tail=0.0, samples=s)
     trajectories = run_methods(model, methods, x0, params, probe, progress, stop)
     metrics, series = {}, []
-    for name, tr in trajectories.items():
+    for name, (tr,) in trajectories.items():
         error = tr.sampled[:, 0] - exact
         reached = np.isfinite(error)
         metrics[name] = {"max_abs_error": max_abs(error), "max_abs_error_run": max_abs(tr.envelope)}

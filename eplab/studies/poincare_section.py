@@ -1,0 +1,119 @@
+"""Poincare sections Sigma = {z = 0, p_z > 0} in the (phi, p_phi) plane (paper sec. 4.3, Fig. 4).
+
+Start points lie in Sigma on H2 = E0 (the paper's choice) or, with surface = "H", on the energy
+surface of the integrated Hamiltonian (the paper's open question). Every method integrates
+the same ensemble of orbits, in parallel over orbits; each crossing is located to the
+method's own accuracy (eplab/drivers.py: upward_crossing) and the orbit continues from its
+full step. The paper: SI draws the 4:1 island chain as RK78 does, at half the cost; RK4
+fails everywhere, and RK78 fails for 4:3 and 3:1, whose slower dynamics need longer runs.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from eplab.errors import EplabError
+from eplab.integrate import Probe, integrate_ensemble
+from eplab.studies.base import (
+    COMMON,
+    Panel,
+    Parameter,
+    PointSet,
+    Series,
+    Study,
+    StudyResult,
+    check_methods,
+    max_abs,
+    model_of,
+)
+
+PARAMETERS = {
+    **COMMON,
+    "E0": Parameter("energy of the start points", positive=True),
+    "surface": Parameter("H2: start on H2 = E0 (the paper); H: on H = E0 of the integrated model", str),
+    "start": Parameter("ray: `orbits` points along p_phi = 0 over `ray`; points: the list `points`", str),
+    "orbits": Parameter("number of orbits on the ray", int, positive=True),
+    "ray": Parameter("[phi_lo, phi_hi] of the start points on p_phi = 0", list, item=float),
+    "points": Parameter("start points [[phi, p_phi], ...] when start = points", list, item=list),
+    "zoom": Parameter("[phi_lo, phi_hi, p_phi_lo, p_phi_hi] of the zoom panel (the paper's blow-up)", list,
+                      item=float),  # fmt: skip
+}
+
+METRICS = {
+    "crossings": "section points, all orbits",
+    "max_abs_energy_error": "max |H - H(0)| over every step of every orbit",
+    "orbit_steps_per_s": "orbit-steps per wall second (orbits run in parallel)",
+}
+
+# the paper's CPU seconds for the 4:1 section over 5e3 s (sec. 4.3)
+PAPER_CPU_S = {"rk78": 34.92, "si": 16.35}
+
+
+def start_points(model, params) -> np.ndarray:
+    if params["start"] == "ray":
+        lo, hi = _pair(params, "ray")
+        planar = [[phi, 0.0] for phi in np.linspace(lo, hi, params["orbits"])]
+    elif params["start"] == "points":
+        planar = params["points"]
+    else:
+        raise EplabError(f"start = {params['start']!r} must be 'ray' or 'points'")
+    if params["surface"] not in ("H2", "H"):
+        raise EplabError(f"surface = {params['surface']!r} must be 'H2' or 'H'")
+    X0 = []
+    for k, (phi, p_phi) in enumerate(planar):
+        try:
+            X0.append(model.in_section(params["E0"], phi, p_phi, params["surface"]))
+        except EplabError as e:
+            raise EplabError(f"start point {k}: {e}") from None
+    return np.array(X0)
+
+
+def _pair(params, name):
+    if len(params[name]) != 2:
+        raise EplabError(f"{name} must be [lo, hi], got {params[name]}")
+    return params[name]
+
+
+def run(params, progress=None, stop=None) -> StudyResult:
+    model = model_of(params)
+    methods = check_methods(params)
+    if len(params["zoom"]) != 4:
+        raise EplabError(f"zoom must be [phi_lo, phi_hi, p_phi_lo, p_phi_hi], got {params['zoom']}")
+    X0 = start_points(model, params)
+    probe = Probe("energy", bins=params["bins"], tail=0.0, section=True)
+    trajectories, metrics, series, points = {}, {}, [], []
+    model.kernels  # compile (or load) before the clocks start
+    for method in methods:  # one after the other: each ensemble already uses every core
+        wall = time.perf_counter()
+        orbits = integrate_ensemble(
+            model, method, X0, params["t_end"], dt=params["dt"], rtol=params["rtol"], atol=params["atol"],
+            h0=params["h0"], h_max=params["h_max"], probe=probe, stop=stop,
+            progress=(lambda f, name=method.name: progress(name, f)) if progress else None,
+        )  # fmt: skip
+        wall = time.perf_counter() - wall
+        trajectories[method.name] = orbits
+        crossings = [tr.crossings for tr in orbits]
+        metrics[method.name] = {
+            "crossings": float(sum(len(c) for c in crossings)),
+            "max_abs_energy_error": max(max_abs(tr.envelope) for tr in orbits),
+            "orbit_steps_per_s": sum(tr.steps for tr in orbits) / wall,
+        }
+        every = np.concatenate(crossings)
+        orbit = np.concatenate([np.full(len(c), k) for k, c in enumerate(crossings)])
+        order = np.argsort(every[:, 0], kind="stable")
+        points.append(PointSet(method.name, "section", every[order, 1:3], orbit[order], every[order, 0]))
+        series += [Series(method.name, f"energy/orbit_{k}", c[:, 0], c[:, 3], f"orbit {k}", orbit=k)
+                   for k, c in enumerate(crossings) if len(c)]  # fmt: skip
+    radius = 1.05 * math.sqrt(2.0 * params["E0"] / model.frequencies[1])
+    figure = [
+        Panel("zoom", "section", box=tuple(params["zoom"])),
+        Panel("section (phi, p_phi)", "section", box=(-radius, radius, -radius, radius)),
+        Panel("H - H(0) at the crossings", "energy", t_range=(0.0, params["t_end"])),
+    ]
+    return StudyResult("poincare-section", dict(params), trajectories, metrics, figure, series, points)
+
+
+STUDY = Study("poincare-section", "Poincare section z = 0, p_z > 0 (paper Fig. 4)", PARAMETERS, METRICS, run)
