@@ -3,8 +3,9 @@
     python benchmarks/bench_core.py [--repeat 5]
 
 Prints ns/step per method on the 4:1 degree-5 model (pure stepping, and with the energy
-probe a study uses), each study's CPU seconds per method next to the paper's, and the wall
-time of `eplab run energy-drift --dt 0.05` end to end with a warm and a cold kernel cache.
+probe a study uses), each study's CPU seconds per method next to the paper's, orbit-steps
+per second of section ensembles and the 4:1 section figure's wall time, and the wall time
+of `eplab run energy-drift --dt 0.05` end to end with a warm and a cold kernel cache.
 Medians over --repeat runs; the machine is named at the top, since absolute numbers mean
 little elsewhere (ratios travel better).
 """
@@ -21,7 +22,9 @@ import tempfile
 import time
 
 from eplab import recipes
-from eplab.integrate import Probe, integrate
+import numpy as np
+
+from eplab.integrate import Probe, integrate, integrate_ensemble
 from eplab.methods import METHODS
 from eplab.model import Model, Resonance
 from eplab.studies import energy_drift, error_vs_time
@@ -84,6 +87,39 @@ def studies(repeat: int) -> None:
             print(f"  {m:<6} {cpu:7.3f} s CPU  {ratio}")
 
 
+def sections(repeat: int) -> None:
+    print("\n## Poincare sections: ensembles of orbits, parallel over orbits (2 threads)")
+    model = Model(Resonance.parse("4:1"), 0.05, 5)
+    X0 = np.array([model.in_section(5.0, phi, 0.0) for phi in np.linspace(0.3, 2.9, 20)])
+    for observable in ("none", "energy"):
+        probe = Probe(observable, bins=100, tail=0.0, section=True)
+        for name, kw in (("si", {"dt": 0.05}), ("rk78", {"rtol": 1e-14, "atol": 1e-14})):
+            integrate_ensemble(model, METHODS[name], X0[:2], 10.0, probe=probe, **kw)  # compile outside the timing
+            walls = []
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                orbits = integrate_ensemble(model, METHODS[name], X0, 5e3, probe=probe, **kw)
+                walls.append(time.perf_counter() - t0)
+            steps = sum(tr.steps for tr in orbits)
+            wall = statistics.median(walls)
+            print(f"  {name:<5} section{' + energy' if observable == 'energy' else '':<9}: 20 orbits to t = 5e3 in "
+                  f"{wall:.2f} s wall, {steps / wall:.3g} orbit-steps/s, {2 * wall / steps * 1e9:.1f} ns per "
+                  f"orbit-step per core (target for si: 15)")
+    recipe = recipes.load("section-4-1")
+    params = recipes.resolve(recipe, {"methods": "si,rk78"})
+    recipe.study.run(params)
+    t0 = time.perf_counter()
+    recipe.study.run(params)
+    print(f"  the 4:1 section figure (section-4-1, si and rk78): {time.perf_counter() - t0:.2f} s wall (target 3; "
+          f"the paper: {energy_drift_paper_section()} s CPU)")
+
+
+def energy_drift_paper_section() -> str:
+    from eplab.studies.poincare_section import PAPER_CPU_S
+
+    return " + ".join(f"{m} {v}" for m, v in PAPER_CPU_S.items())
+
+
 def end_to_end(repeat: int) -> None:
     print("\n## `eplab run energy-drift --dt 0.05`, wall seconds end to end (target <= 15)")
     with tempfile.TemporaryDirectory() as out, tempfile.TemporaryDirectory() as cold:
@@ -107,6 +143,7 @@ def main() -> None:
     print(f"# eplab core benchmark on {machine()}")
     ns_per_step(args.repeat)
     studies(max(1, args.repeat // 2))
+    sections(max(1, args.repeat // 2))
     end_to_end(max(1, args.repeat // 2))
 
 

@@ -136,11 +136,13 @@ def observe(t, s, probe, env, tail, counters, c, w):
 # ---------------------------------------------------------------- the section z = 0, p_z > 0
 
 
-@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+@njit(cache=True, nogil=True, fastmath={"contract"})
 def partial_step(family, method, s, tau, rotations, scratch, w, c):
     """The method's own step of length tau (for an embedded pair, its propagated solution).
 
     scratch: room for the rotation table of tau, so that a partial step allocates nothing.
+    Called, not inlined: it is rare, and every method inlined at each call site would
+    multiply the compile time.
     """
     if family == COMPOSITION:
         return composition_step(method, s, tau, fill_rotation_table(scratch, rotations, tau, w), c)
