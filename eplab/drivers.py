@@ -110,6 +110,35 @@ def rotation_flow(trig, i, s):
     return (Z, Phi, P_z, P_phi)
 
 
+@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+def kick_block(t, Z, Phi, P_z, P_phi, c):
+    """kick_flow on every orbit of a block: one loop the compiler turns into SIMD lanes."""
+    for i in range(Z.size):
+        dZ, dPhi = kick(Z[i], Phi[i], c)
+        P_z[i] -= t * dZ
+        P_phi[i] -= t * dPhi
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+def coupling_block(t, Z, Phi, P_z, P_phi, c):
+    for i in range(Z.size):
+        g, dg = coupling(Z[i], c)
+        Phi[i] += 2.0 * t * g * P_phi[i]
+        P_z[i] -= t * dg * P_phi[i] * P_phi[i]
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+def rotation_block(trig, k, Z, Phi, P_z, P_phi):
+    tz, sz, signz, tp, sp, signp = trig[k, 0], trig[k, 1], trig[k, 2], trig[k, 3], trig[k, 4], trig[k, 5]
+    for i in range(Z.size):
+        q = Z[i] + tz * P_z[i]
+        p = P_z[i] - sz * q
+        Z[i], P_z[i] = signz * (q + tz * p), signz * p
+        q = Phi[i] + tp * P_phi[i]
+        p = P_phi[i] - sp * q
+        Phi[i], P_phi[i] = signp * (q + tp * p), signp * p
+
+
 # ---------------------------------------------------------------- observation
 
 
@@ -156,7 +185,7 @@ def upward_crossing(s, new, h, family, method, rotations, scratch, w, c):
     A sign change of Z brackets it. Without one, Z may still have risen through 0 and fallen
     back within the step: the Hermite cubic through Z and dZ/dt = w_z P_z at both ends says
     so, and the method's state at the cubic's peak brackets the upward crossing. Inside the
-    bracket, Newton steps on tau with dZ/dtau ~ w_z P_z, bisection where they leave it.
+    bracket, secant steps on tau, bisection where they leave it.
     """
     a, b = 0.0, h
     if not (s[0] < 0.0 <= new[0]):
@@ -182,18 +211,23 @@ def upward_crossing(s, new, h, family, method, rotations, scratch, w, c):
             return -1.0, s
         b = u * h
         new = peak
+    # secant steps from the far end, kept inside the bracket: near a crossing Z is almost
+    # linear in tau (Z'' = -w_z^2 Z), so two or three evaluations reach |Z| <= 1e-13, which
+    # puts the crossing time within 1e-13 / (w_z P_z), far inside any method's own error
+    t_old, z_old = b, new[0]
     tau = a - s[0] * (b - a) / (new[0] - s[0])
     y = new
     for _ in range(60):
         y = partial_step(family, method, s, tau, rotations, scratch, w, c)
-        if abs(y[0]) <= 1e-15 or b - a <= 4e-16 * h:
+        if abs(y[0]) <= 1e-13 or b - a <= 4e-16 * h:
             break
         if y[0] < 0.0:
             a = tau
         else:
             b = tau
-        newton = tau - y[0] / (w[0] * y[2]) if y[2] > 0.0 else -1.0
-        tau = newton if a < newton < b else 0.5 * (a + b)
+        secant = tau - y[0] * (tau - t_old) / (y[0] - z_old) if y[0] != z_old else -1.0
+        t_old, z_old = tau, y[0]
+        tau = secant if a < secant < b else 0.5 * (a + b)
     return tau, y
 
 
@@ -340,3 +374,53 @@ def run_adaptive_ensemble(X, clocks, t_stop, t_end, method, control, c, w, probe
         if counters[i, STATUS] == RUNNING:
             run_adaptive(X[i], clocks[i], t_stop, t_end, method, control, c, w, probes[i], env[i], tail[i],
                          samples, sampled[i], counters[i], crossings[i])  # fmt: skip
+
+
+@njit(cache=True, parallel=True, fastmath={"contract"})
+def run_composition_blocks(X, done, n1, h, method, c, w, probes, env, counters, crossings, block):
+    """A composition over an ensemble as structure of arrays: `block` orbits per core advance
+    together, each flow one SIMD loop over them; then each orbit's crossing and envelope.
+
+    No tail and no samples: this is the section ensembles' driver (see run_fixed for those).
+    """
+    rotations = rotation_fractions(method)
+    trig = rotation_table(rotations, h, w)
+    blocks = (X.shape[0] + block - 1) // block
+    for b in prange(blocks):
+        lo, hi = b * block, min(X.shape[0], (b + 1) * block)
+        Z, Phi, P_z, P_phi = X[lo:hi, 0].copy(), X[lo:hi, 1].copy(), X[lo:hi, 2].copy(), X[lo:hi, 3].copy()
+        before = np.empty((hi - lo, 4))
+        scratch, no_tail = np.empty((rotations.size, 6)), np.empty((0, 6))
+        sectioning = probes[lo, P_SECTION] != 0.0
+        watching = probes[lo, P_OBSERVABLE] != NO_OBSERVABLE
+        running = counters[lo:hi, STATUS] == RUNNING
+        alive = running.sum()
+        steps = done[lo]  # the running orbits of a block share their step count
+        for n in range(steps, n1):
+            if alive == 0:
+                break
+            before[:, 0], before[:, 1], before[:, 2], before[:, 3] = Z, Phi, P_z, P_phi
+            composition_block(method, Z, Phi, P_z, P_phi, h, trig, c)
+            for i in range(hi - lo):
+                if not running[i]:
+                    continue
+                s = (before[i, 0], before[i, 1], before[i, 2], before[i, 3])
+                new = (Z[i], Phi[i], P_z[i], P_phi[i])
+                o = lo + i
+                if not finite(new):
+                    running[i] = False
+                    alive -= 1
+                    counters[o, STATUS] = NONFINITE
+                    done[o] = n
+                    X[o, 0], X[o, 1], X[o, 2], X[o, 3] = s
+                    continue
+                if sectioning and s[0] < 0.0 and (new[0] >= 0.0 or (s[2] > 0.0 and new[2] < 0.0)):
+                    cross(n * h, s, new, h, COMPOSITION, method, rotations, scratch, w, c, probes[o], crossings[o],
+                          counters[o])  # fmt: skip
+                if watching:
+                    observe((n + 1) * h, new, probes[o], env[o], no_tail, counters[o], c, w)
+            steps = n + 1
+        for i in range(hi - lo):
+            if running[i]:
+                done[lo + i] = steps
+                X[lo + i, 0], X[lo + i, 1], X[lo + i, 2], X[lo + i, 3] = Z[i], Phi[i], P_z[i], P_phi[i]

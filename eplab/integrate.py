@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+import numba
 import numpy as np
 
 from eplab.errors import EplabError
@@ -185,6 +186,9 @@ def integrate_ensemble(
             if n == 1:
                 done[0] = kernels.run_fixed(X[0], done[0], n1, dt, family, index, c, w, probes[0], env[0], tail[0],
                                             samples, sampled[0], counters[0], crossings[0])  # fmt: skip
+            elif family == kernels.COMPOSITION and not samples.size and probe.tail == 0:
+                block = -(-n // numba.get_num_threads())  # one block of orbits per core
+                kernels.run_composition_blocks(X, done, n1, dt, index, c, w, probes, env, counters, crossings, block)
             else:
                 kernels.run_fixed_ensemble(X, done, n1, dt, family, index, c, w, probes, env, tail,
                                            samples, sampled, counters, crossings)  # fmt: skip

@@ -115,22 +115,29 @@ def _rk_function(method: RungeKutta) -> str:
     return "\n".join(lines)
 
 
-FLOW_CALLS = {"H1": "kick_flow({a!r} * h, s, c)", "H2": "coupling_flow({a!r} * h, s, c)"}
+# each flow written for one state tuple s, and for a block of orbits in arrays (Z, Phi, P_z, P_phi)
+FLOW_CALLS = {
+    "H1": ("s = kick_flow({a!r} * h, s, c)", "kick_block({a!r} * h, Z, Phi, P_z, P_phi, c)"),
+    "H2": ("s = coupling_flow({a!r} * h, s, c)", "coupling_block({a!r} * h, Z, Phi, P_z, P_phi, c)"),
+    "H3": ("s = rotation_flow(trig, {k}, s)", "rotation_block(trig, {k}, Z, Phi, P_z, P_phi)"),
+}
 
 
 def _composition_functions(method: Composition) -> str:
-    """step_<name>(s, h, trig, c): the flows in order; trig holds the rotations' shears."""
-    lines = [JIT, f"def step_{method.name}(s, h, trig, c):"]
-    rotations = []
+    """step_<name>(s, h, trig, c) for one orbit, block_<name>(Z, Phi, P_z, P_phi, h, trig, c) for
+    a block of orbits in place: the flows in order; trig holds the rotations' shears."""
+    step = [JIT, f"def step_{method.name}(s, h, trig, c):"]
+    block = [JIT, f"def block_{method.name}(Z, Phi, P_z, P_phi, h, trig, c):"]
+    rotations = [a for part, a in method.flows if part == "H3"]
+    k = 0
     for part, a in method.flows:
-        if part == "H3":
-            lines.append(f"    s = rotation_flow(trig, {len(rotations)}, s)")
-            rotations.append(a)
-        else:
-            lines.append("    s = " + FLOW_CALLS[part].format(a=a))
-    lines.append("    return s")
+        one, many = FLOW_CALLS[part]
+        step.append("    " + one.format(a=a, k=k))
+        block.append("    " + many.format(a=a, k=k))
+        k += part == "H3"
+    step.append("    return s")
     fractions = [JIT, f"def rotations_{method.name}():", f"    return np.array({rotations!r})"]
-    return "\n".join(lines) + "\n\n\n" + "\n".join(fractions)
+    return "\n\n\n".join("\n".join(f) for f in (step, block, fractions))
 
 
 def _dispatcher(name: str, args: str, targets: list[str]) -> str:
@@ -153,6 +160,7 @@ def methods_source() -> str:
         _dispatcher("rk_step", "s, h, c", [f"rk_{mt.name}" for mt in rk]),
         *map(_composition_functions, comp),
         _dispatcher("composition_step", "s, h, trig, c", [f"step_{mt.name}" for mt in comp]),
+        _dispatcher("composition_block", "Z, Phi, P_z, P_phi, h, trig, c", [f"block_{mt.name}" for mt in comp]),
         _dispatcher("rotation_fractions", "", [f"rotations_{mt.name}" for mt in comp]),
     ]
     return "\n\n\n".join(parts) + "\n"

@@ -115,3 +115,16 @@ def test_start_points_on_the_true_energy_surface(model41):
     x = model41.in_section(5.0, 1.2, 0.3, surface="H")
     assert x[0] == 0.0 and x[2] > 0 and model41.energy(x)[0] == pytest.approx(5.0, rel=1e-14)
     assert model41.h2(x) != pytest.approx(5.0, rel=1e-6)  # a different surface from the paper's
+
+
+def test_an_orbit_that_escapes_stops_alone_in_its_block():
+    # at eps = 0.9 the truncated potential lets the outermost orbit run off to infinity
+    model = Model(Resonance.parse("4:1"), 0.9, 5)
+    X0 = np.array([model.in_section(5.0, phi, 0.0) for phi in (0.3, 1.0, 2.0, 3.0)])
+    ensemble = integrate_ensemble(model, SI, X0, 200.0, dt=0.05, probe=SECTION)
+    assert [tr.status for tr in ensemble] == ["complete"] * 3 + ["nonfinite"]
+    for x0, tr in zip(X0, ensemble):
+        one = integrate(model, SI, x0, 200.0, dt=0.05, probe=SECTION)
+        assert (one.status, one.t, one.failed_at) == (tr.status, tr.t, tr.failed_at)
+        np.testing.assert_array_equal(one.state, tr.state)
+        np.testing.assert_array_equal(one.crossings, tr.crossings)
