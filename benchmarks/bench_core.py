@@ -91,8 +91,9 @@ def sections(repeat: int) -> None:
     print("\n## Poincare sections: ensembles of orbits, parallel over orbits (2 threads)")
     model = Model(Resonance.parse("4:1"), 0.05, 5)
     X0 = np.array([model.in_section(5.0, phi, 0.0) for phi in np.linspace(0.3, 2.9, 20)])
-    for observable in ("none", "energy"):
-        probe = Probe(observable, bins=100, tail=0.0, section=True)
+    for observable, section, what in (("none", False, "stepping"), ("none", True, "section"),
+                                      ("energy", True, "section + energy")):  # fmt: skip
+        probe = Probe(observable, bins=100, tail=0.0, section=section)
         for name, kw in (("si", {"dt": 0.05}), ("rk78", {"rtol": 1e-14, "atol": 1e-14})):
             integrate_ensemble(model, METHODS[name], X0[:2], 10.0, probe=probe, **kw)  # compile outside the timing
             walls = []
@@ -102,7 +103,7 @@ def sections(repeat: int) -> None:
                 walls.append(time.perf_counter() - t0)
             steps = sum(tr.steps for tr in orbits)
             wall = statistics.median(walls)
-            print(f"  {name:<5} section{' + energy' if observable == 'energy' else '':<9}: 20 orbits to t = 5e3 in "
+            print(f"  {name:<5} {what:<16}: 20 orbits to t = 5e3 in "
                   f"{wall:.2f} s wall, {steps / wall:.3g} orbit-steps/s, {2 * wall / steps * 1e9:.1f} ns per "
                   f"orbit-step per core (target for si: 15)")
     recipe = recipes.load("section-4-1")
