@@ -35,7 +35,7 @@ def list_recipes() -> None:
     """The shipped recipes, one line each."""
     for name, path in recipes.available().items():
         r = recipes.load(str(path))
-        typer.echo(f"{name:<16} {r.study.name:<14} {r.title}")
+        typer.echo(f"{name:<16} {r.study.name:<17} {r.title}")
 
 
 @app.command()

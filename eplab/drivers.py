@@ -1,11 +1,13 @@
-# Compiled drivers: every method runs through one of the two loops below.
+# Compiled drivers: run_fixed and run_adaptive advance one orbit; run_fixed_ensemble,
+# run_adaptive_ensemble and run_composition_blocks advance ensembles on every core.
 #
 # This file is not imported as a module. eplab.kernels appends its source to each generated
-# model module, where `energy`, `kick` and `coupling` are that model's functions, and
-# `composition_step(method, s, h, trig, c)`, `rotation_fractions(method)` and
-# `rk_step(method, s, h, c)` are the methods written out from their data, so numba compiles
-# these loops with model and method inlined (and caches them per model).
-# `eplab.integrate` is the Python side: it allocates the arrays and runs the loops in chunks.
+# model module, where `energy`, `field`, `kick` and `coupling` are that model's functions,
+# and `composition_step(method, s, h, trig, c)`, `composition_block(method, Z, Phi, P_z,
+# P_phi, h, trig, c)`, `rotation_fractions(method)` and `rk_step(method, s, h, c)` are the
+# methods written out from their data, so numba compiles these loops with model and method
+# inlined (and caches them per model). `eplab.integrate` is the Python side: it allocates
+# the arrays and runs the loops in chunks.
 import math
 
 import numpy as np
