@@ -21,9 +21,9 @@ import sys
 import tempfile
 import time
 
-from eplab import recipes
 import numpy as np
 
+from eplab import recipes
 from eplab.integrate import Probe, integrate, integrate_ensemble
 from eplab.methods import METHODS
 from eplab.model import Model, Resonance

@@ -14,7 +14,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from typer._click.exceptions import ClickException  # typer >= 0.29 vendors click
@@ -98,11 +98,11 @@ def _table(summary: dict, metrics: list[str]) -> str:
 @app.command()
 def run(
     recipe: Annotated[str, typer.Argument(help="recipe name (see `eplab list`) or path to a .toml file")],
-    dt: Annotated[Optional[float], typer.Option(help="step of the fixed-step methods")] = None,
-    t_end: Annotated[Optional[float], typer.Option("--t-end", help="integration time")] = None,
-    eps: Annotated[Optional[float], typer.Option(help="the small parameter, in (0, 1)")] = None,
-    methods: Annotated[Optional[str], typer.Option(help="comma-separated, e.g. si,rk4,rk78")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="key=value for any other parameter")] = None,
+    dt: Annotated[float | None, typer.Option(help="step of the fixed-step methods")] = None,
+    t_end: Annotated[float | None, typer.Option("--t-end", help="integration time")] = None,
+    eps: Annotated[float | None, typer.Option(help="the small parameter, in (0, 1)")] = None,
+    methods: Annotated[str | None, typer.Option(help="comma-separated, e.g. si,rk4,rk78")] = None,
+    set_: Annotated[list[str] | None, typer.Option("--set", help="key=value for any other parameter")] = None,
     out: Annotated[Path, typer.Option(help="directory for the recording")] = Path("recordings"),
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as one JSON object")] = False,
 ) -> None:

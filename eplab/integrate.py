@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numba
 import numpy as np
@@ -153,8 +153,9 @@ def integrate_ensemble(
     stop = stop or threading.Event()
     progress = progress or (lambda fraction: None)
     clock_of = time.thread_time if n == 1 else time.process_time
+    _warm_up(model, method, X, t_end, dt, probe, samples)  # so that cpu_s never counts compiling
     cpu0 = clock_of()
-    running = lambda: np.any(counters[:, kernels.STATUS] == kernels.RUNNING)  # noqa: E731
+    running = lambda: np.any(counters[:, kernels.STATUS] == kernels.RUNNING)
     if method.adaptive:
         index = _compiled(kernels, method)[1]
         tail = np.empty((n, ADAPTIVE_TAIL_ROWS, 6))
@@ -201,6 +202,22 @@ def integrate_ensemble(
     return [_trajectory(kernels, method, probe, samples, t_end, cpu, X[i], float(t[i]), int(steps[i]),
                         float(step_min[i]), float(step_max[i]), float(failed_at[i]), env[i], tail[i], sampled[i],
                         counters[i], crossings[i]) for i in range(n)]  # fmt: skip
+
+
+_WARM: set = set()
+
+
+def _warm_up(model, method, X, t_end, dt, probe, samples) -> None:
+    """Compile, outside the clock, the driver this run will call: a few steps on the same path."""
+    blocks = not method.adaptive and not samples.size and probe.tail == 0
+    key = (model.degree, method.name, X.shape[0] > 1, blocks, probe.section)
+    if key in _WARM:
+        return
+    _WARM.add(key)
+    short = 2 * dt if not method.adaptive else min(t_end, 1e-3)
+    tiny = Probe(probe.observable, bins=1, tail=0.0 if blocks else short,
+                 samples=np.array([short]) if samples.size else np.empty(0), section=probe.section)  # fmt: skip
+    integrate_ensemble(model, method, X, short, dt=dt, probe=tiny)
 
 
 def _trajectory(kernels, method, probe, samples, t_end, cpu, x, t, steps, step_min, step_max, failed_at,

@@ -16,7 +16,7 @@ import hashlib
 import importlib.util
 import os
 import sys
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numba
@@ -31,7 +31,7 @@ C = sp.IndexedBase("c")
 ARGS = "Z, Phi, P_z, P_phi"
 
 
-@lru_cache(maxsize=None)
+@cache
 def structure(degree: int) -> tuple[tuple[tuple[int, ...], ...], tuple[sp.Expr, ...]]:
     """Monomial exponents of the truncated H and their symbolic coefficients (w_z, w_phi, eps)."""
     terms = sp.Poly(m.truncated_hamiltonian(degree), *m.STATE).terms()
@@ -46,7 +46,7 @@ def slotted_splitting(degree: int) -> m.Splitting:
     return m.split(slotted)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _coefficient_function(degree: int):
     return sp.lambdify((m.w_z, m.w_phi, m.eps), list(structure(degree)[1]), modules="math")
 
@@ -171,7 +171,7 @@ def cache_dir() -> Path:
     return Path(root) / "kernels"
 
 
-@lru_cache(maxsize=None)
+@cache
 def compile_model(degree: int):
     """Import (and on first use write) the generated module for this degree."""
     drivers = (Path(__file__).parent / "drivers.py").read_text()

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property, lru_cache
+from functools import cache, cached_property
 
 import numpy as np
 import sympy as sp
@@ -45,7 +45,7 @@ SCALING = {
 }
 
 
-@lru_cache(maxsize=None)
+@cache
 def expansion(degree: int) -> tuple[sp.Expr, ...]:
     """(H2, H3, ..., H_degree): the homogeneous parts of H/eps^2, H_d weighted by eps^(d-2)."""
     if degree < 2:

@@ -7,7 +7,7 @@ import pytest
 # keep compiled kernels of a test session in one place, away from the user's cache when asked
 os.environ.setdefault("EPLAB_CACHE_DIR", os.path.join(tempfile.gettempdir(), "eplab-test-cache"))
 
-from eplab.model import Model, Resonance  # noqa: E402
+from eplab.model import Model, Resonance
 
 
 @pytest.fixture(scope="session")

@@ -8,13 +8,12 @@ import pytest
 
 from eplab.integrate import Probe, integrate, step
 from eplab.methods import METHODS
-from eplab.methods.base import Composition, RungeKutta
 from eplab.model import Model, Resonance
 
 SI, STRANG, RK4, RK78 = (METHODS[n] for n in ("si", "strang", "rk4", "rk78"))
-T1 = lambda x: x * np.array([1, -1, 1, -1])  # noqa: E731  T: (z, -phi, p_z, -p_phi)
-R1 = lambda x: x * np.array([1, 1, -1, -1])  # noqa: E731  R1: (z, phi, -p_z, -p_phi), t -> -t
-R2 = lambda x: x * np.array([1, -1, -1, 1])  # noqa: E731  R2: (z, -phi, -p_z, p_phi), t -> -t
+T1 = lambda x: x * np.array([1, -1, 1, -1])
+R1 = lambda x: x * np.array([1, 1, -1, -1])  # R1: (z, phi, -p_z, -p_phi), t -> -t
+R2 = lambda x: x * np.array([1, -1, -1, 1])  # R2: (z, -phi, -p_z, p_phi), t -> -t
 
 
 def quadrature_conditions(b, c, order):

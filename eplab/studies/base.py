@@ -8,9 +8,10 @@ drivers release the GIL.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +39,7 @@ class Parameter:
                 raise EplabError(f"{name} must be a non-empty list of names, got {value!r}")
             return [v.strip() for v in items]
         if self.kind is list:
-            number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
+            number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
             fits = (lambda v: number(v)) if self.item is float else (lambda v: isinstance(v, list) and len(v) == 2
                                                                      and all(map(number, v)))  # fmt: skip
             if not isinstance(value, list) or not value or not all(map(fits, value)):
@@ -154,7 +155,7 @@ def run_methods(
             h0=params["h0"], h_max=params["h_max"], probe=probe, progress=lambda f: progress(method.name, f), stop=stop,
         )  # fmt: skip
 
-    model.kernels  # compile (or load) once, before the threads start
+    model.kernels  # noqa: B018  compile (or load) once, before the threads start
     with ThreadPoolExecutor(max_workers=2) as pool:
         return {m.name: [tr] for m, tr in zip(methods, pool.map(one, methods))}
 

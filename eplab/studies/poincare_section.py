@@ -85,7 +85,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
     X0 = start_points(model, params)
     probe = Probe("energy", bins=params["bins"], tail=0.0, section=True)
     trajectories, metrics, series, points = {}, {}, [], []
-    model.kernels  # compile (or load) before the clocks start
+    model.kernels  # noqa: B018  compile (or load) before the clocks start
     for method in methods:  # one after the other: each ensemble already uses every core
         wall = time.perf_counter()
         orbits = integrate_ensemble(
