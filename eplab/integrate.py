@@ -144,7 +144,6 @@ def integrate_ensemble(
         return [_integrate_scipy(model, method, x, t_end, rtol, atol, h0, h_max, probe, samples) for x in X]
     kernels = model.kernels
     c, w = tuple(model.coefficients), model.frequencies  # a tuple: held in registers, never aliased
-    X0 = X.copy()
     probes = np.array([_probe_vector(probe, model, x, t_end) for x in X])
     env = np.full((n, probe.bins, 2), [np.inf, -np.inf])
     sampled = np.full((n, samples.size, 4), np.nan)
@@ -158,7 +157,7 @@ def integrate_ensemble(
     running = lambda: np.any(counters[:, kernels.STATUS] == kernels.RUNNING)
     if method.adaptive:
         index = _compiled(kernels, method)[1]
-        tail = np.empty((n, ADAPTIVE_TAIL_ROWS, 6))
+        tail = np.empty((n, ADAPTIVE_TAIL_ROWS if probe.tail > 0 else 0, 6))
         clocks = np.tile([0.0, 0.0, h0, np.inf, 0.0, np.nan], (n, 1))
         control = np.array([rtol, atol, 1e-12 * t_end, h_max, 0.9, 0.2, 5.0, 1.0 / (method.order + 1)])
         span = t_end / ADAPTIVE_CHUNKS

@@ -25,6 +25,7 @@ from eplab.studies.base import Panel, Series, StudyResult
 
 APPLICATION_ID = "eplab"
 BLOCK = 65_536  # rows per send_columns call: ~2 MiB chunks stream well into the viewer
+POINTS_PER_ROW = 256  # section points per row of their timed copy
 SCALE_RATIO = 100.0  # methods more than this apart in scale get their own axis
 COLOURS = {
     "si": (31, 119, 180),
@@ -186,11 +187,18 @@ def _write(rec, tmp: Path, result: StudyResult, summary: dict, command: str) -> 
         rec.log(root(result.study), rr.AnnotationContext(
             [rr.AnnotationInfo(id=k, label=f"orbit {k}", color=orbit_colour(k)) for k in range(orbits)]), static=True)
     for p in result.points:
-        # static: the viewer (0.41) draws temporal points with visible time ranges on two
-        # timelines at 45 s a frame for three methods; each crossing's time is in the
-        # orbit's energy series, on the `t` timeline
+        # static for the blueprint's views: the viewer (0.41) takes tens of seconds a frame to
+        # draw temporal points of three methods with visible time ranges on a duration timeline
         rec.log(entity(result.study, p), rr.Points2D(p.xy, class_ids=p.orbit, radii=rr.Radius.ui_points(1.5)),
                 static=True)  # fmt: skip
+        # and the same points in time, POINTS_PER_ROW crossings a row, to scrub through
+        timed = f"{entity(result.study, p)}_in_time"
+        first = np.arange(0, len(p.t), POINTS_PER_ROW)
+        rec.log(timed, rr.Points2D.from_fields(radii=[rr.Radius.ui_points(1.5)]), static=True)
+        rec.send_columns(timed, indexes=[rr.TimeColumn("crossing", sequence=first),
+                                         rr.TimeColumn("t", duration=_seconds(p.t[first]))],
+                         columns=rr.Points2D.columns(positions=p.xy, class_ids=p.orbit).partition(
+                             np.diff(np.append(first, len(p.t)))))  # fmt: skip
     rec.log("/manifest", rr.TextDocument(manifest_markdown(summary, info, command), media_type=rr.MediaType.MARKDOWN),
             static=True)  # fmt: skip
     rec.send_property("manifest", rr.AnyValues(
