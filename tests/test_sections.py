@@ -128,3 +128,16 @@ def test_an_orbit_that_escapes_stops_alone_in_its_block():
         assert (one.status, one.t, one.failed_at) == (tr.status, tr.t, tr.failed_at)
         np.testing.assert_array_equal(one.state, tr.state)
         np.testing.assert_array_equal(one.crossings, tr.crossings)
+
+
+def test_long_energy_series_become_min_max_envelopes():
+    from eplab.studies.poincare_section import SERIES_POINTS, energy_series
+
+    t = np.linspace(0.1, 1000.0, 3 * SERIES_POINTS)
+    c = np.c_[t, np.zeros_like(t), np.zeros_like(t), np.sin(t)]
+    lo, hi = energy_series("si", 3, c, 1000.0)
+    assert lo.quantity == "energy/orbit_3/min" and hi.orbit == 3 and len(lo.t) == SERIES_POINTS // 2
+    assert lo.values.min() == c[:, 3].min() and hi.values.max() == c[:, 3].max()
+    assert np.all(lo.values <= hi.values)
+    (short,) = energy_series("si", 0, c[:100], 1000.0)
+    np.testing.assert_array_equal(short.values, c[:100, 3])

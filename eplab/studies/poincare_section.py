@@ -77,6 +77,23 @@ def _pair(params, name):
     return params[name]
 
 
+SERIES_POINTS = 4096  # per orbit; a longer run logs a min/max envelope of H - H(0), not a thinned copy
+
+
+def energy_series(method: str, k: int, c: np.ndarray, t_end: float) -> list[Series]:
+    """H - H(0) at orbit k's crossings: every one, or min and max in SERIES_POINTS / 2 time bins."""
+    if len(c) <= SERIES_POINTS:
+        return [Series(method, f"energy/orbit_{k}", c[:, 0], c[:, 3], f"orbit {k}", orbit=k)] if len(c) else []
+    bins = SERIES_POINTS // 2
+    which = np.minimum((c[:, 0] / (t_end / bins)).astype(int), bins - 1)
+    starts = np.flatnonzero(np.r_[True, np.diff(which) != 0])  # crossing times are sorted
+    centres = (which[starts] + 0.5) * (t_end / bins)
+    return [
+        Series(method, f"energy/orbit_{k}/{edge}", centres, reduce.reduceat(c[:, 3], starts), f"orbit {k} {edge}", orbit=k)
+        for edge, reduce in (("min", np.minimum), ("max", np.maximum))
+    ]
+
+
 def run(params, progress=None, stop=None) -> StudyResult:
     model = model_of(params)
     methods = check_methods(params)
@@ -105,8 +122,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
         orbit = np.concatenate([np.full(len(c), k) for k, c in enumerate(crossings)])
         order = np.argsort(every[:, 0], kind="stable")
         points.append(PointSet(method.name, "section", every[order, 1:3], orbit[order], every[order, 0]))
-        series += [Series(method.name, f"energy/orbit_{k}", c[:, 0], c[:, 3], f"orbit {k}", orbit=k)
-                   for k, c in enumerate(crossings) if len(c)]  # fmt: skip
+        series += [s for k, c in enumerate(crossings) for s in energy_series(method.name, k, c, params["t_end"])]
     radius = 1.05 * math.sqrt(2.0 * params["E0"] / model.frequencies[1])
     figure = [
         Panel("zoom", "section", box=tuple(params["zoom"])),
