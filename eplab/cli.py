@@ -84,13 +84,17 @@ class ProgressReport:
                 print(f"{method}: {10 * tenth}%", file=sys.stderr, flush=True)
 
 
+def _number(v) -> str:
+    return "-" if v is None else str(v) if isinstance(v, int) else f"{v:.3e}"
+
+
 def _table(summary: dict, metrics: list[str]) -> str:
     rows = [("method", "status", "steps", "step range", "CPU s", *metrics)]
     for m, row in summary["methods"].items():
         lo, hi = row["step_min"], row["step_max"]
         steps = "-" if lo is None else f"{lo:.4g}" if lo == hi else f"{lo:.4g}..{hi:.4g}"
         rows.append((m, row["status"], str(row["steps"]), steps, f"{row['cpu_s']:.2f}",
-                     *(f"{row[h]:.3e}" if row[h] is not None else "-" for h in metrics)))  # fmt: skip
+                     *(_number(row[h]) for h in metrics)))  # fmt: skip
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows)
 

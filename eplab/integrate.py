@@ -57,6 +57,7 @@ class Trajectory:
     step_min: float
     step_max: float
     cpu_s: float
+    wall_s: float  # for an ensemble, this orbit's share of the ensemble's wall time
     bin_width: float
     envelope: np.ndarray  # (bins, 2): min, max of the observable per bin; NaN where not reached
     tail: np.ndarray  # (n, 6): t, Z, Phi, P_z, P_phi, observable
@@ -153,7 +154,7 @@ def integrate_ensemble(
     progress = progress or (lambda fraction: None)
     clock_of = time.thread_time if n == 1 else time.process_time
     _warm_up(model, method, X, t_end, dt, probe, samples)  # so that cpu_s never counts compiling
-    cpu0 = clock_of()
+    cpu0, wall0 = clock_of(), time.perf_counter()
     running = lambda: np.any(counters[:, kernels.STATUS] == kernels.RUNNING)
     if method.adaptive:
         index = _compiled(kernels, method)[1]
@@ -197,8 +198,8 @@ def integrate_ensemble(
         steps = done
         step_min = step_max = np.full(n, dt)
         failed_at = (done + 1) * dt
-    cpu = (clock_of() - cpu0) / n
-    return [_trajectory(kernels, method, probe, samples, t_end, cpu, X[i], float(t[i]), int(steps[i]),
+    cpu, wall = (clock_of() - cpu0) / n, (time.perf_counter() - wall0) / n
+    return [_trajectory(kernels, method, probe, samples, t_end, cpu, wall, X[i], float(t[i]), int(steps[i]),
                         float(step_min[i]), float(step_max[i]), float(failed_at[i]), env[i], tail[i], sampled[i],
                         counters[i], crossings[i]) for i in range(n)]  # fmt: skip
 
@@ -219,7 +220,7 @@ def _warm_up(model, method, X, t_end, dt, probe, samples) -> None:
     integrate_ensemble(model, method, X, short, dt=dt, probe=tiny)
 
 
-def _trajectory(kernels, method, probe, samples, t_end, cpu, x, t, steps, step_min, step_max, failed_at,
+def _trajectory(kernels, method, probe, samples, t_end, cpu, wall, x, t, steps, step_min, step_max, failed_at,
                 env, tail, sampled, counters, crossings) -> Trajectory:  # fmt: skip
     status = {kernels.RUNNING: "complete", kernels.NONFINITE: "nonfinite", kernels.STEP_UNDERFLOW: "step_underflow"}[
         int(counters[kernels.STATUS])
@@ -241,6 +242,7 @@ def _trajectory(kernels, method, probe, samples, t_end, cpu, x, t, steps, step_m
         step_min=step_min,
         step_max=step_max,
         cpu_s=cpu,
+        wall_s=wall,
         bin_width=t_end / probe.bins,
         envelope=env,
         tail=tail[: counters[kernels.N_TAIL]].copy(),
@@ -281,7 +283,7 @@ def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, sam
 
     kernels = model.kernels
     c, w = model.coefficients, model.frequencies
-    cpu0 = time.thread_time()
+    cpu0, wall0 = time.thread_time(), time.perf_counter()
     sol = solve_ivp(lambda t, y: kernels.field_array(y, c), (0.0, t_end), x0, method=method.scipy_name,
                     rtol=rtol, atol=atol, first_step=h0, max_step=h_max, dense_output=True)  # fmt: skip
     pvec = _probe_vector(probe, model, x0, t_end)
@@ -302,6 +304,7 @@ def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, sam
         step_min=float(steps[:-1].min() if steps.size > 1 else steps.min()),
         step_max=float(steps.max()),
         cpu_s=time.thread_time() - cpu0,
+        wall_s=time.perf_counter() - wall0,
         bin_width=t_end / probe.bins,
         envelope=env,
         tail=tail[: counters[kernels.N_TAIL]].copy(),

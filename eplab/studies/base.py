@@ -79,7 +79,7 @@ class StudyResult:
     study: str
     parameters: dict[str, Any]
     trajectories: dict[str, list[Trajectory]]  # method -> its orbits (one, or an ensemble)
-    metrics: dict[str, dict[str, float]]
+    metrics: dict[str, dict[str, float | int]]
     figure: list[Panel]
     series: list[Series] = field(default_factory=list)
     points: list[PointSet] = field(default_factory=list)

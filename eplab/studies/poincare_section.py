@@ -11,7 +11,6 @@ fails everywhere, and RK78 fails for 4:3 and 3:1, whose slower dynamics need lon
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
@@ -104,19 +103,17 @@ def run(params, progress=None, stop=None) -> StudyResult:
     trajectories, metrics, series, points = {}, {}, [], []
     model.kernels  # noqa: B018  compile (or load) before the clocks start
     for method in methods:  # one after the other: each ensemble already uses every core
-        wall = time.perf_counter()
         orbits = integrate_ensemble(
             model, method, X0, params["t_end"], dt=params["dt"], rtol=params["rtol"], atol=params["atol"],
             h0=params["h0"], h_max=params["h_max"], probe=probe, stop=stop,
             progress=(lambda f, name=method.name: progress(name, f)) if progress else None,
         )  # fmt: skip
-        wall = time.perf_counter() - wall
         trajectories[method.name] = orbits
         crossings = [tr.crossings for tr in orbits]
         metrics[method.name] = {
-            "crossings": float(sum(len(c) for c in crossings)),
+            "crossings": sum(len(c) for c in crossings),
             "max_abs_energy_error": max(max_abs(tr.envelope) for tr in orbits),
-            "orbit_steps_per_s": sum(tr.steps for tr in orbits) / wall,
+            "orbit_steps_per_s": sum(tr.steps for tr in orbits) / sum(tr.wall_s for tr in orbits),
         }
         every = np.concatenate(crossings)
         orbit = np.concatenate([np.full(len(c), k) for k, c in enumerate(crossings)])
