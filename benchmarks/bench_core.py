@@ -21,6 +21,7 @@ import sys
 import tempfile
 import time
 
+import numba
 import numpy as np
 
 from eplab import recipes
@@ -106,6 +107,21 @@ def sections(repeat: int) -> None:
             print(f"  {name:<5} {what:<16}: 20 orbits to t = 5e3 in "
                   f"{wall:.2f} s wall, {steps / wall:.3g} orbit-steps/s, {2 * wall / steps * 1e9:.1f} ns per "
                   f"orbit-step per core (target for si: 15)")
+    for section in (False, True):
+        probe = Probe("none", bins=1, tail=0.0, section=section)
+        numba.set_num_threads(1)  # the whole ensemble as one block on one core
+        try:
+            integrate_ensemble(model, METHODS["si"], X0, 10.0, dt=0.05, probe=probe)
+            walls = []
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                orbits = integrate_ensemble(model, METHODS["si"], X0, 5e3, dt=0.05, probe=probe)
+                walls.append(time.perf_counter() - t0)
+        finally:
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        steps = sum(tr.steps for tr in orbits)
+        print(f"  si    {'section' if section else 'stepping':<16}: on one core, 20 orbits in one block: "
+              f"{statistics.median(walls) / steps * 1e9:.1f} ns per orbit-step (target 15)")
     recipe = recipes.load("section-4-1")
     params = recipes.resolve(recipe, {"methods": "si,rk78"})
     recipe.study.run(params)

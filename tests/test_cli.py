@@ -138,3 +138,15 @@ def test_the_wheel_ships_the_recipes_and_the_driver_source(tmp_path):
 
     names = zipfile.ZipFile(next(tmp_path.glob("*.whl"))).namelist()
     assert {"eplab/recipes/energy-drift.toml", "eplab/recipes/error-vs-time.toml", "eplab/drivers.py"} <= set(names)
+
+
+def test_every_shipped_recipe_resolves():
+    from eplab import recipes
+
+    names = recipes.available()
+    assert {"energy-drift", "error-vs-time", "section-4-1", "section-6-1", "section-4-3", "section-3-1"} <= set(names)
+    from eplab.model import Resonance
+
+    for name in names:
+        params = recipes.resolve(recipes.load(name))
+        assert params["degree"] == Resonance.parse(params["resonance"]).order  # truncated at its resonant degree
