@@ -1,14 +1,13 @@
 """What a method is: data. A composition of exact flows, or a Runge-Kutta tableau.
 
-One compiled driver runs each family (eplab/drivers.py); nothing here is compiled.
+eplab/kernels.py writes each method out as compiled code and eplab/drivers.py runs it;
+nothing here is compiled.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from fractions import Fraction
-
-import numpy as np
 
 
 @dataclass(frozen=True)
@@ -24,14 +23,6 @@ class Composition:
     source: str
     family: str = "composition"
     adaptive: bool = False
-
-    @property
-    def parts(self) -> tuple[str, ...]:
-        return tuple(p for p, _ in self.flows)
-
-    @property
-    def fractions(self) -> np.ndarray:
-        return np.array([a for _, a in self.flows])
 
 
 def strang_flows(*parts: str) -> tuple[tuple[str, float], ...]:
