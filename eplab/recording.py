@@ -94,31 +94,36 @@ def group_by_scale(scales: dict[str, float]) -> list[list[str]]:
     return [sorted(g, key=order.index) for g in groups]
 
 
-def _y_range(values: list[np.ndarray]) -> tuple[float, float]:
+def time_series_view(name: str, contents: list[str], t_range: tuple[float, float], values: list[np.ndarray],
+                     overrides: dict | None = None) -> rrb.TimeSeriesView:  # fmt: skip
+    """A plot over t_range with a y range fitted to the values (set, since the viewer's own
+    fit misdrew plots in multi-view layouts), every point of the `t` timeline queried."""
     v = np.concatenate(values) if values else np.zeros(1)
     lo, hi = (float(v.min()), float(v.max())) if v.size else (0.0, 0.0)
     pad = 0.05 * (hi - lo) or 0.05 * max(abs(hi), 1e-300)
-    return lo - pad, hi + pad
-
-
-def _view(study: str, panel: Panel, methods: list[str], series: list[Series]) -> rrb.TimeSeriesView:
-    mine = [s for s in series if s.quantity.startswith(panel.quantity) and s.method in methods]
-    t0, t1 = panel.t_range
+    t0, t1 = t_range
     return rrb.TimeSeriesView(
-        name=f"{panel.title}: {', '.join(methods)}",
+        name=name,
         origin="/",
-        contents=[entity(study, s) for s in mine],
+        contents=contents,
+        overrides=overrides,
         axis_x=rrb.TimeAxis(
             view_range=rr.TimeRange(
                 start=rrb.TimeRangeBoundary.absolute(seconds=t0), end=rrb.TimeRangeBoundary.absolute(seconds=t1)
             )
         ),
-        axis_y=rrb.ScalarAxis(range=_y_range([s.values for s in mine]), zoom_lock=False),
+        axis_y=rrb.ScalarAxis(range=(lo - pad, hi + pad), zoom_lock=False),
         plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
         time_ranges=[
             rrb.VisibleTimeRange("t", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
         ],
     )
+
+
+def _view(study: str, panel: Panel, methods: list[str], series: list[Series]) -> rrb.TimeSeriesView:
+    mine = [s for s in series if s.quantity.startswith(panel.quantity) and s.method in methods]
+    return time_series_view(f"{panel.title}: {', '.join(methods)}", [entity(study, s) for s in mine], panel.t_range,
+                            [s.values for s in mine])  # fmt: skip
 
 
 def _section_view(study: str, panel: Panel, method: str) -> rrb.Spatial2DView:

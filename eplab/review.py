@@ -22,7 +22,7 @@ from rerun.chunk import RrdReader
 
 from eplab.errors import EplabError
 from eplab.provenance import provenance
-from eplab.recording import APPLICATION_ID, BLOCK, entity
+from eplab.recording import APPLICATION_ID, BLOCK, entity, time_series_view
 from eplab.studies import STUDIES
 
 RUN_COLOURS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75))
@@ -223,19 +223,10 @@ def _compare_blueprint(common: list[str], labels: list[str], runs: list[Recorded
                 contents.append(path)
                 overrides[path] = rr.SeriesLines(colors=[RUN_COLOURS[i % len(RUN_COLOURS)]],
                                                  names=[f"{label} {name.rsplit('/', 1)[-1]}"], widths=[1.5])  # fmt: skip
-        values = np.concatenate([r.series[n][1] for r in runs for n in names])
         times = np.concatenate([r.series[n][0] for r in runs for n in names]) / 1e9
-        lo, hi = float(values.min()), float(values.max())
-        pad = 0.05 * (hi - lo) or 0.05 * max(abs(hi), 1e-300)
-        views.append(rrb.TimeSeriesView(
-            name=family.strip("/").replace("/", " "), origin="/", contents=contents, overrides=overrides,
-            axis_x=rrb.TimeAxis(view_range=rr.TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=float(times.min())),
-                                                        end=rrb.TimeRangeBoundary.absolute(seconds=float(times.max())))),
-            axis_y=rrb.ScalarAxis(range=(lo - pad, hi + pad), zoom_lock=False),
-            plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
-            time_ranges=[rrb.VisibleTimeRange("t", start=rrb.TimeRangeBoundary.infinite(),
-                                              end=rrb.TimeRangeBoundary.infinite())],
-        ))  # fmt: skip
+        views.append(time_series_view(family.strip("/").replace("/", " "), contents,
+                                      (float(times.min()), float(times.max())),
+                                      [r.series[n][1] for r in runs for n in names], overrides))  # fmt: skip
     return rrb.Blueprint(
         rrb.Vertical(rrb.Grid(*views, grid_columns=2), rrb.TextDocumentView(name="Runs", origin="/manifest"),
                      row_shares=[4, 1]),  # fmt: skip
