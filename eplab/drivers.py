@@ -1,5 +1,6 @@
 # Compiled drivers: run_fixed and run_adaptive advance one orbit; run_fixed_ensemble,
-# run_adaptive_ensemble and run_composition_blocks advance ensembles on every core.
+# run_adaptive_ensemble and run_composition_blocks advance ensembles on every core;
+# run_returns_ensemble iterates the section map of an ensemble, counting returns, not time.
 #
 # This file is not imported as a module. eplab.kernels appends its source to each generated
 # model module, where `energy`, `field`, `kick` and `coupling` are that model's functions,
@@ -426,3 +427,47 @@ def run_composition_blocks(X, done, n1, h, method, c, w, probes, env, counters, 
             if running[i]:
                 done[lo + i] = steps
                 X[lo + i, 0], X[lo + i, 1], X[lo + i, 2], X[lo + i, 3] = Z[i], Phi[i], P_z[i], P_phi[i]
+
+
+# ---------------------------------------------------------------- the section map: counted returns
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def run_returns(x, n_returns, stride, h, family, method, c, w, points):
+    """Fixed steps from x (updated in place) until its n_returns-th upward crossing of Z = 0;
+    points[j] = (Phi, P_phi) at crossing (j + 1) * stride. Returns the crossings made: fewer
+    than n_returns if the orbit left finite values or stopped returning.
+
+    The orbit is continuous: x is the grid state after the last crossing, so a later call
+    continues the same trajectory (never restarted at a section point).
+    """
+    rotations = rotation_fractions(method) if family == COMPOSITION else np.empty(0)
+    trig, scratch = rotation_table(rotations, h, w), np.empty((rotations.size, 6))
+    s = (x[0], x[1], x[2], x[3])
+    count, quiet = 0, 0
+    patience = 8 * int(2.0 * math.pi / (w[0] * h)) + 64  # steps without a return: eight spring periods
+    while count < n_returns and quiet < patience:
+        if family == COMPOSITION:
+            new = composition_step(method, s, h, trig, c)
+        else:
+            new = rk_step(method, s, h, c)[0]
+        if not finite(new):
+            break
+        quiet += 1
+        if s[0] < 0.0 and (new[0] >= 0.0 or (s[2] > 0.0 and new[2] < 0.0)):
+            tau, y = upward_crossing(s, new, h, family, method, rotations, scratch, w, c)
+            if tau >= 0.0:
+                count += 1
+                quiet = 0
+                if count % stride == 0:
+                    points[count // stride - 1, 0], points[count // stride - 1, 1] = y[1], y[3]
+        s = new
+    x[0], x[1], x[2], x[3] = s
+    return count
+
+
+@njit(cache=True, parallel=True)
+def run_returns_ensemble(X, n_returns, stride, h, family, method, c, w, points, counts):
+    """run_returns for every orbit (row of X), in parallel; counts[i] is its crossings made."""
+    for i in prange(X.shape[0]):
+        counts[i] = run_returns(X[i], n_returns, stride, h, family, method, c, w, points[i])

@@ -132,6 +132,16 @@ class Resonance:
         return self.m + self.n if self.m % 2 == 0 else 2 * (self.m + self.n)
 
     @property
+    def period(self) -> int:
+        """q: returns to Sigma = {Z = 0} per period of the chain (the section map turns by -n/m)."""
+        return self.m
+
+    @property
+    def islands(self) -> int:
+        """Islands of the chain: the Phi-power of the resonant monomial Z^a Phi^b (b w_phi = a w_z)."""
+        return self.m if self.m % 2 == 0 else 2 * self.m
+
+    @property
     def degree(self) -> int:
         """Default truncation degree: the paper keeps terms up to the resonant degree N."""
         return self.order

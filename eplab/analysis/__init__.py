@@ -1,0 +1,1 @@
+"""Analysis of the section map: its returns, periodic points, separatrices, resonance domains."""

@@ -1,0 +1,278 @@
+"""Periodic points of the section map near an m:n resonance: the twist, Newton, classification.
+
+The chain of an m:n resonance is fixed by P^q (q = m, P turns by -n/m). Near it P^q is close
+to the identity: it turns a point by the detuning (the twist, linear in r across the chain)
+and moves it radially by the small resonant term. Periodic points are searched as fixed points
+of M = P^(k q), with k chosen so that the libration angle k omega_0 per M is about 0.3: then
+the resonant signal is large against the partial-step jitter of a single return, and DM - I is
+well conditioned at the elliptic points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from eplab.analysis.section_map import SectionMap
+from eplab.errors import EplabError
+from eplab.model import Resonance
+
+TARGET_LIBRATION = 0.3  # k omega_0: libration angle per evaluation of M
+
+
+def polar(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    xy = np.asarray(xy)
+    return np.hypot(xy[..., 0], xy[..., 1]), np.arctan2(xy[..., 1], xy[..., 0])
+
+
+def cartesian(r, theta) -> np.ndarray:
+    return np.stack([r * np.cos(theta), r * np.sin(theta)], axis=-1)
+
+
+def wrap(angle):
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def birkhoff_weights(n: int) -> np.ndarray:
+    """Weights exp(-1/(s(1-s))) of the weighted Birkhoff average: on a quasi-periodic orbit the
+    average rotation converges faster than any power of n (Das, Saiki, Sander & Yorke 2017)."""
+    s = (np.arange(n) + 0.5) / n
+    w = np.exp(-1.0 / (s * (1.0 - s)))
+    return w / w.sum()
+
+
+def detuning(P: SectionMap, resonance: Resonance, radii: np.ndarray, returns: int) -> np.ndarray:
+    """Rotation number minus its resonant value -n/m, in turns per return, along the ray P_phi = 0."""
+    states = P.lift(np.column_stack([radii, np.zeros_like(radii)]))
+    points, ok = P.advance(states, returns)
+    theta = np.concatenate([np.zeros((len(radii), 1)), np.arctan2(points[..., 1], points[..., 0])], axis=1)
+    turns = wrap(np.diff(theta, axis=1) + 2 * np.pi * resonance.n / resonance.m) / (2 * np.pi)
+    out = turns @ birkhoff_weights(returns)
+    out[~ok] = np.nan
+    return out
+
+
+@dataclass(frozen=True)
+class Twist:
+    """Where the detuning vanishes on the ray P_phi = 0, and its slope there (turns per return
+    per unit r), from a cubic fitted to the scan outside the chain's locked band."""
+
+    radius: float
+    slope: float
+    radii: np.ndarray
+    detuning: np.ndarray
+    excluded: float  # half-width of the band left out of the fit
+
+
+def locate_resonance(P: SectionMap, resonance: Resonance, radius_max: float, returns: int, exclude: float,
+                     scan: np.ndarray | None = None, detunings: np.ndarray | None = None) -> Twist:  # fmt: skip
+    """The resonance radius and twist: a coarse scan for the sign change, then a fine one."""
+    if scan is None:
+        coarse = np.linspace(0.04, 0.96, 24) * radius_max
+        d = detuning(P, resonance, coarse, returns)
+        change = np.flatnonzero(np.isfinite(d[:-1]) & (np.sign(d[:-1]) * np.sign(d[1:]) < 0))
+        if change.size == 0:
+            raise EplabError(f"no {resonance} resonance on this energy level: the detuning never changes sign")
+        i = change[0]
+        r0 = coarse[i] - d[i] * (coarse[i + 1] - coarse[i]) / (d[i + 1] - d[i])
+        scan = np.linspace(max(0.02 * radius_max, r0 - 0.3 * radius_max), min(0.98 * radius_max, r0 + 0.3 * radius_max), 32)
+        detunings = detuning(P, resonance, scan, returns)
+    return fit_twist(scan, detunings, exclude, resonance)
+
+
+def fit_twist(radii: np.ndarray, detunings: np.ndarray, exclude: float, resonance: Resonance) -> Twist:
+    ok = np.isfinite(detunings)
+    i = np.flatnonzero(ok[:-1] & ok[1:] & (np.sign(detunings[:-1]) * np.sign(detunings[1:]) <= 0))
+    if i.size == 0:
+        raise EplabError(f"no {resonance} resonance on this energy level: the detuning never changes sign")
+    r0 = radii[i[0]]
+    use = ok & (np.abs(radii - r0) > exclude)
+    if np.count_nonzero(use & (radii < r0)) < 3 or np.count_nonzero(use & (radii > r0)) < 3:
+        raise EplabError(f"the {resonance} chain is too wide to fit the twist outside it (band +-{exclude:.3g})")
+    fit = np.polynomial.Polynomial.fit(radii[use], detunings[use], 3)
+    roots = [z.real for z in fit.roots() if abs(z.imag) < 1e-9 and radii[use].min() < z.real < radii[use].max()]
+    if not roots:
+        raise EplabError(f"the fitted {resonance} detuning has no root across the chain")
+    radius = min(roots, key=lambda z: abs(z - r0))
+    return Twist(float(radius), float(fit.deriv()(radius)), radii, detunings, exclude)
+
+
+@dataclass(frozen=True)
+class PeriodicPoint:
+    """A fixed point of M = P^(k q): its kind from tr DM, its eigenvalues, Newton's residuals."""
+
+    xy: np.ndarray
+    kind: str  # elliptic | hyperbolic
+    trace: float
+    eigenvalues: np.ndarray
+    eigenvectors: np.ndarray  # columns
+    residuals: tuple[float, ...]  # |M(x) - x| at each Newton iterate
+
+    @property
+    def angle(self) -> float:
+        return float(np.arctan2(self.xy[1], self.xy[0]))
+
+
+def jacobian(P: SectionMap, xy: np.ndarray, returns: int, h: float) -> np.ndarray:
+    """Central-difference DP^returns at each point: one ensemble of 4 orbits per point."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    offsets = np.array([[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]])
+    images = P((xy[:, None, :] + offsets[None]).reshape(-1, 2), returns).reshape(-1, 4, 2)
+    return np.stack([(images[:, 0] - images[:, 1]) / (2 * h), (images[:, 2] - images[:, 3]) / (2 * h)], axis=-1)
+
+
+def newton(P: SectionMap, guesses: np.ndarray, returns: int, max_step: float, h: float, iterations: int = 12,
+           tol: float = 1e-11) -> tuple[np.ndarray, list[list[float]], np.ndarray]:  # fmt: skip
+    """Fixed points of P^returns by Newton's method with the central-difference Jacobian.
+
+    A step longer than max_step (a fraction of the island width) is shortened to it, so that
+    Newton cannot jump to another orbit. Returns the points, each one's residual history and
+    whether it converged (|M(x) - x| <= tol or a step below 1e-13).
+    """
+    x = np.array(guesses, dtype=float).reshape(-1, 2)
+    history: list[list[float]] = [[] for _ in x]
+    done = np.zeros(len(x), dtype=bool)
+    converged = np.zeros(len(x), dtype=bool)
+    for _ in range(iterations):
+        todo = np.flatnonzero(~done)
+        if todo.size == 0:
+            break
+        F = P(x[todo], returns) - x[todo]
+        J = jacobian(P, x[todo], returns, h) - np.eye(2)
+        for j, i in enumerate(todo):
+            residual = float(np.hypot(*F[j]))
+            history[i].append(residual)
+            if not np.isfinite(residual):
+                done[i] = True
+                continue
+            step = -np.linalg.solve(J[j], F[j]) if np.isfinite(J[j]).all() else np.full(2, np.nan)
+            length = float(np.hypot(*step))
+            if residual <= tol or length <= 1e-13:
+                done[i] = converged[i] = True
+                continue
+            x[i] += step * min(1.0, max_step / length) if np.isfinite(length) else 0.0
+    return x, history, converged
+
+
+def classify(P: SectionMap, xy: np.ndarray, returns: int, h: float, residuals) -> PeriodicPoint:
+    J = jacobian(P, xy, returns, h)[0]
+    values, vectors = np.linalg.eig(J)
+    trace = float(np.trace(J))
+    return PeriodicPoint(np.asarray(xy, dtype=float), "elliptic" if abs(trace) < 2.0 else "hyperbolic", trace,
+                         values, vectors, tuple(residuals))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Chain:
+    """The resonance's periodic points of M = P^(k q), sorted by angle, and what found them."""
+
+    resonance: Resonance
+    k: int
+    twist: Twist
+    elliptic: list[PeriodicPoint]
+    hyperbolic: list[PeriodicPoint]
+
+    @property
+    def returns(self) -> int:
+        return self.k * self.resonance.period
+
+    @property
+    def libration(self) -> float:
+        """omega_0: libration angle per P^q at the elliptic points (mean over the chain)."""
+        return float(np.mean([np.arccos(np.clip(p.trace / 2, -1, 1)) for p in self.elliptic])) / self.k
+
+
+def zero_angle_curve(P: SectionMap, theta: np.ndarray, returns: int, lo: float, hi: float, iterations: int = 40):
+    """For each angle, the radius in [lo, hi] where M turns the point by nothing (Illinois
+    regula falsi, all angles in one ensemble). The bracket is narrower than half a sawtooth of
+    the wrapped angular displacement, so the root is the chain's, not a far-away one."""
+
+    def turn(r):
+        return wrap(polar(P(cartesian(r, theta), returns))[1] - theta)
+
+    a, b = np.full(theta.size, lo), np.full(theta.size, hi)
+    fa, fb = turn(a), turn(b)
+    ok = np.isfinite(fa) & np.isfinite(fb) & (fa * fb < 0)
+    for _ in range(iterations):
+        c = np.where(ok, (a * fb - b * fa) / np.where(ok, fb - fa, 1.0), np.nan)
+        fc = turn(c)
+        ok &= np.isfinite(fc)
+        swap = fc * fb < 0  # the root lies between c and b: b becomes the other end
+        a, fa = np.where(swap, b, a), np.where(swap, fb, 0.5 * fa)  # Illinois: halve a stale end
+        b, fb = c, fc
+        if np.all(~ok | (np.abs(b - a) < 1e-13) | (fc == 0)):
+            break
+    return np.where(ok, b, np.nan)
+
+
+def search_sector(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: float, k: int, reach: float,
+                  angles: int = 24):  # fmt: skip
+    """Candidate periodic points on one island sector (slightly extended) at M = P^(k q): the
+    zeros of the radial displacement along the curve where M turns by nothing, searched
+    within `reach` of the resonance radius. Also the pendulum-model libration omega_0 per P^q
+    implied by the displacement's amplitude."""
+    returns = k * resonance.period
+    sector = 2 * np.pi / resonance.islands
+    theta = np.linspace(-0.6, 0.6, angles) * sector
+    half = min(reach, 0.4 / (returns * abs(twist.slope)))
+    lo, hi = max(0.02 * radius_max, twist.radius - half), min(0.98 * radius_max, twist.radius + half)
+    r = zero_angle_curve(P, theta, returns, lo, hi)
+    radial = polar(P(cartesian(r, theta), returns))[0] - r
+    good = np.isfinite(radial)
+    if np.count_nonzero(good) < angles // 2:
+        raise EplabError(f"{resonance}: M turns no point by nothing across the chain (no periodic points at k = {k})")
+    kick = np.nanmax(np.abs(radial)) / k  # radial kick amplitude per P^q
+    omega = float(np.sqrt(2 * np.pi * resonance.period * abs(twist.slope) * resonance.islands * kick))
+    i = np.flatnonzero(good[:-1] & good[1:] & (np.sign(radial[:-1]) != np.sign(radial[1:])))
+    u = radial[i] / (radial[i] - radial[i + 1])
+    return cartesian(r[i] + u * (r[i + 1] - r[i]), theta[i] + u * (theta[i + 1] - theta[i])), omega
+
+
+def pendulum_width(resonance: Resonance, omega: float, slope: float) -> float:
+    """Full radial width 4 omega_0 / (n nu) of the pendulum model's separatrix, with omega_0
+    per P^q and nu = 2 pi q slope the twist per P^q (n: islands)."""
+    return 4 * omega / (resonance.islands * 2 * np.pi * resonance.period * abs(slope))
+
+
+def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: float, fd_step: float = 1e-6,
+               k_max: int = 1 << 16) -> Chain:  # fmt: skip
+    """The chain's elliptic and hyperbolic points, with k bootstrapped from the libration."""
+    k, reach = 1, 0.3 * radius_max
+    for _ in range(8):
+        guesses, omega = search_sector(P, resonance, twist, radius_max, k, reach)
+        reach = 3 * pendulum_width(resonance, omega, twist.slope)
+        k_new = int(min(k_max, max(1, round(TARGET_LIBRATION / omega))))
+        if k / 1.5 <= k_new <= 1.5 * k:
+            break
+        k = k_new
+    returns = k * resonance.period
+    width = pendulum_width(resonance, omega, twist.slope)
+    if len(guesses) == 0:
+        raise EplabError(f"{resonance}: no periodic points on the chain's sector")
+    found, _, converged = newton(P, guesses, returns, 0.25 * width, fd_step)
+    found = found[converged]
+    if found.size == 0:
+        raise EplabError(f"{resonance}: Newton's method did not converge from any of {len(guesses)} guesses")
+    # the rest of the chain: images under P (and under (Phi, P_phi) -> -(Phi, P_phi) for odd m)
+    images = P.advance(P.lift(found), resonance.period - 1)[0].reshape(-1, 2)
+    every = np.concatenate([found, images])
+    if resonance.islands > resonance.period:
+        every = np.concatenate([every, -every])
+    every = every[np.isfinite(every).all(axis=1)]
+    every = every[np.argsort(np.arctan2(every[:, 1], every[:, 0]))]
+    distinct = [every[0]]
+    for x in every[1:]:
+        if min(np.hypot(*(x - y)) for y in distinct) > 1e-3 * width:
+            distinct.append(x)
+    points, history, converged = newton(P, np.array(distinct), returns, 0.25 * width, fd_step)
+    chain = [classify(P, x, returns, fd_step, h) for x, h, ok in zip(points, history, converged) if ok]
+    elliptic = [p for p in chain if p.kind == "elliptic"]
+    hyperbolic = [p for p in chain if p.kind == "hyperbolic"]
+    n = resonance.islands
+    if len(elliptic) != n or len(hyperbolic) != n:
+        raise EplabError(
+            f"{resonance}: found {len(elliptic)} elliptic and {len(hyperbolic)} hyperbolic points of P^{resonance.period}, "
+            f"expected {n} of each (secondary islands, a chaotic layer or Newton on the wrong orbit)"
+        )
+    return Chain(resonance, k, twist, elliptic, hyperbolic)

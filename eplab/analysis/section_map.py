@@ -1,0 +1,73 @@
+"""The Poincare map P of Sigma = {Z = 0, P_z > 0} on one level H = E0 of the integrated model.
+
+Points of Sigma are (Phi, P_phi); P_z is solved from H = E0 (not H2 = E0: then P maps one
+energy level to itself and is area-preserving). Every evaluation integrates continuous
+trajectories with a fixed-step method and locates each return on the method's own partial
+step; a trajectory is never restarted at a section point, which would mix the method's
+modified-energy levels and break area preservation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from eplab.errors import EplabError
+from eplab.integrate import _compiled
+from eplab.model import Model
+
+
+@dataclass(frozen=True)
+class SectionMap:
+    model: Model
+    method: object  # a fixed-step method of eplab.methods
+    dt: float
+    energy: float
+
+    def __post_init__(self):
+        if self.method.adaptive:
+            raise EplabError(f"the section map needs a fixed-step method; {self.method.name} is adaptive")
+        if not self.dt > 0:
+            raise EplabError(f"dt = {self.dt} must be positive")
+
+    def lift(self, xy) -> np.ndarray:
+        """States (Z = 0, Phi, P_z > 0, P_phi) above points of Sigma; NaN rows off the level."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        flat = np.column_stack([np.zeros(len(xy)), xy[:, 0], np.zeros(len(xy)), xy[:, 1]])
+        pz2 = 2.0 * (self.energy - self.model.energy(flat)) / self.model.frequencies[0]
+        states = flat.copy()
+        states[:, 2] = np.sqrt(np.where(pz2 > 0.0, pz2, np.nan))
+        states[~(pz2 > 0.0)] = np.nan
+        return states
+
+    def advance(self, states: np.ndarray, returns: int, stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """Continue the trajectories `states` (updated in place) by `returns` returns.
+
+        Returns the points (orbits, returns // stride, 2) of every stride-th return and a mask
+        of the orbits that made all their returns; failed orbits are NaN from where they stopped.
+        """
+        kernels = self.model.kernels
+        family, index = _compiled(kernels, self.method)
+        n = states.shape[0]
+        points = np.full((n, returns // stride, 2), np.nan)
+        counts = np.zeros(n, dtype=np.int64)
+        live = np.all(np.isfinite(states), axis=1)
+        X = np.ascontiguousarray(states[live])
+        sub = np.full((X.shape[0], returns // stride, 2), np.nan)
+        sub_counts = np.zeros(X.shape[0], dtype=np.int64)
+        if X.shape[0]:
+            kernels.run_returns_ensemble(X, returns, stride, self.dt, family, index, tuple(self.model.coefficients),
+                                         self.model.frequencies, sub, sub_counts)  # fmt: skip
+        states[live], points[live], counts[live] = X, sub, sub_counts
+        ok = counts == returns
+        states[~ok] = np.nan
+        return points, ok
+
+    def __call__(self, xy, returns: int) -> np.ndarray:
+        """P^returns of points of Sigma (NaN where an orbit leaves the level or stops returning)."""
+        states = self.lift(xy)
+        points, ok = self.advance(states, returns, stride=returns)
+        out = points[:, -1, :]
+        out[~ok] = np.nan
+        return out
