@@ -19,6 +19,8 @@ from eplab.errors import EplabError
 from eplab.model import Resonance
 
 TARGET_LIBRATION = 0.3  # k omega_0: libration angle per evaluation of M
+K_GROWTH = 32  # largest factor by which one bootstrap pass multiplies k
+SECTOR_ANGLES = 24  # angles across 1.2 island sectors in the search for periodic points
 
 
 def polar(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -206,27 +208,33 @@ def zero_angle_curve(P: SectionMap, theta: np.ndarray, returns: int, lo: float, 
     return np.where(ok, b, np.nan)
 
 
-def search_sector(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: float, k: int, reach: float,
-                  angles: int = 24):  # fmt: skip
-    """Candidate periodic points on one island sector (slightly extended) at M = P^(k q): the
-    zeros of the radial displacement along the curve where M turns by nothing, searched
-    within `reach` of the resonance radius. Also the pendulum-model libration omega_0 per P^q
-    implied by the displacement's amplitude."""
+def search_sector(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: float, k: int, centre: np.ndarray,
+                  reach: float):  # fmt: skip
+    """Candidate periodic points on one island sector (slightly extended, SECTOR_ANGLES angles)
+    at M = P^(k q): the zeros of the radial displacement along the curve where M turns by
+    nothing, searched within `reach` of `centre` (one radius per angle: the chain follows
+    an invariant curve of the twist map that is no circle, its radius varies by O(eps)).
+    Also the pendulum-model libration omega_0 per P^q implied by the displacement's amplitude,
+    and the zero-turn curve's radius at every angle (gaps filled from the neighbours)."""
     returns = k * resonance.period
-    sector = 2 * np.pi / resonance.islands
-    theta = np.linspace(-0.6, 0.6, angles) * sector
+    theta = sector_angles(resonance)
     half = min(reach, 0.4 / (returns * abs(twist.slope)))
-    lo, hi = max(0.02 * radius_max, twist.radius - half), min(0.98 * radius_max, twist.radius + half)
+    lo, hi = np.maximum(0.02 * radius_max, centre - half), np.minimum(0.98 * radius_max, centre + half)
     r = zero_angle_curve(P, theta, returns, lo, hi)
     radial = polar(P(cartesian(r, theta), returns))[0] - r
     good = np.isfinite(radial)
-    if np.count_nonzero(good) < angles // 2:
+    if np.count_nonzero(good) < theta.size // 2:
         raise EplabError(f"{resonance}: M turns no point by nothing across the chain (no periodic points at k = {k})")
     kick = np.nanmax(np.abs(radial)) / k  # radial kick amplitude per P^q
     omega = float(np.sqrt(2 * np.pi * resonance.period * abs(twist.slope) * resonance.islands * kick))
     i = np.flatnonzero(good[:-1] & good[1:] & (np.sign(radial[:-1]) != np.sign(radial[1:])))
     u = radial[i] / (radial[i] - radial[i + 1])
-    return cartesian(r[i] + u * (r[i + 1] - r[i]), theta[i] + u * (theta[i + 1] - theta[i])), omega
+    guesses = cartesian(r[i] + u * (r[i + 1] - r[i]), theta[i] + u * (theta[i + 1] - theta[i]))
+    return guesses, omega, np.interp(theta, theta[good], r[good])
+
+
+def sector_angles(resonance: Resonance) -> np.ndarray:
+    return np.linspace(-0.6, 0.6, SECTOR_ANGLES) * 2 * np.pi / resonance.islands
 
 
 def pendulum_width(resonance: Resonance, omega: float, slope: float) -> float:
@@ -237,12 +245,15 @@ def pendulum_width(resonance: Resonance, omega: float, slope: float) -> float:
 
 def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: float, fd_step: float = 1e-6,
                k_max: int = 1 << 16) -> Chain:  # fmt: skip
-    """The chain's elliptic and hyperbolic points, with k bootstrapped from the libration."""
-    k, reach = 1, 0.3 * radius_max
-    for _ in range(8):
-        guesses, omega = search_sector(P, resonance, twist, radius_max, k, reach)
+    """The chain's elliptic and hyperbolic points, with k bootstrapped from the libration.
+
+    Each pass re-centres the search on the chain's zero-turn curve and at most multiplies k by
+    K_GROWTH: at small k the displacement is partly jitter and omega_0 is overestimated."""
+    k, centre, reach = 1, np.full(SECTOR_ANGLES, twist.radius), 0.3 * radius_max
+    for _ in range(12):
+        guesses, omega, centre = search_sector(P, resonance, twist, radius_max, k, centre, reach)
         reach = 3 * pendulum_width(resonance, omega, twist.slope)
-        k_new = int(min(k_max, max(1, round(TARGET_LIBRATION / omega))))
+        k_new = int(min(k_max, K_GROWTH * k, max(1, round(TARGET_LIBRATION / omega))))
         if k / 1.5 <= k_new <= 1.5 * k:
             break
         k = k_new

@@ -23,8 +23,9 @@ from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
 from eplab.model import Resonance
 
-SEED_DISTANCE = 1e-3  # first seed from the saddle, in island lengths (islands of order 7 are long and thin)
-SEEDS = 24  # per fundamental segment of P^q
+SEED_DISTANCE = 1e-4  # first seed from the saddle, in island lengths (islands of order 7 are long and thin;
+# at 1e-3 the linear seeds of 3:1 miss the next saddle by 0.3 widths, at 1e-5 angular jitter shows)
+SEED_SPACING = 1.03  # growth factor between neighbouring seeds (and P^q images) along a branch
 CHECK_TOLERANCE = 0.05  # pendulum width against d_eps, relative
 CLOSURE = 0.05  # a branch closes when it comes within this fraction of d_eps of the next saddle
 
@@ -59,27 +60,37 @@ def unstable(point: PeriodicPoint, k: int) -> tuple[np.ndarray, float]:
     return v / np.hypot(*v), float(np.abs(point.eigenvalues[i]) ** (1.0 / k))
 
 
-def trace_branch(P: SectionMap, chain: Chain, start: PeriodicPoint, target: PeriodicPoint, side: str,
-                 width: float, max_iterations: int = 400) -> Separatrix:  # fmt: skip
-    """The `side` branch of start's unstable manifold until it reaches `target`."""
-    q, k = chain.resonance.period, chain.k
-    v, lam = unstable(start, k)
-    outward = np.dot(v, start.xy) > 0
-    sign = 1.0 if (side == "outer") == outward else -1.0
-    length = 2 * np.pi * chain.twist.radius / chain.resonance.islands
-    s = SEED_DISTANCE * length * lam ** (np.arange(SEEDS) / SEEDS)
-    seeds = start.xy + sign * s[:, None] * v
+def seed_branch(chain: Chain, start: PeriodicPoint, target: PeriodicPoint) -> np.ndarray:
+    """Seeds on one fundamental segment of start's unstable branch that leaves towards target.
+
+    The chain's curve is no circle, so the branch is told by its angular direction, not by
+    the sign of its radial component."""
+    v, lam = unstable(start, chain.k)
     a0 = start.angle
-    span = wrap(target.angle - a0)
-    direction = np.sign(span)
+    sign = np.sign(wrap(target.angle - a0)) * np.sign(np.dot(v, [-np.sin(a0), np.cos(a0)]))
+    length = 2 * np.pi * chain.twist.radius / chain.resonance.islands
+    n = int(np.clip(np.ceil(np.log(lam) / np.log(SEED_SPACING)), 1, 64))  # one when P^q barely stretches
+    s = SEED_DISTANCE * length * lam ** (np.arange(n) / n)
+    return start.xy + sign * s[:, None] * v
 
-    def progress(xy):
-        return direction * wrap(polar(xy)[1] - a0)
 
-    states = P.lift(seeds)
-    kept: list[np.ndarray] = [seeds[None]]
-    alive = np.ones(SEEDS, dtype=bool)
-    closest = np.inf
+def trace_branches(P: SectionMap, chain: Chain, pairs, sides, width: float, max_iterations: int = 400):
+    """The unstable branch of each start saddle towards its target saddle, all in one ensemble.
+
+    Every seed's continuous trajectory is followed by P^q until it passes the target's angle,
+    comes within CLOSURE widths of it, or has passed its closest approach (beyond that the
+    orbit returns along the target's other branch)."""
+    q, k = chain.resonance.period, chain.k
+    seeds = [seed_branch(chain, a, b) for a, b in pairs]
+    owner = np.concatenate([np.full(len(x), i) for i, x in enumerate(seeds)])
+    start = np.array([pairs[i][0].angle for i in owner])
+    target = np.array([pairs[i][1].xy for i in owner])
+    span = wrap(np.array([pairs[i][1].angle for i in owner]) - start)
+    states = P.lift(np.concatenate(seeds))
+    kept = [np.concatenate(seeds)[None]]
+    previous = np.hypot(*(np.concatenate(seeds) - target).T)
+    alive = np.ones(len(owner), dtype=bool)
+    closest = np.full(len(pairs), np.inf)
     for _ in range(max_iterations):
         live = np.flatnonzero(alive)
         if live.size == 0:
@@ -87,23 +98,30 @@ def trace_branch(P: SectionMap, chain: Chain, start: PeriodicPoint, target: Peri
         sub = states[live]
         points, ok = P.advance(sub, k * q, stride=q)  # (live, k, 2): every P^q image
         states[live] = sub
-        block = np.full((k, SEEDS, 2), np.nan)
-        dist = np.hypot(*(points - target.xy).transpose(2, 0, 1))
-        closest = min(closest, float(np.nanmin(dist)) if np.isfinite(dist).any() else np.inf)
-        past = (progress(points) >= abs(span)) | (dist < CLOSURE * width) | ~np.isfinite(dist)
+        dist = np.hypot(*(points - target[live, None]).transpose(2, 0, 1))
+        receding = np.diff(np.concatenate([previous[live, None], dist], axis=1), axis=1) > 0
+        progress = np.sign(span[live, None]) * wrap(polar(points)[1] - start[live, None])
+        past = (progress >= np.abs(span[live, None])) | (dist < CLOSURE * width) | ~np.isfinite(dist)
+        past |= receding & (dist < 0.1 * np.abs(span[live, None]) * chain.twist.radius)
         first = np.where(past.any(axis=1), past.argmax(axis=1), k)
+        block = np.full((k, len(owner), 2), np.nan)
         for j, i in enumerate(live):
             block[: first[j], i] = points[j, : first[j]]
         kept.append(block)
+        previous[live] = dist[:, -1]
+        np.minimum.at(closest, owner[live], np.nanmin(dist, axis=1, initial=np.inf))
         alive[live[(first < k) | ~ok]] = False
     else:
         raise EplabError(
-            f"{chain.resonance}: the {side} separatrix did not reach the neighbouring saddle "
-            f"in {max_iterations} periods of M (closest {closest / width:.2g} island widths)"
+            f"{chain.resonance}: a separatrix did not reach the neighbouring saddle in {max_iterations} periods of M"
         )
-    ordered = np.concatenate(kept).reshape(-1, 2)  # along the branch: by iteration, then by seed
-    ordered = ordered[np.isfinite(ordered).all(axis=1)]
-    return Separatrix(side, ordered, closest / width)
+    branches = np.concatenate(kept)  # (iteration, seed, 2): along each branch by iteration, then by seed
+    out = []
+    for i, side in enumerate(sides):
+        pts = branches[:, owner == i].reshape(-1, 2)
+        pts = pts[np.isfinite(pts).all(axis=1)]
+        out.append(Separatrix(side, pts, float(closest[i] / width)))
+    return out
 
 
 def radial_width(outer: np.ndarray, inner: np.ndarray, centre: float, grid: int = 512) -> tuple[float, bool]:
@@ -155,8 +173,7 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
         raise EplabError(f"{resonance}: the saddles do not alternate with the elliptic points")
     before, after = max(below, key=offset), min(above, key=offset)
     a, b = (before, after) if twist.slope > 0 else (after, before)
-    outer = trace_branch(P, chain, a, b, "outer", d_check)
-    inner = trace_branch(P, chain, b, a, "inner", d_check)
+    outer, inner = trace_branches(P, chain, [(a, b), (b, a)], ["outer", "inner"], d_check)
     flags = []
     widths = []
     separatrices = []
