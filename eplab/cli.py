@@ -60,7 +60,7 @@ class ProgressReport:
             from rich.console import Console
             from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-            self.bars = Progress(TextColumn("{task.description:<8}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
+            self.bars = Progress(TextColumn(f"{{task.description:<{max(map(len, methods), default=8)}}}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
                                  TimeElapsedColumn(), console=Console(stderr=True))  # fmt: skip
             self.tasks = {m: self.bars.add_task(m, total=1.0) for m in methods}
 
@@ -129,7 +129,7 @@ def run(
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     wall0 = time.perf_counter()
     try:
-        with ProgressReport(params["methods"]) as progress:
+        with ProgressReport(r.study.labels(params)) as progress:
             result = r.study.run(params, progress=progress, stop=stop)
         summary = {"recipe": r.name, **summarise(result), "wall_s": round(time.perf_counter() - wall0, 3)}
         if caught:
@@ -148,7 +148,7 @@ def run(
     if as_json:
         typer.echo(json.dumps(summary))
     else:
-        typer.echo(_table(summary, list(r.study.metrics)))
+        typer.echo(result.table if result.table is not None else _table(summary, list(r.study.metrics)))
         typer.echo(f"recording: {path}  ({summary['status']}, {summary['wall_s']:.1f} s wall)")
     if caught:
         typer.echo(f"eplab: interrupted by {signal.Signals(caught[0]).name}; recording is partial", err=True)

@@ -54,7 +54,7 @@ def _fmt(v) -> str:
     return "-" if v is None else str(v)
 
 
-def manifest_markdown(summary: dict, info: dict[str, str], command: str) -> str:
+def manifest_markdown(summary: dict, info: dict[str, str], command: str, table: str | None = None) -> str:
     lines = [
         f"# {summary['recipe']}: {summary['status']}",
         "",
@@ -66,8 +66,11 @@ def manifest_markdown(summary: dict, info: dict[str, str], command: str) -> str:
         "",
     ]
     methods = summary["methods"]
-    columns = list(next(iter(methods.values())).keys()) if methods else []
-    lines += ["| method | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
-    lines += [f"| {m} | " + " | ".join(_fmt(row[c]) for c in columns) + " |" for m, row in methods.items()]
+    if methods:
+        columns = list(next(iter(methods.values())).keys())
+        lines += ["| method | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
+        lines += [f"| {m} | " + " | ".join(_fmt(row[c]) for c in columns) + " |" for m, row in methods.items()]
+    if table:
+        lines += ["```", table, "```"]
     lines += ["", "| provenance | |", "|---|---|", *(f"| {k} | {v} |" for k, v in info.items())]
     return "\n".join(lines)

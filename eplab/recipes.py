@@ -14,7 +14,7 @@ from typing import Any
 
 from eplab.errors import EplabError
 from eplab.studies import STUDIES
-from eplab.studies.base import Study, check_methods, model_of
+from eplab.studies.base import Study
 
 
 def recipe_dir() -> Path:
@@ -89,6 +89,4 @@ def resolve(recipe: Recipe, overrides: dict[str, Any] | None = None) -> dict[str
     if missing:
         raise EplabError(f"{recipe.path}: parameter {missing[0]!r} is not set")
     params = {name: schema[name].coerce(name, raw[name]) for name in schema}
-    params["degree"] = model_of(params).degree  # checks resonance, eps, degree, frequencies; 0 -> N
-    check_methods(params)
-    return params
+    return recipe.study.resolve(params)

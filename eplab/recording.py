@@ -60,7 +60,7 @@ def entity(study: str, series) -> str:
 
 def output_path(out_dir: Path, recipe: str, overrides: dict) -> Path:
     """recordings/<recipe>[_<key>=<value>...].rrd, with -2, -3 ... instead of overwriting."""
-    parts = [recipe] + [f"{k}={'+'.join(v) if isinstance(v, list) else v}" for k, v in overrides.items()]
+    parts = [recipe] + [f"{k}={'+'.join(map(str, v)) if isinstance(v, list) else v}" for k, v in overrides.items()]
     stem = re.sub(r"[^A-Za-z0-9.=+_-]", "-", "_".join(parts))
     path, n = out_dir / f"{stem}.rrd", 1
     while path.exists():
@@ -135,9 +135,18 @@ def _section_view(study: str, panel: Panel, method: str) -> rrb.Spatial2DView:
     )
 
 
+def _shape_view(study: str, panel: Panel, view: str) -> rrb.Spatial2DView:
+    x0, x1, y0, y1 = panel.box
+    return rrb.Spatial2DView(name=view, origin=f"{root(study)}/{view}",
+                             visual_bounds=rrb.VisualBounds2D(x_range=(x0, x1), y_range=(y0, y1)))  # fmt: skip
+
+
 def blueprint(result: StudyResult) -> rrb.Blueprint:
     rows = []
     for panel in result.figure:
+        if panel.views:  # drawings of the study: one view each, side by side
+            rows.append(rrb.Horizontal(*(_shape_view(result.study, panel, v) for v in panel.views)))
+            continue
         if panel.box is not None:  # section points: the methods side by side, identical bounds
             rows.append(rrb.Horizontal(*(_section_view(result.study, panel, m) for m in result.trajectories)))
             continue
@@ -204,14 +213,24 @@ def _write(rec, tmp: Path, result: StudyResult, summary: dict, command: str) -> 
                                          rr.TimeColumn("t", duration=_seconds(p.t[first]))],
                          columns=rr.Points2D.columns(positions=p.xy, class_ids=p.orbit).partition(
                              np.diff(np.append(first, len(p.t)))))  # fmt: skip
-    rec.log("/manifest", rr.TextDocument(manifest_markdown(summary, info, command), media_type=rr.MediaType.MARKDOWN),
+    for shape in result.shapes:
+        path_ = f"{root(result.study)}/{shape.path}"
+        radius = rr.Radius.ui_points(shape.radius)
+        if shape.kind == "points":
+            rec.log(path_, rr.Points2D(shape.xy[0], colors=[shape.colour], radii=radius, labels=shape.labels,
+                                       show_labels=False), static=True)  # fmt: skip
+        else:
+            rec.log(path_, rr.LineStrips2D(shape.xy, colors=[shape.colour], radii=radius, labels=shape.labels),
+                    static=True)  # fmt: skip
+    rec.log("/manifest", rr.TextDocument(manifest_markdown(summary, info, command, result.table), media_type=rr.MediaType.MARKDOWN),
             static=True)  # fmt: skip
     rec.send_property("manifest", rr.AnyValues(
         recipe=summary["recipe"], study=result.study, status=summary["status"], command=command,
         summary_json=json.dumps(summary), **{k: str(v) for k, v in info.items()},
     ))  # fmt: skip
     rec.send_property("parameters", rr.AnyValues(**{k: _property(v) for k, v in result.parameters.items()}))
-    rec.send_property("cpu_s", rr.AnyValues(**{m: summary["methods"][m]["cpu_s"] for m in methods}))
+    if methods:
+        rec.send_property("cpu_s", rr.AnyValues(**{m: summary["methods"][m]["cpu_s"] for m in methods}))
     rec.flush()
     rec.disconnect()
 

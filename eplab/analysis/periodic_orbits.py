@@ -18,8 +18,9 @@ from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
 from eplab.model import Resonance
 
-TARGET_LIBRATION = 0.3  # k omega_0: libration angle per evaluation of M
+TARGET_LIBRATION = 0.1  # k omega_0: libration angle per evaluation of M
 K_GROWTH = 32  # largest factor by which one bootstrap pass multiplies k
+NEWTON_TOL = 1e-5  # Newton stops at a step this small, in island widths
 SECTOR_ANGLES = 24  # angles across 1.2 island sectors in the search for periodic points
 
 
@@ -124,13 +125,15 @@ def jacobian(P: SectionMap, xy: np.ndarray, returns: int, h: float) -> np.ndarra
     return np.stack([(images[:, 0] - images[:, 1]) / (2 * h), (images[:, 2] - images[:, 3]) / (2 * h)], axis=-1)
 
 
-def newton(P: SectionMap, guesses: np.ndarray, returns: int, max_step: float, h: float, iterations: int = 12,
-           tol: float = 1e-11) -> tuple[np.ndarray, list[list[float]], np.ndarray]:  # fmt: skip
+def newton(P: SectionMap, guesses: np.ndarray, returns: int, max_step: tuple[float, float], h: float,
+           tol: float, iterations: int = 16) -> tuple[np.ndarray, list[list[float]], np.ndarray]:  # fmt: skip
     """Fixed points of P^returns by Newton's method with the central-difference Jacobian.
 
-    A step longer than max_step (a fraction of the island width) is shortened to it, so that
-    Newton cannot jump to another orbit. Returns the points, each one's residual history and
-    whether it converged (|M(x) - x| <= tol or a step below 1e-13).
+    A step whose radial or angular part exceeds max_step = (radial, along) (fractions of the
+    island's width and length: islands are long and thin) is shortened, so that Newton cannot
+    jump to another orbit. Returns the points, each one's residual history and
+    whether it converged: a Newton step no longer than tol (the residual itself stalls at the
+    jitter of long orbits, which grows with the returns).
     """
     x = np.array(guesses, dtype=float).reshape(-1, 2)
     history: list[list[float]] = [[] for _ in x]
@@ -150,10 +153,13 @@ def newton(P: SectionMap, guesses: np.ndarray, returns: int, max_step: float, h:
                 continue
             step = -np.linalg.solve(J[j], F[j]) if np.isfinite(J[j]).all() else np.full(2, np.nan)
             length = float(np.hypot(*step))
-            if residual <= tol or length <= 1e-13:
+            if length <= tol:
                 done[i] = converged[i] = True
                 continue
-            x[i] += step * min(1.0, max_step / length) if np.isfinite(length) else 0.0
+            if np.isfinite(length):
+                radial = x[i] / np.hypot(*x[i])
+                across, along = abs(step @ radial), abs(step[0] * radial[1] - step[1] * radial[0])
+                x[i] += step * min(1.0, max_step[0] / max(across, 1e-300), max_step[1] / max(along, 1e-300))
     return x, history, converged
 
 
@@ -243,25 +249,39 @@ def pendulum_width(resonance: Resonance, omega: float, slope: float) -> float:
     return 4 * omega / (resonance.islands * 2 * np.pi * resonance.period * abs(slope))
 
 
+def distinct(points: np.ndarray, separation: float, index: bool = False):
+    """The points (or their indices) at least `separation` from every earlier one, by angle."""
+    order = np.argsort(np.arctan2(points[:, 1], points[:, 0]))
+    keep: list[int] = []
+    for i in order:
+        if all(np.hypot(*(points[i] - points[j])) > separation for j in keep):
+            keep.append(int(i))
+    return keep if index else points[keep]
+
+
 def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: float, fd_step: float = 1e-6,
                k_max: int = 1 << 16) -> Chain:  # fmt: skip
     """The chain's elliptic and hyperbolic points, with k bootstrapped from the libration.
 
-    Each pass re-centres the search on the chain's zero-turn curve and at most multiplies k by
-    K_GROWTH: at small k the displacement is partly jitter and omega_0 is overestimated."""
+    Each pass re-centres the search on the chain's zero-turn curve and multiplies k by K_GROWTH
+    (at small k the displacement is partly jitter and omega_0 is overestimated) until the
+    target k is in reach; Newton then polishes that pass's guesses as fixed points of P^(k q)
+    (the periodic points of P^q are fixed points of every P^(k q))."""
     k, centre, reach = 1, np.full(SECTOR_ANGLES, twist.radius), 0.3 * radius_max
-    for _ in range(12):
+    while True:
         guesses, omega, centre = search_sector(P, resonance, twist, radius_max, k, centre, reach)
         reach = 3 * pendulum_width(resonance, omega, twist.slope)
-        k_new = int(min(k_max, K_GROWTH * k, max(1, round(TARGET_LIBRATION / omega))))
-        if k / 1.5 <= k_new <= 1.5 * k:
+        target = int(min(k_max, max(1, round(TARGET_LIBRATION / omega))))
+        if target <= K_GROWTH * k:  # these guesses are close enough for Newton at the target k
+            k = target
             break
-        k = k_new
+        k *= K_GROWTH
     returns = k * resonance.period
     width = pendulum_width(resonance, omega, twist.slope)
     if len(guesses) == 0:
         raise EplabError(f"{resonance}: no periodic points on the chain's sector")
-    found, _, converged = newton(P, guesses, returns, 0.25 * width, fd_step)
+    max_step = (0.25 * width, 0.05 * 2 * np.pi * twist.radius / resonance.islands)
+    found, _, converged = newton(P, guesses, returns, max_step, fd_step, NEWTON_TOL * width)
     found = found[converged]
     if found.size == 0:
         raise EplabError(f"{resonance}: Newton's method did not converge from any of {len(guesses)} guesses")
@@ -270,14 +290,11 @@ def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: fl
     every = np.concatenate([found, images])
     if resonance.islands > resonance.period:
         every = np.concatenate([every, -every])
-    every = every[np.isfinite(every).all(axis=1)]
-    every = every[np.argsort(np.arctan2(every[:, 1], every[:, 0]))]
-    distinct = [every[0]]
-    for x in every[1:]:
-        if min(np.hypot(*(x - y)) for y in distinct) > 1e-3 * width:
-            distinct.append(x)
-    points, history, converged = newton(P, np.array(distinct), returns, 0.25 * width, fd_step)
-    chain = [classify(P, x, returns, fd_step, h) for x, h, ok in zip(points, history, converged) if ok]
+    every = distinct(every[np.isfinite(every).all(axis=1)], 0.1 * width)
+    points, history, converged = newton(P, every, returns, max_step, fd_step, NEWTON_TOL * width)
+    keep = distinct(points[converged], 0.1 * width, index=True)
+    chain = [classify(P, points[converged][i], returns, fd_step, np.array(history, dtype=object)[converged][i])
+             for i in keep]  # fmt: skip
     elliptic = [p for p in chain if p.kind == "elliptic"]
     hyperbolic = [p for p in chain if p.kind == "hyperbolic"]
     n = resonance.islands

@@ -18,13 +18,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from eplab.analysis.periodic_orbits import Chain, PeriodicPoint, find_chain, locate_resonance, pendulum_width, polar, wrap
+from eplab.analysis.periodic_orbits import (
+    Chain,
+    PeriodicPoint,
+    find_chain,
+    locate_resonance,
+    pendulum_width,
+    polar,
+    wrap,
+)
 from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
 from eplab.model import Resonance
 
-SEED_DISTANCE = 1e-4  # first seed from the saddle, in island lengths (islands of order 7 are long and thin;
-# at 1e-3 the linear seeds of 3:1 miss the next saddle by 0.3 widths, at 1e-5 angular jitter shows)
+# The first seed's distance from the saddle: the smaller of SEED_DISTANCE island lengths (seeds
+# scaled with the width alone leave long thin islands along the same branch) and SEED_WIDTHS
+# widths (seeds half a width out miss the next saddle by a third of a width).
+SEED_DISTANCE = 1e-4
+SEED_WIDTHS = 0.02
 SEED_SPACING = 1.03  # growth factor between neighbouring seeds (and P^q images) along a branch
 CHECK_TOLERANCE = 0.05  # pendulum width against d_eps, relative
 CLOSURE = 0.05  # a branch closes when it comes within this fraction of d_eps of the next saddle
@@ -60,7 +71,7 @@ def unstable(point: PeriodicPoint, k: int) -> tuple[np.ndarray, float]:
     return v / np.hypot(*v), float(np.abs(point.eigenvalues[i]) ** (1.0 / k))
 
 
-def seed_branch(chain: Chain, start: PeriodicPoint, target: PeriodicPoint) -> np.ndarray:
+def seed_branch(chain: Chain, start: PeriodicPoint, target: PeriodicPoint, width: float) -> np.ndarray:
     """Seeds on one fundamental segment of start's unstable branch that leaves towards target.
 
     The chain's curve is no circle, so the branch is told by its angular direction, not by
@@ -70,18 +81,18 @@ def seed_branch(chain: Chain, start: PeriodicPoint, target: PeriodicPoint) -> np
     sign = np.sign(wrap(target.angle - a0)) * np.sign(np.dot(v, [-np.sin(a0), np.cos(a0)]))
     length = 2 * np.pi * chain.twist.radius / chain.resonance.islands
     n = int(np.clip(np.ceil(np.log(lam) / np.log(SEED_SPACING)), 1, 64))  # one when P^q barely stretches
-    s = SEED_DISTANCE * length * lam ** (np.arange(n) / n)
+    s = min(SEED_DISTANCE * length, SEED_WIDTHS * width) * lam ** (np.arange(n) / n)
     return start.xy + sign * s[:, None] * v
 
 
-def trace_branches(P: SectionMap, chain: Chain, pairs, sides, width: float, max_iterations: int = 400):
+def trace_branches(P: SectionMap, chain: Chain, pairs, sides, width: float, max_iterations: int = 1000):
     """The unstable branch of each start saddle towards its target saddle, all in one ensemble.
 
     Every seed's continuous trajectory is followed by P^q until it passes the target's angle,
     comes within CLOSURE widths of it, or has passed its closest approach (beyond that the
     orbit returns along the target's other branch)."""
     q, k = chain.resonance.period, chain.k
-    seeds = [seed_branch(chain, a, b) for a, b in pairs]
+    seeds = [seed_branch(chain, a, b, width) for a, b in pairs]
     owner = np.concatenate([np.full(len(x), i) for i, x in enumerate(seeds)])
     start = np.array([pairs[i][0].angle for i in owner])
     target = np.array([pairs[i][1].xy for i in owner])
@@ -132,8 +143,9 @@ def radial_width(outer: np.ndarray, inner: np.ndarray, centre: float, grid: int 
     for pts in (outer, inner):
         r, theta = polar(pts)
         theta = wrap(theta - centre)
-        steps = np.sign(np.diff(theta))
-        monotone &= bool(np.all(steps == steps[0])) if steps.size else False
+        # monotone up to jitter: never back by more than 1e-3 of the branch's angular extent
+        forward = np.sign(theta[-1] - theta[0]) * theta
+        monotone &= bool(np.all(np.maximum.accumulate(forward) - forward <= 1e-3 * np.ptp(theta)))
         order = np.argsort(theta)
         curves.append((theta[order], r[order]))
     lo = max(curves[0][0][0], curves[1][0][0])
@@ -166,7 +178,7 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
         d_check = pendulum_width(resonance, chain.libration, twist.slope)
     # the island of the first elliptic point, between its two neighbouring saddles
     e = chain.elliptic[0]
-    offset = lambda h: wrap(h.angle - e.angle)  # noqa: E731
+    offset = lambda h: wrap(h.angle - e.angle)
     below = [h for h in chain.hyperbolic if offset(h) < 0]
     above = [h for h in chain.hyperbolic if offset(h) > 0]
     if not below or not above:

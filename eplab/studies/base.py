@@ -83,10 +83,16 @@ class StudyResult:
     figure: list[Panel]
     series: list[Series] = field(default_factory=list)
     points: list[PointSet] = field(default_factory=list)
+    report: dict[str, Any] = field(default_factory=dict)  # study-specific results, JSON-ready, in the summary
+    table: str | None = None  # what the terminal shows instead of the per-method table
+    shapes: list[Shape] = field(default_factory=list)
+    interrupted: bool = False  # a study without trajectories says so itself
 
     @property
     def complete(self) -> bool:
-        return all(t.status != "interrupted" for orbits in self.trajectories.values() for t in orbits)
+        return not self.interrupted and all(
+            t.status != "interrupted" for orbits in self.trajectories.values() for t in orbits
+        )
 
 
 @dataclass(frozen=True)
@@ -113,14 +119,28 @@ class PointSet:
 
 
 @dataclass(frozen=True)
+class Shape:
+    """A drawing in a 2-D view: points, or line strips, at /<study>/<path>."""
+
+    path: str
+    kind: str  # points | strips
+    xy: list[np.ndarray]  # points: one (n, 2) array; strips: one array per strip
+    colour: tuple[int, int, int]
+    radius: float = 1.5  # in UI points
+    labels: list[str] | None = None
+
+
+@dataclass(frozen=True)
 class Panel:
     """One plot of the paper's figure: a quantity for every method, over a time range or,
-    for point sets, over a box (x_lo, x_hi, y_lo, y_hi)."""
+    for point sets, over a box (x_lo, x_hi, y_lo, y_hi). With `views`, one 2-D view per entry
+    (a path of shapes), side by side, each over the box."""
 
     title: str
     quantity: str
     t_range: tuple[float, float] = (0.0, 0.0)
     box: tuple[float, float, float, float] | None = None
+    views: tuple[str, ...] = ()
 
 
 def model_of(params: dict[str, Any]) -> Model:
@@ -128,6 +148,13 @@ def model_of(params: dict[str, Any]) -> Model:
     given = params["w_z"] or params["w_phi"]
     w = (params["w_z"] or resonance.m, params["w_phi"] or resonance.n) if given else None
     return Model(resonance, params["eps"], params["degree"] or resonance.degree, w)
+
+
+def check_integration(params: dict[str, Any]) -> dict[str, Any]:
+    """The checks of a study that integrates one model: degree 0 -> N, methods against t_end, dt."""
+    params["degree"] = model_of(params).degree  # checks resonance, eps, degree, frequencies
+    check_methods(params)
+    return params
 
 
 def check_methods(params: dict[str, Any]) -> list:
@@ -184,6 +211,14 @@ class Study:
     parameters: dict[str, Parameter]
     metrics: dict[str, str]  # headline numbers per method, and what each means
     run: Callable[..., StudyResult]
+    check: Callable[[dict[str, Any]], dict[str, Any]] | None = None  # None: check_integration
+    progress_labels: Callable[[dict[str, Any]], list[str]] | None = None  # None: the methods
+
+    def resolve(self, params: dict[str, Any]) -> dict[str, Any]:
+        return (self.check or check_integration)(params)
+
+    def labels(self, params: dict[str, Any]) -> list[str]:
+        return self.progress_labels(params) if self.progress_labels else list(params["methods"])
 
 
 def _finite_or_none(v):
@@ -218,4 +253,5 @@ def summary(result: StudyResult) -> dict[str, Any]:
         "status": "complete" if result.complete else "partial",
         "parameters": {k: _json_value(v) for k, v in result.parameters.items()},
         "methods": methods,
+        **result.report,
     }

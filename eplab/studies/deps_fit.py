@@ -1,0 +1,446 @@
+"""The size of the resonance domain d_eps against eps, and the fit of its exponent (paper
+sec. 4.4, Table 1 and Fig. 6).
+
+Each (resonance, eps, method) is one task: eplab.analysis.resonance_domain at dt and again at
+dt/2 (they must agree to CONVERGENCE or the point is flagged). Tasks are independent: they run
+in worker processes through an executor (one numba thread each), so a cluster executor could
+run them the same way, and each finished task is cached on disk, so an interrupted fit resumes.
+A task that fails is a message for that (resonance, eps); the fit goes on without it.
+
+The fit: least squares of ln d_eps against ln eps. At the larger eps of the paper's window the
+domain is not yet asymptotic (it saturates, or a chaotic layer thickens it), so the headline
+exponent fits the `fit_points` smallest eps with a measured d_eps, and every local slope
+between neighbouring eps is reported beside it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+import signal
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import eplab
+from eplab.errors import EplabError
+from eplab.methods import get_method
+from eplab.model import Model, Resonance
+from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult
+
+CONVERGENCE = 0.01  # d_eps at dt and at dt/2 agree to this, relative, or the point is flagged
+STRIP_POINTS = 1500  # points kept per separatrix branch for the recording
+CACHE_FORMAT = 1  # bump when a task's stored fields change
+
+# Tuwankotta & Quispel, Table 1: the numerical log_eps(d_eps) they fitted by hand-tuned orbits
+PAPER_EXPONENT = {"4:1": 0.5091568, "6:1": 1.5079998, "4:3": 1.4478968, "3:1": 2.0898136}
+
+PARAMETERS = {
+    "resonances": Parameter("resonances m:n to measure", list),
+    "eps": Parameter("the eps grid, every value in (0, 1)", list, item=float),
+    "degree": Parameter("truncation degree; 0 means each resonance's order N", int),
+    "E0": Parameter("the energy level H = E0 of the section map", positive=True),
+    "dt": Parameter("step of the section map's method (the check reruns at dt/2)", positive=True),
+    "methods": Parameter("fixed-step methods to measure with", list),
+    "fit_points": Parameter("the headline fit uses this many of the smallest eps with a measured d_eps", int,
+                            positive=True),  # fmt: skip
+    "workers": Parameter("worker processes running the (resonance, eps) tasks", int, positive=True),
+    "cache": Parameter("directory of finished tasks (empty: no cache)", str),
+}
+
+METRICS: dict[str, str] = {}
+
+
+def check(params: dict[str, Any]) -> dict[str, Any]:
+    resonances = [Resonance.parse(r) for r in params["resonances"]]
+    for eps in params["eps"]:
+        for r in resonances:
+            Model(r, eps, params["degree"] or r.degree)  # checks eps and degree
+    for name in params["methods"]:
+        if get_method(name).adaptive:
+            raise EplabError(f"method {name}: the section map needs a fixed-step method")
+    if params["fit_points"] < 2:
+        raise EplabError(f"fit_points = {params['fit_points']} must be at least 2")
+    params["resonances"] = [str(r) for r in resonances]
+    params["eps"] = sorted(set(params["eps"]))
+    return params
+
+
+@dataclass(frozen=True)
+class Task:
+    resonance: str
+    eps: float
+    degree: int
+    E0: float
+    dt: float
+    method: str
+
+    @property
+    def label(self) -> str:
+        return f"{self.method} {self.resonance} eps={self.eps:.4g}"
+
+    def key(self) -> str:
+        text = json.dumps([asdict(self), eplab.__version__, CACHE_FORMAT], sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def tasks_of(params: dict[str, Any]) -> list[Task]:
+    return [
+        Task(r, eps, params["degree"] or Resonance.parse(r).degree, params["E0"], params["dt"], m)
+        for m in params["methods"] for r in params["resonances"] for eps in params["eps"]
+    ]  # fmt: skip
+
+
+def labels(params: dict[str, Any]) -> list[str]:
+    return [t.label for t in tasks_of(params)]
+
+
+def _decimate(points: np.ndarray, n: int = STRIP_POINTS) -> np.ndarray:
+    return points if len(points) <= n else points[np.linspace(0, len(points) - 1, n).astype(int)]
+
+
+def measure(task: Task, report=None) -> dict[str, Any]:
+    """One task: d_eps at dt and dt/2 with everything a reviewer needs to see how."""
+    from eplab.analysis.resonance_domain import resonance_domain
+    from eplab.analysis.section_map import SectionMap
+
+    report = report or (lambda fraction: None)
+    t0 = time.perf_counter()
+    resonance = Resonance.parse(task.resonance)
+    model = Model(resonance, task.eps, task.degree)
+    method = get_method(task.method)
+    out: dict[str, Any] = {"task": asdict(task), "error": None}
+    try:
+        d = resonance_domain(SectionMap(model, method, task.dt, task.E0), resonance)
+        report(1 / 3)
+        half = resonance_domain(SectionMap(model, method, task.dt / 2, task.E0), resonance)
+    except EplabError as e:
+        out.update(error=str(e), wall_s=time.perf_counter() - t0)
+        return out
+    flags = list(d.flags)
+    change = half.d_eps / d.d_eps - 1
+    if abs(change) > CONVERGENCE:
+        flags.append(f"d_eps at dt/2 differs by {100 * change:+.2f}%")
+    chain = d.chain
+    out.update(
+        d_eps=d.d_eps, d_eps_check=d.d_check, d_eps_half_dt=half.d_eps, island_widths=d.widths, flags=flags,
+        k=chain.k, libration=chain.libration, twist_radius=chain.twist.radius, twist_slope=chain.twist.slope,
+        periodic_points=[
+            {"kind": p.kind, "xy": p.xy.tolist(), "trace": p.trace,
+             "eigenvalues": [complex(v).real if abs(complex(v).imag) < 1e-14 else [complex(v).real, complex(v).imag]
+                             for v in p.eigenvalues],
+             "newton_residuals": list(p.residuals)}
+            for p in chain.elliptic + chain.hyperbolic
+        ],
+        separatrices=[{"side": s.side, "closure": s.closure, "points": _decimate(s.points).tolist()}
+                      for s in d.separatrices],
+        wall_s=time.perf_counter() - t0,
+    )  # fmt: skip
+    return out
+
+
+# ------------------------------------------------------------------------------ the executor
+
+
+def _worker_init(queue) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt stops
+    import numba
+
+    numba.set_num_threads(1)  # parallelism is across tasks
+    global _QUEUE
+    _QUEUE = queue
+
+
+_QUEUE = None
+
+
+def _run_task(task: Task) -> dict[str, Any]:
+    return measure(task, report=lambda f: _QUEUE.put((task.label, f)) if _QUEUE is not None else None)
+
+
+class TaskCache:
+    """Finished tasks as JSON files named by the task's key (written whole, then renamed)."""
+
+    def __init__(self, directory: str):
+        self.dir = Path(directory) if directory else None
+        if self.dir is not None:
+            try:
+                self.dir.mkdir(parents=True, exist_ok=True)
+            except OSError as e:
+                raise EplabError(f"cache {self.dir}: cannot create it ({e.strerror})") from None
+
+    def get(self, task: Task) -> dict[str, Any] | None:
+        if self.dir is None or not (self.dir / f"{task.key()}.json").is_file():
+            return None
+        try:
+            return json.loads((self.dir / f"{task.key()}.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            return None  # unreadable: measure again
+
+    def put(self, task: Task, value: dict[str, Any]) -> None:
+        if self.dir is None:
+            return
+        path = self.dir / f"{task.key()}.json"
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
+        tmp.write_text(json.dumps(value))
+        tmp.replace(path)
+
+
+def run_tasks(tasks: list[Task], workers: int, cache: TaskCache, progress=None, stop=None) -> dict[Task, dict]:
+    """Every task's result: from the cache, or measured in worker processes. On stop, the
+    running tasks are abandoned and the finished ones returned."""
+    progress = progress or (lambda label, fraction: None)
+    done: dict[Task, dict] = {}
+    todo = []
+    for t in tasks:
+        cached = cache.get(t)
+        if cached is not None:
+            done[t] = {**cached, "cached": True}
+            progress(t.label, 1.0)
+        else:
+            todo.append(t)
+    if not todo:
+        return done
+    context = multiprocessing.get_context("spawn")
+    manager = context.Manager()
+    queue = manager.Queue()
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context, initializer=_worker_init,
+                               initargs=(queue,))  # fmt: skip
+    try:
+        futures: dict[Future, Task] = {pool.submit(_run_task, t): t for t in todo}
+        pending = set(futures)
+        while pending and not (stop is not None and stop.is_set()):
+            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            while not queue.empty():
+                progress(*queue.get_nowait())
+            for f in finished:
+                t = futures[f]
+                try:
+                    value = f.result()
+                except Exception as e:  # a crashed worker is that task's failure, not the fit's
+                    value = {"task": asdict(t), "error": f"worker failed: {type(e).__name__}: {e}"}
+                if value.get("error") is None:  # failures are measured again next time
+                    cache.put(t, value)
+                done[t] = value
+                progress(t.label, 1.0)
+    finally:
+        for p in list(getattr(pool, "_processes", {}).values()):  # abandon running tasks at once
+            if stop is not None and stop.is_set():
+                p.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        manager.shutdown()
+    return done
+
+
+# ------------------------------------------------------------------------------ the fit
+
+
+def fit_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """Least-squares slope, its standard error, and the intercept of y against x."""
+    A = np.column_stack([x, np.ones_like(x)])
+    (slope, intercept), *_ = np.linalg.lstsq(A, y, rcond=None)
+    if len(x) <= 2:
+        return float(slope), float("nan"), float(intercept)
+    residual = y - A @ [slope, intercept]
+    s2 = residual @ residual / (len(x) - 2)
+    return float(slope), float(np.sqrt(s2 / np.sum((x - x.mean()) ** 2))), float(intercept)
+
+
+def fit_resonance(resonance: str, rows: list[dict], fit_points: int) -> dict[str, Any]:
+    measured = sorted((r for r in rows if r.get("error") is None), key=lambda r: r["task"]["eps"])
+    points = [
+        {"eps": r["task"]["eps"], "d_eps": r["d_eps"], "d_eps_check": r["d_eps_check"],
+         "d_eps_half_dt": r["d_eps_half_dt"], "flags": r["flags"], "k": r["k"], "wall_s": r["wall_s"],
+         "periodic_points": r["periodic_points"]}
+        for r in measured
+    ]  # fmt: skip
+    out: dict[str, Any] = {
+        "analytic": Resonance.parse(resonance).analytic_exponent,
+        "paper": PAPER_EXPONENT.get(resonance),
+        "resonant_part": f"H_{Resonance.parse(resonance).order}",
+        "points": points,
+        "failures": [{"eps": r["task"]["eps"], "error": r["error"]} for r in rows if r.get("error") is not None],
+    }
+    x = np.log([p["eps"] for p in points])
+    y = np.log([p["d_eps"] for p in points])
+    out["local_slopes"] = [
+        {"log_eps": [float(x[i]), float(x[i + 1])], "slope": float((y[i + 1] - y[i]) / (x[i + 1] - x[i]))}
+        for i in range(len(x) - 1)
+    ]
+    n = min(fit_points, len(x))
+    if n < 2:
+        out.update(exponent=None, stderr=None, window=None, intercept=None)
+        return out
+    slope, stderr, intercept = fit_line(x[:n], y[:n])
+    whole = fit_line(x, y)
+    out.update(exponent=slope, stderr=stderr, window=[float(x[0]), float(x[n - 1])], intercept=intercept,
+               exponent_whole_grid=whole[0], stderr_whole_grid=whole[1])  # fmt: skip
+    return out
+
+
+def table(report: dict[str, Any]) -> str:
+    """Table 1 of the paper beside eplab's fit, then d_eps per eps."""
+    head = ("resonance", "part", "analytic", "paper", "eplab", "+-", "window ln eps", "whole grid")
+    rows = [head]
+    for name, r in report["resonances"].items():
+        e = r["exponent"]
+        rows.append((name, r["resonant_part"], f"{r['analytic']:g}", f"{r['paper']:.4f}" if r["paper"] else "-",
+                     "-" if e is None else f"{e:.4f}", "-" if r["stderr"] is None or not np.isfinite(r["stderr"])
+                     else f"{r['stderr']:.4f}", "-" if r["window"] is None else
+                     f"{r['window'][0]:.2f}..{r['window'][1]:.2f}", "-" if e is None else
+                     f"{r['exponent_whole_grid']:.4f}"))  # fmt: skip
+    lines = [_columns(rows), ""]
+    detail = [("resonance", "eps", "d_eps", "pendulum", "d at dt/2", "local slope", "k", "s", "flags")]
+    for name, r in report["resonances"].items():
+        slopes = [s["slope"] for s in r["local_slopes"]] + [None]
+        for p, s in zip(r["points"], slopes):
+            detail.append((name, f"{p['eps']:.5g}", f"{p['d_eps']:.6g}", f"{p['d_eps_check']:.6g}",
+                           f"{p['d_eps_half_dt']:.6g}", "" if s is None else f"{s:.3f}", str(p["k"]),
+                           f"{p['wall_s']:.0f}", "; ".join(p["flags"])))  # fmt: skip
+        for f in r["failures"]:
+            detail.append((name, f"{f['eps']:.5g}", "failed", "", "", "", "", "", f["error"]))
+    lines.append(_columns(detail))
+    return "\n".join(lines)
+
+
+def _columns(rows) -> str:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
+
+
+def run(params, progress=None, stop=None) -> StudyResult:
+    tasks = tasks_of(params)
+    t0 = time.perf_counter()
+    results = run_tasks(tasks, params["workers"], TaskCache(params["cache"]), progress, stop)
+    report: dict[str, Any] = {"resonances": {}, "E0": params["E0"], "tasks": len(tasks), "finished": len(results),
+                              "cached": sum(bool(r.get("cached")) for r in results.values()),
+                              "wall_s_tasks": time.perf_counter() - t0}  # fmt: skip
+    for method in params["methods"]:
+        for name in params["resonances"]:
+            rows = [results[t] for t in tasks if t.resonance == name and t.method == method and t in results]
+            key = name if len(params["methods"]) == 1 else f"{name} {method}"
+            report["resonances"][key] = fit_resonance(name, rows, params["fit_points"])
+    figure, shapes = drawing(params, report, {t: results[t] for t in tasks if t in results})
+    return StudyResult("deps-fit", dict(params), {}, {}, figure, report=report, table=table(report), shapes=shapes,
+                       interrupted=len(results) < len(tasks))  # fmt: skip
+
+
+# ------------------------------------------------------------------------------ the figure
+
+PALETTE = ((31, 119, 180), (44, 160, 44), (214, 39, 40), (148, 103, 189), (255, 127, 14), (140, 86, 75))
+ELLIPTIC, HYPERBOLIC, GREY = (44, 160, 44), (214, 39, 40), (150, 150, 150)
+
+
+def wrap(angle):
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class Island:
+    """One island's mid-line m(theta) between its outer and inner branch, about angle ref."""
+
+    ref: float
+    theta: np.ndarray  # relative to ref, increasing
+    mid: np.ndarray
+
+    def height(self, xy: np.ndarray, d_eps: float) -> np.ndarray:
+        """-(r - m(theta)) / d_eps (minus: the view's y axis points down, outer up)."""
+        theta = wrap(np.arctan2(xy[:, 1], xy[:, 0]) - self.ref)
+        return -(np.hypot(xy[:, 0], xy[:, 1]) - np.interp(theta, self.theta, self.mid)) / d_eps
+
+    def covers(self, xy: np.ndarray) -> bool:
+        theta = wrap(np.arctan2(xy[1], xy[0]) - self.ref)
+        return bool(self.theta[0] - 1e-9 <= theta <= self.theta[-1] + 1e-9)
+
+
+def islands(separatrices: list[dict]) -> list[Island]:
+    """The islands of a measured chain: its separatrices come as (outer, inner) per island."""
+    out = []
+    for outer, inner in zip(separatrices[::2], separatrices[1::2]):
+        branches = [np.asarray(outer["points"]), np.asarray(inner["points"])]
+        ref = float(np.arctan2(*branches[0][0, ::-1]))
+        curves = []
+        for xy in branches:
+            theta = wrap(np.arctan2(xy[:, 1], xy[:, 0]) - ref)
+            order = np.argsort(theta)
+            curves.append((theta[order], np.hypot(xy[order, 0], xy[order, 1])))
+        grid = np.linspace(min(c[0][0] for c in curves), max(c[0][-1] for c in curves), 512)
+        out.append(Island(ref, grid, 0.5 * (np.interp(grid, *curves[0]) + np.interp(grid, *curves[1]))))
+    return out
+
+
+def unrolled(points: np.ndarray, island: Island, d_eps: float) -> np.ndarray:
+    """Points of an island in (theta, height): the islands, thinner than the chain's deviation
+    from a circle, drawn as eyes of height about 1."""
+    return np.column_stack([np.arctan2(points[:, 1], points[:, 0]), island.height(points, d_eps)])
+
+
+def _split_at_wrap(curve: np.ndarray) -> list[np.ndarray]:
+    jumps = np.flatnonzero(np.abs(np.diff(curve[:, 0])) > np.pi) + 1
+    return [c for c in np.split(curve, jumps) if len(c) > 1]
+
+
+def drawing(params, report, results: dict[Task, dict]) -> tuple[list[Panel], list[Shape]]:
+    shapes: list[Shape] = []
+    xs, ys = [], []
+    for i, (name, r) in enumerate(report["resonances"].items()):
+        c = PALETTE[i % len(PALETTE)]
+        if not r["points"]:
+            continue
+        x = np.log([p["eps"] for p in r["points"]])
+        y = -np.log([p["d_eps"] for p in r["points"]])  # the view's y axis points down
+        xs.append(x), ys.append(y)
+        shapes.append(Shape(f"fit/{name}/d_eps", "points", [np.column_stack([x, y])], c, 4.0,
+                            [f"{name} eps={p['eps']:.3g}" for p in r["points"]]))  # fmt: skip
+        shapes.append(Shape(f"fit/{name}/local", "strips", [np.column_stack([x, y])], c, 1.0))
+        if r["exponent"] is not None:
+            lo, hi = r["window"]
+            line = np.array([[lo, -(r["intercept"] + r["exponent"] * lo)], [hi, -(r["intercept"] + r["exponent"] * hi)]])
+            shapes.append(Shape(f"fit/{name}/fit", "strips", [line], c, 2.5,
+                                [f"{name}: {r['exponent']:.3f} (analytic {r['analytic']:g})"]))  # fmt: skip
+            xm = 0.5 * (lo + hi)
+            ym = r["intercept"] + r["exponent"] * xm
+            ref = np.array([[x.min(), -(ym + r["analytic"] * (x.min() - xm))], [x.max(), -(ym + r["analytic"] * (x.max() - xm))]])
+            shapes.append(Shape(f"fit/{name}/analytic", "strips", [ref], GREY, 1.0, [f"slope {r['analytic']:g}"]))
+    figure = []
+    if xs:
+        x, y = np.concatenate(xs), np.concatenate(ys)
+        pad = 0.1 * max(np.ptp(x), np.ptp(y), 1.0)
+        figure.append(Panel("ln d_eps (up) against ln eps", "fit", box=(x.min() - pad, x.max() + pad, y.min() - pad,
+                                                                         y.max() + pad), views=("fit",)))  # fmt: skip
+    for name in params["resonances"]:
+        views = []
+        for t, res in results.items():
+            if t.resonance != name or res.get("error") is not None:
+                continue
+            view = f"{t.method}/{name.replace(':', '_')}/eps_{t.eps:.4g}"
+            chain = islands(res["separatrices"])
+            curves = [unrolled(np.asarray(b["points"]), chain[j // 2], res["d_eps"])
+                      for j, b in enumerate(res["separatrices"])]  # fmt: skip
+            strips = [piece for c in curves for piece in _split_at_wrap(c)]
+            shapes.append(Shape(f"{view}/separatrices", "strips", strips, GREY, 0.8))
+            for kind, colour in (("elliptic", ELLIPTIC), ("hyperbolic", HYPERBOLIC)):
+                mine = [p for p in res["periodic_points"] if p["kind"] == kind]
+                xy = np.array([p["xy"] for p in mine])
+                home = [next((isl for isl in chain if isl.covers(x)), chain[0]) for x in xy]
+                drawn = np.concatenate([unrolled(x[None], isl, res["d_eps"]) for x, isl in zip(xy, home)])
+                shapes.append(Shape(f"{view}/{kind}", "points", [drawn], colour, 4.0,
+                                    [f"{kind} tr {p['trace']:.4f}" for p in mine]))  # fmt: skip
+            # and in the section's own coordinates (Phi, P_phi)
+            shapes.append(Shape(f"{view}/section/separatrices", "strips",
+                                [np.asarray(b["points"]) for b in res["separatrices"]], GREY, 0.8))  # fmt: skip
+            views.append(view)
+        if views:
+            figure.append(Panel(f"{name}: islands unrolled, theta against (r - mid-line) / d_eps", name,
+                                box=(-np.pi, np.pi, -1.0, 1.0), views=tuple(views)))  # fmt: skip
+    return figure, shapes
+
+
+STUDY = Study("deps-fit", "Size of the resonance domain against eps (paper Table 1, Fig. 6)", PARAMETERS, METRICS,
+              run, check=check, progress_labels=labels)  # fmt: skip
