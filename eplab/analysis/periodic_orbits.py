@@ -21,6 +21,8 @@ from eplab.model import Resonance
 TARGET_LIBRATION = 0.1  # k omega_0: libration angle per evaluation of M
 K_GROWTH = 32  # largest factor by which one bootstrap pass multiplies k
 NEWTON_TOL = 1e-5  # Newton stops at a step this small, in island widths
+STALL_TOL = 1e-3  # a Newton iterate whose residual no step decreases is accepted below this, in widths
+BACKTRACK = 6  # halvings of a Newton step that does not decrease the residual
 SECTOR_ANGLES = 24  # angles across 1.2 island sectors in the search for periodic points
 
 
@@ -130,36 +132,52 @@ def newton(P: SectionMap, guesses: np.ndarray, returns: int, max_step: tuple[flo
     """Fixed points of P^returns by Newton's method with the central-difference Jacobian.
 
     A step whose radial or angular part exceeds max_step = (radial, along) (fractions of the
-    island's width and length: islands are long and thin) is shortened, so that Newton cannot
-    jump to another orbit. Returns the points, each one's residual history and
-    whether it converged: a Newton step no longer than tol (the residual itself stalls at the
-    jitter of long orbits, which grows with the returns).
+    island's width and length: islands are long and thin) is shortened, and then halved until
+    the residual decreases (at most BACKTRACK times), so that Newton cannot wander to another
+    orbit. Returns the points, each one's residual history and whether it converged: a step
+    no longer than tol (the residual itself stalls at the jitter of long orbits).
     """
     x = np.array(guesses, dtype=float).reshape(-1, 2)
     history: list[list[float]] = [[] for _ in x]
-    done = np.zeros(len(x), dtype=bool)
     converged = np.zeros(len(x), dtype=bool)
+    todo = np.arange(len(x))
+    F = P(x, returns) - x
     for _ in range(iterations):
-        todo = np.flatnonzero(~done)
+        residual = np.hypot(F[:, 0], F[:, 1])
+        for j, i in enumerate(todo):
+            history[i].append(float(residual[j]))
+        J = jacobian(P, x[todo], returns, h) - np.eye(2)
+        ok = np.isfinite(residual) & np.isfinite(J).all(axis=(1, 2)) & (np.abs(np.linalg.det(J)) > 0)
+        step = np.zeros_like(F)
+        step[ok] = -np.linalg.solve(J[ok], F[ok][..., None])[..., 0]
+        length = np.hypot(step[:, 0], step[:, 1])
+        converged[todo[ok & (length <= tol)]] = True
+        go = ok & (length > tol)
+        radial = x[todo] / np.hypot(x[todo, 0], x[todo, 1])[:, None]
+        across = np.abs(np.sum(step * radial, axis=1))
+        along = np.abs(step[:, 0] * radial[:, 1] - step[:, 1] * radial[:, 0])
+        step *= np.minimum(1.0, np.minimum(max_step[0] / np.maximum(across, 1e-300),
+                                           max_step[1] / np.maximum(along, 1e-300)))[:, None]  # fmt: skip
+        trial, F_trial = x[todo].copy(), F.copy()
+        pending = go.copy()
+        for _ in range(BACKTRACK):
+            if not pending.any():
+                break
+            trial[pending] = x[todo[pending]] + step[pending]
+            F_trial[pending] = P(trial[pending], returns) - trial[pending]
+            better = np.hypot(F_trial[:, 0], F_trial[:, 1]) < residual
+            pending &= ~better
+            step[pending] *= 0.5
+        moved = go & ~pending
+        x[todo[moved]], F[moved] = trial[moved], F_trial[moved]
+        # a point whose residual no step decreases has reached the jitter of the crossings:
+        # converged if that is below STALL_TOL widths (tol is NEWTON_TOL widths)
+        stalled = go & pending
+        converged[todo[stalled & (residual <= STALL_TOL / NEWTON_TOL * tol)]] = True
+        keep = moved
+        todo, F = todo[keep], F[keep]
         if todo.size == 0:
             break
-        F = P(x[todo], returns) - x[todo]
-        J = jacobian(P, x[todo], returns, h) - np.eye(2)
-        for j, i in enumerate(todo):
-            residual = float(np.hypot(*F[j]))
-            history[i].append(residual)
-            if not np.isfinite(residual):
-                done[i] = True
-                continue
-            step = -np.linalg.solve(J[j], F[j]) if np.isfinite(J[j]).all() else np.full(2, np.nan)
-            length = float(np.hypot(*step))
-            if length <= tol:
-                done[i] = converged[i] = True
-                continue
-            if np.isfinite(length):
-                radial = x[i] / np.hypot(*x[i])
-                across, along = abs(step @ radial), abs(step[0] * radial[1] - step[1] * radial[0])
-                x[i] += step * min(1.0, max_step[0] / max(across, 1e-300), max_step[1] / max(along, 1e-300))
     return x, history, converged
 
 

@@ -34,11 +34,12 @@ from eplab.model import Resonance
 # The first seed's distance from the saddle: the smaller of SEED_DISTANCE island lengths (seeds
 # scaled with the width alone leave long thin islands along the same branch) and SEED_WIDTHS
 # widths (seeds half a width out miss the next saddle by a third of a width).
-SEED_DISTANCE = 1e-4
-SEED_WIDTHS = 0.02
+SEED_DISTANCE = 1e-3
+SEED_WIDTHS = 0.15
 SEED_SPACING = 1.03  # growth factor between neighbouring seeds (and P^q images) along a branch
 CHECK_TOLERANCE = 0.05  # pendulum width against d_eps, relative
-CLOSURE = 0.05  # a branch closes when it comes within this fraction of d_eps of the next saddle
+CLOSURE = 0.05  # a branch stops within this fraction of d_eps of the next saddle (flagged beyond twice that)
+RESAMPLE = 20_000  # points per branch, evenly in arc length, for the islands' widths
 
 
 @dataclass(frozen=True)
@@ -157,6 +158,14 @@ def radial_width(outer: np.ndarray, inner: np.ndarray, centre: float, grid: int 
     return float(d.max()), monotone
 
 
+def resample(points: np.ndarray, n: int) -> np.ndarray:
+    """n points evenly spaced in arc length along a branch (its P^q images crowd at the saddles)."""
+    if len(points) <= n:
+        return points
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+    return points[np.unique(np.searchsorted(s, np.linspace(0.0, s[-1], n)).clip(0, len(points) - 1))]
+
+
 def images(P: SectionMap, resonance: Resonance, points: np.ndarray) -> list[np.ndarray]:
     """The point set and its images under P^j, j < q (and their reflections for odd m)."""
     mapped = P.advance(P.lift(points), resonance.period - 1)[0].transpose(1, 0, 2)
@@ -172,10 +181,15 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
     twist = locate_resonance(P, resonance, r_max, scan_returns, exclude=0.1 * r_max)
     chain = find_chain(P, resonance, twist, r_max)
     d_check = pendulum_width(resonance, chain.libration, twist.slope)
+    flags: list[str] = []
     if 1.5 * d_check > twist.excluded:  # the chain reached into the twist fit: refit outside it
-        twist = locate_resonance(P, resonance, r_max, scan_returns, 1.5 * d_check, twist.radii, twist.detuning)
-        chain = find_chain(P, resonance, twist, r_max)
-        d_check = pendulum_width(resonance, chain.libration, twist.slope)
+        try:
+            twist = locate_resonance(P, resonance, r_max, scan_returns, 1.5 * d_check, twist.radii, twist.detuning)
+        except EplabError:  # too wide to fit outside: keep the twist fitted across it, and say so
+            flags.append("twist fitted inside the chain's band")
+        else:
+            chain = find_chain(P, resonance, twist, r_max)
+            d_check = pendulum_width(resonance, chain.libration, twist.slope)
     # the island of the first elliptic point, between its two neighbouring saddles
     e = chain.elliptic[0]
     offset = lambda h: wrap(h.angle - e.angle)
@@ -186,10 +200,10 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
     before, after = max(below, key=offset), min(above, key=offset)
     a, b = (before, after) if twist.slope > 0 else (after, before)
     outer, inner = trace_branches(P, chain, [(a, b), (b, a)], ["outer", "inner"], d_check)
-    flags = []
     widths = []
     separatrices = []
-    for o, i in zip(images(P, resonance, outer.points), images(P, resonance, inner.points)):
+    branches = [resample(s.points, RESAMPLE) for s in (outer, inner)]  # mapping every P^q image costs seconds
+    for o, i in zip(images(P, resonance, branches[0]), images(P, resonance, branches[1])):
         o, i = o[np.isfinite(o).all(axis=1)], i[np.isfinite(i).all(axis=1)]
         centre = float(polar(np.mean(np.concatenate([o, i]), axis=0))[1])
         d, monotone = radial_width(o, i, centre)
@@ -199,7 +213,7 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
             flags.append("r(theta) not single-valued")
     d_eps = float(np.nanmax(widths))
     for s in (outer, inner):
-        if s.closure > CLOSURE:
+        if s.closure > 2 * CLOSURE:
             flags.append(f"{s.side} separatrix misses the next saddle by {s.closure:.2g} widths")
     if abs(d_check - d_eps) > CHECK_TOLERANCE * d_eps:
         flags.append(f"pendulum width differs by {100 * (d_check / d_eps - 1):+.1f}%")

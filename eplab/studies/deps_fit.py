@@ -207,6 +207,7 @@ def run_tasks(tasks: list[Task], workers: int, cache: TaskCache, progress=None, 
             todo.append(t)
     if not todo:
         return done
+    todo.sort(key=lambda t: t.eps ** (Resonance.parse(t.resonance).order / 2))  # costliest (~eps^(-N/2)) first
     context = multiprocessing.get_context("spawn")
     manager = context.Manager()
     queue = manager.Queue()

@@ -1,0 +1,183 @@
+"""The automatic d_eps measurement on the 4:1 chain: periodic points, Newton, separatrices, the
+independent pendulum estimate, the local exponent, and the deps-fit study end to end."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from eplab.analysis.periodic_orbits import NEWTON_TOL, newton, pendulum_width
+from eplab.analysis.resonance_domain import CLOSURE, resonance_domain
+from eplab.analysis.section_map import SectionMap
+from eplab.errors import EplabError
+from eplab.methods import get_method
+from eplab.model import Model, Resonance
+from eplab.studies.deps_fit import fit_line, islands
+
+R41 = Resonance.parse("4:1")
+
+
+def domain(eps, dt=0.05, resonance=R41):
+    P = SectionMap(Model(resonance, eps, resonance.degree), get_method("si"), dt, 5.0)
+    return P, resonance_domain(P, resonance)
+
+
+@pytest.fixture(scope="module")
+def d05():
+    return domain(0.05)
+
+
+def test_the_4_1_chain_has_four_elliptic_and_four_hyperbolic_points_of_p4(d05):
+    P, d = d05
+    chain = d.chain
+    assert (len(chain.elliptic), len(chain.hyperbolic), chain.resonance.period) == (4, 4, 4)
+    for p in chain.elliptic:
+        assert abs(p.trace) < 2 and np.allclose(np.abs(p.eigenvalues), 1.0, atol=1e-5)
+    for p in chain.hyperbolic:
+        assert p.trace > 2 and np.all(np.isreal(p.eigenvalues))
+    for p in chain.elliptic + chain.hyperbolic:
+        # P is area-preserving: det DM = 1 to the finite-difference accuracy
+        assert abs(np.prod(p.eigenvalues).real - 1.0) < 1e-5
+        # and each is a fixed point of M = P^(k q), on the chain's radius
+        assert np.hypot(*(P(p.xy, chain.returns)[0] - p.xy)) < 1e-8
+        assert abs(np.hypot(*p.xy) - chain.twist.radius) < d.d_eps
+    # elliptic and hyperbolic points alternate around the chain
+    kinds = [p.kind for p in sorted(chain.elliptic + chain.hyperbolic, key=lambda p: p.angle)]
+    assert all(a != b for a, b in zip(kinds, kinds[1:] + kinds[:1]))
+
+
+def test_newton_converges_quadratically(d05):
+    P, d = d05
+    chain = d.chain
+    width = d.d_check
+    length = 2 * np.pi * chain.twist.radius / 4
+    for p in (chain.elliptic[0], chain.hyperbolic[0]):
+        start = p.xy + 0.1 * width * np.array([0.6, 0.8])
+        x, (history,), ok = newton(P, start[None], chain.returns, (0.25 * width, 0.05 * length), 1e-6,
+                                   NEWTON_TOL * width)  # fmt: skip
+        assert ok[0] and np.hypot(*(x[0] - p.xy)) < 1e-6 * width
+        e = np.array(history)
+        e = e[e > 1e-11]  # above the jitter of the orbit's crossings
+        assert len(e) >= 3
+        orders = np.log(e[2:] / e[1:-1]) / np.log(e[1:-1] / e[:-2])
+        assert orders.max() > 1.8, history  # quadratic: each error about the square of the last
+
+
+def test_the_separatrices_close_on_the_neighbouring_saddles(d05):
+    _, d = d05
+    assert len(d.separatrices) == 2 * 4  # outer and inner of every island
+    for s in d.separatrices:
+        assert s.closure <= CLOSURE
+    saddles = np.array([h.xy for h in d.chain.hyperbolic])
+    for s in d.separatrices[:2]:  # the traced pair: each runs from one saddle to the next
+        ends = [np.min(np.hypot(*(saddles - s.points[i]).T)) for i in (0, -1)]
+        assert max(ends) < 0.1 * d.d_eps
+    assert d.flags == []
+
+
+def test_d_eps_agrees_with_the_pendulum_estimate_and_converges_in_dt(d05):
+    _, d = d05
+    assert abs(d.d_check / d.d_eps - 1) < 0.02  # measured: 0.15%
+    # the islands of one chain differ by O(eps): 4:1 has two pairs
+    assert max(d.widths) == d.d_eps and min(d.widths) > 0.95 * d.d_eps
+    _, half = domain(0.05, dt=0.025)
+    assert abs(half.d_eps / d.d_eps - 1) < 1e-3  # 4th order in dt: measured 3e-5
+
+
+def test_the_local_exponent_is_close_to_one_half_at_small_eps(d05):
+    _, d = d05
+    _, small = domain(0.03)
+    slope = np.log(d.d_eps / small.d_eps) / np.log(0.05 / 0.03)
+    assert abs(slope - 0.5) < 0.03, slope
+    # the pendulum model gives the same exponent from different data
+    check = np.log(d.d_check / small.d_check) / np.log(0.05 / 0.03)
+    assert abs(check - slope) < 0.01
+
+
+def test_pendulum_width_scales_like_the_libration_over_the_twist():
+    assert pendulum_width(R41, 0.01, 0.2) == pytest.approx(2 * pendulum_width(R41, 0.005, 0.2))
+    assert pendulum_width(R41, 0.01, -0.2) == pendulum_width(R41, 0.01, 0.2)
+
+
+def test_fit_line_recovers_a_known_slope_and_its_error(rng):
+    x = np.linspace(-3, -1, 8)
+    y = 1.5 * x + 0.3 + rng.normal(0, 1e-3, x.size)
+    slope, stderr, intercept = fit_line(x, y)
+    assert abs(slope - 1.5) < 5 * stderr and 1e-4 < stderr < 1e-2 and abs(intercept - 0.3) < 0.01
+
+
+def test_the_section_map_refuses_adaptive_methods():
+    with pytest.raises(EplabError, match="fixed-step"):
+        SectionMap(Model(R41, 0.05, 5), get_method("rk78"), 0.05, 5.0)
+
+
+def eplab(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "eplab", *args], capture_output=True, text=True, timeout=600, **kw)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--set", "resonances=4:2"], "coprime"),
+        (["--set", "eps=[0.05, 1.5]"], "eps = 1.5"),
+        (["--methods", "rk78"], "fixed-step"),
+        (["--set", "fit_points=1"], "fit_points"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
+    p = eplab("run", "deps-fit", *args, "--out", str(tmp_path))
+    assert p.returncode == 2 and message in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert not list(tmp_path.glob("*.rrd"))
+
+
+@pytest.fixture(scope="module")
+def short_fit(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fit")
+    args = ["run", "deps-fit", "--set", "resonances=4:1", "--set", "eps=[0.04, 0.05]", "--set", f"cache={out / 'cache'}",
+            "--out", str(out), "--json"]  # fmt: skip
+    p = eplab(*args)
+    assert p.returncode == 0, p.stderr
+    again = eplab(*args)  # from the cache: same numbers, no task measured again
+    return json.loads(p.stdout), json.loads(again.stdout)
+
+
+def test_deps_fit_json_has_the_table_and_the_points(short_fit):
+    summary, again = short_fit
+    r = summary["resonances"]["4:1"]
+    assert r["analytic"] == 0.5 and r["paper"] == pytest.approx(0.5091568)
+    assert [p["eps"] for p in r["points"]] == [0.04, 0.05]
+    assert abs(r["exponent"] - 0.5) < 0.05 and r["window"] == pytest.approx(list(np.log([0.04, 0.05])))
+    for p in r["points"]:
+        assert abs(p["d_eps_check"] / p["d_eps"] - 1) < 0.02 and abs(p["d_eps_half_dt"] / p["d_eps"] - 1) < 0.01
+        kinds = [q["kind"] for q in p["periodic_points"]]
+        assert kinds.count("elliptic") == 4 and kinds.count("hyperbolic") == 4
+    assert again["cached"] == 2 and again["resonances"] == summary["resonances"]
+
+
+def test_deps_fit_recording_draws_the_fit_and_the_measured_islands(short_fit):
+    summary, _ = short_fit
+    store = RrdReader(summary["recording"]).store().stream().collect()
+    fit = store.reader(index=None, contents="/deps_fit/fit/4:1/d_eps").to_arrow_table()
+    xy = np.array(fit["/deps_fit/fit/4:1/d_eps:Points2D:positions"][0].as_py())
+    d = [p["d_eps"] for p in summary["resonances"]["4:1"]["points"]]
+    np.testing.assert_allclose(xy, np.column_stack([np.log([0.04, 0.05]), -np.log(d)]), rtol=1e-6)
+    view = "/deps_fit/si/4_1/eps_0.05"
+    for kind in ("elliptic", "hyperbolic"):
+        tb = store.reader(index=None, contents=f"{view}/{kind}").to_arrow_table()
+        pts = np.array(tb[f"{view}/{kind}:Points2D:positions"][0].as_py())
+        assert pts.shape == (4, 2) and np.all(np.abs(pts[:, 1]) < 0.6)  # on the islands' mid-lines
+    strips = store.reader(index=None, contents=f"{view}/separatrices").to_arrow_table()
+    assert len(strips[f"{view}/separatrices:LineStrips2D:strips"][0].as_py()) >= 8
+
+
+def test_islands_unroll_to_eyes_of_height_one(d05):
+    _, d = d05
+    seps = [{"points": s.points} for s in d.separatrices]
+    chain = islands(seps)
+    assert len(chain) == 4
+    heights = [np.ptp(np.concatenate([chain[i].height(seps[2 * i + j]["points"], d.d_eps) for j in (0, 1)]))
+               for i in range(4)]  # fmt: skip
+    np.testing.assert_allclose(heights, np.array(d.widths) / d.d_eps, rtol=0.05)
