@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_core import machine  # noqa: E402
+from bench_core import machine
 
 TARGET_S = 15 * 60
 

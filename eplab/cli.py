@@ -74,6 +74,10 @@ class ProgressReport:
             self.bars.stop()
 
     def __call__(self, method: str, fraction: float) -> None:
+        if method not in self.shown:  # a label the study reports beyond those announced
+            self.shown[method] = -1
+            if self.tty:
+                self.tasks[method] = self.bars.add_task(method, total=1.0)
         if self.tty:
             self.bars.update(self.tasks[method], completed=fraction)
             return

@@ -257,6 +257,14 @@ class ReplayReport:
     compared: int
 
 
+def _untimed(value):
+    if isinstance(value, dict):
+        return {k: _untimed(v) for k, v in value.items() if "wall_s" not in k and k != "cached"}
+    if isinstance(value, list):
+        return [_untimed(v) for v in value]
+    return value
+
+
 def replay(file: Path, progress=None) -> ReplayReport:
     """Re-run the recorded study with the recorded parameters; compare every series bit for bit."""
     recorded = read(file)
@@ -267,6 +275,8 @@ def replay(file: Path, progress=None) -> ReplayReport:
     if study is None:
         raise EplabError(f"{file}: unknown study {summary['study']!r}")
     params = {k: float(v) if study.parameters[k].kind is float else v for k, v in summary["parameters"].items()}
+    if "cache" in params:
+        params["cache"] = ""  # a replay measures again
     result = study.run(params, progress=progress)
     fresh = {entity(result.study, s): (np.round(s.t * 1e9).astype(np.int64), s.values) for s in result.series}
     differences = []
@@ -277,6 +287,10 @@ def replay(file: Path, progress=None) -> ReplayReport:
             differences.append((name, d, at))
     missing = set(fresh) - set(recorded.series)
     differences += [(name, float("nan"), float("nan")) for name in sorted(missing)]
+    # a study's own results (deps-fit's table) must agree too, all but the clocks
+    for key, value in result.report.items():
+        if _untimed(json.loads(json.dumps(value))) != _untimed(summary.get(key)):
+            differences.append((key, float("nan"), float("nan")))
     then, now = summary.get("versions", {}), provenance()
     versions = {k: (then[k], now[k]) for k in then if k in now and then[k] != now[k] and k != "git_commit"}
-    return ReplayReport(not differences, versions, differences, len(recorded.series))
+    return ReplayReport(not differences, versions, differences, len(recorded.series) + len(result.report))

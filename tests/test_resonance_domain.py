@@ -102,11 +102,13 @@ def test_pendulum_width_scales_like_the_libration_over_the_twist():
     assert pendulum_width(R41, 0.01, -0.2) == pendulum_width(R41, 0.01, 0.2)
 
 
-def test_fit_line_recovers_a_known_slope_and_its_error(rng):
+def test_fit_line_recovers_known_coefficients_and_their_errors(rng):
     x = np.linspace(-3, -1, 8)
-    y = 1.5 * x + 0.3 + rng.normal(0, 1e-3, x.size)
-    slope, stderr, intercept = fit_line(x, y)
-    assert abs(slope - 1.5) < 5 * stderr and 1e-4 < stderr < 1e-2 and abs(intercept - 0.3) < 0.01
+    y = 0.3 + 1.5 * x - 2.0 * np.exp(2 * x) + rng.normal(0, 1e-3, x.size)
+    coef, err = fit_line(x, y, np.exp(2 * x))
+    assert np.all(np.abs(coef - [0.3, 1.5, -2.0]) < 5 * err) and np.all(err < 0.05)
+    _, none = fit_line(x[:2], y[:2])
+    assert np.isnan(none).all()  # no degree of freedom: no error bar
 
 
 def test_the_section_map_refuses_adaptive_methods():
@@ -136,7 +138,8 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
 @pytest.fixture(scope="module")
 def short_fit(tmp_path_factory):
     out = tmp_path_factory.mktemp("fit")
-    args = ["run", "deps-fit", "--set", "resonances=4:1", "--set", "eps=[0.04, 0.05]", "--set", f"cache={out / 'cache'}",
+    args = ["run", "deps-fit", "--set", "resonances=4:1", "--set", "eps=[0.03, 0.04, 0.05]", "--set", "fit_points=3",
+            "--set", f"cache={out / 'cache'}",
             "--out", str(out), "--json"]  # fmt: skip
     p = eplab(*args)
     assert p.returncode == 0, p.stderr
@@ -148,22 +151,23 @@ def test_deps_fit_json_has_the_table_and_the_points(short_fit):
     summary, again = short_fit
     r = summary["resonances"]["4:1"]
     assert r["analytic"] == 0.5 and r["paper"] == pytest.approx(0.5091568)
-    assert [p["eps"] for p in r["points"]] == [0.04, 0.05]
-    assert abs(r["exponent"] - 0.5) < 0.05 and r["window"] == pytest.approx(list(np.log([0.04, 0.05])))
+    assert [p["eps"] for p in r["points"]] == [0.03, 0.04, 0.05]
+    assert r["window"] == pytest.approx(list(np.log([0.03, 0.05])))
+    assert abs(r["exponent"] - 0.5) < 0.05 and abs(r["power_law"]["exponent"] - 0.5) < 0.02
     for p in r["points"]:
         assert abs(p["d_eps_check"] / p["d_eps"] - 1) < 0.02 and abs(p["d_eps_half_dt"] / p["d_eps"] - 1) < 0.01
         kinds = [q["kind"] for q in p["periodic_points"]]
         assert kinds.count("elliptic") == 4 and kinds.count("hyperbolic") == 4
-    assert again["cached"] == 2 and again["resonances"] == summary["resonances"]
+    assert again["cached"] == 3 and again["resonances"] == summary["resonances"]
 
 
 def test_deps_fit_recording_draws_the_fit_and_the_measured_islands(short_fit):
     summary, _ = short_fit
     store = RrdReader(summary["recording"]).store().stream().collect()
-    fit = store.reader(index=None, contents="/deps_fit/fit/4:1/d_eps").to_arrow_table()
-    xy = np.array(fit["/deps_fit/fit/4:1/d_eps:Points2D:positions"][0].as_py())
+    fit = store.reader(index=None, contents="/deps_fit/fit/4_1/d_eps").to_arrow_table()
+    xy = np.array(fit["/deps_fit/fit/4_1/d_eps:Points2D:positions"][0].as_py())
     d = [p["d_eps"] for p in summary["resonances"]["4:1"]["points"]]
-    np.testing.assert_allclose(xy, np.column_stack([np.log([0.04, 0.05]), -np.log(d)]), rtol=1e-6)
+    np.testing.assert_allclose(xy, np.column_stack([np.log([0.03, 0.04, 0.05]), -np.log(d)]), rtol=1e-6)
     view = "/deps_fit/si/4_1/eps_0.05"
     for kind in ("elliptic", "hyperbolic"):
         tb = store.reader(index=None, contents=f"{view}/{kind}").to_arrow_table()
@@ -181,3 +185,9 @@ def test_islands_unroll_to_eyes_of_height_one(d05):
     heights = [np.ptp(np.concatenate([chain[i].height(seps[2 * i + j]["points"], d.d_eps) for j in (0, 1)]))
                for i in range(4)]  # fmt: skip
     np.testing.assert_allclose(heights, np.array(d.widths) / d.d_eps, rtol=0.05)
+
+
+def test_a_deps_fit_recording_replays_identically(short_fit):
+    summary, _ = short_fit
+    p = eplab("replay", summary["recording"])
+    assert p.returncode == 0 and "replay: identical" in p.stdout, p.stdout + p.stderr

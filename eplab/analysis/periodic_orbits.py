@@ -289,7 +289,12 @@ def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: fl
     while True:
         guesses, omega, centre = search_sector(P, resonance, twist, radius_max, k, centre, reach)
         reach = 3 * pendulum_width(resonance, omega, twist.slope)
-        target = int(min(k_max, max(1, round(TARGET_LIBRATION / omega))))
+        target = max(1, round(TARGET_LIBRATION / omega))
+        if target > k_max:
+            raise EplabError(
+                f"{resonance}: the chain needs M = P^(k q) with k = {target} > k_max = {k_max} (libration "
+                f"{omega:.3g} per P^{resonance.period}; the cost grows like eps^(-N/2)): raise k_max to measure it"
+            )
         if target <= K_GROWTH * k:  # these guesses are close enough for Newton at the target k
             k = target
             break

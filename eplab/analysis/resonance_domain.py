@@ -175,11 +175,11 @@ def images(P: SectionMap, resonance: Resonance, points: np.ndarray) -> list[np.n
     return every
 
 
-def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 1000) -> ResonanceDomain:
+def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 1000, k_max: int = 1 << 16) -> ResonanceDomain:
     """Measure d_eps for one (resonance, eps, dt): twist, chain, separatrices, widths, check."""
     r_max = float(np.sqrt(2 * P.energy / P.model.frequencies[1]))
     twist = locate_resonance(P, resonance, r_max, scan_returns, exclude=0.1 * r_max)
-    chain = find_chain(P, resonance, twist, r_max)
+    chain = find_chain(P, resonance, twist, r_max, k_max=k_max)
     d_check = pendulum_width(resonance, chain.libration, twist.slope)
     flags: list[str] = []
     if 1.5 * d_check > twist.excluded:  # the chain reached into the twist fit: refit outside it
@@ -188,7 +188,7 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
         except EplabError:  # too wide to fit outside: keep the twist fitted across it, and say so
             flags.append("twist fitted inside the chain's band")
         else:
-            chain = find_chain(P, resonance, twist, r_max)
+            chain = find_chain(P, resonance, twist, r_max, k_max=k_max)
             d_check = pendulum_width(resonance, chain.libration, twist.slope)
     # the island of the first elliptic point, between its two neighbouring saddles
     e = chain.elliptic[0]

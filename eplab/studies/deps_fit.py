@@ -7,10 +7,13 @@ in worker processes through an executor (one numba thread each), so a cluster ex
 run them the same way, and each finished task is cached on disk, so an interrupted fit resumes.
 A task that fails is a message for that (resonance, eps); the fit goes on without it.
 
-The fit: least squares of ln d_eps against ln eps. At the larger eps of the paper's window the
-domain is not yet asymptotic (it saturates, or a chaotic layer thickens it), so the headline
-exponent fits the `fit_points` smallest eps with a measured d_eps, and every local slope
-between neighbouring eps is reported beside it.
+The fit. At the larger eps of the paper's window the domain is not asymptotic (it saturates,
+or a chaotic layer thickens it), and a straight line through ln d_eps against ln eps misses
+the exponent. Only eps^2 E0 enters the dynamics (physics.md: H_eps(sY) = s^2 H_(eps s)(Y)), so
+d_eps = A eps^p (1 + c eps^2 + ...): the headline exponent p is the least-squares fit of
+ln d_eps = ln A + p ln eps + c eps^2 over the `fit_points` smallest eps with a measured
+d_eps. Beside it: the plain power law over the same window and over the whole grid, and every
+local slope between neighbouring eps.
 """
 
 from __future__ import annotations
@@ -50,6 +53,8 @@ PARAMETERS = {
     "methods": Parameter("fixed-step methods to measure with", list),
     "fit_points": Parameter("the headline fit uses this many of the smallest eps with a measured d_eps", int,
                             positive=True),  # fmt: skip
+    "k_max": Parameter("largest k of M = P^(k q) a task may need (its cost grows like k ~ eps^(-N/2))", int,
+                       positive=True),  # fmt: skip
     "workers": Parameter("worker processes running the (resonance, eps) tasks", int, positive=True),
     "cache": Parameter("directory of finished tasks (empty: no cache)", str),
 }
@@ -65,8 +70,8 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
     for name in params["methods"]:
         if get_method(name).adaptive:
             raise EplabError(f"method {name}: the section map needs a fixed-step method")
-    if params["fit_points"] < 2:
-        raise EplabError(f"fit_points = {params['fit_points']} must be at least 2")
+    if params["fit_points"] < 3:
+        raise EplabError(f"fit_points = {params['fit_points']} must be at least 3 (ln A, p and c are fitted)")
     params["resonances"] = [str(r) for r in resonances]
     params["eps"] = sorted(set(params["eps"]))
     return params
@@ -80,6 +85,7 @@ class Task:
     E0: float
     dt: float
     method: str
+    k_max: int
 
     @property
     def label(self) -> str:
@@ -92,7 +98,7 @@ class Task:
 
 def tasks_of(params: dict[str, Any]) -> list[Task]:
     return [
-        Task(r, eps, params["degree"] or Resonance.parse(r).degree, params["E0"], params["dt"], m)
+        Task(r, eps, params["degree"] or Resonance.parse(r).degree, params["E0"], params["dt"], m, params["k_max"])
         for m in params["methods"] for r in params["resonances"] for eps in params["eps"]
     ]  # fmt: skip
 
@@ -117,9 +123,9 @@ def measure(task: Task, report=None) -> dict[str, Any]:
     method = get_method(task.method)
     out: dict[str, Any] = {"task": asdict(task), "error": None}
     try:
-        d = resonance_domain(SectionMap(model, method, task.dt, task.E0), resonance)
+        d = resonance_domain(SectionMap(model, method, task.dt, task.E0), resonance, k_max=task.k_max)
         report(1 / 3)
-        half = resonance_domain(SectionMap(model, method, task.dt / 2, task.E0), resonance)
+        half = resonance_domain(SectionMap(model, method, task.dt / 2, task.E0), resonance, k_max=task.k_max)
     except EplabError as e:
         out.update(error=str(e), wall_s=time.perf_counter() - t0)
         return out
@@ -242,15 +248,16 @@ def run_tasks(tasks: list[Task], workers: int, cache: TaskCache, progress=None, 
 # ------------------------------------------------------------------------------ the fit
 
 
-def fit_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
-    """Least-squares slope, its standard error, and the intercept of y against x."""
-    A = np.column_stack([x, np.ones_like(x)])
-    (slope, intercept), *_ = np.linalg.lstsq(A, y, rcond=None)
-    if len(x) <= 2:
-        return float(slope), float("nan"), float(intercept)
-    residual = y - A @ [slope, intercept]
-    s2 = residual @ residual / (len(x) - 2)
-    return float(slope), float(np.sqrt(s2 / np.sum((x - x.mean()) ** 2))), float(intercept)
+def fit_line(x: np.ndarray, y: np.ndarray, *extra: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares of y against (1, x, *extra): the coefficients and their standard errors
+    (NaN with no degree of freedom left)."""
+    A = np.column_stack([np.ones_like(x), x, *extra])
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    dof = len(x) - A.shape[1]
+    if dof <= 0:
+        return coef, np.full(A.shape[1], np.nan)
+    residual = y - A @ coef
+    return coef, np.sqrt(np.diag(residual @ residual / dof * np.linalg.inv(A.T @ A)))
 
 
 def fit_resonance(resonance: str, rows: list[dict], fit_points: int) -> dict[str, Any]:
@@ -275,27 +282,33 @@ def fit_resonance(resonance: str, rows: list[dict], fit_points: int) -> dict[str
         for i in range(len(x) - 1)
     ]
     n = min(fit_points, len(x))
-    if n < 2:
-        out.update(exponent=None, stderr=None, window=None, intercept=None)
+    if n < 3:
+        out.update(exponent=None, stderr=None, window=None, coefficients=None, power_law=None, whole_grid=None)
         return out
-    slope, stderr, intercept = fit_line(x[:n], y[:n])
-    whole = fit_line(x, y)
-    out.update(exponent=slope, stderr=stderr, window=[float(x[0]), float(x[n - 1])], intercept=intercept,
-               exponent_whole_grid=whole[0], stderr_whole_grid=whole[1])  # fmt: skip
+    eps = np.exp(x)
+    coef, err = fit_line(x[:n], y[:n], eps[:n] ** 2)
+    plain, plain_err = fit_line(x[:n], y[:n])
+    whole, whole_err = fit_line(x, y)
+    out.update(
+        exponent=float(coef[1]), stderr=float(err[1]), window=[float(x[0]), float(x[n - 1])],
+        coefficients={"ln_A": float(coef[0]), "p": float(coef[1]), "c": float(coef[2])},
+        power_law={"exponent": float(plain[1]), "stderr": float(plain_err[1])},
+        whole_grid={"exponent": float(whole[1]), "stderr": float(whole_err[1])},
+    )  # fmt: skip
     return out
 
 
 def table(report: dict[str, Any]) -> str:
     """Table 1 of the paper beside eplab's fit, then d_eps per eps."""
-    head = ("resonance", "part", "analytic", "paper", "eplab", "+-", "window ln eps", "whole grid")
+    head = ("resonance", "part", "analytic", "paper", "eplab", "+-", "window ln eps", "power law there", "whole grid")
     rows = [head]
     for name, r in report["resonances"].items():
-        e = r["exponent"]
-        rows.append((name, r["resonant_part"], f"{r['analytic']:g}", f"{r['paper']:.4f}" if r["paper"] else "-",
-                     "-" if e is None else f"{e:.4f}", "-" if r["stderr"] is None or not np.isfinite(r["stderr"])
-                     else f"{r['stderr']:.4f}", "-" if r["window"] is None else
-                     f"{r['window'][0]:.2f}..{r['window'][1]:.2f}", "-" if e is None else
-                     f"{r['exponent_whole_grid']:.4f}"))  # fmt: skip
+        if r["exponent"] is None:
+            rows.append((name, r["resonant_part"], f"{r['analytic']:g}", _num(r["paper"]), *["-"] * 5))
+            continue
+        rows.append((name, r["resonant_part"], f"{r['analytic']:g}", _num(r["paper"]), _num(r["exponent"]),
+                     _num(r["stderr"]), f"{r['window'][0]:.2f}..{r['window'][1]:.2f}",
+                     _num(r["power_law"]["exponent"]), _num(r["whole_grid"]["exponent"])))  # fmt: skip
     lines = [_columns(rows), ""]
     detail = [("resonance", "eps", "d_eps", "pendulum", "d at dt/2", "local slope", "k", "s", "flags")]
     for name, r in report["resonances"].items():
@@ -308,6 +321,10 @@ def table(report: dict[str, Any]) -> str:
             detail.append((name, f"{f['eps']:.5g}", "failed", "", "", "", "", "", f["error"]))
     lines.append(_columns(detail))
     return "\n".join(lines)
+
+
+def _num(v) -> str:
+    return "-" if v is None or not np.isfinite(v) else f"{v:.4f}"
 
 
 def _columns(rows) -> str:
@@ -397,18 +414,20 @@ def drawing(params, report, results: dict[Task, dict]) -> tuple[list[Panel], lis
         x = np.log([p["eps"] for p in r["points"]])
         y = -np.log([p["d_eps"] for p in r["points"]])  # the view's y axis points down
         xs.append(x), ys.append(y)
-        shapes.append(Shape(f"fit/{name}/d_eps", "points", [np.column_stack([x, y])], c, 4.0,
+        slug = name.replace(":", "_").replace(" ", "_")  # entity paths: no colons
+        shapes.append(Shape(f"fit/{slug}/d_eps", "points", [np.column_stack([x, y])], c, 4.0,
                             [f"{name} eps={p['eps']:.3g}" for p in r["points"]]))  # fmt: skip
-        shapes.append(Shape(f"fit/{name}/local", "strips", [np.column_stack([x, y])], c, 1.0))
+        shapes.append(Shape(f"fit/{slug}/local", "strips", [np.column_stack([x, y])], c, 1.0))
         if r["exponent"] is not None:
             lo, hi = r["window"]
-            line = np.array([[lo, -(r["intercept"] + r["exponent"] * lo)], [hi, -(r["intercept"] + r["exponent"] * hi)]])
-            shapes.append(Shape(f"fit/{name}/fit", "strips", [line], c, 2.5,
+            k = r["coefficients"]
+            xf = np.linspace(lo, hi, 32)
+            yf = k["ln_A"] + k["p"] * xf + k["c"] * np.exp(2 * xf)
+            shapes.append(Shape(f"fit/{slug}/fit", "strips", [np.column_stack([xf, -yf])], c, 2.5,
                                 [f"{name}: {r['exponent']:.3f} (analytic {r['analytic']:g})"]))  # fmt: skip
-            xm = 0.5 * (lo + hi)
-            ym = r["intercept"] + r["exponent"] * xm
-            ref = np.array([[x.min(), -(ym + r["analytic"] * (x.min() - xm))], [x.max(), -(ym + r["analytic"] * (x.max() - xm))]])
-            shapes.append(Shape(f"fit/{name}/analytic", "strips", [ref], GREY, 1.0, [f"slope {r['analytic']:g}"]))
+            # the analytic slope through the fit's smallest-eps end
+            ref = np.array([[x.min(), -yf[0]], [x.max(), -(yf[0] + r["analytic"] * (x.max() - lo))]])
+            shapes.append(Shape(f"fit/{slug}/analytic", "strips", [ref], GREY, 1.0, [f"slope {r['analytic']:g}"]))
     figure = []
     if xs:
         x, y = np.concatenate(xs), np.concatenate(ys)
