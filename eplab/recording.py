@@ -157,7 +157,7 @@ def blueprint(result: StudyResult) -> rrb.Blueprint:
         rows.append(rrb.Horizontal(*(_view(result.study, panel, g, mine) for g in groups)))
     rows.append(rrb.TextDocumentView(name="Manifest", origin="/manifest"))
     return rrb.Blueprint(
-        rrb.Vertical(*rows, row_shares=[3] * len(result.figure) + [2]),
+        rrb.Vertical(*rows, row_shares=[p.share for p in result.figure] + [2]),
         rrb.TimePanel(state="collapsed", play_state="paused"),
         collapse_panels=True,
     )

@@ -288,8 +288,9 @@ def replay(file: Path, progress=None) -> ReplayReport:
     missing = set(fresh) - set(recorded.series)
     differences += [(name, float("nan"), float("nan")) for name in sorted(missing)]
     # a study's own results (deps-fit's table) must agree too, all but the clocks
-    for key, value in result.report.items():
-        if _untimed(json.loads(json.dumps(value))) != _untimed(summary.get(key)):
+    fresh_report, recorded_report = _untimed(json.loads(json.dumps(result.report))), _untimed(summary)
+    for key, value in fresh_report.items():
+        if value != recorded_report.get(key):
             differences.append((key, float("nan"), float("nan")))
     then, now = summary.get("versions", {}), provenance()
     versions = {k: (then[k], now[k]) for k in then if k in now and then[k] != now[k] and k != "git_commit"}

@@ -144,9 +144,12 @@ def test_every_shipped_recipe_resolves():
     from eplab import recipes
 
     names = recipes.available()
-    assert {"energy-drift", "error-vs-time", "section-4-1", "section-6-1", "section-4-3", "section-3-1"} <= set(names)
+    assert {"energy-drift", "error-vs-time", "section-4-1", "section-6-1", "section-4-3", "section-3-1",
+            "deps-fit"} <= set(names)  # fmt: skip
     from eplab.model import Resonance
 
     for name in names:
         params = recipes.resolve(recipes.load(name))
-        assert params["degree"] == Resonance.parse(params["resonance"]).order  # truncated at its resonant degree
+        for r in params.get("resonances", [params.get("resonance")]):
+            # each truncated at its resonant degree (deps-fit: degree 0 means each one's own)
+            assert params["degree"] in (0, Resonance.parse(r).order)

@@ -53,17 +53,21 @@ def test_newton_converges_quadratically(d05):
     P, d = d05
     chain = d.chain
     width = d.d_check
-    length = 2 * np.pi * chain.twist.radius / 4
+    caps = (0.25 * width, 0.05 * 2 * np.pi * chain.twist.radius / 4)
     for p in (chain.elliptic[0], chain.hyperbolic[0]):
-        start = p.xy + 0.1 * width * np.array([0.6, 0.8])
-        x, (history,), ok = newton(P, start[None], chain.returns, (0.25 * width, 0.05 * length), 1e-6,
-                                   NEWTON_TOL * width)  # fmt: skip
-        assert ok[0] and np.hypot(*(x[0] - p.xy)) < 1e-6 * width
-        e = np.array(history)
-        e = e[e > 1e-11]  # above the jitter of the orbit's crossings
-        assert len(e) >= 3
-        orders = np.log(e[2:] / e[1:-1]) / np.log(e[1:-1] / e[:-2])
-        assert orders.max() > 1.8, history  # quadratic: each error about the square of the last
+        star, *_ = newton(P, p.xy[None], chain.returns, caps, 1e-6, 1e-14)  # polished to the floor
+        x = p.xy[None] + 0.02 * width * np.array([0.6, 0.8])
+        errors = [np.hypot(*(x[0] - star[0]))]
+        for _ in range(4):  # one Newton step at a time, measuring the distance to the fixed point
+            x, *_ = newton(P, x, chain.returns, caps, 1e-6, 1e-14, iterations=1)
+            errors.append(np.hypot(*(x[0] - star[0])))
+        e = np.array(errors)
+        assert e[3] < 1e-10, errors  # from 0.02 island widths to the jitter floor (~1e-12) in three steps
+        above = e[1:] > 1e-10  # the steps that land above the floor
+        assert above.sum() >= 2
+        # quadratic: e_(n+1) <= C e_n^2, C measured 1..31 here; at the first step's rate a linear
+        # iteration would leave 1e-6 (elliptic) and 7e-5 (hyperbolic) after the second, not 3e-7
+        assert np.all(e[1:][above] <= 50.0 * e[:-1][above] ** 2), errors
 
 
 def test_the_separatrices_close_on_the_neighbouring_saddles(d05):

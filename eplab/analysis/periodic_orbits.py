@@ -151,7 +151,9 @@ def newton(P: SectionMap, guesses: np.ndarray, returns: int, max_step: tuple[flo
         step = np.zeros_like(F)
         step[ok] = -np.linalg.solve(J[ok], F[ok][..., None])[..., 0]
         length = np.hypot(step[:, 0], step[:, 1])
-        converged[todo[ok & (length <= tol)]] = True
+        final = ok & (length <= tol)  # take this last step too: it squares the error once more
+        x[todo[final]] += step[final]
+        converged[todo[final]] = True
         go = ok & (length > tol)
         radial = x[todo] / np.hypot(x[todo, 0], x[todo, 1])[:, None]
         across = np.abs(np.sum(step * radial, axis=1))

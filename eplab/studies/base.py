@@ -141,6 +141,7 @@ class Panel:
     t_range: tuple[float, float] = (0.0, 0.0)
     box: tuple[float, float, float, float] | None = None
     views: tuple[str, ...] = ()
+    share: int = 3  # the row's height, relative
 
 
 def model_of(params: dict[str, Any]) -> Model:

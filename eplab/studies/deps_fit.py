@@ -372,9 +372,10 @@ class Island:
         theta = wrap(np.arctan2(xy[:, 1], xy[:, 0]) - self.ref)
         return -(np.hypot(xy[:, 0], xy[:, 1]) - np.interp(theta, self.theta, self.mid)) / d_eps
 
-    def covers(self, xy: np.ndarray) -> bool:
+    def outside(self, xy: np.ndarray) -> float:
+        """How far (in angle) a point lies outside the island's angular range: 0 inside."""
         theta = wrap(np.arctan2(xy[1], xy[0]) - self.ref)
-        return bool(self.theta[0] - 1e-9 <= theta <= self.theta[-1] + 1e-9)
+        return float(max(0.0, self.theta[0] - theta, theta - self.theta[-1]))
 
 
 def islands(separatrices: list[dict]) -> list[Island]:
@@ -427,13 +428,13 @@ def drawing(params, report, results: dict[Task, dict]) -> tuple[list[Panel], lis
                                 [f"{name}: {r['exponent']:.3f} (analytic {r['analytic']:g})"]))  # fmt: skip
             # the analytic slope through the fit's smallest-eps end
             ref = np.array([[x.min(), -yf[0]], [x.max(), -(yf[0] + r["analytic"] * (x.max() - lo))]])
-            shapes.append(Shape(f"fit/{slug}/analytic", "strips", [ref], GREY, 1.0, [f"slope {r['analytic']:g}"]))
+            shapes.append(Shape(f"fit/{slug}/analytic", "strips", [ref], GREY, 1.0))
     figure = []
     if xs:
         x, y = np.concatenate(xs), np.concatenate(ys)
         pad = 0.1 * max(np.ptp(x), np.ptp(y), 1.0)
         figure.append(Panel("ln d_eps (up) against ln eps", "fit", box=(x.min() - pad, x.max() + pad, y.min() - pad,
-                                                                         y.max() + pad), views=("fit",)))  # fmt: skip
+                                                                         y.max() + pad), views=("fit",), share=8))  # fmt: skip
     for name in params["resonances"]:
         views = []
         for t, res in results.items():
@@ -448,12 +449,13 @@ def drawing(params, report, results: dict[Task, dict]) -> tuple[list[Panel], lis
             for kind, colour in (("elliptic", ELLIPTIC), ("hyperbolic", HYPERBOLIC)):
                 mine = [p for p in res["periodic_points"] if p["kind"] == kind]
                 xy = np.array([p["xy"] for p in mine])
-                home = [next((isl for isl in chain if isl.covers(x)), chain[0]) for x in xy]
+                home = [min(chain, key=lambda isl, x=x: isl.outside(x)) for x in xy]  # a saddle: either neighbour
                 drawn = np.concatenate([unrolled(x[None], isl, res["d_eps"]) for x, isl in zip(xy, home)])
-                shapes.append(Shape(f"{view}/{kind}", "points", [drawn], colour, 4.0,
-                                    [f"{kind} tr {p['trace']:.4f}" for p in mine]))  # fmt: skip
+                names = [f"{kind} tr {p['trace']:.4f}" for p in mine]
+                shapes.append(Shape(f"{view}/{kind}", "points", [drawn], colour, 4.0, names))
+                shapes.append(Shape(f"section/{view}/{kind}", "points", [xy], colour, 4.0, names))
             # and in the section's own coordinates (Phi, P_phi)
-            shapes.append(Shape(f"{view}/section/separatrices", "strips",
+            shapes.append(Shape(f"section/{view}/separatrices", "strips",
                                 [np.asarray(b["points"]) for b in res["separatrices"]], GREY, 0.8))  # fmt: skip
             views.append(view)
         if views:
