@@ -45,7 +45,7 @@ def show(recipe: Annotated[str, typer.Argument(help="recipe name or path to a .t
     params = recipes.resolve(r)
     typer.echo(f"# {r.name}: {r.title} (study {r.study.name}, {r.path})")
     for name, value in params.items():
-        shown = ",".join(value) if isinstance(value, list) else value
+        shown = ",".join(map(str, value)) if isinstance(value, list) else value
         typer.echo(f"{name:<10} = {shown!s:<20} # {r.study.parameters[name].help}")
 
 

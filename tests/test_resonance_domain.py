@@ -2,14 +2,16 @@
 independent pendulum estimate, the local exponent, and the deps-fit study end to end."""
 
 import json
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from eplab.analysis.periodic_orbits import NEWTON_TOL, newton, pendulum_width
+from eplab.analysis.periodic_orbits import newton, pendulum_width
 from eplab.analysis.resonance_domain import CLOSURE, resonance_domain
 from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
@@ -195,3 +197,30 @@ def test_a_deps_fit_recording_replays_identically(short_fit):
     summary, _ = short_fit
     p = eplab("replay", summary["recording"])
     assert p.returncode == 0 and "replay: identical" in p.stdout, p.stdout + p.stderr
+
+
+def test_an_interrupted_fit_keeps_its_finished_tasks_and_resumes(tmp_path):
+    cache = tmp_path / "cache"
+    # one worker each: 4:1 at 0.05 takes seconds, 3:1 at 0.05 a minute; interrupt once 4:1 is done
+    common = ["--set", "eps=[0.05]", "--set", "fit_points=3", "--set", f"cache={cache}", "--out", str(tmp_path), "--json"]
+    args = ["run", "deps-fit", "--set", "resonances=4:1,3:1", *common]
+    p = subprocess.Popen([sys.executable, "-m", "eplab", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline:
+        line = p.stderr.readline()
+        if line.startswith("si 4:1 eps=0.05: 100%") or not line:
+            break
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 130 and "Traceback" not in err, err
+    summary = json.loads(out)
+    assert summary["status"] == "partial" and summary["finished"] == 1 and len(list(cache.glob("*.json"))) == 1
+    assert len(summary["resonances"]["4:1"]["points"]) == 1 and summary["resonances"]["3:1"]["points"] == []
+    assert RrdReader(summary["recording"]).store().stream().collect() is not None
+    resumed = eplab("run", "deps-fit", "--set", "resonances=4:1", *common)
+    assert json.loads(resumed.stdout)["cached"] == 1
+
+
+def test_show_prints_the_fit_parameters():
+    p = eplab("show", "deps-fit")
+    assert p.returncode == 0 and "eps        = 0.0497871,0.082085" in p.stdout and "k_max" in p.stdout, p.stderr
