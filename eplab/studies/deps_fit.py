@@ -3,9 +3,8 @@ sec. 4.4, Table 1 and Fig. 6).
 
 Each (resonance, eps, method) is one task: eplab.analysis.resonance_domain at dt and again at
 dt/2 (they must agree to CONVERGENCE or the point is flagged). Tasks are independent: they run
-in worker processes through an executor (one numba thread each), so a cluster executor could
-run them the same way, and each finished task is cached on disk, so an interrupted fit resumes.
-A task that fails is a message for that (resonance, eps); the fit goes on without it.
+in worker processes (eplab.tasks), and each finished task is cached on disk, so an interrupted
+fit resumes. A task that fails is a message for that (resonance, eps); the fit goes on.
 
 The fit. At the larger eps of the paper's window the domain is not asymptotic (it saturates,
 or a chaotic layer thickens it), and a straight line through ln d_eps against ln eps misses
@@ -20,22 +19,19 @@ from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing
-import os
-import signal
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import eplab
+from eplab.analysis.periodic_orbits import wrap
 from eplab.errors import EplabError
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
 from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult
+from eplab.tasks import TaskCache, run_tasks
 
 CONVERGENCE = 0.01  # d_eps at dt and at dt/2 agree to this, relative, or the point is flagged
 STRIP_POINTS = 1500  # points kept per separatrix branch for the recording
@@ -51,10 +47,8 @@ PARAMETERS = {
     "E0": Parameter("the energy level H = E0 of the section map", positive=True),
     "dt": Parameter("step of the section map's method (the check reruns at dt/2)", positive=True),
     "methods": Parameter("fixed-step methods to measure with", list),
-    "fit_points": Parameter("the headline fit uses this many of the smallest eps with a measured d_eps", int,
-                            positive=True),  # fmt: skip
-    "k_max": Parameter("largest k of M = P^(k q) a task may need (its cost grows like k ~ eps^(-N/2))", int,
-                       positive=True),  # fmt: skip
+    "fit_points": Parameter("the headline fit uses this many of the smallest eps measured", int, positive=True),
+    "k_max": Parameter("largest k of M = P^(k q) a task may need (cost ~ k ~ eps^(-N/2))", int, positive=True),
     "workers": Parameter("worker processes running the (resonance, eps) tasks", int, positive=True),
     "cache": Parameter("directory of finished tasks (empty: no cache)", str),
 }
@@ -86,6 +80,10 @@ class Task:
     dt: float
     method: str
     k_max: int
+
+    @property
+    def cost(self) -> float:
+        return self.eps ** (-Resonance.parse(self.resonance).order / 2)  # M's k grows like eps^(-N/2)
 
     @property
     def label(self) -> str:
@@ -149,100 +147,6 @@ def measure(task: Task, report=None) -> dict[str, Any]:
         wall_s=time.perf_counter() - t0,
     )  # fmt: skip
     return out
-
-
-# ------------------------------------------------------------------------------ the executor
-
-
-def _worker_init(queue) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt stops
-    import numba
-
-    numba.set_num_threads(1)  # parallelism is across tasks
-    global _QUEUE
-    _QUEUE = queue
-
-
-_QUEUE = None
-
-
-def _run_task(task: Task) -> dict[str, Any]:
-    return measure(task, report=lambda f: _QUEUE.put((task.label, f)) if _QUEUE is not None else None)
-
-
-class TaskCache:
-    """Finished tasks as JSON files named by the task's key (written whole, then renamed)."""
-
-    def __init__(self, directory: str):
-        self.dir = Path(directory) if directory else None
-        if self.dir is not None:
-            try:
-                self.dir.mkdir(parents=True, exist_ok=True)
-            except OSError as e:
-                raise EplabError(f"cache {self.dir}: cannot create it ({e.strerror})") from None
-
-    def get(self, task: Task) -> dict[str, Any] | None:
-        if self.dir is None or not (self.dir / f"{task.key()}.json").is_file():
-            return None
-        try:
-            return json.loads((self.dir / f"{task.key()}.json").read_text())
-        except (OSError, json.JSONDecodeError):
-            return None  # unreadable: measure again
-
-    def put(self, task: Task, value: dict[str, Any]) -> None:
-        if self.dir is None:
-            return
-        path = self.dir / f"{task.key()}.json"
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-        tmp.write_text(json.dumps(value))
-        tmp.replace(path)
-
-
-def run_tasks(tasks: list[Task], workers: int, cache: TaskCache, progress=None, stop=None) -> dict[Task, dict]:
-    """Every task's result: from the cache, or measured in worker processes. On stop, the
-    running tasks are abandoned and the finished ones returned."""
-    progress = progress or (lambda label, fraction: None)
-    done: dict[Task, dict] = {}
-    todo = []
-    for t in tasks:
-        cached = cache.get(t)
-        if cached is not None:
-            done[t] = {**cached, "cached": True}
-            progress(t.label, 1.0)
-        else:
-            todo.append(t)
-    if not todo:
-        return done
-    todo.sort(key=lambda t: t.eps ** (Resonance.parse(t.resonance).order / 2))  # costliest (~eps^(-N/2)) first
-    context = multiprocessing.get_context("spawn")
-    manager = context.Manager()
-    queue = manager.Queue()
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context, initializer=_worker_init,
-                               initargs=(queue,))  # fmt: skip
-    try:
-        futures: dict[Future, Task] = {pool.submit(_run_task, t): t for t in todo}
-        pending = set(futures)
-        while pending and not (stop is not None and stop.is_set()):
-            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-            while not queue.empty():
-                progress(*queue.get_nowait())
-            for f in finished:
-                t = futures[f]
-                try:
-                    value = f.result()
-                except Exception as e:  # a crashed worker is that task's failure, not the fit's
-                    value = {"task": asdict(t), "error": f"worker failed: {type(e).__name__}: {e}"}
-                if value.get("error") is None:  # failures are measured again next time
-                    cache.put(t, value)
-                done[t] = value
-                progress(t.label, 1.0)
-    finally:
-        for p in list(getattr(pool, "_processes", {}).values()):  # abandon running tasks at once
-            if stop is not None and stop.is_set():
-                p.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
-        manager.shutdown()
-    return done
 
 
 # ------------------------------------------------------------------------------ the fit
@@ -335,7 +239,7 @@ def _columns(rows) -> str:
 def run(params, progress=None, stop=None) -> StudyResult:
     tasks = tasks_of(params)
     t0 = time.perf_counter()
-    results = run_tasks(tasks, params["workers"], TaskCache(params["cache"]), progress, stop)
+    results = run_tasks(measure, tasks, params["workers"], TaskCache(params["cache"]), progress, stop)
     report: dict[str, Any] = {"resonances": {}, "E0": params["E0"], "tasks": len(tasks), "finished": len(results),
                               "cached": sum(bool(r.get("cached")) for r in results.values()),
                               "wall_s_tasks": time.perf_counter() - t0}  # fmt: skip
@@ -353,10 +257,6 @@ def run(params, progress=None, stop=None) -> StudyResult:
 
 PALETTE = ((31, 119, 180), (44, 160, 44), (214, 39, 40), (148, 103, 189), (255, 127, 14), (140, 86, 75))
 ELLIPTIC, HYPERBOLIC, GREY = (44, 160, 44), (214, 39, 40), (150, 150, 150)
-
-
-def wrap(angle):
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
 @dataclass(frozen=True)
