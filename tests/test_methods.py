@@ -10,7 +10,7 @@ from eplab.integrate import Probe, integrate, step
 from eplab.methods import METHODS
 from eplab.model import Model, Resonance
 
-SI, STRANG, RK4, RK78 = (METHODS[n] for n in ("si", "strang", "rk4", "rk78"))
+SI, STRANG, RK4, RK78, Y6, Y8 = (METHODS[n] for n in ("si", "strang", "rk4", "rk78", "yoshida6", "yoshida8"))
 T1 = lambda x: x * np.array([1, -1, 1, -1])
 R1 = lambda x: x * np.array([1, 1, -1, -1])  # R1: (z, phi, -p_z, -p_phi), t -> -t
 R2 = lambda x: x * np.array([1, -1, -1, 1])  # R2: (z, -phi, -p_z, p_phi), t -> -t
@@ -37,7 +37,7 @@ def test_rkf78_error_estimate_uses_stages_1_11_12_13():
     assert e[0] == Fraction(41, 840) and e[11] == Fraction(-41, 840)
 
 
-@pytest.mark.parametrize("method", [STRANG, SI], ids=lambda m: m.name)
+@pytest.mark.parametrize("method", [STRANG, SI, Y6, Y8], ids=lambda m: m.name)
 def test_composition_is_consistent_and_palindromic(method):
     for part in ("H1", "H2", "H3"):
         assert sum(a for p, a in method.flows if p == part) == pytest.approx(1.0, abs=1e-15)
@@ -70,8 +70,9 @@ def reference(strong, strong_start):
 
 @pytest.mark.parametrize(
     "method, dts",
-    [(STRANG, (0.04, 0.02)), (SI, (0.08, 0.04)), (RK4, (0.04, 0.02)), (dataclasses.replace(RK78, b_hat=None), (0.16, 0.08))],
-    ids=["strang", "si", "rk4", "rk78"],
+    [(STRANG, (0.04, 0.02)), (SI, (0.08, 0.04)), (Y6, (0.08, 0.04)), (Y8, (0.08, 0.04)), (RK4, (0.04, 0.02)),
+     (dataclasses.replace(RK78, b_hat=None), (0.16, 0.08))],  # fmt: skip
+    ids=["strang", "si", "yoshida6", "yoshida8", "rk4", "rk78"],
 )
 def test_measured_convergence_order(method, dts, strong, strong_start, reference):
     errors = [np.abs(final_state(strong, method, strong_start, 8.0, dt) - reference).max() for dt in dts]

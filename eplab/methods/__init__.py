@@ -6,8 +6,10 @@ from eplab.methods.rk4 import RK4
 from eplab.methods.rkf78 import RKF78
 from eplab.methods.si import SI
 from eplab.methods.strang import STRANG
+from eplab.methods.yoshida6 import YOSHIDA6_METHOD
+from eplab.methods.yoshida8 import YOSHIDA8_METHOD
 
-METHODS = {m.name: m for m in (SI, STRANG, RK4, RKF78, DOP853)}
+METHODS = {m.name: m for m in (SI, STRANG, YOSHIDA6_METHOD, YOSHIDA8_METHOD, RK4, RKF78, DOP853)}
 
 
 def get_method(name: str):
