@@ -135,8 +135,8 @@ def _section_view(study: str, panel: Panel, method: str) -> rrb.Spatial2DView:
     )
 
 
-def _shape_view(study: str, panel: Panel, view: str) -> rrb.Spatial2DView:
-    x0, x1, y0, y1 = panel.box
+def _shape_view(study: str, view: str, box) -> rrb.Spatial2DView:
+    x0, x1, y0, y1 = box
     return rrb.Spatial2DView(name=view, origin=f"{root(study)}/{view}",
                              visual_bounds=rrb.VisualBounds2D(x_range=(x0, x1), y_range=(y0, y1)))  # fmt: skip
 
@@ -145,7 +145,8 @@ def blueprint(result: StudyResult) -> rrb.Blueprint:
     rows = []
     for panel in result.figure:
         if panel.views:  # drawings of the study: one view each, side by side
-            rows.append(rrb.Horizontal(*(_shape_view(result.study, panel, v) for v in panel.views)))
+            boxes = panel.boxes or [panel.box] * len(panel.views)
+            rows.append(rrb.Horizontal(*(_shape_view(result.study, v, b) for v, b in zip(panel.views, boxes))))
             continue
         if panel.box is not None:  # section points: the methods side by side, identical bounds
             rows.append(rrb.Horizontal(*(_section_view(result.study, panel, m) for m in result.trajectories)))

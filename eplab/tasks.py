@@ -3,7 +3,8 @@
 A task is a frozen dataclass with a `label` (for progress), a `key()` (for the cache) and a
 `cost` (the costliest run first, so the last to finish is a cheap one). The function is
 called in a worker as function(task, report) with report(fraction) for progress; it returns
-a JSON-ready dict, with "error" set when the task failed (failures are not cached). Workers
+a JSON-ready dict, with "error" set when the task failed (cached like any result; a worker
+that crashed is not, and its task runs again next time). Workers
 are spawned processes with one numba thread each: the parallelism is across tasks, and a
 cluster executor could run the same tasks.
 """
@@ -99,8 +100,8 @@ def run_tasks(function, tasks: list, workers: int, cache: TaskCache, progress=No
                 try:
                     value = f.result()
                 except Exception as e:  # noqa: BLE001  a crashed worker fails its task, not the run
-                    value = {"task": asdict(t), "error": f"worker failed: {type(e).__name__}: {e}"}
-                if value.get("error") is None:  # failures are tried again next time
+                    value = {"task": asdict(t), "error": f"worker failed: {type(e).__name__}: {e}", "crashed": True}
+                if not value.get("crashed"):  # a task's own failure is its result; a crash is tried again
                     cache.put(t, value)
                 done[t] = value
                 progress(t.label, 1.0)

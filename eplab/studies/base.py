@@ -134,13 +134,14 @@ class Shape:
 class Panel:
     """One plot of the paper's figure: a quantity for every method, over a time range or,
     for point sets, over a box (x_lo, x_hi, y_lo, y_hi). With `views`, one 2-D view per entry
-    (a path of shapes), side by side, each over the box."""
+    (a path of shapes), side by side, each over the box or its own of `boxes`."""
 
     title: str
     quantity: str
     t_range: tuple[float, float] = (0.0, 0.0)
     box: tuple[float, float, float, float] | None = None
     views: tuple[str, ...] = ()
+    boxes: tuple[tuple[float, float, float, float], ...] = ()  # per view, in place of box
     share: int = 3  # the row's height, relative
 
 

@@ -307,7 +307,7 @@ def _split_at_wrap(curve: np.ndarray) -> list[np.ndarray]:
 
 def drawing(params, report, results: dict[Task, dict]) -> tuple[list[Panel], list[Shape]]:
     shapes: list[Shape] = []
-    xs, ys = [], []
+    xs, ys, views_fit = [], [], []
     for i, (name, r) in enumerate(report["resonances"].items()):
         c = PALETTE[i % len(PALETTE)]
         if not r["points"]:
@@ -316,6 +316,7 @@ def drawing(params, report, results: dict[Task, dict]) -> tuple[list[Panel], lis
         y = -np.log([p["d_eps"] for p in r["points"]])  # the view's y axis points down
         xs.append(x), ys.append(y)
         slug = name.replace(":", "_").replace(" ", "_")  # entity paths: no colons
+        views_fit.append(f"fit/{slug}")
         shapes.append(Shape(f"fit/{slug}/d_eps", "points", [np.column_stack([x, y])], c, 4.0,
                             [f"{name} eps={p['eps']:.3g}" for p in r["points"]]))  # fmt: skip
         shapes.append(Shape(f"fit/{slug}/local", "strips", [np.column_stack([x, y])], c, 1.0))
@@ -330,11 +331,12 @@ def drawing(params, report, results: dict[Task, dict]) -> tuple[list[Panel], lis
             ref = np.array([[x.min(), -yf[0]], [x.max(), -(yf[0] + r["analytic"] * (x.max() - lo))]])
             shapes.append(Shape(f"fit/{slug}/analytic", "strips", [ref], GREY, 1.0))
     figure = []
-    if xs:
-        x, y = np.concatenate(xs), np.concatenate(ys)
-        pad = 0.1 * max(np.ptp(x), np.ptp(y), 1.0)
-        figure.append(Panel("ln d_eps (up) against ln eps", "fit", box=(x.min() - pad, x.max() + pad, y.min() - pad,
-                                                                         y.max() + pad), views=("fit",), share=8))  # fmt: skip
+    if xs:  # one view per resonance, each over its own points (the view keeps x and y to one scale)
+        boxes = []
+        for x, y in zip(xs, ys):
+            pad = 0.1 * max(np.ptp(x), np.ptp(y), 0.5)
+            boxes.append((x.min() - pad, x.max() + pad, y.min() - pad, y.max() + pad))
+        figure.append(Panel("ln d_eps (up) against ln eps", "fit", views=tuple(views_fit), boxes=tuple(boxes), share=6))
     for name in params["resonances"]:
         views = []
         for t, res in results.items():
