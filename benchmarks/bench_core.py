@@ -36,10 +36,8 @@ TARGET_NS = {"si": 65, "rk4": 30, "rk78": 200}
 def machine() -> str:
     cpu = "unknown CPU"
     try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+        with open("/proc/cpuinfo") as info:
+            cpu = next((line.split(":", 1)[1].strip() for line in info if line.startswith("model name")), cpu)
     except OSError:
         pass
     return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}, Python {platform.python_version()}"
@@ -48,7 +46,7 @@ def machine() -> str:
 def ns_per_step(repeat: int) -> None:
     model = Model(Resonance.parse("4:1"), 0.05, 5)
     x0 = model.on_h2_surface(5.0, 0.0, 1.55, 0.0)
-    print("\n## ns per step, 4:1, degree 5, eps = 0.05 (median of %d)" % repeat)
+    print(f"\n## ns per step, 4:1, degree 5, eps = 0.05 (median of {repeat})")
     print(f"{'method':<8} {'steps':>9} {'stepping':>9} {'+energy':>9} {'target':>7}")
     for name, kw in (("si", {"dt": 0.05}), ("strang", {"dt": 0.05}), ("rk4", {"dt": 0.05}),
                      ("rk78", {"rtol": 1e-14, "atol": 1e-14})):  # fmt: skip

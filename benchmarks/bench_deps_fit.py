@@ -29,7 +29,7 @@ def fit(out: Path, *sets: str) -> tuple[dict, float]:
     args = [sys.executable, "-m", "eplab", "run", "deps-fit", "--json", "--out", str(out), "--set",
             f"cache={out / 'cache'}", *[a for s in sets for a in ("--set", s)]]  # fmt: skip
     t0 = time.perf_counter()
-    p = subprocess.run(args, capture_output=True, text=True)
+    p = subprocess.run(args, check=False, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if p.returncode != 0:
         sys.exit(f"deps-fit failed: {p.stderr.strip()}")

@@ -93,7 +93,7 @@ def split(hamiltonian: sp.Expr) -> Splitting:
     quadratic, h1, g = [], [], []
     for term in sp.Add.make_args(sp.expand(hamiltonian)):
         powers = sp.Poly(term, *STATE).monoms()[0]
-        kz, kphi, kpz, kpphi = powers
+        _kz, kphi, kpz, kpphi = powers
         if sum(powers) == 2:
             quadratic.append(term)
         elif kpz == 0 and kpphi == 0:

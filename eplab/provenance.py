@@ -20,11 +20,11 @@ def git_commit() -> str:
     """HEAD of the checkout eplab runs from, '+dirty' if it has local changes; 'unknown' outside git."""
     here = Path(eplab.__file__).parent
     try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, check=False, capture_output=True, text=True, timeout=5)
         if head.returncode != 0:
             return "unknown"
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
-                               capture_output=True, text=True, timeout=5).stdout.strip()  # fmt: skip
+                               check=False, capture_output=True, text=True, timeout=5).stdout.strip()  # fmt: skip
         return head.stdout.strip() + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"

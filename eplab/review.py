@@ -48,7 +48,7 @@ def read(path: str | Path) -> Recorded:
         raise EplabError(f"{path}: no such recording")
     try:
         chunks = list(RrdReader(str(path)).stream().to_chunks())
-    except Exception as e:  # rerun raises plain exceptions for files that are not recordings
+    except Exception as e:  # noqa: BLE001  rerun raises plain exceptions for files that are not recordings
         raise EplabError(f"{path}: not a readable .rrd recording ({e})") from None
     summary, pieces = None, {}
     for ch in chunks:
@@ -229,7 +229,7 @@ def _compare_blueprint(common: list[str], labels: list[str], runs: list[Recorded
                                       [r.series[n][1] for r in runs for n in names], overrides))  # fmt: skip
     return rrb.Blueprint(
         rrb.Vertical(rrb.Grid(*views, grid_columns=2), rrb.TextDocumentView(name="Runs", origin="/manifest"),
-                     row_shares=[4, 1]),  # fmt: skip
+                     row_shares=[4, 1]),
         rrb.TimePanel(state="collapsed", play_state="paused"),
         collapse_panels=True,
     )

@@ -15,7 +15,7 @@ SHORT = ["--t-end", "200", "--dt", "0.05"]
 
 
 def eplab(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "eplab", *args], capture_output=True, text=True, timeout=300, **kw)
+    return subprocess.run([sys.executable, "-m", "eplab", *args], check=False, capture_output=True, text=True, timeout=300, **kw)
 
 
 def test_list_and_show():
@@ -27,7 +27,7 @@ def test_list_and_show():
 
 def test_console_script_runs():
     script = Path(sys.executable).parent / "eplab"
-    assert subprocess.run([str(script), "list"], capture_output=True).returncode == 0
+    assert subprocess.run([str(script), "list"], check=False, capture_output=True).returncode == 0
 
 
 def test_run_prints_json_and_writes_the_recording(tmp_path):
@@ -115,7 +115,7 @@ def test_interrupted_run_keeps_a_valid_partial_recording(sig, tmp_path):
     assert summary["status"] == "partial" and summary["methods"]["si"]["status"] == "interrupted"
     assert 0 < summary["methods"]["si"]["t_reached"] < 1e7
     path = Path(summary["recording"])
-    verify = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, env={**os.environ, "CI": "true"})
+    verify = subprocess.run([RERUN, "rrd", "verify", str(path)], check=False, capture_output=True, env={**os.environ, "CI": "true"})
     assert verify.returncode == 0
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left behind
 

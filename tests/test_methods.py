@@ -71,7 +71,7 @@ def reference(strong, strong_start):
 @pytest.mark.parametrize(
     "method, dts",
     [(STRANG, (0.04, 0.02)), (SI, (0.08, 0.04)), (Y6, (0.08, 0.04)), (Y8, (0.08, 0.04)), (RK4, (0.04, 0.02)),
-     (dataclasses.replace(RK78, b_hat=None), (0.16, 0.08))],  # fmt: skip
+     (dataclasses.replace(RK78, b_hat=None), (0.16, 0.08))],
     ids=["strang", "si", "yoshida6", "yoshida8", "rk4", "rk78"],
 )
 def test_measured_convergence_order(method, dts, strong, strong_start, reference):

@@ -44,7 +44,7 @@ def test_every_series_reads_back_bit_exact(short_run):
 
 
 def test_recording_has_the_app_id_a_blueprint_and_a_manifest(short_run):
-    result, path = short_run
+    _result, path = short_run
     reader = RrdReader(path)
     assert [r.application_id for r in reader.recordings()] == ["eplab"]
     assert len(reader.blueprints()) == 1
@@ -56,7 +56,7 @@ def test_recording_has_the_app_id_a_blueprint_and_a_manifest(short_run):
     assert props["property:parameters:dt"][0].as_py() == [0.05]
     logged = json.loads(props["property:manifest:summary_json"][0].as_py()[0])
     assert logged["methods"]["si"]["steps"] == 2000
-    assert subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, env={"CI": "true"}).returncode == 0
+    assert subprocess.run([RERUN, "rrd", "verify", str(path)], check=False, capture_output=True, env={"CI": "true"}).returncode == 0
 
 
 def test_blueprint_puts_a_swamping_method_on_its_own_axis():

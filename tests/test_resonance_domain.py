@@ -123,7 +123,7 @@ def test_the_section_map_refuses_adaptive_methods():
 
 
 def eplab(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "eplab", *args], capture_output=True, text=True, timeout=600, **kw)
+    return subprocess.run([sys.executable, "-m", "eplab", *args], check=False, capture_output=True, text=True, timeout=600, **kw)
 
 
 @pytest.mark.parametrize(

@@ -23,7 +23,7 @@ needs_display = pytest.mark.skipif(
 
 
 def eplab(*args):
-    return subprocess.run([sys.executable, "-m", "eplab", *args], capture_output=True, text=True, timeout=300)
+    return subprocess.run([sys.executable, "-m", "eplab", *args], check=False, capture_output=True, text=True, timeout=300)
 
 
 @pytest.fixture(scope="module")

@@ -83,7 +83,7 @@ def test_section_recipe_records_every_crossing_as_points(tmp_path):
     from rerun.chunk import RrdReader
 
     r = subprocess.run([sys.executable, "-m", "eplab", "run", "section-4-1", "--t-end", "300", "--methods", "si,rk78",
-                        "--out", str(tmp_path), "--json"], capture_output=True, text=True)  # fmt: skip
+                        "--out", str(tmp_path), "--json"], check=False, capture_output=True, text=True)  # fmt: skip
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     assert summary["methods"]["si"]["orbits"] == 20 and summary["methods"]["si"]["crossings"] > 20 * 180
@@ -107,7 +107,7 @@ def test_bad_start_points_name_the_point(setting, message, tmp_path):
     import sys
 
     r = subprocess.run([sys.executable, "-m", "eplab", "run", "section-4-1", "--set", setting, "--out", str(tmp_path)],
-                       capture_output=True, text=True)  # fmt: skip
+                       check=False, capture_output=True, text=True)  # fmt: skip
     assert r.returncode == 2 and message in r.stderr, r.stderr
 
 

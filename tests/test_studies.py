@@ -33,7 +33,7 @@ def rk4_linear_factor(hw):
 
 
 def test_error_vs_time_rk78_matches_the_papers_steps_and_error(error_run):
-    params, result = error_run
+    _params, result = error_run
     rk78 = result.metrics["rk78"]
     tr = result.trajectories["rk78"][0]
     assert 0.0215 < tr.step_min <= tr.step_max < 0.0245  # the paper: 0.0228 .. 0.0238
@@ -93,6 +93,6 @@ def test_energy_drift_si_stays_bounded_close_to_rk78(energy_run):
 
 
 def test_each_study_reports_the_metrics_it_declares(error_run):
-    params, result = error_run
+    _params, result = error_run
     declared = recipes.load("error-vs-time").study.metrics
     assert all(set(row) == set(declared) for row in result.metrics.values())

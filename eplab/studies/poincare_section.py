@@ -38,7 +38,7 @@ PARAMETERS = {
     "ray": Parameter("[phi_lo, phi_hi] of the start points on p_phi = 0", list, item=float),
     "points": Parameter("start points [[phi, p_phi], ...] when start = points", list, item=list),
     "zoom": Parameter("[phi_lo, phi_hi, p_phi_lo, p_phi_hi] of the zoom panel (the paper's blow-up)", list,
-                      item=float),  # fmt: skip
+                      item=float),
 }
 
 METRICS = {
