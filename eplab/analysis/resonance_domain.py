@@ -31,9 +31,10 @@ from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
 from eplab.model import Resonance
 
-# The first seed's distance from the saddle: the smaller of SEED_DISTANCE island lengths (seeds
-# scaled with the width alone leave long thin islands along the same branch) and SEED_WIDTHS
-# widths (seeds half a width out miss the next saddle by a third of a width).
+# The first seed's distance from the saddle: the smaller of SEED_DISTANCE island lengths and
+# SEED_WIDTHS widths. Seeds half a width out leave the linear regime (3:1 missed the next saddle
+# by a third of a width); seeds 0.02 widths out sit within the crossings' jitter of the saddle
+# (at dt = 0.05 a continuous orbit of 4:3's Newton saddle drifts 1e-5 off it per M).
 SEED_DISTANCE = 1e-3
 SEED_WIDTHS = 0.15
 SEED_SPACING = 1.03  # growth factor between neighbouring seeds (and P^q images) along a branch

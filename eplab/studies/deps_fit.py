@@ -105,13 +105,9 @@ def labels(params: dict[str, Any]) -> list[str]:
     return [t.label for t in tasks_of(params)]
 
 
-def _decimate(points: np.ndarray, n: int = STRIP_POINTS) -> np.ndarray:
-    return points if len(points) <= n else points[np.linspace(0, len(points) - 1, n).astype(int)]
-
-
 def measure(task: Task, report=None) -> dict[str, Any]:
     """One task: d_eps at dt and dt/2 with everything a reviewer needs to see how."""
-    from eplab.analysis.resonance_domain import resonance_domain
+    from eplab.analysis.resonance_domain import resample, resonance_domain
     from eplab.analysis.section_map import SectionMap
 
     report = report or (lambda fraction: None)
@@ -120,12 +116,14 @@ def measure(task: Task, report=None) -> dict[str, Any]:
     model = Model(resonance, task.eps, task.degree)
     method = get_method(task.method)
     out: dict[str, Any] = {"task": asdict(task), "error": None}
+    dt = task.dt
     try:
-        d = resonance_domain(SectionMap(model, method, task.dt, task.E0), resonance, k_max=task.k_max)
+        d = resonance_domain(SectionMap(model, method, dt, task.E0), resonance, k_max=task.k_max)
         report(1 / 3)
-        half = resonance_domain(SectionMap(model, method, task.dt / 2, task.E0), resonance, k_max=task.k_max)
+        dt = task.dt / 2
+        half = resonance_domain(SectionMap(model, method, dt, task.E0), resonance, k_max=task.k_max)
     except EplabError as e:
-        out.update(error=str(e), wall_s=time.perf_counter() - t0)
+        out.update(error=f"{e} (dt = {dt:g})" if dt != task.dt else str(e), wall_s=time.perf_counter() - t0)
         return out
     flags = list(d.flags)
     change = half.d_eps / d.d_eps - 1
@@ -142,7 +140,7 @@ def measure(task: Task, report=None) -> dict[str, Any]:
              "newton_residuals": list(p.residuals)}
             for p in chain.elliptic + chain.hyperbolic
         ],
-        separatrices=[{"side": s.side, "closure": s.closure, "points": _decimate(s.points).tolist()}
+        separatrices=[{"side": s.side, "closure": s.closure, "points": resample(s.points, STRIP_POINTS).tolist()}
                       for s in d.separatrices],
         wall_s=time.perf_counter() - t0,
     )  # fmt: skip
