@@ -209,20 +209,27 @@ class Model:
 
     def in_section(self, energy: float, Phi0: float, P_phi0: float, surface: str = "H2") -> np.ndarray:
         """The point of Sigma = {Z = 0, P_z > 0} above (Phi0, P_phi0) on H2 = energy (the paper's
-        choice) or, with surface "H", on the energy surface of the integrated Hamiltonian.
+        choice) or, with surface "H", on the energy surface of the integrated Hamiltonian."""
+        return self.on_surface(energy, 0.0, Phi0, P_phi0, surface)
 
-        At Z = 0, P_z enters H only through H2's w_z P_z^2 / 2, so P_z solves in closed form.
+    def on_surface(self, energy: float, Z0: float, Phi0: float, P_phi0: float, surface: str = "H2") -> np.ndarray:
+        """State (Z0, Phi0, P_z > 0, P_phi0) on H2 = energy or, with surface "H", on H = energy.
+
+        P_z enters the Hamiltonian only as w_z P_z^2 / 2 (its kinetic term; sympy's expansion
+        keeps it so), so P_z solves in closed form on either surface.
         """
         if surface == "H2":
-            return self.on_h2_surface(energy, 0.0, Phi0, P_phi0)
-        rest = float(self.energy(np.array([0.0, Phi0, 0.0, P_phi0]))[0])
+            return self.on_h2_surface(energy, Z0, Phi0, P_phi0)
+        if surface != "H":
+            raise EplabError(f"surface = {surface!r} must be 'H2' or 'H'")
+        rest = float(self.energy(np.array([Z0, Phi0, 0.0, P_phi0]))[0])
         pz2 = 2.0 * (energy - rest) / self.frequencies[0]
         if not pz2 > 0.0:
             raise EplabError(
-                f"start point (phi={Phi0}, p_phi={P_phi0}) is off the energy surface H = {energy}: "
+                f"start point (z={Z0}, phi={Phi0}, p_phi={P_phi0}) is off the energy surface H = {energy}: "
                 f"p_z^2 = {pz2:.6g} < 0"
             )
-        return np.array([0.0, Phi0, math.sqrt(pz2), P_phi0])
+        return np.array([Z0, Phi0, math.sqrt(pz2), P_phi0])
 
     def on_h2_surface(self, energy: float, Z0: float, Phi0: float, P_phi0: float) -> np.ndarray:
         """State (Z0, Phi0, P_z, P_phi0) with P_z > 0 solved from H2 = energy (the paper's choice)."""

@@ -128,3 +128,27 @@ def test_model_refuses_eps_outside_the_unit_interval():
 def test_start_point_off_the_energy_surface_is_refused(model41):
     with pytest.raises(EplabError, match="off the energy surface"):
         model41.on_h2_surface(5.0, 0.0, 4.0, 0.0)
+
+
+def test_start_points_on_either_energy_surface(model41):
+    on_h = model41.on_surface(5.0, 0.2, 1.3, -0.4, surface="H")
+    on_h2 = model41.on_surface(5.0, 0.2, 1.3, -0.4, surface="H2")
+    assert abs(model41.energy(on_h)[0] - 5.0) < 1e-13 and abs(model41.h2(on_h2) - 5.0) < 1e-13
+    assert on_h[2] > 0 and abs(on_h[2] - on_h2[2]) > 1e-4  # the surfaces differ there (by 5.5e-4 in p_z)
+    # on the normal mode's plane (phi = p_phi = 0) H is H2: the normal mode starts on both at once
+    x = model41.on_surface(5.0, 0.3, 0.0, 0.0, surface="H")
+    assert abs(model41.h2(x) - 5.0) < 1e-13
+    with pytest.raises(EplabError, match="surface"):
+        model41.on_surface(5.0, 0.0, 1.0, 0.0, surface="H3")
+
+
+def test_energy_drift_can_start_on_the_true_energy_surface():
+    from eplab import recipes
+
+    recipe = recipes.load("energy-drift")
+    params = recipes.resolve(recipe, {"t_end": 20.0, "dt": 0.05, "methods": ["si"], "surface": "H", "bins": 10})
+    result = recipe.study.run(params)
+    model = Model(Resonance.parse("4:1"), 0.05, 5)
+    x0 = model.on_surface(5.0, 0.0, 1.55, 0.0, surface="H")
+    assert abs(model.energy(x0)[0] - 5.0) < 1e-13
+    assert abs(result.metrics["si"]["final_energy_error"]) < 1e-5  # H - H(0) with H(0) = 5: bounded, as on H2

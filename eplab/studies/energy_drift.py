@@ -25,7 +25,8 @@ from eplab.studies.base import (
 
 PARAMETERS = {
     **COMMON,
-    "E0": Parameter("H2 (= the paper's H^3) of the start point"),
+    "E0": Parameter("energy of the start point: H2 (the paper's H^3), or H with surface = H"),
+    "surface": Parameter("H2: p_z from H2 = E0 (the paper); H: from H = E0 of the integrated model", str),
     "z0": Parameter("start z"),
     "phi0": Parameter("start phi"),
     "p_phi0": Parameter("start p_phi"),
@@ -39,7 +40,7 @@ PAPER_CPU_S = {0.01: {"rk78": 667.42, "rk4": 377.35, "si": 807.01}, 0.05: {"si":
 def run(params, progress=None, stop=None) -> StudyResult:
     model = model_of(params)
     methods = check_methods(params)
-    x0 = model.on_h2_surface(params["E0"], params["z0"], params["phi0"], params["p_phi0"])
+    x0 = model.on_surface(params["E0"], params["z0"], params["phi0"], params["p_phi0"], params["surface"])
     h0 = float(model.energy(x0)[0])
     probe = Probe("energy", bins=params["bins"], tail=params["tail"])
     trajectories = run_methods(model, methods, x0, params, probe, progress, stop)
