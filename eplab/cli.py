@@ -74,10 +74,6 @@ class ProgressReport:
             self.bars.stop()
 
     def __call__(self, method: str, fraction: float) -> None:
-        if method not in self.shown:  # a label the study reports beyond those announced
-            self.shown[method] = -1
-            if self.tty:
-                self.tasks[method] = self.bars.add_task(method, total=1.0)
         if self.tty:
             self.bars.update(self.tasks[method], completed=fraction)
             return
@@ -209,8 +205,8 @@ def replay(file: Annotated[Path, typer.Argument(help="an .rrd recording written 
     """Re-run a recording's recipe with its parameters; say whether the results are identical."""
     from eplab import review
 
-    recorded = review.read(file)
-    with ProgressReport(recorded.summary["parameters"]["methods"]) as progress:
+    study, params = review.recorded_run(file, review.read(file).summary)
+    with ProgressReport(study.labels(params)) as progress:
         report = review.replay(file, progress=progress)
     for name, (then, now) in report.versions_differ.items():
         typer.echo(f"version of {name}: recorded {then}, now {now}")

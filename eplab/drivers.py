@@ -235,10 +235,18 @@ def upward_crossing(s, new, h, family, method, rotations, scratch, w, c):
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+def may_cross(s, new):
+    """Whether the step from s to new can hold an upward crossing of Z = 0 (the common case,
+    no, is decided here without a call): Z rises through 0, or Z < 0 at both ends while P_z
+    turns from up to down (Z may have risen through 0 and fallen back)."""
+    return s[0] < 0.0 and (new[0] >= 0.0 or (s[2] > 0.0 and new[2] < 0.0))
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
 def cross(t, s, new, h, family, method, rotations, scratch, w, c, probe, crossings, counters):
     """Record the upward crossing of Z = 0 in the step from s (at t) to new, if there is one."""
-    if not (s[0] < 0.0 and (new[0] >= 0.0 or (s[2] > 0.0 and new[2] < 0.0))):
-        return  # the common case, decided here without a call
+    if not may_cross(s, new):
+        return
     tau, y = upward_crossing(s, new, h, family, method, rotations, scratch, w, c)
     n = counters[N_CROSSINGS]
     if tau >= 0.0 and n < crossings.shape[0]:
@@ -454,7 +462,7 @@ def run_returns(x, n_returns, stride, h, family, method, c, w, points):
         if not finite(new):
             break
         quiet += 1
-        if s[0] < 0.0 and (new[0] >= 0.0 or (s[2] > 0.0 and new[2] < 0.0)):
+        if may_cross(s, new):
             tau, y = upward_crossing(s, new, h, family, method, rotations, scratch, w, c)
             if tau >= 0.0:
                 count += 1

@@ -265,18 +265,25 @@ def _untimed(value):
     return value
 
 
+def recorded_run(file: Path, summary: dict):
+    """The study of a recorded run and its parameters, typed again (JSON has no inf), with
+    any task cache off: a replay computes everything again."""
+    study = STUDIES.get(summary["study"])
+    if study is None:
+        raise EplabError(f"{file}: unknown study {summary['study']!r}")
+    params = {k: float(v) if study.parameters[k].kind is float else v for k, v in summary["parameters"].items()}
+    if "cache" in params:
+        params["cache"] = ""
+    return study, params
+
+
 def replay(file: Path, progress=None) -> ReplayReport:
     """Re-run the recorded study with the recorded parameters; compare every series bit for bit."""
     recorded = read(file)
     summary = recorded.summary
     if summary["status"] != "complete":
         raise EplabError(f"{file}: the run was interrupted (status {summary['status']}); only complete runs replay")
-    study = STUDIES.get(summary["study"])
-    if study is None:
-        raise EplabError(f"{file}: unknown study {summary['study']!r}")
-    params = {k: float(v) if study.parameters[k].kind is float else v for k, v in summary["parameters"].items()}
-    if "cache" in params:
-        params["cache"] = ""  # a replay measures again
+    study, params = recorded_run(file, summary)
     result = study.run(params, progress=progress)
     fresh = {entity(result.study, s): (np.round(s.t * 1e9).astype(np.int64), s.values) for s in result.series}
     differences = []

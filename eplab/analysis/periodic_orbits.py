@@ -3,7 +3,7 @@
 The chain of an m:n resonance is fixed by P^q (q = m, P turns by -n/m). Near it P^q is close
 to the identity: it turns a point by the detuning (the twist, linear in r across the chain)
 and moves it radially by the small resonant term. Periodic points are searched as fixed points
-of M = P^(k q), with k chosen so that the libration angle k omega_0 per M is about 0.3: then
+of M = P^(k q), with k chosen so that the libration angle k omega_0 per M is about 0.1: then
 the resonant signal is large against the partial-step jitter of a single return, and DM - I is
 well conditioned at the elliptic points.
 """
@@ -269,6 +269,16 @@ def pendulum_width(resonance: Resonance, omega: float, slope: float) -> float:
     return 4 * omega / (resonance.islands * 2 * np.pi * resonance.period * abs(slope))
 
 
+def images(P: SectionMap, resonance: Resonance, points: np.ndarray) -> list[np.ndarray]:
+    """The point set and its images under P^j, j < q (and their reflections (Phi, P_phi) ->
+    -(Phi, P_phi) for odd m, whose chain is two P-orbits)."""
+    mapped = P.advance(P.lift(points), resonance.period - 1)[0].transpose(1, 0, 2)
+    every = [points, *mapped]
+    if resonance.islands > resonance.period:
+        every += [-p for p in every]
+    return every
+
+
 def distinct(points: np.ndarray, separation: float, index: bool = False):
     """The points (or their indices) at least `separation` from every earlier one, by angle."""
     order = np.argsort(np.arctan2(points[:, 1], points[:, 0]))
@@ -310,16 +320,12 @@ def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: fl
     found = found[converged]
     if found.size == 0:
         raise EplabError(f"{resonance}: Newton's method did not converge from any of {len(guesses)} guesses")
-    # the rest of the chain: images under P (and under (Phi, P_phi) -> -(Phi, P_phi) for odd m)
-    images = P.advance(P.lift(found), resonance.period - 1)[0].reshape(-1, 2)
-    every = np.concatenate([found, images])
-    if resonance.islands > resonance.period:
-        every = np.concatenate([every, -every])
+    every = np.concatenate(images(P, resonance, found))  # the rest of the chain
     every = distinct(every[np.isfinite(every).all(axis=1)], 0.1 * width)
     points, history, converged = newton(P, every, returns, max_step, fd_step, NEWTON_TOL * width)
-    keep = distinct(points[converged], 0.1 * width, index=True)
-    chain = [classify(P, points[converged][i], returns, fd_step, np.array(history, dtype=object)[converged][i])
-             for i in keep]  # fmt: skip
+    good = np.flatnonzero(converged)
+    chain = [classify(P, points[good[i]], returns, fd_step, history[good[i]])
+             for i in distinct(points[good], 0.1 * width, index=True)]  # fmt: skip
     elliptic = [p for p in chain if p.kind == "elliptic"]
     hyperbolic = [p for p in chain if p.kind == "hyperbolic"]
     n = resonance.islands

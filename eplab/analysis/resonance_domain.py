@@ -22,6 +22,7 @@ from eplab.analysis.periodic_orbits import (
     Chain,
     PeriodicPoint,
     find_chain,
+    images,
     locate_resonance,
     pendulum_width,
     polar,
@@ -34,7 +35,7 @@ from eplab.model import Resonance
 # The first seed's distance from the saddle: the smaller of SEED_DISTANCE island lengths and
 # SEED_WIDTHS widths. Seeds half a width out leave the linear regime (3:1 missed the next saddle
 # by a third of a width); seeds 0.02 widths out sit within the crossings' jitter of the saddle
-# (at dt = 0.05 a continuous orbit of 4:3's Newton saddle drifts 1e-5 off it per M).
+# (at dt = 0.05 a continuous orbit from 4:3's Newton saddle at eps = 0.12 is 1e-5 off it after two M).
 SEED_DISTANCE = 1e-3
 SEED_WIDTHS = 0.15
 SEED_SPACING = 1.03  # growth factor between neighbouring seeds (and P^q images) along a branch
@@ -165,15 +166,6 @@ def resample(points: np.ndarray, n: int) -> np.ndarray:
         return points
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
     return points[np.unique(np.searchsorted(s, np.linspace(0.0, s[-1], n)).clip(0, len(points) - 1))]
-
-
-def images(P: SectionMap, resonance: Resonance, points: np.ndarray) -> list[np.ndarray]:
-    """The point set and its images under P^j, j < q (and their reflections for odd m)."""
-    mapped = P.advance(P.lift(points), resonance.period - 1)[0].transpose(1, 0, 2)
-    every = [points, *mapped]
-    if resonance.islands > resonance.period:
-        every += [-p for p in every]
-    return every
 
 
 def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 1000, k_max: int = 1 << 16) -> ResonanceDomain:

@@ -177,8 +177,8 @@ def fit_resonance(resonance: str, rows: list[dict], fit_points: int) -> dict[str
         "points": points,
         "failures": [{"eps": r["task"]["eps"], "error": r["error"]} for r in rows if r.get("error") is not None],
     }
-    x = np.log([p["eps"] for p in points])
-    y = np.log([p["d_eps"] for p in points])
+    eps = np.array([p["eps"] for p in points])
+    x, y = np.log(eps), np.log([p["d_eps"] for p in points])
     out["local_slopes"] = [
         {"log_eps": [float(x[i]), float(x[i + 1])], "slope": float((y[i + 1] - y[i]) / (x[i + 1] - x[i]))}
         for i in range(len(x) - 1)
@@ -187,7 +187,6 @@ def fit_resonance(resonance: str, rows: list[dict], fit_points: int) -> dict[str
     if n < 3:
         out.update(exponent=None, stderr=None, window=None, coefficients=None, power_law=None, whole_grid=None)
         return out
-    eps = np.exp(x)
     coef, err = fit_line(x[:n], y[:n], eps[:n] ** 2)
     plain, plain_err = fit_line(x[:n], y[:n])
     whole, whole_err = fit_line(x, y)
@@ -298,6 +297,10 @@ def unrolled(points: np.ndarray, island: Island, d_eps: float) -> np.ndarray:
     return np.column_stack([np.arctan2(points[:, 1], points[:, 0]), island.height(points, d_eps)])
 
 
+def _slug(name: str) -> str:
+    return name.replace(":", "_").replace(" ", "_")  # entity paths: no colons
+
+
 def _split_at_wrap(curve: np.ndarray) -> list[np.ndarray]:
     jumps = np.flatnonzero(np.abs(np.diff(curve[:, 0])) > np.pi) + 1
     return [c for c in np.split(curve, jumps) if len(c) > 1]
@@ -313,7 +316,7 @@ def drawing(params, report, results: dict[Task, dict]) -> tuple[list[Panel], lis
         x = np.log([p["eps"] for p in r["points"]])
         y = -np.log([p["d_eps"] for p in r["points"]])  # the view's y axis points down
         xs.append(x), ys.append(y)
-        slug = name.replace(":", "_").replace(" ", "_")  # entity paths: no colons
+        slug = _slug(name)
         views_fit.append(f"fit/{slug}")
         shapes.append(Shape(f"fit/{slug}/d_eps", "points", [np.column_stack([x, y])], c, 4.0,
                             [f"{name} eps={p['eps']:.3g}" for p in r["points"]]))  # fmt: skip
@@ -340,7 +343,7 @@ def drawing(params, report, results: dict[Task, dict]) -> tuple[list[Panel], lis
         for t, res in results.items():
             if t.resonance != name or res.get("error") is not None:
                 continue
-            view = f"{t.method}/{name.replace(':', '_')}/eps_{t.eps:.4g}"
+            view = f"{t.method}/{_slug(name)}/eps_{t.eps:.4g}"
             chain = islands(res["separatrices"])
             curves = [unrolled(np.asarray(b["points"]), chain[j // 2], res["d_eps"])
                       for j, b in enumerate(res["separatrices"])]  # fmt: skip
