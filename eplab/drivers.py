@@ -6,8 +6,8 @@
 # model module, where `energy`, `field`, `kick` and `coupling` are that model's functions,
 # and `composition_step(method, s, h, trig, c)`, `composition_block(method, Z, Phi, P_z,
 # P_phi, h, trig, c)`, `rotation_fractions(method)` and `rk_step(method, s, h, c)` are the
-# methods written out from their data, so numba compiles these loops with model and method
-# inlined (and caches them per model). `eplab.integrate` is the Python side: it allocates
+# methods written out from their data, so numba compiles these loops with the model inlined
+# and each family's methods behind one call (and caches them per model). `eplab.integrate` is the Python side: it allocates
 # the arrays and runs the loops in chunks.
 import math
 

@@ -210,7 +210,7 @@ _WARM: set = set()
 def _warm_up(model, method, X, t_end, dt, probe, samples) -> None:
     """Compile, outside the clock, the driver this run will call: a few steps on the same path."""
     blocks = not method.adaptive and not samples.size and probe.tail == 0
-    key = (model.degree, method.name, X.shape[0] > 1, blocks, probe.section)
+    key = (model.structure, method.name, X.shape[0] > 1, blocks, probe.section)
     if key in _WARM:
         return
     _WARM.add(key)

@@ -105,6 +105,27 @@ def split(hamiltonian: sp.Expr) -> Splitting:
     return Splitting(h1=sp.Add(*h1), g=sp.Add(*g), h3=sp.Add(*quadratic))
 
 
+@cache
+def full_splitting() -> Splitting:
+    """The untruncated H/eps^2 split like the expansion (physics.md): closed forms in place of
+    the polynomials, H^1 the potential minus its quadratic part and
+    g(Z) = w_phi/2 ((1 + eps Z/sqrt(w_z))^(-2) - 1).
+
+    1 - cos(phi) is written 2 sin^2(phi/2) before scaling, so that no O(1) constant cancels
+    in an O(eps^2) energy.
+    """
+    H = full_hamiltonian().subs(sp.cos(phi), 1 - 2 * sp.sin(phi / 2) ** 2)
+    origin = {z: 0, phi: 0, p_z: 0, p_phi: 0}
+    scaled = sp.expand((H - H.subs(origin)).subs(SCALING, simultaneous=True) / eps**2)
+    h3 = sp.expand(expansion(2)[0])
+    g = sp.factor(scaled.coeff(P_phi, 2) - h3.coeff(P_phi, 2))
+    h1 = sp.expand(scaled.subs({P_z: 0, P_phi: 0}) - h3.subs({P_z: 0, P_phi: 0}))
+    return Splitting(h1=h1, g=g, h3=h3)
+
+
+MODELS = ("truncated", "full")
+
+
 @dataclass(frozen=True)
 class Resonance:
     """w_z : w_phi = m : n, with the T-symmetry rule for the resonance order N (physics.md)."""
@@ -157,15 +178,18 @@ NAMED_RESONANCES = tuple(Resonance.parse(r) for r in ("4:1", "6:1", "4:3", "3:1"
 
 @dataclass(frozen=True)
 class Model:
-    """The truncated, scaled Hamiltonian of one resonance at one eps: numbers for the kernels.
+    """The scaled Hamiltonian of one resonance at one eps: numbers for the kernels.
 
-    The frequencies are (w_z, w_phi) = (m, n) unless given; given ones must stand in m:n.
+    Truncated at `degree` (the paper), or with full = True the untruncated H (degree then
+    only names the resonance's order). The frequencies are (w_z, w_phi) = (m, n) unless
+    given; given ones must stand in m:n.
     """
 
     resonance: Resonance
     eps: float
     degree: int
     w: tuple[float, float] | None = None
+    full: bool = False
 
     def __post_init__(self):
         if not 0.0 < self.eps < 1.0:
@@ -182,12 +206,17 @@ class Model:
     def frequencies(self) -> np.ndarray:
         return np.array(self.w if self.w is not None else (self.resonance.m, self.resonance.n), dtype=float)
 
+    @property
+    def structure(self) -> int | str:
+        """What the compiled kernels depend on: the truncation degree, or "full"."""
+        return "full" if self.full else self.degree
+
     @cached_property
     def kernels(self):
         """The compiled module for this model's structure (see eplab.kernels)."""
         from eplab.kernels import compile_model
 
-        return compile_model(self.degree)
+        return compile_model(self.structure)
 
     @cached_property
     def coefficients(self) -> np.ndarray:
@@ -195,7 +224,7 @@ class Model:
         from eplab.kernels import coefficient_values
 
         wz, wp = self.frequencies
-        return coefficient_values(self.degree, wz, wp, self.eps)
+        return coefficient_values(self.structure, wz, wp, self.eps)
 
     def energy(self, states: np.ndarray) -> np.ndarray:
         """Compiled H at each row of an (n, 4) array of states."""

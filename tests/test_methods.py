@@ -8,6 +8,7 @@ import pytest
 
 from eplab.integrate import Probe, integrate, step
 from eplab.methods import METHODS
+from eplab.methods.base import Composition
 from eplab.model import Model, Resonance
 
 SI, STRANG, RK4, RK78, Y6, Y8 = (METHODS[n] for n in ("si", "strang", "rk4", "rk78", "yoshida6", "yoshida8"))
@@ -37,7 +38,10 @@ def test_rkf78_error_estimate_uses_stages_1_11_12_13():
     assert e[0] == Fraction(41, 840) and e[11] == Fraction(-41, 840)
 
 
-@pytest.mark.parametrize("method", [STRANG, SI, Y6, Y8], ids=lambda m: m.name)
+COMPOSITIONS = [m for m in METHODS.values() if isinstance(m, Composition)]
+
+
+@pytest.mark.parametrize("method", COMPOSITIONS, ids=lambda m: m.name)
 def test_composition_is_consistent_and_palindromic(method):
     for part in ("H1", "H2", "H3"):
         assert sum(a for p, a in method.flows if p == part) == pytest.approx(1.0, abs=1e-15)
@@ -151,3 +155,72 @@ def test_frequencies_out_of_the_resonance_ratio_are_refused():
 
     with pytest.raises(EplabError, match="not in the ratio 4:1"):
         Model(Resonance.parse("4:1"), 0.05, 5, w=(8.0, 1.0))
+
+
+# REBOUND's SABA tables (src/integrator_saba.c @ 6c44115; ../shared/methods.md sec. 2.3):
+# first halves of the A (drift) and B (kick) fractions
+REBOUND_SABA = {
+    "saba2": ((0.2113248654051871177454256097490212721762, 0.5773502691896257645091487805019574556476), (0.5,)),
+    "saba3": ((0.1127016653792583114820734600217600389167, 0.3872983346207416885179265399782399610833),
+              (0.2777777777777777777777777777777777777778, 0.4444444444444444444444444444444444444444)),
+    "saba4": ((0.06943184420297371238802675555359524745214, 0.2605776340045981552106403648947824089476,
+               0.3399810435848562648026657591032446872006),
+              (0.1739274225687269286865319746109997036177, 0.3260725774312730713134680253890002963823)),
+}  # fmt: skip
+
+
+def stage_fractions(method, part):
+    """The fractions of the step given to A (part H3) or to B (each H1 kick of the sub-splitting)."""
+    return np.array([a for p, a in method.flows if p == part])
+
+
+@pytest.mark.parametrize("name", REBOUND_SABA)
+def test_saba_nodes_are_reboundss_gauss_legendre_tables(name):
+    a, b = REBOUND_SABA[name]
+    drifts, kicks = stage_fractions(METHODS[name], "H3"), stage_fractions(METHODS[name], "H1")
+    np.testing.assert_allclose(drifts[: len(a)], a, rtol=0, atol=2e-16)
+    np.testing.assert_allclose(kicks[: len(b)], b, rtol=0, atol=2e-16)  # B = H^2/2, H^1, H^2/2
+
+
+def test_sbab_nodes_are_gauss_lobatto():
+    # Laskar & Robutel (2001) sec. 3: SBAB4 kicks 1/20, 49/180, 16/45 and drifts 1/2 -+ sqrt(21)/14
+    sbab4 = METHODS["sbab4"]
+    np.testing.assert_allclose(stage_fractions(sbab4, "H1"), [1 / 20, 49 / 180, 16 / 45, 49 / 180, 1 / 20], atol=1e-15)
+    r = np.sqrt(21) / 14
+    np.testing.assert_allclose(stage_fractions(sbab4, "H3"), [0.5 - r, r, r, 0.5 - r], atol=1e-15)
+
+
+def orbit_errors(eps, methods, dts, t_end=8.0):
+    """Final-state error of each method at each dt against RKF7(8) at tolerance 1e-15."""
+    model = Model(Resonance.parse("4:1"), eps, 5)
+    x0 = model.on_h2_surface(2.0, 0.1, 1.2, 0.3)
+    ref = integrate(model, RK78, x0, t_end, rtol=1e-15, atol=1e-15, probe=Probe("none")).state
+    return {m: [np.abs(final_state(model, METHODS[m], x0, t_end, dt) - ref).max() for dt in dts] for m in methods}
+
+
+# Orders in dt where each method's error term dominates (see eplab.methods.saba, blanes2013,
+# blanes_moan): SABA_n's eps h^(2n) at eps = 1e-5 (its eps^2 h^2 is then 1e-5 smaller),
+# ABA(8,6,4)'s and ABA(10,6,4)'s eps^2 h^6 at eps = 0.01, BM's h^p at eps = 0.003 (B's
+# sub-splitting, O(eps^3 h^2), is then below). The tolerance allows for the next term at h = 0.4.
+@pytest.mark.parametrize(
+    "eps, dts, expected, tol",
+    [(1e-5, (0.4, 0.2), {"saba2": 4, "sbab2": 4, "saba3": 6, "sbab3": 6}, 0.9),
+     (0.01, (0.4, 0.2), {"aba864": 6, "aba1064": 6}, 0.5),
+     (0.003, (0.2, 0.1), {"bm4": 4, "bm6": 6}, 0.3)],
+    ids=["saba", "aba", "blanes-moan"],
+)  # fmt: skip
+def test_measured_order_in_dt(eps, dts, expected, tol):
+    for name, errors in orbit_errors(eps, expected, dts).items():
+        assert errors[1] > 1e-12, (name, errors)
+        assert abs(np.log2(errors[0] / errors[1]) - expected[name]) < tol, (name, errors)
+
+
+def test_measured_order_in_eps():
+    """At fixed h, Strang's error is O(eps h^2); SABA_n's and SBAB_n's, n >= 2, O(eps^2 h^2):
+    the step resolves the rotations and the eps^2 term is what remains."""
+    names = ["strang", "saba1", "sbab1", "saba2", "saba3", "saba4", "sbab2", "sbab3", "sbab4"]
+    at = [orbit_errors(eps, names, (0.05,)) for eps in (0.03, 0.003)]
+    for name in names:
+        measured = np.log10(at[0][name][0] / at[1][name][0])
+        expected = 1 if name in ("strang", "saba1", "sbab1") else 2
+        assert abs(measured - expected) < 0.1, (name, measured)

@@ -1,5 +1,6 @@
 """The symbolic model against the paper's printed formulas and the general-term table."""
 
+import mpmath
 import numpy as np
 import pytest
 import sympy as sp
@@ -9,6 +10,8 @@ from hypothesis import strategies as st
 from eplab import kernels
 from eplab import model as m
 from eplab.errors import EplabError
+from eplab.integrate import Probe, integrate
+from eplab.methods import METHODS
 from eplab.model import NAMED_RESONANCES, Model, Resonance
 
 Z, Phi, P_z, P_phi, wz, wp = m.Z, m.Phi, m.P_z, m.P_phi, m.w_z, m.w_phi
@@ -96,11 +99,12 @@ def test_compiled_energy_and_field_equal_the_symbolic_ones(resonance, eps, state
     np.testing.assert_allclose(field, [grad[2], grad[3], -grad[0], -grad[1]], rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("resonance", NAMED_RESONANCES, ids=str)
-def test_each_exact_subflow_conserves_its_own_part(resonance, rng):
-    model = Model(resonance, 0.2, resonance.degree)
+@pytest.mark.parametrize("resonance, full", [(r, False) for r in NAMED_RESONANCES] + [(NAMED_RESONANCES[0], True)],
+                         ids=[*map(str, NAMED_RESONANCES), "4:1-full"])  # fmt: skip
+def test_each_exact_subflow_conserves_its_own_part(resonance, full, rng):
+    model = Model(resonance, 0.2, resonance.degree, full=full)
     k, c, w = model.kernels, tuple(model.coefficients), model.frequencies
-    slots = kernels.slotted_splitting(model.degree)
+    slots = kernels.slotted_splitting(model.structure)
     values = dict(zip((kernels.C[i] for i in range(len(c))), c))
     parts = {name: sp.lambdify(m.STATE, getattr(slots, name).subs(values)) for name in ("h1", "h2", "h3")}
     flows = {
@@ -152,3 +156,51 @@ def test_energy_drift_can_start_on_the_true_energy_surface():
     x0 = model.on_surface(5.0, 0.0, 1.55, 0.0, surface="H")
     assert abs(model.energy(x0)[0] - 5.0) < 1e-13
     assert abs(result.metrics["si"]["final_energy_error"]) < 1e-5  # H - H(0) with H(0) = 5: bounded, as on H2
+
+
+def test_full_splitting_expands_to_the_truncated_one():
+    full, truncated = m.full_splitting(), m.split(m.truncated_hamiltonian(8))
+    for part in ("h1", "g"):
+        series = sp.series(getattr(full, part), m.eps, 0, 7).removeO()  # H_d carries eps^(d-2)
+        assert sp.expand(series - getattr(truncated, part)) == 0, part
+    assert sp.expand(full.h3 - truncated.h3) == 0
+
+
+@settings(max_examples=20, deadline=None)
+@given(eps=st.floats(0.01, 0.5), state=st.lists(st.floats(-2, 2), min_size=4, max_size=4))
+def test_full_models_energy_is_the_physical_hamiltonian(eps, state):
+    """H(z, phi, p_z, p_phi) - H(0) at the unscaled point, over eps^2: the closed forms, with
+    1 - cos written 2 sin^2, lose nothing to cancellation (rtol 1e-13 at eps = 0.01)."""
+    model = Model(Resonance.parse("4:3"), eps, 7, full=True)
+    wz_, wp_ = 4.0, 3.0
+    Z_, Phi_, Pz_, Pphi_ = state
+    x = (eps * Z_ / wz_**0.5, eps * Phi_ / wp_**0.5, eps * wz_**0.5 * Pz_, eps * wp_**0.5 * Pphi_)
+    H = sp.lambdify((m.z, m.phi, m.p_z, m.p_phi), m.full_hamiltonian().subs({wz: 4, wp: 3}), "mpmath")
+    with mpmath.workdps(40):
+        exact = float((H(*map(mpmath.mpf, x)) - H(0, 0, 0, 0)) / mpmath.mpf(eps) ** 2)
+    assert model.energy(np.array(state))[0] == pytest.approx(exact, rel=1e-13, abs=1e-13)
+
+
+def test_full_and_truncated_models_agree_to_order_eps_to_the_n_minus_1():
+    """Truncating at degree N drops eps^(N-1) H_(N+1) and beyond: over t = 8 the orbits part
+    by O(eps^(N-1)); the measured exponent between eps = 0.1, 0.05, 0.025 is N - 1 = 4 for 4:1.
+    Yoshida 8 at dt = 0.02 integrates both to 1e-13, far below the difference."""
+    differences = []
+    for eps in (0.1, 0.05, 0.025):
+        x0 = Model(Resonance.parse("4:1"), eps, 5).on_h2_surface(2.0, 0.1, 1.2, 0.3)
+        states = [integrate(Model(Resonance.parse("4:1"), eps, 5, full=full), METHODS["yoshida8"], x0, 8.0, dt=0.02,
+                            probe=Probe("none")).state for full in (False, True)]  # fmt: skip
+        differences.append(np.abs(states[0] - states[1]).max())
+    exponents = np.log2(np.array(differences[:-1]) / differences[1:])
+    assert np.all(np.abs(exponents - 4) < 0.2), (differences, exponents)
+
+
+def test_full_models_energy_is_conserved_by_its_flows():
+    """Every flow is exact, so the method's energy error is its truncation error alone:
+    10^-13 for Yoshida 8 at dt = 0.01, and fourth order in dt for SI."""
+    model = Model(Resonance.parse("4:1"), 0.1, 5, full=True)
+    x0 = model.on_surface(2.0, 0.1, 1.2, 0.3, surface="H")
+    run = lambda name, dt: integrate(model, METHODS[name], x0, 8.0, dt=dt, probe=Probe("energy", bins=8, tail=0.0))
+    assert np.nanmax(np.abs(run("yoshida8", 0.01).envelope)) < 1e-13
+    si = [np.nanmax(np.abs(run("si", dt).envelope)) for dt in (0.04, 0.02)]
+    assert abs(np.log2(si[0] / si[1]) - 4) < 0.3, si

@@ -18,7 +18,7 @@ import numpy as np
 from eplab.errors import EplabError
 from eplab.integrate import Probe, Trajectory, check_run, integrate
 from eplab.methods import get_method
-from eplab.model import Model, Resonance
+from eplab.model import MODELS, Model, Resonance
 
 Progress = Callable[[str, float], None]
 
@@ -59,6 +59,7 @@ COMMON = {
     "resonance": Parameter("w_z : w_phi as m:n", str),
     "w_z": Parameter("spring frequency; 0 means m of the resonance m:n"),
     "w_phi": Parameter("swing frequency; 0 means n of the resonance m:n"),
+    "model": Parameter("truncated: the expansion to `degree` (the paper); full: the untruncated H", str),
     "degree": Parameter("truncation degree of the expansion; 0 means the resonance order N", int),
     "eps": Parameter("the small parameter (scaled amplitude), in (0, 1)"),
     "t_end": Parameter("integration time", positive=True),
@@ -149,7 +150,13 @@ def model_of(params: dict[str, Any]) -> Model:
     resonance = Resonance.parse(params["resonance"])
     given = params["w_z"] or params["w_phi"]
     w = (params["w_z"] or resonance.m, params["w_phi"] or resonance.n) if given else None
-    return Model(resonance, params["eps"], params["degree"] or resonance.degree, w)
+    return Model(resonance, params["eps"], params["degree"] or resonance.degree, w, full=is_full(params["model"]))
+
+
+def is_full(model: str) -> bool:
+    if model not in MODELS:
+        raise EplabError(f"model = {model!r} must be one of {', '.join(MODELS)}")
+    return model == "full"
 
 
 def check_integration(params: dict[str, Any]) -> dict[str, Any]:

@@ -30,7 +30,7 @@ from eplab.analysis.periodic_orbits import wrap
 from eplab.errors import EplabError
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
-from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult
+from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, is_full
 from eplab.tasks import TaskCache, run_tasks
 
 CONVERGENCE = 0.01  # d_eps at dt and at dt/2 agree to this, relative, or the point is flagged
@@ -43,6 +43,7 @@ PAPER_EXPONENT = {"4:1": 0.5091568, "6:1": 1.5079998, "4:3": 1.4478968, "3:1": 2
 PARAMETERS = {
     "resonances": Parameter("resonances m:n to measure", list),
     "eps": Parameter("the eps grid, every value in (0, 1)", list, item=float),
+    "model": Parameter("truncated: the expansion to `degree` (the paper); full: the untruncated H", str),
     "degree": Parameter("truncation degree; 0 means each resonance's order N", int),
     "E0": Parameter("the energy level H = E0 of the section map", positive=True),
     "dt": Parameter("step of the section map's method (the check reruns at dt/2)", positive=True),
@@ -60,7 +61,7 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
     resonances = [Resonance.parse(r) for r in params["resonances"]]
     for eps in params["eps"]:
         for r in resonances:
-            Model(r, eps, params["degree"] or r.degree)  # checks eps and degree
+            Model(r, eps, params["degree"] or r.degree, full=is_full(params["model"]))  # checks eps and degree
     for name in params["methods"]:
         if get_method(name).adaptive:
             raise EplabError(f"method {name}: the section map needs a fixed-step method")
@@ -75,6 +76,7 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
 class Task:
     resonance: str
     eps: float
+    model: str
     degree: int
     E0: float
     dt: float
@@ -96,7 +98,8 @@ class Task:
 
 def tasks_of(params: dict[str, Any]) -> list[Task]:
     return [
-        Task(r, eps, params["degree"] or Resonance.parse(r).degree, params["E0"], params["dt"], m, params["k_max"])
+        Task(r, eps, params["model"], params["degree"] or Resonance.parse(r).degree, params["E0"], params["dt"], m,
+             params["k_max"])
         for m in params["methods"] for r in params["resonances"] for eps in params["eps"]
     ]  # fmt: skip
 
@@ -113,7 +116,7 @@ def measure(task: Task, report=None) -> dict[str, Any]:
     report = report or (lambda fraction: None)
     t0 = time.perf_counter()
     resonance = Resonance.parse(task.resonance)
-    model = Model(resonance, task.eps, task.degree)
+    model = Model(resonance, task.eps, task.degree, full=task.model == "full")
     method = get_method(task.method)
     out: dict[str, Any] = {"task": asdict(task), "error": None}
     dt = task.dt
