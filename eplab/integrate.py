@@ -22,7 +22,8 @@ from eplab.model import Model
 
 OBSERVABLES = ("none", "energy", "normal_mode")
 FIXED_CHUNK = 1 << 19  # steps per call: tens of milliseconds, so progress moves and stops are prompt
-ADAPTIVE_CHUNKS = 400
+ADAPTIVE_CHUNKS = 400  # the first chunk's share of the run; a chunk quicker than CHUNK_S doubles the next
+CHUNK_S = 0.02
 ADAPTIVE_TAIL_ROWS = 1 << 18
 
 
@@ -65,10 +66,19 @@ class Trajectory:
     sampled: np.ndarray  # (len(sample_t), 4); NaN rows where the run never got there
     crossings: np.ndarray  # (n, 4): t, Phi, P_phi, H - H(0) at each upward crossing of Z = 0
     failed_at: float | None = None
+    evaluations: int = 0  # of the force: vector fields (Runge-Kutta, scipy), H^1 kicks (splittings)
 
     @property
     def complete(self) -> bool:
         return self.status == "complete"
+
+
+def evaluations_per_step(method) -> int:
+    """Force evaluations a step costs: its stages, or its kicks by H^1 (the costly part of a
+    splitting; its rotations and g(Z) are cheaper)."""
+    if isinstance(method, Composition):
+        return sum(part == "H1" for part, _ in method.flows)
+    return method.stages
 
 
 def check_run(method, t_end: float, dt: float | None) -> None:
@@ -165,6 +175,7 @@ def integrate_ensemble(
         t_stop = 0.0
         while t_stop < t_end and running() and not stop.is_set():
             t_stop = min(t_end, t_stop + span)
+            chunk0 = time.perf_counter()
             if n == 1:
                 kernels.run_adaptive(X[0], clocks[0], t_stop, t_end, index, control, c, w, probes[0], env[0], tail[0],
                                      samples, sampled[0], counters[0], crossings[0])  # fmt: skip
@@ -172,6 +183,8 @@ def integrate_ensemble(
                 kernels.run_adaptive_ensemble(X, clocks, t_stop, t_end, index, control, c, w, probes, env, tail,
                                               samples, sampled, counters, crossings)  # fmt: skip
             progress(float(clocks[:, 0].min()) / t_end)
+            if time.perf_counter() - chunk0 < CHUNK_S:  # a call costs microseconds: not for short runs
+                span *= 2
         t = clocks[:, kernels.K_T]
         steps = counters[:, kernels.N_ACCEPTED]
         step_min, step_max = clocks[:, kernels.K_HMIN], clocks[:, kernels.K_HMAX]
@@ -233,6 +246,7 @@ def _trajectory(kernels, method, probe, samples, t_end, cpu, wall, x, t, steps, 
         sampled[done:][at_end] = x
     env = np.where(np.isfinite(env), env, np.nan)
     return Trajectory(
+        evaluations=evaluations_per_step(method) * (steps + int(counters[kernels.N_REJECTED])),
         method=method.name,
         status=status,
         t=t,
@@ -284,8 +298,9 @@ def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, sam
     kernels = model.kernels
     c, w = model.coefficients, model.frequencies
     cpu0, wall0 = time.thread_time(), time.perf_counter()
-    sol = solve_ivp(lambda t, y: kernels.field_array(y, c), (0.0, t_end), x0, method=method.scipy_name,
-                    rtol=rtol, atol=atol, first_step=h0, max_step=h_max, dense_output=True)  # fmt: skip
+    sol = solve_ivp(lambda t, y: kernels.field_array(y, c), (0.0, t_end), x0, method=method.scipy_name, rtol=rtol,
+                    atol=atol, first_step=h0, max_step=h_max, dense_output=samples.size > 0)  # fmt: skip
+    cpu, wall = time.thread_time() - cpu0, time.perf_counter() - wall0  # scipy's own work, not the observing
     pvec = _probe_vector(probe, model, x0, t_end)
     env = np.full((probe.bins, 2), [np.inf, -np.inf])
     tail = np.empty((sol.t.size, 6))
@@ -303,8 +318,8 @@ def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, sam
         rejected=0,
         step_min=float(steps[:-1].min() if steps.size > 1 else steps.min()),
         step_max=float(steps.max()),
-        cpu_s=time.thread_time() - cpu0,
-        wall_s=time.perf_counter() - wall0,
+        cpu_s=cpu,
+        wall_s=wall,
         bin_width=t_end / probe.bins,
         envelope=env,
         tail=tail[: counters[kernels.N_TAIL]].copy(),
@@ -312,4 +327,5 @@ def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, sam
         sampled=sol.sol(samples).T if samples.size else np.empty((0, 4)),
         crossings=np.empty((0, 4)),
         failed_at=None if sol.success else float(sol.t[-1]),
+        evaluations=int(sol.nfev),
     )

@@ -21,24 +21,12 @@ import rerun.blueprint as rrb
 
 from eplab.errors import EplabError
 from eplab.provenance import manifest_markdown
-from eplab.studies.base import Panel, Series, StudyResult
+from eplab.studies.base import Panel, Series, StudyResult, colour
 
 APPLICATION_ID = "eplab"
 BLOCK = 65_536  # rows per send_columns call: ~2 MiB chunks stream well into the viewer
 POINTS_PER_ROW = 256  # section points per row of their timed copy
 SCALE_RATIO = 100.0  # methods more than this apart in scale get their own axis
-COLOURS = {
-    "si": (31, 119, 180),
-    "rk78": (44, 160, 44),
-    "rk4": (255, 127, 14),
-    "strang": (148, 103, 189),
-    "dop853": (214, 39, 40),
-}
-FALLBACK = ((140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
-
-
-def colour(method: str, index: int) -> tuple[int, int, int]:
-    return COLOURS.get(method, FALLBACK[index % len(FALLBACK)])
 
 
 def orbit_colour(k: int) -> tuple[int, int, int]:
@@ -219,10 +207,10 @@ def _write(rec, tmp: Path, result: StudyResult, summary: dict, command: str) -> 
         radius = rr.Radius.ui_points(shape.radius)
         if shape.kind == "points":
             rec.log(path_, rr.Points2D(shape.xy[0], colors=[shape.colour], radii=radius, labels=shape.labels,
-                                       show_labels=False), static=True)  # fmt: skip
+                                       show_labels=bool(shape.show_labels)), static=True)  # fmt: skip
         else:
-            rec.log(path_, rr.LineStrips2D(shape.xy, colors=[shape.colour], radii=radius, labels=shape.labels),
-                    static=True)  # fmt: skip
+            rec.log(path_, rr.LineStrips2D(shape.xy, colors=[shape.colour], radii=radius, labels=shape.labels,
+                                           show_labels=shape.show_labels), static=True)  # fmt: skip
     rec.log("/manifest", rr.TextDocument(manifest_markdown(summary, info, command, result.table), media_type=rr.MediaType.MARKDOWN),
             static=True)  # fmt: skip
     rec.send_property("manifest", rr.AnyValues(

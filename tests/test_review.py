@@ -14,6 +14,7 @@ import pytest
 from PIL import Image
 
 from eplab import recording, review
+from eplab.studies.base import COLOURS
 
 SHORT = ["--t-end", "200", "--dt", "0.05", "--set", "bins=200"]
 needs_display = pytest.mark.skipif(
@@ -101,7 +102,7 @@ def test_snapshot_shows_the_series_in_their_colours(runs, tmp_path):
     image = np.asarray(Image.open(png).convert("RGB")).astype(int)
     assert image.std() > 10  # not blank
     for method in ("si", "rk4", "rk78"):
-        colour = np.array(recording.COLOURS[method])
+        colour = np.array(COLOURS[method])
         close = (np.abs(image - colour).sum(axis=2) < 40).sum()
         assert close > 500, f"{method}: only {close} pixels in its colour"
 

@@ -1,0 +1,279 @@
+"""Work against precision: every method over a range of steps or tolerances.
+
+For each start point (the energy-drift orbit, the normal mode) and each run, the cost
+(median wall seconds of `repeats` runs, steps, force evaluations) against the accuracy:
+the final-state error against a reference and the largest energy error over the run.
+
+The reference is eplab's own: the normal mode's exact solution (the H2 flow of x0: phi =
+p_phi = 0 is invariant and linear, for the truncated and the full model alike), and for the
+other orbits Yoshida 8 at reference_dt, whose own error is estimated by the same run at
+reference_dt / 2 and, independently, by RKF7(8) at tolerance 1e-15. scipy's
+solve_ivp(DOP853) runs with eplab's compiled vector field (the kindest baseline for scipy);
+its wall time is solve_ivp's alone.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from eplab.errors import EplabError
+from eplab.integrate import Probe, check_run, integrate
+from eplab.methods import get_method
+from eplab.methods.base import Scipy
+from eplab.studies.base import COMMON, Panel, Parameter, Shape, Study, StudyResult, colour, model_of
+
+PARAMETERS = {
+    **{k: COMMON[k] for k in ("resonance", "w_z", "w_phi", "model", "degree", "eps", "t_end", "h0", "h_max")},
+    "orbits": Parameter("start points: energy-drift (z0, phi0, p_phi0 on E0) and/or normal-mode", list),
+    "E0": Parameter("energy of the start points: H2, or H with surface = H"),
+    "surface": Parameter("H2: p_z from H2 = E0 (the paper); H: from H = E0 of the integrated model", str),
+    "z0": Parameter("start z of the energy-drift orbit"),
+    "phi0": Parameter("start phi of the energy-drift orbit"),
+    "p_phi0": Parameter("start p_phi of the energy-drift orbit"),
+    "methods": Parameter("integrators to compare", list),
+    "dts": Parameter("steps of the fixed-step methods", list, item=float),
+    "tolerances": Parameter("rtol = atol of the adaptive methods", list, item=float),
+    "scipy_tolerances": Parameter("rtol = atol of scipy's methods (a Python loop: keep them loose)", list, item=float),
+    "repeats": Parameter("timed runs per point; the median wall time is the cost", int, positive=True),
+    "reference_dt": Parameter("step of the Yoshida 8 reference (checked at half of it)", positive=True),
+    "cost": Parameter("x axis of the figure: wall_s, evaluations or steps", str),
+}
+ORBITS = ("energy-drift", "normal-mode")
+COSTS = {"wall_s": "wall s", "evaluations": "force evaluations", "steps": "steps"}
+MEASURES = {"final_error": "final-state error", "energy_error": "max |H - H(0)|"}
+REFERENCE = "yoshida8"
+CHECK_TOL = 1e-15
+FLOOR = 1e-16  # errors below this (round-off, or exact) are drawn at it
+TARGETS = (1e-4, 1e-6, 1e-8, 1e-10)
+
+
+def check(params: dict[str, Any]) -> dict[str, Any]:
+    params["degree"] = model_of(params).degree
+    for name in params["orbits"]:
+        if name not in ORBITS:
+            raise EplabError(f"orbit {name!r} is not one of {', '.join(ORBITS)}")
+    if params["cost"] not in COSTS:
+        raise EplabError(f"cost = {params['cost']!r} must be one of {', '.join(COSTS)}")
+    for values in ("dts", "tolerances", "scipy_tolerances"):
+        if not all(v > 0 for v in params[values]):
+            raise EplabError(f"{values} must all be positive")
+    for method in map(get_method, params["methods"]):
+        for setting in settings(method, params):
+            check_run(method, params["t_end"], setting if not method.adaptive else None)
+    check_run(get_method(REFERENCE), params["t_end"], params["reference_dt"] / 2)
+    return params
+
+
+def settings(method, params) -> list[float]:
+    """What a method's runs vary: its step, or its tolerance."""
+    if not method.adaptive:
+        return sorted(params["dts"], reverse=True)
+    return sorted(params["scipy_tolerances" if isinstance(method, Scipy) else "tolerances"], reverse=True)
+
+
+def start(model, name: str, params) -> np.ndarray:
+    if name == "normal-mode":
+        return model.on_surface(params["E0"], 0.0, 0.0, 0.0, params["surface"])
+    return model.on_surface(params["E0"], params["z0"], params["phi0"], params["p_phi0"], params["surface"])
+
+
+def reference(model, name: str, x0: np.ndarray, params) -> dict[str, Any]:
+    """The state at t_end every run is measured against, and how good it is."""
+    t_end = params["t_end"]
+    if name == "normal-mode":
+        c, s = math.cos(model.frequencies[0] * t_end), math.sin(model.frequencies[0] * t_end)
+        state = np.array([c * x0[0] + s * x0[2], 0.0, c * x0[2] - s * x0[0], 0.0])
+        return {"state": state, "how": "exact: the H2 flow of x0 (the normal mode)", "error": 0.0}
+    dt = params["reference_dt"]
+    runs = [integrate(model, get_method(REFERENCE), x0, t_end, dt=h, probe=Probe("none")) for h in (dt, dt / 2)]
+    check = integrate(model, get_method("rk78"), x0, t_end, rtol=CHECK_TOL, atol=CHECK_TOL, probe=Probe("none"))
+    return {
+        "state": runs[0].state,
+        "how": f"{REFERENCE} at dt = {dt:g}",
+        "error": float(np.abs(runs[0].state - runs[1].state).max()),
+        "error_how": f"against {REFERENCE} at dt = {dt / 2:g}",
+        "rk78_difference": float(np.abs(runs[0].state - check.state).max()),
+        "rk78_how": f"against rk78 at rtol = atol = {CHECK_TOL:g}",
+    }
+
+
+def measure(model, method, x0, setting, ref, params, stop) -> dict[str, Any] | None:
+    """One point of a curve: cost and accuracy of `method` at one step or tolerance."""
+    kw = {"dt": setting} if not method.adaptive else {"rtol": setting, "atol": setting}
+    run = lambda probe: integrate(model, method, x0, params["t_end"], h0=params["h0"], h_max=params["h_max"],
+                                  probe=probe, stop=stop, **kw)  # fmt: skip
+    observed = run(Probe("energy", bins=1, tail=0.0))
+    # scipy's clock leaves out the observing; eplab's runs again unobserved, `repeats` times
+    timed = [observed] if isinstance(method, Scipy) else [run(Probe("none")) for _ in range(params["repeats"])]
+    if any(not t.complete for t in (observed, *timed)):
+        return None if stop is not None and stop.is_set() else failure(method, setting, observed)
+    return {
+        "method": method.name,
+        "setting": "dt" if not method.adaptive else "tol",
+        "value": setting,
+        "steps": observed.steps,
+        "rejected": observed.rejected,
+        "evaluations": observed.evaluations,
+        "wall_s": float(np.median([t.wall_s for t in timed])),
+        "final_error": float(np.abs(observed.state - ref["state"]).max()),
+        "energy_error": float(np.nanmax(np.abs(observed.envelope))),
+    }
+
+
+def failure(method, setting, trajectory) -> dict[str, Any]:
+    return {"method": method.name, "value": setting, "failed": f"{trajectory.status} at t = {trajectory.t:.6g}"}
+
+
+def run(params, progress=None, stop=None) -> StudyResult:
+    progress = progress or (lambda label, fraction: None)
+    model = model_of(params)
+    methods = [get_method(n) for n in params["methods"]]
+    report: dict[str, Any] = {"orbits": {}, "cost": params["cost"]}
+    interrupted = False
+    for name in params["orbits"]:
+        x0 = start(model, name, params)
+        ref = reference(model, name, x0, params)
+        progress("reference", (params["orbits"].index(name) + 1) / len(params["orbits"]))
+        runs = []
+        for method in methods:
+            points = settings(method, params)
+            for i, setting in enumerate(points):
+                row = measure(model, method, x0, setting, ref, params, stop)
+                if row is None:
+                    interrupted = True
+                    break
+                runs.append(row)
+                progress(method.name, (params["orbits"].index(name) + (i + 1) / len(points)) / len(params["orbits"]))
+            if interrupted:
+                break
+        # keyed by the cost: a ranking by the clock is left out of a replay's comparison, as wall times are
+        report["orbits"][name] = {"x0": x0.tolist(), "reference": {k: v for k, v in ref.items() if k != "state"},
+                                  "runs": runs, f"cheapest_by_{params['cost']}": cheapest(runs, params["cost"])}  # fmt: skip
+        if interrupted:
+            break
+    figure, shapes = drawing(report, params)
+    return StudyResult("work-precision", dict(params), {}, {}, figure, report=report, table=table(report),
+                       shapes=shapes, interrupted=interrupted)  # fmt: skip
+
+
+def cheapest(runs: list[dict], cost: str) -> dict[str, list[dict]]:
+    """Per accuracy measure and target: every method's cheapest measured run that reached the
+    target, cheapest first (measured points only, no interpolation)."""
+    out = {}
+    for measure_ in MEASURES:
+        out[measure_] = []
+        for target in TARGETS:
+            best: dict[str, dict] = {}
+            for r in runs:
+                if "failed" not in r and r[measure_] <= target and (r["method"] not in best
+                                                                    or r[cost] < best[r["method"]][cost]):  # fmt: skip
+                    best[r["method"]] = r
+            ranked = sorted(best.values(), key=lambda r: r[cost])
+            out[measure_].append({"target": target, "ranking": [
+                {"method": r["method"], "setting": f"{r['setting']}={r['value']:g}", cost: r[cost]} for r in ranked]})
+    return out
+
+
+# ------------------------------------------------------------------------------ table
+
+def table(report: dict[str, Any]) -> str:
+    cost = report["cost"]
+    lines = []
+    for name, orbit in report["orbits"].items():
+        ref = orbit["reference"]
+        lines.append(f"{name}: x0 = {np.round(orbit['x0'], 6).tolist()}; reference {ref['how']}, "
+                     f"its error {ref['error']:.1e}"
+                     + (f" ({ref['error_how']}; {ref['rk78_difference']:.1e} {ref['rk78_how']})"
+                        if "error_how" in ref else ""))  # fmt: skip
+        rows = [("method", "setting", "steps", "evals", "wall ms", "final error", "max |dH|")]
+        for r in orbit["runs"]:
+            if "failed" in r:
+                rows.append((r["method"], f"{r['value']:g}", "-", "-", "-", r["failed"], ""))
+                continue
+            rows.append((r["method"], f"{r['setting']}={r['value']:g}", str(r["steps"]), str(r["evaluations"]),
+                         f"{1e3 * r['wall_s']:.3g}", f"{r['final_error']:.2e}", f"{r['energy_error']:.2e}"))  # fmt: skip
+        lines += [_columns(rows), ""]
+        for measure_, title in MEASURES.items():
+            for entry in orbit[f"cheapest_by_{cost}"][measure_]:
+                ranking = entry["ranking"]
+                if not ranking:
+                    lines.append(f"  {title} <= {entry['target']:g}: no run reached it")
+                    continue
+                first = ranking[0]
+                text = f"  {title} <= {entry['target']:g}: {first['method']} ({first['setting']}, {first[cost]:.3g} {COSTS[cost]})"
+                if len(ranking) > 1:
+                    second = ranking[1]
+                    text += f"; next {second['method']} at {second[cost] / first[cost]:.2g}x"
+                lines.append(text)
+        lines.append("")
+    return "\n".join(lines).rstrip()
+
+
+def _columns(rows) -> str:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
+
+
+# ------------------------------------------------------------------------------ the figure
+
+GRID = (110, 110, 110)
+ASPECT = 1.6  # width over height of a view's box: the view keeps one scale for x and y
+
+
+def drawing(report: dict[str, Any], params) -> tuple[list[Panel], list[Shape]]:
+    """Per orbit one row, per accuracy measure one 2-D view: y = log10 error (the view's y axis
+    points down, so accurate runs are drawn at the top), x = log10 cost stretched so that the
+    view is filled (the grid's ticks give the decades); a label per point gives its numbers."""
+    cost = report["cost"]
+    figure, shapes = [], []
+    for name, orbit in report["orbits"].items():
+        runs = [r for r in orbit["runs"] if "failed" not in r]
+        if not runs:
+            continue
+        views, boxes = [], []
+        for measure_, title in MEASURES.items():
+            view = f"{name}/{measure_}"
+            lx = np.log10([r[cost] for r in runs])
+            y = np.log10(np.maximum([r[measure_] for r in runs], FLOOR))
+            x_lo, x_hi = math.floor(lx.min()), math.ceil(lx.max())
+            y_lo, y_hi = math.floor(y.min()), math.ceil(y.max())
+            stretch = ASPECT * max(y_hi - y_lo, 1) / max(x_hi - x_lo, 1)
+            x = lx * stretch
+            for i, method in enumerate(params["methods"]):
+                mine = [k for k, r in enumerate(runs) if r["method"] == method]
+                if not mine:
+                    continue
+                xy = np.column_stack([x[mine], y[mine]])
+                c = colour(method, i)
+                shapes.append(Shape(f"{view}/{method}/curve", "strips", [xy], c, 1.0, [method], show_labels=True))
+                labels = [f"{method} {runs[k]['setting']}={runs[k]['value']:g}: {runs[k][cost]:.3g} {COSTS[cost]}, "
+                          f"{title} {runs[k][measure_]:.2e}" for k in mine]  # fmt: skip
+                shapes.append(Shape(f"{view}/{method}/runs", "points", [xy], c, 3.0, labels))
+            left, right, top, bottom = x_lo * stretch, x_hi * stretch, y_lo, y_hi
+            xs, ys = range(x_lo, x_hi + 1), range(y_lo, y_hi + 1)
+            shapes.append(Shape(f"{view}/grid/lines", "strips",
+                                [np.array([[k * stretch, top], [k * stretch, bottom]]) for k in xs]
+                                + [np.array([[left, k], [right, k]]) for k in ys], GRID, 0.3, show_labels=False))
+            ticks = [(k * stretch, bottom + 0.4, f"1e{k} {COSTS[cost]}" if k == x_hi else f"1e{k}") for k in xs]
+            ticks += [(left - 0.5, k, f"1e{k}") for k in ys]
+            shapes.append(Shape(f"{view}/grid/ticks", "points", [np.array([t[:2] for t in ticks])], GRID, 0.5,
+                                [t[2] for t in ticks], show_labels=True))  # fmt: skip
+            views.append(view)
+            boxes.append((left - 1.2, right + 0.6, top - 0.6, bottom + 1.4))
+        figure.append(Panel(f"{name}: log10 error (up: more accurate) against log10 {COSTS[cost]}", name,
+                            views=tuple(views), boxes=tuple(boxes)))  # fmt: skip
+    return figure, shapes
+
+
+STUDY = Study(
+    "work-precision",
+    "Work against precision: every method, cost against final-state and energy error",
+    PARAMETERS,
+    {},
+    run,
+    check=check,
+    progress_labels=lambda params: ["reference", *params["methods"]],
+)

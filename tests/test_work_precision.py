@@ -1,0 +1,118 @@
+"""The work-precision study: its numbers against the methods' orders, its recording read back."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from eplab.integrate import evaluations_per_step
+from eplab.methods import METHODS
+
+SHORT = ["--set", "t_end=100", "--set", 'methods=["strang", "si", "saba2", "yoshida6", "rk4", "rk78", "dop853"]',
+         "--set", "dts=[0.1, 0.05]", "--set", "tolerances=[1e-8, 1e-11]", "--set", "scipy_tolerances=[1e-7]",
+         "--set", "repeats=1", "--set", "reference_dt=0.01"]  # fmt: skip
+
+
+def eplab(*args):
+    return subprocess.run([sys.executable, "-m", "eplab", *args], check=False, capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory):
+    out = tmp_path_factory.mktemp("wp")
+    p = eplab("run", "work-precision", *SHORT, "--out", str(out), "--json")
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout)
+
+
+def runs_of(summary, orbit, method):
+    return [r for r in summary["orbits"][orbit]["runs"] if r["method"] == method]
+
+
+def test_every_method_runs_at_every_setting(short):
+    for orbit in ("energy-drift", "normal-mode"):
+        runs = short["orbits"][orbit]["runs"]
+        assert [(r["method"], r["value"]) for r in runs] == [
+            (m, v) for m in ("strang", "si", "saba2", "yoshida6", "rk4") for v in (0.1, 0.05)
+        ] + [("rk78", 1e-8), ("rk78", 1e-11), ("dop853", 1e-7)]
+        for r in runs:
+            assert r["wall_s"] > 0 and r["steps"] > 0
+            if r["method"] != "dop853":  # scipy counts its own (nfev)
+                assert r["evaluations"] == evaluations_per_step(METHODS[r["method"]]) * (r["steps"] + r["rejected"])
+        dop = runs_of(short, orbit, "dop853")[0]
+        assert dop["evaluations"] >= 12 * dop["steps"]  # 12 stages a step, FSAL saves the 13th
+
+
+def test_the_reference_reports_its_own_error(short):
+    ref = short["orbits"]["energy-drift"]["reference"]
+    assert ref["error"] < 1e-11 and ref["rk78_difference"] < 1e-10  # Yoshida 8 at 0.01 over 100 s
+    assert short["orbits"]["normal-mode"]["reference"]["error"] == 0.0  # exact
+
+
+def test_final_errors_converge_at_each_methods_order(short):
+    for name, order in (("strang", 2), ("si", 4), ("yoshida6", 6), ("rk4", 4)):
+        errors = [r["final_error"] for r in runs_of(short, "energy-drift", name)]
+        assert abs(np.log2(errors[0] / errors[1]) - order) < 0.5, (name, errors)
+    rk78 = [r["final_error"] for r in runs_of(short, "energy-drift", "rk78")]
+    assert rk78[1] < 1e-2 * rk78[0]  # tighter tolerance, smaller error
+
+
+def test_splittings_are_exact_on_the_normal_mode_and_runge_kutta_is_not(short):
+    # every flow is exact on phi = p_phi = 0: only round-off remains (2000 steps x a few flows)
+    for name in ("strang", "si", "saba2", "yoshida6"):
+        assert max(r["final_error"] for r in runs_of(short, "normal-mode", name)) < 1e-12
+    assert min(r["final_error"] for r in runs_of(short, "normal-mode", "rk4")) > 1e-6
+
+
+def test_the_cheapest_runs_are_ranked_by_the_cost(short):
+    energy = short["orbits"]["energy-drift"]["cheapest_by_wall_s"]["energy_error"]
+    assert [e["target"] for e in energy] == [1e-4, 1e-6, 1e-8, 1e-10]
+    for entry in energy:
+        costs = [r["wall_s"] for r in entry["ranking"]]
+        assert costs == sorted(costs)
+        for r in entry["ranking"]:  # each reached the target
+            value = float(r["setting"].split("=")[1])
+            run = next(x for x in runs_of(short, "energy-drift", r["method"]) if x["value"] == value)
+            assert run["energy_error"] <= entry["target"]
+
+
+def test_the_recording_draws_log_log_curves(short):
+    store = RrdReader(short["recording"]).store().stream().collect()
+    for measure in ("final_error", "energy_error"):
+        path = f"/work_precision/energy-drift/{measure}/si/runs"
+        xy = np.array(store.reader(index=None, contents=path).to_arrow_table()[f"{path}:Points2D:positions"][0].as_py())
+        runs = runs_of(short, "energy-drift", "si")
+        np.testing.assert_allclose(xy[:, 1], np.log10([r[measure] for r in runs]), rtol=1e-6)  # float32 positions
+        stretch = xy[:, 0] / np.log10([r["wall_s"] for r in runs])  # x: log10 cost, stretched to fill the view
+        np.testing.assert_allclose(stretch, stretch[0], rtol=1e-6)
+        strip = f"/work_precision/energy-drift/{measure}/si/curve"
+        assert store.reader(index=None, contents=strip).to_arrow_table().num_rows == 1
+    text = store.reader(index=None, contents="/manifest").to_arrow_table()["/manifest:TextDocument:text"][0][0].as_py()
+    assert "reference yoshida8 at dt = 0.01" in text  # the reference's provenance
+
+
+def test_a_work_precision_recording_replays_its_numbers(short):
+    p = eplab("replay", short["recording"])  # errors, steps, evaluations; never the clocks
+    assert p.returncode == 0 and "replay: identical" in p.stdout, p.stdout + p.stderr
+
+
+@pytest.mark.parametrize(
+    "setting, message",
+    [("orbits=[\"halo\"]", "orbit 'halo'"), ("cost=cpu", "cost = 'cpu'"), ("dts=[0.3]", "whole number of steps"),
+     ("model=exact", "model = 'exact'"), ("scipy_tolerances=[-1]", "must all be positive")],
+)  # fmt: skip
+def test_bad_input_is_one_line_and_exit_2(tmp_path, setting, message):
+    p = eplab("run", "work-precision", "--set", setting, "--out", str(tmp_path))
+    assert p.returncode == 2 and message in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert not list(tmp_path.glob("*.rrd"))
+
+
+def test_the_full_model_runs_the_same_study(tmp_path):
+    p = eplab("run", "work-precision", *SHORT, "--set", "model=full", "--set", 'methods=["si"]', "--set",
+              'orbits=["energy-drift"]', "--out", str(tmp_path), "--json")  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    si = json.loads(p.stdout)["orbits"]["energy-drift"]["runs"]
+    assert abs(np.log2(si[0]["final_error"] / si[1]["final_error"]) - 4) < 0.5
