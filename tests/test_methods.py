@@ -75,8 +75,9 @@ def reference(strong, strong_start):
 @pytest.mark.parametrize(
     "method, dts",
     [(STRANG, (0.04, 0.02)), (SI, (0.08, 0.04)), (Y6, (0.08, 0.04)), (Y8, (0.08, 0.04)), (RK4, (0.04, 0.02)),
-     (dataclasses.replace(RK78, b_hat=None), (0.16, 0.08))],
-    ids=["strang", "si", "yoshida6", "yoshida8", "rk4", "rk78"],
+     (dataclasses.replace(RK78, b_hat=None), (0.16, 0.08)), *((METHODS[m], (0.1, 0.05)) for m in
+                                                             ("bm4", "bm6", "aba864", "aba1064"))],
+    ids=["strang", "si", "yoshida6", "yoshida8", "rk4", "rk78", "bm4", "bm6", "aba864", "aba1064"],
 )
 def test_measured_convergence_order(method, dts, strong, strong_start, reference):
     errors = [np.abs(final_state(strong, method, strong_start, 8.0, dt) - reference).max() for dt in dts]
@@ -170,16 +171,16 @@ REBOUND_SABA = {
 
 
 def stage_fractions(method, part):
-    """The fractions of the step given to A (part H3) or to B (each H1 kick of the sub-splitting)."""
+    """The fractions of the step given to A (part H3) or to B (its H1 kick: chi and chi* meet there)."""
     return np.array([a for p, a in method.flows if p == part])
 
 
 @pytest.mark.parametrize("name", REBOUND_SABA)
-def test_saba_nodes_are_reboundss_gauss_legendre_tables(name):
+def test_saba_nodes_are_rebounds_gauss_legendre_tables(name):
     a, b = REBOUND_SABA[name]
     drifts, kicks = stage_fractions(METHODS[name], "H3"), stage_fractions(METHODS[name], "H1")
     np.testing.assert_allclose(drifts[: len(a)], a, rtol=0, atol=2e-16)
-    np.testing.assert_allclose(kicks[: len(b)], b, rtol=0, atol=2e-16)  # B = H^2/2, H^1, H^2/2
+    np.testing.assert_allclose(kicks[: len(b)], b, rtol=0, atol=2e-16)  # each B step kicks once by H^1
 
 
 def test_sbab_nodes_are_gauss_lobatto():
@@ -198,16 +199,14 @@ def orbit_errors(eps, methods, dts, t_end=8.0):
     return {m: [np.abs(final_state(model, METHODS[m], x0, t_end, dt) - ref).max() for dt in dts] for m in methods}
 
 
-# Orders in dt where each method's error term dominates (see eplab.methods.saba, blanes2013,
-# blanes_moan): SABA_n's eps h^(2n) at eps = 1e-5 (its eps^2 h^2 is then 1e-5 smaller),
-# ABA(8,6,4)'s and ABA(10,6,4)'s eps^2 h^6 at eps = 0.01, BM's h^p at eps = 0.003 (B's
-# sub-splitting, O(eps^3 h^2), is then below). The tolerance allows for the next term at h = 0.4.
+# Orders in dt where a method's eps-term dominates (see eplab.methods.saba, blanes2013):
+# SABA_n's eps h^(2n) at eps = 1e-5 (its eps^2 h^2 is then 1e-5 smaller), ABA(8,6,4)'s and
+# ABA(10,6,4)'s eps^2 h^6 at eps = 0.01. The tolerance allows for the next term at h = 0.4.
 @pytest.mark.parametrize(
     "eps, dts, expected, tol",
     [(1e-5, (0.4, 0.2), {"saba2": 4, "sbab2": 4, "saba3": 6, "sbab3": 6}, 0.9),
-     (0.01, (0.4, 0.2), {"aba864": 6, "aba1064": 6}, 0.5),
-     (0.003, (0.2, 0.1), {"bm4": 4, "bm6": 6}, 0.3)],
-    ids=["saba", "aba", "blanes-moan"],
+     (0.01, (0.4, 0.2), {"aba864": 6, "aba1064": 6}, 0.5)],
+    ids=["saba", "aba"],
 )  # fmt: skip
 def test_measured_order_in_dt(eps, dts, expected, tol):
     for name, errors in orbit_errors(eps, expected, dts).items():

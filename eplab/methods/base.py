@@ -50,24 +50,36 @@ def compose(flows, weights) -> tuple[tuple[str, float], ...]:
     return merged((part, w * a) for w in weights for part, a in flows)
 
 
-# H = A + eps B with A = H2, exact rotations (the part H^3), and eps B = H^1 + H^2. B's flow is
-# its own Strang sub-splitting, with the cheaper H^2 flow outside; since {H^1, H^2} = O(eps^2),
-# it adds O(eps^3 h^2) to the error.
-A_FLOW = (("H3", 1.0),)
-B_FLOW = strang_flows("H2", "H1")
+# H = A + eps B with A = H2, exact rotations (the part H^3), and eps B = H^1 + H^2, whose two
+# exact flows enter through McLachlan's chi/chi* form: chi(h) is the flows of H^3, H^2, H^1 in
+# turn, chi*(h) its adjoint (the same, reversed). For two parts chi(alpha_1 h) chi*(alpha_2 h)
+# chi(alpha_3 h) ... is the ABA method; for three it keeps the method's order in h (R. I.
+# McLachlan, Commun. Comput. Phys. 31 (2022) 987; pyhamsys steps its methods so).
+CHI_ABA = ("H3", "H2", "H1")  # A first: the A steps fall where chi* meets chi
+CHI_BAB = ("H1", "H2", "H3")  # B first
 
 
 def splitting(a, b) -> tuple[tuple[str, float], ...]:
     """exp(a_1 h A) exp(b_1 h eps B) exp(a_2 h A) ... (ABA form), or with b first when b is
-    the longer sequence (BAB form); a and b alternate, one of them one entry longer."""
+    the longer sequence (BAB form); a and b alternate, one of them one entry longer.
+
+    Written as chi(alpha_1 h) chi*(alpha_2 h) ...: the steps w = (a_1, b_1, a_2, ...) are the
+    sums of neighbouring alphas, w_1 = alpha_1, w_k = alpha_(k-1) + alpha_k, w_last = alpha_last.
+    """
     if abs(len(a) - len(b)) != 1:
         raise ValueError("a splitting alternates: one sequence must be one entry longer")
     first, second = (a, b) if len(a) > len(b) else (b, a)
-    flow_1, flow_2 = (A_FLOW, B_FLOW) if len(a) > len(b) else (B_FLOW, A_FLOW)
-    steps = [(flow_1, w) for w in first]
-    for i, w in enumerate(second):
-        steps.insert(2 * i + 1, (flow_2, w))
-    return merged((part, w * x) for flow, w in steps for part, x in flow)
+    steps = [x for pair in zip(first, second) for x in pair] + [first[-1]]
+    alphas = [steps[0]]
+    for w in steps[1:-1]:
+        alphas.append(w - alphas[-1])
+    if abs(alphas[-1] - steps[-1]) > 1e-14:
+        raise ValueError("the A and the B steps must each sum to one")
+    if steps == steps[::-1]:  # the recursion rounds from one end: symmetric again, to the last bit
+        alphas = [(x + y) / 2 for x, y in zip(alphas, alphas[::-1])]
+    chi = CHI_ABA if len(a) > len(b) else CHI_BAB
+    maps = (chi if k % 2 == 0 else chi[::-1] for k in range(len(alphas)))
+    return merged((part, alpha) for alpha, parts in zip(alphas, maps) for part in parts)
 
 
 def palindrome(half, length: int) -> tuple[float, ...]:

@@ -1,8 +1,7 @@
 """Blanes, Casas, Farres, Laskar, Makazaga & Murua's ABA(8,6,4) and ABA(10,6,4) for H = A + eps B.
 
-Global error O(eps h^s + eps^2 h^n + eps^3 h^m) for (s, n, m); with B's Strang sub-splitting
-(eplab.methods.base) the eps^3 term becomes O(eps^3 h^2). Some A steps are negative: fine for
-rotations.
+Global error O(eps h^s + eps^2 h^n + eps^3 h^m) for (s, n, m), and of order 4 for any eps.
+Some A steps are negative: fine for rotations.
 
 S. Blanes, F. Casas, A. Farres, J. Laskar, J. Makazaga & A. Murua, Appl. Numer. Math. 68
 (2013) 58, Table 3. Digits as in REBOUND, src/integrator_saba.c (hannorein/rebound @ 6c44115),

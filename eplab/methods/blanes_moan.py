@@ -1,8 +1,7 @@
 """Blanes & Moan's BM4 (S6, order 4) and BM6 (S10, order 6): ABA splittings for any H = A + B.
 
-Here A = H2 (rotations) and B = H^1 + H^2 by its Strang sub-splitting, as for SABA_n
-(eplab.methods.base). That adds O(eps^3 h^2), below the method's own O(eps h^p) while
-eps^2 << h^(p-2).
+Here A = H2 (rotations) and B = H^1 + H^2 by the chi/chi* form, as for SABA_n
+(eplab.methods.base), which keeps the order with three parts.
 
 S. Blanes & P. C. Moan, J. Comput. Appl. Math. 142 (2002) 313, Table 2 (S6) and Table 3 (S10);
 digits as checked in ../shared/methods.md sec. 2.5 (also pyhamsys, cchandre/pyhamsys @ 47ed4d9).

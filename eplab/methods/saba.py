@@ -2,8 +2,8 @@
 
 SABA_n kicks by eps B at the Gauss-Legendre nodes of the step with their weights and moves
 by A across the gaps; SBAB_n does the same at the Gauss-Lobatto nodes, so it kicks first and
-last. Global error O(eps h^(2n) + eps^2 h^2) (Laskar & Robutel's tau^(2n) eps + tau^2 eps^2),
-plus the O(eps^3 h^2) of B's own sub-splitting (eplab.methods.base).
+last. Global error O(eps h^(2n) + eps^2 h^2) (Laskar & Robutel's tau^(2n) eps + tau^2 eps^2);
+B = H^1 + H^2 enters by the chi/chi* form (eplab.methods.base).
 
 J. Laskar & P. Robutel, Celest. Mech. Dyn. Astron. 80 (2001) 39, sec. 2 and 3 (the family
 is McLachlan's, BIT 35 (1995) 258). The nodes are computed, not typed; tests check them
@@ -48,7 +48,7 @@ def saba(n: int) -> Composition:
         order=2,
         flows=splitting(palindromic(gaps), palindromic(w)),
         source=f"Laskar & Robutel (2001) SABA{n}: kicks at the {n} Gauss-Legendre nodes",
-        eps_orders=(2 * n, 2, 2),
+        eps_orders=(2 * n, 2),
     )
 
 
@@ -59,7 +59,7 @@ def sbab(n: int) -> Composition:
         order=2,
         flows=splitting(palindromic(np.diff(c)), palindromic(w)),
         source=f"Laskar & Robutel (2001) SBAB{n}: kicks at the {n + 1} Gauss-Lobatto nodes",
-        eps_orders=(2 * n, 2, 2),
+        eps_orders=(2 * n, 2),
     )
 
 

@@ -1,0 +1,225 @@
+"""eplab against its peers on one problem, at matched accuracy, measured in one run.
+
+    python benchmarks/bench_peers.py [--t-end 1000] [--repeat 3]
+
+The problem: the energy-drift orbit of the 4:1 resonance (eps = 0.05, phi(0) = 1.55, H2 = 5),
+truncated at degree 5, to t_end. Every run is measured against the reference of the
+work-precision study (Yoshida 8 at dt = 0.005, its own error printed). Peers:
+
+- scipy's solve_ivp(DOP853): the work-precision study's baseline, given eplab's compiled
+  vector field (what a Python user would reach for, at its fastest);
+- heyoka (Taylor's method, LLVM-compiled; the strongest integrator for smooth polynomial
+  systems), on the same polynomial vector field built from eplab's sympy Hamiltonian;
+- pyhamsys (splitting integrators in Python) with its BM4 and ABA864, given eplab's own
+  compiled exact flows as its chi and chi* maps: the same methods as eplab's bm4 and aba864,
+  stepped by pyhamsys's Python loop.
+
+A peer that is not installed is said so and skipped (pip install heyoka pyhamsys). Wall
+times are medians of --repeat runs of the integration alone (compiling, building and
+observing the energy are outside the clock). At matched accuracy means: each method's cost
+interpolated log-log between its two measured runs that bracket the accuracy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import sympy as sp
+
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_core import machine
+
+from eplab import model as symbolic
+from eplab import recipes
+from eplab.studies import work_precision
+
+ENERGY_TARGETS = (1e-6, 1e-7, 1e-8, 1e-9)
+FINAL_TARGETS = (1e-4, 1e-6, 1e-8, 1e-10)
+
+
+def wall_at(runs: list[dict], measure: str, target: float) -> float | None:
+    """The wall time at which a method's curve reaches `target`, log-log between the measured
+    runs on either side of it (None outside the curve)."""
+    pts = sorted((r[measure], r["wall_s"]) for r in runs if r.get(measure, 0) > 0)
+    for (e0, w0), (e1, w1) in itertools.pairwise(pts):
+        if e0 <= target <= e1:
+            if e0 == e1:
+                return min(w0, w1)
+            f = (math.log(target) - math.log(e1)) / (math.log(e0) - math.log(e1))
+            return math.exp(math.log(w1) + f * (math.log(w0) - math.log(w1)))
+    return None
+
+
+def timed(run, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def heyoka_runs(model, x0, t_end, ref, repeat) -> list[dict] | str:
+    try:
+        import heyoka as hy
+    except ImportError:
+        return "not installed (pip install heyoka)"
+    wz, wp = model.frequencies
+    H = symbolic.truncated_hamiltonian(model.degree).subs({symbolic.w_z: wz, symbolic.w_phi: wp, symbolic.eps: model.eps})
+    variables = hy.make_vars("Z", "Phi", "P_z", "P_phi")
+
+    def polynomial(f):  # monomials as products: heyoka's pow(x, 2.0) has a Taylor series singular at x = 0
+        out = hy.expression(0.0)
+        for powers, c in sp.Poly(f, *symbolic.STATE).terms():
+            term = hy.expression(float(c))
+            for v, k in zip(variables, powers):
+                for _ in range(k):
+                    term = term * v
+            out = out + term
+        return out
+
+    S = symbolic.STATE
+    field = [sp.diff(H, S[2]), sp.diff(H, S[3]), -sp.diff(H, S[0]), -sp.diff(H, S[1])]
+    system = list(zip(variables, map(polynomial, field)))
+    h0 = float(model.energy(x0)[0])
+    runs = []
+    for tol in (1e-6, 1e-8, 1e-10, 1e-12, 1e-14, 1e-15):
+        ta = hy.taylor_adaptive(system, [float(v) for v in x0], tol=tol)
+
+        def again(ta=ta):
+            ta.time = 0.0
+            ta.state[:] = x0
+            return ta.propagate_until(t_end)
+
+        wall = timed(again, repeat)
+        steps = again()[3]
+        final = float(np.abs(ta.state - ref).max())
+        ta.time, ta.state[:] = 0.0, x0
+        worst = 0.0
+        while ta.time < t_end:  # observed: the energy after every step
+            ta.step(max_delta_t=t_end - ta.time)
+            worst = max(worst, abs(float(model.energy(ta.state)[0]) - h0))
+        runs.append({"method": "heyoka", "value": tol, "steps": steps, "wall_s": wall, "final_error": final,
+                     "energy_error": worst})  # fmt: skip
+    return runs
+
+
+def pyhamsys_runs(model, x0, t_end, ref, dts, repeat) -> list[dict] | str:
+    try:
+        from pyhamsys import Parameters, solve_ivp_symp
+    except ImportError:
+        return "not installed (pip install pyhamsys)"
+    k, c, w = model.kernels, tuple(model.coefficients), model.frequencies
+    table = {}
+
+    def rotate(h, y):
+        if h not in table:
+            table[h] = k.rotation_table(np.array([1.0]), h, w)
+        return k.rotation_flow(table[h], 0, y)
+
+    # chi(h) = exp(h X_n) ... exp(h X_1): the flows of H^1, H^2, H^3 in that order; chi* the reverse
+    chi = lambda h, t, y: np.array(rotate(h, k.coupling_flow(h, k.kick_flow(h, tuple(y), c), c)))
+    chi_star = lambda h, t, y: np.array(k.kick_flow(h, k.coupling_flow(h, rotate(h, tuple(y)), c), c))
+    h0 = float(model.energy(x0)[0])
+    runs = []
+    for solver in ("BM4", "ABA864"):
+        for dt in dts:
+            params = Parameters(step=dt, solver=solver, display=False)
+            solve = lambda p=params: solve_ivp_symp(chi, chi_star, (0.0, t_end), np.array(x0), t_eval=[0.0, t_end], params=p)
+            wall = timed(solve, repeat)
+            worst = [0.0]
+            observe = lambda t, y, worst=worst: worst.__setitem__(0, max(worst[0], abs(float(model.energy(y)[0]) - h0)))
+            sol = solve_ivp_symp(chi, chi_star, (0.0, t_end), np.array(x0), t_eval=[0.0, t_end], params=params,
+                                 command=observe)  # fmt: skip
+            runs.append({"method": f"pyhamsys {solver}", "value": dt, "steps": round(t_end / dt), "wall_s": wall,
+                         "final_error": float(np.abs(sol.y[:, -1] - ref).max()), "energy_error": worst[0]})  # fmt: skip
+    return runs
+
+
+def by_method(runs: list[dict]) -> dict[str, list[dict]]:
+    out: dict[str, list[dict]] = {}
+    for r in runs:
+        out.setdefault(r["method"], []).append(r)
+    return out
+
+
+def comparison(title, curves, measure, targets, ours, theirs) -> None:
+    """At each target: the best of `ours` against each of `theirs`, as wall-time ratios."""
+    print(f"\n## {title}")
+    print(f"{'target':>8}  {'eplab best':<24} {'wall ms':>9}  " + "  ".join(f"{p:>22}" for p in theirs))
+    for target in targets:
+        mine = {m: wall_at(curves[m], measure, target) for m in ours if m in curves}
+        mine = {m: v for m, v in mine.items() if v is not None}
+        if not mine:
+            print(f"{target:8.0e}  no eplab method reached it")
+            continue
+        best = min(mine, key=mine.get)
+        cells = []
+        for peer in theirs:
+            v = wall_at(curves.get(peer, []), measure, target)
+            cells.append(f"{'-':>22}" if v is None else f"{v * 1e3:9.3g} ms = {v / mine[best]:6.3g}x")
+        print(f"{target:8.0e}  {best:<24} {mine[best] * 1e3:9.3g}  " + "  ".join(cells))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--t-end", type=float, default=1000.0)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    print(f"# eplab against its peers: {machine()}")
+    recipe = recipes.load("work-precision")
+    params = recipes.resolve(recipe, {"t_end": args.t_end, "orbits": ["energy-drift"], "repeats": args.repeat,
+                                      "dts": [0.4, 0.2, 0.1, 0.05, 0.025, 0.0125],
+                                      "scipy_tolerances": [1e-6, 1e-8, 1e-10, 1e-12]})  # fmt: skip
+    result = recipe.study.run(params)
+    orbit = result.report["orbits"]["energy-drift"]
+    ref = orbit["reference"]
+    print(f"problem: 4:1, eps = 0.05, degree 5, energy-drift start, t_end = {args.t_end:g}; "
+          f"reference {ref['how']}, its error {ref['error']:.1e} ({ref['error_how']}), "
+          f"{ref['rk78_difference']:.1e} {ref['rk78_how']}")  # fmt: skip
+    model = work_precision.model_of(params)
+    x0 = np.array(orbit["x0"])
+    ref_state = work_precision.reference(model, "energy-drift", x0, params)["state"]
+    runs = list(orbit["runs"])
+    peers = {"heyoka": heyoka_runs(model, x0, args.t_end, ref_state, args.repeat),
+             "pyhamsys": pyhamsys_runs(model, x0, args.t_end, ref_state, [0.1, 0.05, 0.025], args.repeat)}  # fmt: skip
+    for name, got in peers.items():
+        if isinstance(got, str):
+            print(f"{name}: {got}; its rows are skipped")
+        else:
+            runs += got
+    curves = by_method(runs)
+    print("\n## every run (wall: median of the integration alone)")
+    print(f"{'method':<16} {'setting':>8} {'steps':>8} {'wall ms':>9} {'final error':>12} {'max |dH|':>10}")
+    for r in runs:
+        print(f"{r['method']:<16} {r['value']:>8.3g} {r['steps']:>8} {r['wall_s'] * 1e3:>9.3g} "
+              f"{r['final_error']:>12.2e} {r['energy_error']:>10.2e}")  # fmt: skip
+    ours = [m for m in params["methods"] if m != "dop853"]
+    # the issue's targets
+    print("\n## rk78 against scipy DOP853 at the same final-state error (target: >= 50x)")
+    for target in FINAL_TARGETS + (1e-5, 1e-7):
+        a, b = wall_at(curves["rk78"], "final_error", target), wall_at(curves["dop853"], "final_error", target)
+        if a is not None and b is not None:
+            print(f"  {target:8.0e}: rk78 {a * 1e3:.3g} ms, dop853 {b * 1e3:.3g} ms: {b / a:.0f}x")
+    theirs = ["heyoka", "dop853", "pyhamsys BM4", "pyhamsys ABA864"]
+    comparison("max |H - H(0)|: eplab's best against the peers (x: the peer's wall over eplab's best)", curves,
+               "energy_error", ENERGY_TARGETS, ours, theirs)  # fmt: skip
+    comparison("final-state error: the same", curves, "final_error", FINAL_TARGETS, ours, theirs)
+    print("\n## the same methods, eplab's loop against pyhamsys's (BM4, ABA864; final-state error)")
+    for mine, peer in (("bm4", "pyhamsys BM4"), ("aba864", "pyhamsys ABA864")):
+        for r in curves.get(peer, []):
+            ours_ = next((x for x in curves[mine] if x["value"] == r["value"]), None)
+            if ours_ is not None:
+                print(f"  {mine} dt = {r['value']:g}: final error eplab {ours_['final_error']:.3e}, pyhamsys "
+                      f"{r['final_error']:.3e}; wall {r['wall_s'] / ours_['wall_s']:.0f}x eplab's")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
