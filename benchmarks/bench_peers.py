@@ -11,8 +11,8 @@ work-precision study (Yoshida 8 at dt = 0.005, its own error printed). Peers:
 - heyoka (Taylor's method, LLVM-compiled; the strongest integrator for smooth polynomial
   systems), on the same polynomial vector field built from eplab's sympy Hamiltonian;
 - pyhamsys (splitting integrators in Python) with its BM4 and ABA864, given eplab's own
-  compiled exact flows as its chi and chi* maps: the same methods as eplab's bm4 and aba864,
-  stepped by pyhamsys's Python loop.
+  compiled exact flows as its chi and chi* maps: the same methods as eplab's bm4 and aba864
+  (their errors agree, a check of both), stepped by pyhamsys's Python loop.
 
 A peer that is not installed is said so and skipped (pip install heyoka pyhamsys). Wall
 times are medians of --repeat runs of the integration alone (compiling, building and
@@ -124,9 +124,10 @@ def pyhamsys_runs(model, x0, t_end, ref, dts, repeat) -> list[dict] | str:
             table[h] = k.rotation_table(np.array([1.0]), h, w)
         return k.rotation_flow(table[h], 0, y)
 
-    # chi(h) = exp(h X_n) ... exp(h X_1): the flows of H^1, H^2, H^3 in that order; chi* the reverse
-    chi = lambda h, t, y: np.array(rotate(h, k.coupling_flow(h, k.kick_flow(h, tuple(y), c), c)))
-    chi_star = lambda h, t, y: np.array(k.kick_flow(h, k.coupling_flow(h, rotate(h, tuple(y)), c), c))
+    # chi(h) = exp(h X_n) ... exp(h X_1) with X_1, X_2, X_3 the flows of H^3, H^2, H^1: eplab's
+    # chi (eplab.methods.base), so that both step the same method; chi* the reverse
+    chi = lambda h, t, y: np.array(k.kick_flow(h, k.coupling_flow(h, rotate(h, tuple(y)), c), c))
+    chi_star = lambda h, t, y: np.array(rotate(h, k.coupling_flow(h, k.kick_flow(h, tuple(y), c), c)))
     h0 = float(model.energy(x0)[0])
     runs = []
     for solver in ("BM4", "ABA864"):
