@@ -97,7 +97,11 @@ def snapshot(file: Path, out: Path, size: str = "1600x900", timeout: float = 180
         raise EplabError(f"snapshot needs a virtual X server and Mesa: apt-get install {SNAPSHOT_PACKAGES}")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.stem}.{os.getpid()}.png")
-    cmd = ["xvfb-run", "-a", "-s", f"-screen 0 {size}x24", rerun_executable(), "--bind", "127.0.0.1", "--port", "auto",
+    w, h = (int(v) for v in size.split("x"))
+    # a screen twice the window's size: X puts the pointer at the screen's centre, which is then
+    # off the window, so no hover tooltip lands in the picture
+    cmd = ["xvfb-run", "-a", "-s", f"-screen 0 {2 * w}x{2 * h}x24", rerun_executable(), "--bind", "127.0.0.1",
+           "--port", "auto",
            "--screenshot-to", str(tmp), "--window-size", size, str(file)]  # fmt: skip
     env = {**os.environ, "CI": "true", "RUST_LOG": "error"}  # CI: no analytics, no first-run banner
     # a session of its own, so that a timeout ends the viewer and the X server, not only xvfb-run
