@@ -183,6 +183,17 @@ def test_saba_nodes_are_rebounds_gauss_legendre_tables(name):
     np.testing.assert_allclose(kicks[: len(b)], b, rtol=0, atol=2e-16)  # each B step kicks once by H^1
 
 
+def test_corrector_coefficients_are_rebounds():
+    from eplab.methods.saba import corrector_coefficient, gauss_legendre
+
+    # reb_saba_cc in REBOUND's src/integrator_saba.c, and Laskar & Robutel's closed forms
+    rebound = [1 / 12, 0.01116454968463011276968973577058865137738, 0.005634593363122809402267823769797538671562,
+               0.003396775048208601331532157783492144]  # fmt: skip
+    for n, g in enumerate(rebound, start=1):
+        assert corrector_coefficient(*gauss_legendre(n)[::-1]) == pytest.approx(g, rel=1e-13)
+    assert rebound[1] == pytest.approx((2 - np.sqrt(3)) / 24, rel=1e-15)
+
+
 def test_sbab_nodes_are_gauss_lobatto():
     # Laskar & Robutel (2001) sec. 3: SBAB4 kicks 1/20, 49/180, 16/45 and drifts 1/2 -+ sqrt(21)/14
     sbab4 = METHODS["sbab4"]
@@ -201,12 +212,14 @@ def orbit_errors(eps, methods, dts, t_end=8.0):
 
 # Orders in dt where a method's eps-term dominates (see eplab.methods.saba, blanes2013):
 # SABA_n's eps h^(2n) at eps = 1e-5 (its eps^2 h^2 is then 1e-5 smaller), ABA(8,6,4)'s and
-# ABA(10,6,4)'s eps^2 h^6 at eps = 0.01. The tolerance allows for the next term at h = 0.4.
+# ABA(10,6,4)'s eps^2 h^6 at eps = 0.01, SABAC2's eps h^4 + eps^2 h^4 at eps = 0.03 (the
+# corrector took away eps^2 h^2). The tolerance allows for the next term at h = 0.4.
 @pytest.mark.parametrize(
     "eps, dts, expected, tol",
     [(1e-5, (0.4, 0.2), {"saba2": 4, "sbab2": 4, "saba3": 6, "sbab3": 6}, 0.9),
-     (0.01, (0.4, 0.2), {"aba864": 6, "aba1064": 6}, 0.5)],
-    ids=["saba", "aba"],
+     (0.01, (0.4, 0.2), {"aba864": 6, "aba1064": 6}, 0.5),
+     (0.03, (0.2, 0.1), {"sabac2": 4}, 0.3)],
+    ids=["saba", "aba", "sabac"],
 )  # fmt: skip
 def test_measured_order_in_dt(eps, dts, expected, tol):
     for name, errors in orbit_errors(eps, expected, dts).items():
@@ -216,10 +229,11 @@ def test_measured_order_in_dt(eps, dts, expected, tol):
 
 def test_measured_order_in_eps():
     """At fixed h, Strang's error is O(eps h^2); SABA_n's and SBAB_n's, n >= 2, O(eps^2 h^2):
-    the step resolves the rotations and the eps^2 term is what remains."""
-    names = ["strang", "saba1", "sbab1", "saba2", "saba3", "saba4", "sbab2", "sbab3", "sbab4"]
+    the step resolves the rotations and the eps^2 term is what remains; with the corrector,
+    SABAC2's is O(eps h^4) again."""
+    names = ["strang", "saba1", "sbab1", "saba2", "saba3", "saba4", "sbab2", "sbab3", "sbab4", "sabac2"]
     at = [orbit_errors(eps, names, (0.05,)) for eps in (0.03, 0.003)]
     for name in names:
         measured = np.log10(at[0][name][0] / at[1][name][0])
-        expected = 1 if name in ("strang", "saba1", "sbab1") else 2
+        expected = 1 if name in ("strang", "saba1", "sbab1", "sabac2") else 2
         assert abs(measured - expected) < 0.1, (name, measured)

@@ -50,26 +50,42 @@ def compose(flows, weights) -> tuple[tuple[str, float], ...]:
     return merged((part, w * a) for w in weights for part, a in flows)
 
 
-# H = A + eps B with A = H2, exact rotations (the part H^3), and eps B = H^1 + H^2, whose two
-# exact flows enter through McLachlan's chi/chi* form: chi(h) is the flows of H^3, H^2, H^1 in
-# turn, chi*(h) its adjoint (the same, reversed). For two parts chi(alpha_1 h) chi*(alpha_2 h)
-# chi(alpha_3 h) ... is the ABA method; for three it keeps the method's order in h (R. I.
-# McLachlan, Commun. Comput. Phys. 31 (2022) 987; pyhamsys steps its methods so).
+# H = A + eps B with A = H2, exact rotations (the part H^3), and eps B = H^1 + H^2, which has
+# two exact flows. A B step of b h is one of two things:
+# - splitting(): a reversible Strang step H^2(b h/2) H^1(b h) H^2(b h/2), the exact flow of a
+#   B~ = B + O(eps^2 b^2 h^2), the same for every step: the method is the ABA method of A + eps B~,
+#   with its eps-structure and its correctors, at the price of O(eps^3 h^2) (Laskar & Robutel's family).
+# - chi_splitting(): McLachlan's chi/chi* form, chi(h) the flows of H^3, H^2, H^1 in turn,
+#   chi*(h) its adjoint, the method chi(alpha_1 h) chi*(alpha_2 h) ...; for two parts that is
+#   the ABA method itself, for three it keeps the method's order in h (R. I. McLachlan, Commun.
+#   Comput. Phys. 31 (2022) 987; pyhamsys steps its methods so). Measured: BM6 of order 6.0 at
+#   eps = 0.3 (2.0 with Strang steps), ABA(8,6,4) 100x more accurate at eps = 0.03, h = 0.05;
+#   but an O(eps^2 h^2) term that no corrector removes (SABAC3 20x worse at eps = 0.03).
+B_STEP = strang_flows("H2", "H1")  # reversible: its step at -b undoes the one at b
 CHI_ABA = ("H3", "H2", "H1")  # A first: the A steps fall where chi* meets chi
 CHI_BAB = ("H1", "H2", "H3")  # B first
 
 
-def splitting(a, b) -> tuple[tuple[str, float], ...]:
-    """exp(a_1 h A) exp(b_1 h eps B) exp(a_2 h A) ... (ABA form), or with b first when b is
-    the longer sequence (BAB form); a and b alternate, one of them one entry longer.
-
-    Written as chi(alpha_1 h) chi*(alpha_2 h) ...: the steps w = (a_1, b_1, a_2, ...) are the
-    sums of neighbouring alphas, w_1 = alpha_1, w_k = alpha_(k-1) + alpha_k, w_last = alpha_last.
-    """
+def _alternating(a, b) -> tuple[list[float], bool]:
+    """The steps a_1, b_1, a_2, ... (ABA) or b_1, a_1, b_2, ... (BAB, when b is longer)."""
     if abs(len(a) - len(b)) != 1:
         raise ValueError("a splitting alternates: one sequence must be one entry longer")
     first, second = (a, b) if len(a) > len(b) else (b, a)
-    steps = [x for pair in zip(first, second) for x in pair] + [first[-1]]
+    return [x for pair in zip(first, second) for x in pair] + [first[-1]], len(a) > len(b)
+
+
+def splitting(a, b) -> tuple[tuple[str, float], ...]:
+    """exp(a_1 h A) exp(b_1 h eps B) exp(a_2 h A) ... (ABA form), or with b first when b is
+    the longer sequence (BAB form); every B step a reversible Strang step."""
+    steps, a_first = _alternating(a, b)
+    parts = ((("H3", 1.0),), B_STEP) if a_first else (B_STEP, (("H3", 1.0),))
+    return merged((p, w * f) for k, w in enumerate(steps) for p, f in parts[k % 2])
+
+
+def chi_splitting(a, b) -> tuple[tuple[str, float], ...]:
+    """The same method in chi/chi* form: the steps w = (a_1, b_1, a_2, ...) are the sums of
+    neighbouring alphas, w_1 = alpha_1, w_k = alpha_(k-1) + alpha_k, w_last = alpha_last."""
+    steps, a_first = _alternating(a, b)
     alphas = [steps[0]]
     for w in steps[1:-1]:
         alphas.append(w - alphas[-1])
@@ -77,7 +93,7 @@ def splitting(a, b) -> tuple[tuple[str, float], ...]:
         raise ValueError("the A and the B steps must each sum to one")
     if steps == steps[::-1]:  # the recursion rounds from one end: symmetric again, to the last bit
         alphas = [(x + y) / 2 for x, y in zip(alphas, alphas[::-1])]
-    chi = CHI_ABA if len(a) > len(b) else CHI_BAB
+    chi = CHI_ABA if a_first else CHI_BAB
     maps = (chi if k % 2 == 0 else chi[::-1] for k in range(len(alphas)))
     return merged((part, alpha) for alpha, parts in zip(alphas, maps) for part in parts)
 

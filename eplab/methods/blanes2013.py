@@ -1,14 +1,15 @@
 """Blanes, Casas, Farres, Laskar, Makazaga & Murua's ABA(8,6,4) and ABA(10,6,4) for H = A + eps B.
 
-Global error O(eps h^s + eps^2 h^n + eps^3 h^m) for (s, n, m), and of order 4 for any eps.
-Some A steps are negative: fine for rotations.
+Global error O(eps h^s + eps^2 h^n + eps^3 h^m) for (s, n, m), and of order 4 for any eps;
+B = H^1 + H^2 in the chi/chi* form (eplab.methods.base). Some A steps are negative: fine for
+rotations.
 
 S. Blanes, F. Casas, A. Farres, J. Laskar, J. Makazaga & A. Murua, Appl. Numer. Math. 68
 (2013) 58, Table 3. Digits as in REBOUND, src/integrator_saba.c (hannorein/rebound @ 6c44115),
 first halves of the palindromes; ../shared/methods.md sec. 2.3.
 """
 
-from eplab.methods.base import Composition, palindrome, splitting
+from eplab.methods.base import Composition, chi_splitting, palindrome
 
 ABA864_A = (0.0711334264982231177779387300061549964174, 0.241153427956640098736487795326289649618,
             0.521411761772814789212136078067994229991, -0.333698616227678005726562603400438876027)  # fmt: skip
@@ -23,14 +24,14 @@ ABA1064_B = (0.09585888083707521061077150377145884776921, 0.20444615314299878068
 ABA864 = Composition(
     name="aba864",
     order=4,
-    flows=splitting(palindrome(ABA864_A, 8), palindrome(ABA864_B, 7)),
+    flows=chi_splitting(palindrome(ABA864_A, 8), palindrome(ABA864_B, 7)),
     source="Blanes et al. (2013) ABA(8,6,4), 7 B stages",
     eps_orders=(8, 6, 4),
 )
 ABA1064 = Composition(
     name="aba1064",
     order=4,
-    flows=splitting(palindrome(ABA1064_A, 9), palindrome(ABA1064_B, 8)),
+    flows=chi_splitting(palindrome(ABA1064_A, 9), palindrome(ABA1064_B, 8)),
     source="Blanes et al. (2013) ABA(10,6,4), 8 B stages",
     eps_orders=(10, 6, 4),
 )

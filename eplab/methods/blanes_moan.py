@@ -1,14 +1,14 @@
 """Blanes & Moan's BM4 (S6, order 4) and BM6 (S10, order 6): ABA splittings for any H = A + B.
 
-Here A = H2 (rotations) and B = H^1 + H^2 by the chi/chi* form, as for SABA_n
-(eplab.methods.base), which keeps the order with three parts.
+Here A = H2 (rotations) and B = H^1 + H^2 in the chi/chi* form (eplab.methods.base), which
+keeps the order with three parts.
 
 S. Blanes & P. C. Moan, J. Comput. Appl. Math. 142 (2002) 313, Table 2 (S6) and Table 3 (S10);
 digits as checked in ../shared/methods.md sec. 2.5 (also pyhamsys, cchandre/pyhamsys @ 47ed4d9).
 The last a and b of each half are fixed by consistency: sum a = sum b = 1.
 """
 
-from eplab.methods.base import Composition, palindrome, splitting
+from eplab.methods.base import Composition, chi_splitting, palindrome
 
 BM4_A = (0.0792036964311957, 0.353172906049774, -0.0420650803577195)
 BM4_B = (0.209515106613362, -0.143851773179818)
@@ -22,7 +22,7 @@ def blanes_moan(name: str, order: int, a: tuple, b: tuple) -> Composition:
     return Composition(
         name=name,
         order=order,
-        flows=splitting(palindrome(a_half, 2 * len(a_half) - 1), palindrome(b_half, 2 * len(b_half))),
+        flows=chi_splitting(palindrome(a_half, 2 * len(a_half) - 1), palindrome(b_half, 2 * len(b_half))),
         source=f"Blanes & Moan (2002) {'S6' if order == 4 else 'S10'}, {2 * len(b_half)} B stages",
     )
 
