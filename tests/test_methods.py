@@ -215,16 +215,18 @@ def orbit_errors(eps, methods, dts, t_end=8.0):
 # ABA(10,6,4)'s eps^2 h^6 at eps = 0.01, SABAC2's eps h^4 + eps^2 h^4 at eps = 0.03 (the
 # corrector took away eps^2 h^2). The tolerance allows for the next term at h = 0.4.
 @pytest.mark.parametrize(
-    "eps, dts, expected, tol",
-    [(1e-5, (0.4, 0.2), {"saba2": 4, "sbab2": 4, "saba3": 6, "sbab3": 6}, 0.9),
-     (0.01, (0.4, 0.2), {"aba864": 6, "aba1064": 6}, 0.5),
-     (0.03, (0.2, 0.1), {"sabac2": 4}, 0.3)],
+    "eps, dts, names, term, tol",
+    [(1e-5, (0.4, 0.2), ("saba2", "sbab2", "saba3", "sbab3"), 0, 0.9),
+     (0.01, (0.4, 0.2), ("aba864", "aba1064"), 1, 0.5),
+     (0.03, (0.2, 0.1), ("sabac2",), 1, 0.3)],
     ids=["saba", "aba", "sabac"],
 )  # fmt: skip
-def test_measured_order_in_dt(eps, dts, expected, tol):
-    for name, errors in orbit_errors(eps, expected, dts).items():
+def test_measured_order_in_dt(eps, dts, names, term, tol):
+    """term: which of the method's eps_orders (s, n, m) dominates, eps h^s or eps^2 h^n."""
+    for name, errors in orbit_errors(eps, names, dts).items():
         assert errors[1] > 1e-12, (name, errors)
-        assert abs(np.log2(errors[0] / errors[1]) - expected[name]) < tol, (name, errors)
+        expected = METHODS[name].eps_orders[term]
+        assert abs(np.log2(errors[0] / errors[1]) - expected) < tol, (name, errors, expected)
 
 
 def test_measured_order_in_eps():
