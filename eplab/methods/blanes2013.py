@@ -21,17 +21,20 @@ ABA1064_A = (0.03809449742241219545697532230863756534060, 0.14529871611691374929
 ABA1064_B = (0.09585888083707521061077150377145884776921, 0.2044461531429987806805077839164344779763,
              0.2170703479789911017143385924306336714532, -0.01737538195906509300561788011852699719871)  # fmt: skip
 
-ABA864 = Composition(
-    name="aba864",
-    order=4,
-    flows=chi_splitting(palindrome(ABA864_A, 8), palindrome(ABA864_B, 7)),
-    source="Blanes et al. (2013) ABA(8,6,4), 7 B stages",
-    eps_orders=(8, 6, 4),
-)
-ABA1064 = Composition(
-    name="aba1064",
-    order=4,
-    flows=chi_splitting(palindrome(ABA1064_A, 9), palindrome(ABA1064_B, 8)),
-    source="Blanes et al. (2013) ABA(10,6,4), 8 B stages",
-    eps_orders=(10, 6, 4),
-)
+
+
+def aba(eps_orders: tuple[int, int, int], a_half: tuple, b_half: tuple) -> Composition:
+    """ABA(s, n, m) from the first halves of its A and B steps (B has one stage fewer)."""
+    s, n, m = eps_orders
+    stages = 2 * len(b_half) - (len(a_half) == len(b_half))
+    return Composition(
+        name=f"aba{s}{n}{m}",
+        order=4,
+        flows=chi_splitting(palindrome(a_half, stages + 1), palindrome(b_half, stages)),
+        source=f"Blanes et al. (2013) ABA({s},{n},{m}), {stages} B stages",
+        eps_orders=eps_orders,
+    )
+
+
+ABA864 = aba((8, 6, 4), ABA864_A, ABA864_B)
+ABA1064 = aba((10, 6, 4), ABA1064_A, ABA1064_B)
