@@ -59,7 +59,7 @@ def compose(flows, weights) -> tuple[tuple[str, float], ...]:
 #   chi*(h) its adjoint, the method chi(alpha_1 h) chi*(alpha_2 h) ...; for two parts that is
 #   the ABA method itself, for three it keeps the method's order in h (R. I. McLachlan, Commun.
 #   Comput. Phys. 31 (2022) 987; pyhamsys steps its methods so). Measured: BM6 of order 6.0 at
-#   eps = 0.3 (2.0 with Strang steps), ABA(8,6,4) 100x more accurate at eps = 0.03, h = 0.05;
+#   eps = 0.3 (2.0 with Strang steps), ABA(8,6,4) 90x more accurate at eps = 0.03, h = 0.05;
 #   but it leaves an O(eps^2 h^2) term that no corrector removes (SABAC3 on it: slope 2 and
 #   2e-9 at eps = 0.03, h = 0.05, against 2e-10 on Strang steps).
 B_STEP = strang_flows("H2", "H1")  # reversible: its step at -b undoes the one at b
