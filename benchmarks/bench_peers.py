@@ -38,7 +38,7 @@ from bench_core import machine
 
 from eplab import model as symbolic
 from eplab import recipes
-from eplab.studies import work_precision
+from eplab.studies.base import model_of
 
 ENERGY_TARGETS = (1e-6, 1e-7, 1e-8, 1e-9)
 FINAL_TARGETS = (1e-4, 1e-6, 1e-8, 1e-10)
@@ -185,9 +185,8 @@ def main() -> None:
     print(f"problem: 4:1, eps = 0.05, degree 5, energy-drift start, t_end = {args.t_end:g}; "
           f"reference {ref['how']}, its error {ref['error']:.1e} ({ref['error_how']}), "
           f"{ref['rk78_difference']:.1e} {ref['rk78_how']}")  # fmt: skip
-    model = work_precision.model_of(params)
-    x0 = np.array(orbit["x0"])
-    ref_state = work_precision.reference(model, "energy-drift", x0, params)["state"]
+    model = model_of(params)
+    x0, ref_state = np.array(orbit["x0"]), np.array(ref["state"])
     runs = list(orbit["runs"])
     peers = {"heyoka": heyoka_runs(model, x0, args.t_end, ref_state, args.repeat),
              "pyhamsys": pyhamsys_runs(model, x0, args.t_end, ref_state, [0.1, 0.05, 0.025], args.repeat)}  # fmt: skip

@@ -21,6 +21,7 @@ from typer._click.exceptions import ClickException  # typer >= 0.29 vendors clic
 
 from eplab import recipes
 from eplab.errors import EplabError
+from eplab.studies.base import columns
 
 app = typer.Typer(
     add_completion=False,
@@ -95,8 +96,7 @@ def _table(summary: dict, metrics: list[str]) -> str:
         steps = "-" if lo is None else f"{lo:.4g}" if lo == hi else f"{lo:.4g}..{hi:.4g}"
         rows.append((m, row["status"], str(row["steps"]), steps, f"{row['cpu_s']:.2f}",
                      *(_number(row[h]) for h in metrics)))  # fmt: skip
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows)
+    return columns(rows)
 
 
 @app.command()

@@ -42,6 +42,9 @@ def test_every_method_runs_at_every_setting(short):
             assert r["wall_s"] > 0 and r["steps"] > 0
             if r["method"] != "dop853":  # scipy counts its own (nfev)
                 assert r["evaluations"] == evaluations_per_step(METHODS[r["method"]]) * (r["steps"] + r["rejected"])
+        # and by hand: SI kicks 4 times a step (its merged Strang steps), RKF7(8) has 13 stages
+        assert all(r["evaluations"] == 4 * r["steps"] for r in runs_of(short, orbit, "si"))
+        assert all(r["evaluations"] == 13 * (r["steps"] + r["rejected"]) for r in runs_of(short, orbit, "rk78"))
         dop = runs_of(short, orbit, "dop853")[0]
         assert dop["evaluations"] >= 12 * dop["steps"]  # 12 stages a step, FSAL saves the 13th
 

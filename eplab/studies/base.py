@@ -224,6 +224,12 @@ def envelope_series(method: str, trajectory: Trajectory, quantity: str) -> list[
     ]
 
 
+def columns(rows) -> str:
+    """Rows of strings as left-aligned columns, two spaces apart: the terminal's tables."""
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
+
+
 def max_abs(values: np.ndarray) -> float:
     values = values[np.isfinite(values)]
     return float(np.max(np.abs(values))) if values.size else float("nan")

@@ -30,7 +30,7 @@ from eplab.analysis.periodic_orbits import wrap
 from eplab.errors import EplabError
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
-from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, is_full
+from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, columns, is_full
 from eplab.tasks import TaskCache, run_tasks
 
 CONVERGENCE = 0.01  # d_eps at dt and at dt/2 agree to this, relative, or the point is flagged
@@ -213,7 +213,7 @@ def table(report: dict[str, Any]) -> str:
         rows.append((name, r["resonant_part"], f"{r['analytic']:g}", _num(r["paper"]), _num(r["exponent"]),
                      _num(r["stderr"]), f"{r['window'][0]:.2f}..{r['window'][1]:.2f}",
                      _num(r["power_law"]["exponent"]), _num(r["whole_grid"]["exponent"])))  # fmt: skip
-    lines = [_columns(rows), ""]
+    lines = [columns(rows), ""]
     detail = [("resonance", "eps", "d_eps", "pendulum", "d at dt/2", "local slope", "k", "s", "flags")]
     for name, r in report["resonances"].items():
         slopes = [s["slope"] for s in r["local_slopes"]] + [None]
@@ -223,17 +223,13 @@ def table(report: dict[str, Any]) -> str:
                            f"{p['wall_s']:.0f}", "; ".join(p["flags"])))  # fmt: skip
         for f in r["failures"]:
             detail.append((name, f"{f['eps']:.5g}", "failed", "", "", "", "", "", f["error"]))
-    lines.append(_columns(detail))
+    lines.append(columns(detail))
     return "\n".join(lines)
 
 
 def _num(v) -> str:
     return "-" if v is None or not np.isfinite(v) else f"{v:.4f}"
 
-
-def _columns(rows) -> str:
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
 
 
 def run(params, progress=None, stop=None) -> StudyResult:

@@ -23,7 +23,7 @@ from eplab.errors import EplabError
 from eplab.integrate import Probe, check_run, integrate
 from eplab.methods import get_method
 from eplab.methods.base import Scipy
-from eplab.studies.base import COMMON, Panel, Parameter, Shape, Study, StudyResult, colour, model_of
+from eplab.studies.base import COMMON, Panel, Parameter, Shape, Study, StudyResult, colour, columns, model_of
 
 PARAMETERS = {
     **{k: COMMON[k] for k in ("resonance", "w_z", "w_phi", "model", "degree", "eps", "t_end", "h0", "h_max")},
@@ -150,7 +150,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
             if interrupted:
                 break
         # keyed by the cost: a ranking by the clock is left out of a replay's comparison, as wall times are
-        report["orbits"][name] = {"x0": x0.tolist(), "reference": {k: v for k, v in ref.items() if k != "state"},
+        report["orbits"][name] = {"x0": x0.tolist(), "reference": {**ref, "state": ref["state"].tolist()},
                                   "runs": runs, f"cheapest_by_{params['cost']}": cheapest(runs, params["cost"])}  # fmt: skip
         if interrupted:
             break
@@ -195,7 +195,7 @@ def table(report: dict[str, Any]) -> str:
                 continue
             rows.append((r["method"], f"{r['setting']}={r['value']:g}", str(r["steps"]), str(r["evaluations"]),
                          f"{1e3 * r['wall_s']:.3g}", f"{r['final_error']:.2e}", f"{r['energy_error']:.2e}"))  # fmt: skip
-        lines += [_columns(rows), ""]
+        lines += [columns(rows), ""]
         for measure_, title in MEASURES.items():
             for entry in orbit[f"cheapest_by_{cost}"][measure_]:
                 ranking = entry["ranking"]
@@ -211,10 +211,6 @@ def table(report: dict[str, Any]) -> str:
         lines.append("")
     return "\n".join(lines).rstrip()
 
-
-def _columns(rows) -> str:
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
 
 
 # ------------------------------------------------------------------------------ the figure
