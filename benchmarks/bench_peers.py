@@ -36,8 +36,8 @@ import sympy as sp
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_core import machine
 
-from eplab import model as symbolic
-from eplab import recipes
+from eplab import flows, recipes
+from eplab import hamiltonian as symbolic
 from eplab.studies.base import model_of
 
 ENERGY_TARGETS = (1e-6, 1e-7, 1e-8, 1e-9)
@@ -116,18 +116,18 @@ def pyhamsys_runs(model, x0, t_end, ref, dts, repeat) -> list[dict] | str:
         from pyhamsys import Parameters, solve_ivp_symp
     except ImportError:
         return "not installed (pip install pyhamsys)"
-    k, c, w = model.kernels, tuple(model.coefficients), model.frequencies
+    k, c, w = model.kernels, model.coefficients, model.frequencies
     table = {}
 
     def rotate(h, y):
         if h not in table:
-            table[h] = k.rotation_table(np.array([1.0]), h, w)
-        return k.rotation_flow(table[h], 0, y)
+            table[h] = flows.rotation_table(np.array([1.0]), h, w)
+        return flows.rotation_flow(table[h], 0, y)
 
     # chi(h) = exp(h X_n) ... exp(h X_1) with X_1, X_2, X_3 the flows of H^3, H^2, H^1: eplab's
     # chi (eplab.methods.base), so that both step the same method; chi* the reverse
-    chi = lambda h, t, y: np.array(k.kick_flow(h, k.coupling_flow(h, rotate(h, tuple(y)), c), c))
-    chi_star = lambda h, t, y: np.array(rotate(h, k.coupling_flow(h, k.kick_flow(h, tuple(y), c), c)))
+    chi = lambda h, t, y: np.array(flows.kick_flow(k.kick, h, flows.coupling_flow(k.coupling, h, rotate(h, tuple(y)), c), c))
+    chi_star = lambda h, t, y: np.array(rotate(h, flows.coupling_flow(k.coupling, h, flows.kick_flow(k.kick, h, tuple(y), c), c)))
     h0 = float(model.energy(x0)[0])
     runs = []
     for solver in ("BM4", "ABA864"):

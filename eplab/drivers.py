@@ -1,188 +1,123 @@
-# Compiled drivers: run_fixed and run_adaptive advance one orbit; run_fixed_ensemble,
-# run_adaptive_ensemble and run_composition_blocks advance ensembles on every core;
-# run_returns_ensemble iterates the section map of an ensemble, counting returns, not time.
-#
-# This file is not imported as a module. eplab.kernels appends its source to each generated
-# model module, where `energy`, `field`, `kick` and `coupling` are that model's functions,
-# and `composition_step(method, s, h, trig, c)`, `composition_block(method, Z, Phi, P_z,
-# P_phi, h, trig, c)`, `rotation_fractions(method)` and `rk_step(method, s, h, c)` are the
-# methods written out from their data, so numba compiles these loops with the model inlined
-# and each family's methods behind one call (and caches them per model). `eplab.integrate` is the Python side: it allocates
-# the arrays and runs the loops in chunks.
+"""The compiled drivers: the loops that advance orbits with a method's step.
+
+A driver takes the kernels it calls as its first arguments, by name:
+
+    step(s, h, trig, c) -> state       one step of the method (trig: its rotations' shears)
+    pair(s, h, c) -> (state, error)    an embedded pair's step and its error estimate
+    block(Z, Phi, P_z, P_phi, h, trig, c)   a composition's step on a block of orbits, in place
+    energy(Z, Phi, P_z, P_phi, c), field(Z, Phi, P_z, P_phi, c)   the model's H and vector field
+    rotations                          the method's rotations as fractions of h (none for Runge-Kutta)
+
+numba compiles a driver once for each method and model it is given. eplab.kernels writes,
+for each method and model, a small module that binds these names and exposes every driver
+under its own name with the remaining arguments, cached by numba; `eplab.integrate` is the
+Python side, which allocates the arrays and calls those entry points in chunks.
+
+The ensemble drivers loop over orbits with prange and are inlined into their entry point,
+which is compiled twice: serially (`run_fixed`) and on every core (`run_fixed_parallel`).
+What an orbit's run keeps and reports travels in record arrays with named fields: PROBE,
+COUNTERS, CLOCK, one row per orbit.
+"""
+
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
 
-# fixed-step families
-COMPOSITION, RUNGE_KUTTA = 0, 1
+from eplab.flows import fill_rotation_table, rotation_table
+
+# Everything that takes a kernel is inlined into the entry point that calls it: a compiled
+# function left out of line would receive the kernel as a pointer, which numba cannot cache.
+INLINE = {"nogil": True, "fastmath": {"contract"}, "inline": "always"}
+
 # what the probe watches
 NO_OBSERVABLE, ENERGY_ERROR, NORMAL_MODE_ERROR = 0, 1, 2
-# probe: [observable, H(0), envelope bin width, tail start, section on/off, x0 (4)]
-P_OBSERVABLE, P_H0, P_BIN, P_TAIL, P_SECTION, P_X0 = 0, 1, 2, 3, 4, 5
-# counters: [tail rows, samples taken, status, accepted steps, rejected steps, crossings]
-N_TAIL, N_SAMPLES, STATUS, N_ACCEPTED, N_REJECTED, N_CROSSINGS = 0, 1, 2, 3, 4, 5
+# an orbit's status
 RUNNING, NONFINITE, STEP_UNDERFLOW = 0, 1, 2
-# adaptive clock: [t, compensation of t, proposed h, smallest h, largest h, time of failure]
-K_T, K_COMP, K_H, K_HMIN, K_HMAX, K_FAIL = 0, 1, 2, 3, 4, 5
-# adaptive control: [rtol, atol, h_min, h_max, safety, smallest and largest factor, exponent]
-R_RTOL, R_ATOL, R_HMIN, R_HMAX, R_SAFETY, R_FMIN, R_FMAX, R_EXPONENT = 0, 1, 2, 3, 4, 5, 6, 7
+
+PROBE = np.dtype([
+    ("observable", np.int64),  # NO_OBSERVABLE, ENERGY_ERROR or NORMAL_MODE_ERROR
+    ("h0", np.float64),  # H at the start
+    ("bin_width", np.float64),  # of the min/max envelope
+    ("tail_from", np.float64),  # every step from this time on is kept
+    ("section", np.bool_),  # keep the upward crossings of Z = 0
+    ("x0", np.float64, (4,)),  # the start, for the normal mode
+])  # fmt: skip
+COUNTERS = np.dtype([(name, np.int64) for name in ("tail", "samples", "status", "accepted", "rejected", "crossings")])
+# an adaptive orbit's clock: time as a compensated sum, the proposed step, the step range
+CLOCK = np.dtype([(name, np.float64) for name in ("t", "compensation", "h", "h_min", "h_max", "failed_at")])
+Control = namedtuple("Control", "rtol atol h_min h_max safety factor_min factor_max exponent")
+
+# the drivers eplab.kernels exposes, and the kernels each needs
+MODEL_ENTRIES = ("energy_rows", "field_array", "observe_rows")
+METHOD_ENTRIES = ("one_step", "run_fixed", "run_blocks", "run_adaptive", "run_returns")
+PARALLEL_ENTRIES = ("run_fixed", "run_blocks", "run_adaptive", "run_returns")
 
 
-@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+@njit(inline="always")
 def finite(s):
     return math.isfinite(s[0] + s[1] + s[2] + s[3])
 
 
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def energy_rows(states, c):
+# ---------------------------------------------------------------- the model
+
+
+@njit(**INLINE)
+def energy_rows(energy, states, c):
     out = np.empty(states.shape[0])
     for i in range(states.shape[0]):
         out[i] = energy(states[i, 0], states[i, 1], states[i, 2], states[i, 3], c)
     return out
 
 
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def field_array(y, c):
+@njit(**INLINE)
+def field_array(field, y, c):
     return np.array(field(y[0], y[1], y[2], y[3], c))
 
 
-# ---------------------------------------------------------------- splitting compositions
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def shears(angle):
-    """A rotation by `angle` as three shears: (tan(a/2), sin a) and the sign of a rotation by k pi.
-
-    Each shear has determinant one whatever its rounded coefficient, so H2 is not scaled by
-    a fixed factor every step: cos^2 + sin^2 of the rounded cosine and sine is 1 - 1.5e-16
-    per SI step at dt = 0.01, a systematic energy drift of 6e-9 over 1e7 steps.
-    """
-    k = math.floor(angle / math.pi + 0.5)  # the rest lies in [-pi/2, pi/2]: |tan(a/2)| <= 0.42
-    t = math.tan(0.5 * (angle - k * math.pi))
-    return t, 2.0 * t / (1.0 + t * t), 1.0 - 2.0 * (k % 2)
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def fill_rotation_table(trig, coefs, h, w):
-    """Shear coefficients of a composition's rotations (fractions of h) for step size h."""
-    for i in range(coefs.size):
-        trig[i, 0], trig[i, 1], trig[i, 2] = shears(w[0] * coefs[i] * h)
-        trig[i, 3], trig[i, 4], trig[i, 5] = shears(w[1] * coefs[i] * h)
-    return trig
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def rotation_table(coefs, h, w):
-    return fill_rotation_table(np.empty((coefs.size, 6)), coefs, h, w)
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
-def rotate(q, p, tan_half, sine, sign):
-    """(q, p) -> (cos q + sin p, cos p - sin q), clockwise as the H2 flow turns."""
-    q = q + tan_half * p
-    p = p - sine * q
-    q = q + tan_half * p
-    if sign < 0.0:  # a branch, not a multiply: it stays off the dependency chain
-        return -q, -p
-    return q, p
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
-def kick_flow(t, s, c):
-    """Exact flow of H^1(Z, Phi) for time t: the momenta change, the positions stay."""
-    Z, Phi, P_z, P_phi = s
-    dZ, dPhi = kick(Z, Phi, c)
-    return (Z, Phi, P_z - t * dZ, P_phi - t * dPhi)
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
-def coupling_flow(t, s, c):
-    """Exact flow of H^2 = g(Z) P_phi^2 for time t: Z and P_phi stay."""
-    Z, Phi, P_z, P_phi = s
-    g, dg = coupling(Z, c)
-    return (Z, Phi + 2.0 * t * g * P_phi, P_z - t * dg * P_phi * P_phi, P_phi)
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
-def rotation_flow(trig, i, s):
-    """Exact flow of H^3 = H2: both rotations of stage i, from the shear table."""
-    Z, Phi, P_z, P_phi = s
-    Z, P_z = rotate(Z, P_z, trig[i, 0], trig[i, 1], trig[i, 2])
-    Phi, P_phi = rotate(Phi, P_phi, trig[i, 3], trig[i, 4], trig[i, 5])
-    return (Z, Phi, P_z, P_phi)
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
-def kick_block(t, Z, Phi, P_z, P_phi, c):
-    """kick_flow on every orbit of a block: one loop the compiler turns into SIMD lanes."""
-    for i in range(Z.size):
-        dZ, dPhi = kick(Z[i], Phi[i], c)
-        P_z[i] -= t * dZ
-        P_phi[i] -= t * dPhi
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
-def coupling_block(t, Z, Phi, P_z, P_phi, c):
-    for i in range(Z.size):
-        g, dg = coupling(Z[i], c)
-        Phi[i] += 2.0 * t * g * P_phi[i]
-        P_z[i] -= t * dg * P_phi[i] * P_phi[i]
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
-def rotation_block(trig, k, Z, Phi, P_z, P_phi):
-    tz, sz, signz, tp, sp, signp = trig[k, 0], trig[k, 1], trig[k, 2], trig[k, 3], trig[k, 4], trig[k, 5]
-    for i in range(Z.size):
-        q = Z[i] + tz * P_z[i]
-        p = P_z[i] - sz * q
-        Z[i], P_z[i] = signz * (q + tz * p), signz * p
-        q = Phi[i] + tp * P_phi[i]
-        p = P_phi[i] - sp * q
-        Phi[i], P_phi[i] = signp * (q + tp * p), signp * p
+@njit(**INLINE)
+def observe_rows(energy, t, states, probes, env, tail, counters, c, w):
+    """observe() at each (t[i], states[i]) of one orbit (a trajectory computed elsewhere)."""
+    for i in range(t.size):
+        s = (states[i, 0], states[i, 1], states[i, 2], states[i, 3])
+        observe(energy, t[i], s, probes[0], env[0], tail[0], counters[0], c, w)
 
 
 # ---------------------------------------------------------------- observation
 
 
-@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
-def observe(t, s, probe, env, tail, counters, c, w):
+@njit(**INLINE)
+def observe(energy, t, s, probe, env, tail, count, c, w):
     """Fold the watched quantity at time t into the envelope; keep the row if in the tail."""
-    if probe[P_OBSERVABLE] == NO_OBSERVABLE:
+    if probe.observable == NO_OBSERVABLE:
         return
-    if probe[P_OBSERVABLE] == ENERGY_ERROR:
-        v = energy(s[0], s[1], s[2], s[3], c) - probe[P_H0]
+    if probe.observable == ENERGY_ERROR:
+        v = energy(s[0], s[1], s[2], s[3], c) - probe.h0
     else:  # Z against the exact normal mode, which is the H2 flow of x0
-        v = s[0] - (math.cos(w[0] * t) * probe[P_X0] + math.sin(w[0] * t) * probe[P_X0 + 2])
-    b = min(int(t / probe[P_BIN]), env.shape[0] - 1)
+        v = s[0] - (math.cos(w[0] * t) * probe.x0[0] + math.sin(w[0] * t) * probe.x0[2])
+    b = min(int(t / probe.bin_width), env.shape[0] - 1)
     env[b, 0] = min(env[b, 0], v)
     env[b, 1] = max(env[b, 1], v)
-    n = counters[N_TAIL]
-    if t >= probe[P_TAIL] and n < tail.shape[0]:
+    n = count.tail
+    if t >= probe.tail_from and n < tail.shape[0]:
         tail[n, 0] = t
         tail[n, 1], tail[n, 2], tail[n, 3], tail[n, 4] = s
         tail[n, 5] = v
-        counters[N_TAIL] = n + 1
+        count.tail = n + 1
 
 
 # ---------------------------------------------------------------- the section z = 0, p_z > 0
 
 
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def partial_step(family, method, s, tau, rotations, scratch, w, c):
-    """The method's own step of length tau (for an embedded pair, its propagated solution).
-
-    scratch: room for the rotation table of tau, so that a partial step allocates nothing.
-    Called, not inlined: it is rare, and every method inlined at each call site would
-    multiply the compile time.
-    """
-    if family == COMPOSITION:
-        return composition_step(method, s, tau, fill_rotation_table(scratch, rotations, tau, w), c)
-    return rk_step(method, s, tau, c)[0]
+@njit(**INLINE)
+def partial_step(step, rotations, s, tau, scratch, w, c):
+    """The method's own step of length tau; scratch is room for its rotation table."""
+    return step(s, tau, fill_rotation_table(scratch, rotations, tau, w), c)
 
 
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def upward_crossing(s, new, h, family, method, rotations, scratch, w, c):
+@njit(**INLINE)
+def upward_crossing(step, rotations, s, new, h, scratch, w, c):
     """The tau in (0, h] where the method's own step from s meets Z = 0 going up, or -1.
 
     A sign change of Z brackets it. Without one, Z may still have risen through 0 and fallen
@@ -209,7 +144,7 @@ def upward_crossing(s, new, h, family, method, rotations, scratch, w, c):
         peak_cubic = z0 * (2 * u**3 - 3 * u**2 + 1) + m0 * (u**3 - 2 * u**2 + u) + z1 * (3 * u**2 - 2 * u**3) + m1 * (u**3 - u**2)
         if peak_cubic <= 0.0:
             return -1.0, s
-        peak = partial_step(family, method, s, u * h, rotations, scratch, w, c)
+        peak = partial_step(step, rotations, s, u * h, scratch, w, c)
         if peak[0] < 0.0:  # the cubic overshot; the method's own orbit stays below
             return -1.0, s
         b = u * h
@@ -221,7 +156,7 @@ def upward_crossing(s, new, h, family, method, rotations, scratch, w, c):
     tau = a - s[0] * (b - a) / (new[0] - s[0])
     y = new
     for _ in range(60):
-        y = partial_step(family, method, s, tau, rotations, scratch, w, c)
+        y = partial_step(step, rotations, s, tau, scratch, w, c)
         if abs(y[0]) <= 1e-13 or b - a <= 4e-16 * h:
             break
         if y[0] < 0.0:
@@ -234,7 +169,7 @@ def upward_crossing(s, new, h, family, method, rotations, scratch, w, c):
     return tau, y
 
 
-@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+@njit(inline="always")
 def may_cross(s, new):
     """Whether the step from s to new can hold an upward crossing of Z = 0 (the common case,
     no, is decided here without a call): Z rises through 0, or Z < 0 at both ends while P_z
@@ -242,103 +177,106 @@ def may_cross(s, new):
     return s[0] < 0.0 and (new[0] >= 0.0 or (s[2] > 0.0 and new[2] < 0.0))
 
 
-@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
-def cross(t, s, new, h, family, method, rotations, scratch, w, c, probe, crossings, counters):
+@njit(**INLINE)
+def cross(step, energy, rotations, t, s, new, h, scratch, w, c, probe, crossings, count):
     """Record the upward crossing of Z = 0 in the step from s (at t) to new, if there is one."""
     if not may_cross(s, new):
         return
-    tau, y = upward_crossing(s, new, h, family, method, rotations, scratch, w, c)
-    n = counters[N_CROSSINGS]
+    tau, y = upward_crossing(step, rotations, s, new, h, scratch, w, c)
+    n = count.crossings
     if tau >= 0.0 and n < crossings.shape[0]:
         crossings[n, 0] = t + tau
-        crossings[n, 1], crossings[n, 2], crossings[n, 3] = y[1], y[3], energy(y[0], y[1], y[2], y[3], c) - probe[P_H0]
-        counters[N_CROSSINGS] = n + 1
+        crossings[n, 1], crossings[n, 2], crossings[n, 3] = y[1], y[3], energy(y[0], y[1], y[2], y[3], c) - probe.h0
+        count.crossings = n + 1
 
 
-# ---------------------------------------------------------------- the drivers
+# ---------------------------------------------------------------- one orbit
 
 
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def run_fixed(x, n0, n1, h, family, method, c, w, probe, env, tail, samples, sampled, counters, crossings):
-    """Steps n0..n1-1 of size h at t = n h (no accumulated sum); x is updated in place.
+@njit(**INLINE)
+def one_step(step, rotations, s, h, c, w):
+    """One step of size h from the state tuple s (negative h steps backwards)."""
+    return step(s, h, rotation_table(rotations, h, w), c)
+
+
+@njit(**INLINE)
+def fixed_orbit(step, energy, rotations, trig, scratch, i, X, done, n1, h, c, w, probes, env, tail, samples, sampled,
+                counters, crossings):  # fmt: skip
+    """Orbit i (row of X, updated in place) from step done[i] to n1 - 1 of size h at t = n h
+    (no accumulated sum).
 
     A sample time between grid points is reached by a partial step of the method itself
     from the grid point before it; the orbit continues from the grid.
     """
-    rotations = rotation_fractions(method) if family == COMPOSITION else np.empty(0)
-    trig, scratch = rotation_table(rotations, h, w), np.empty((rotations.size, 6))
-    s = (x[0], x[1], x[2], x[3])
-    x0, x1, x2, x3 = s
-    done = n1
+    probe, count = probes[i], counters[i]
+    s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3])
+    last = n1
     # kept in registers: the loop reads no memory it does not need
-    i = counters[N_SAMPLES]
-    next_sample = samples[i] if i < samples.size else np.inf
-    watching = probe[P_OBSERVABLE] != NO_OBSERVABLE
-    sectioning = probe[P_SECTION] != 0.0
-    for n in range(n0, n1):
+    k = count.samples
+    next_sample = samples[k] if k < samples.size else np.inf
+    watching = probe.observable != NO_OBSERVABLE
+    sectioning = probe.section
+    for n in range(done[i], n1):
         t = n * h
         while next_sample < t + h * (1.0 - 1e-9):
             tau = next_sample - t
-            y = partial_step(family, method, s, tau, rotations, scratch, w, c) if tau > 1e-9 * h else s
-            sampled[i, 0], sampled[i, 1], sampled[i, 2], sampled[i, 3] = y
-            i += 1
-            next_sample = samples[i] if i < samples.size else np.inf
-        if family == COMPOSITION:
-            new = composition_step(method, s, h, trig, c)
-        else:
-            new = rk_step(method, s, h, c)[0]
+            y = partial_step(step, rotations, s, tau, scratch, w, c) if tau > 1e-9 * h else s
+            sampled[i, k, 0], sampled[i, k, 1], sampled[i, k, 2], sampled[i, k, 3] = y
+            k += 1
+            next_sample = samples[k] if k < samples.size else np.inf
+        new = step(s, h, trig, c)
         if not finite(new):
-            counters[STATUS] = NONFINITE
-            done = n
+            count.status = NONFINITE
+            last = n
             break
         if sectioning:
-            cross(t, s, new, h, family, method, rotations, scratch, w, c, probe, crossings, counters)
-        s = new
-        x0, x1, x2, x3 = s  # the last finite state; x is written once, after the loop
+            cross(step, energy, rotations, t, s, new, h, scratch, w, c, probe, crossings[i], count)
+        s = new  # the last finite state
         if watching:
-            observe((n + 1) * h, s, probe, env, tail, counters, c, w)
-    x[0], x[1], x[2], x[3] = x0, x1, x2, x3
-    counters[N_SAMPLES] = i
-    return done
+            observe(energy, (n + 1) * h, s, probe, env[i], tail[i], count, c, w)
+    X[i, 0], X[i, 1], X[i, 2], X[i, 3] = s
+    count.samples = k
+    done[i] = last
 
 
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def run_adaptive(x, clock, t_stop, t_end, method, control, c, w, probe, env, tail, samples, sampled, counters,
-                 crossings):
-    """Embedded-pair steps with error control until t_stop; steps land on samples and t_end.
+@njit(**INLINE)
+def adaptive_orbit(pair, step, energy, no_rotations, scratch, i, X, clocks, t_stop, t_end, control, c, w, probes, env,
+                   tail, samples, sampled, counters, crossings):  # fmt: skip
+    """Orbit i with embedded-pair steps under error control until t_stop; steps land on
+    the samples and on t_end.
 
     Time is a compensated (Kahan) sum of the accepted steps. Step statistics leave out the
     steps shortened to land on an output time.
     """
-    s = (x[0], x[1], x[2], x[3])
-    t, comp, h = clock[K_T], clock[K_COMP], clock[K_H]
-    none, none2 = np.empty(0), np.empty((0, 6))  # no rotations: a Runge-Kutta method
+    probe, count, clock = probes[i], counters[i], clocks[i]
+    s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3])
+    t, comp, h = clock.t, clock.compensation, clock.h
     while t < t_stop:
         target = t_end
-        if counters[N_SAMPLES] < samples.size:
-            target = min(target, samples[counters[N_SAMPLES]])
-        h_try = min(h, control[R_HMAX])
+        if count.samples < samples.size:
+            target = min(target, samples[count.samples])
+        h_try = min(h, control.h_max)
         landing = t + h_try >= target - 1e-12 * abs(target)
         if landing:
             h_try = target - t
-        new, err = rk_step(method, s, h_try, c)
+        new, err = pair(s, h_try, c)
         norm = 0.0
         for q in range(4):
-            scale = control[R_ATOL] + control[R_RTOL] * max(abs(s[q]), abs(new[q]))
+            scale = control.atol + control.rtol * max(abs(s[q]), abs(new[q]))
             norm = max(norm, abs(err[q]) / scale)
         if not (norm <= 1.0 and finite(new)):
-            counters[N_REJECTED] += 1
-            factor = control[R_FMIN]
+            count.rejected += 1
+            factor = control.factor_min
             if math.isfinite(norm):
-                factor = max(factor, control[R_SAFETY] * norm ** (-control[R_EXPONENT]))
+                factor = max(factor, control.safety * norm ** (-control.exponent))
             h = h_try * factor
-            if h < control[R_HMIN]:
-                counters[STATUS] = STEP_UNDERFLOW if finite(new) else NONFINITE
-                clock[K_FAIL] = t
+            if h < control.h_min:
+                count.status = STEP_UNDERFLOW if finite(new) else NONFINITE
+                clock.failed_at = t
                 break
             continue
-        if probe[P_SECTION] != 0.0:
-            cross(t, s, new, h_try, RUNGE_KUTTA, method, none, none2, w, c, probe, crossings, counters)
+        if probe.section:
+            cross(step, energy, no_rotations, t, s, new, h_try, scratch, w, c, probe, crossings[i], count)
         if landing:
             t, comp = target, 0.0
         else:
@@ -346,136 +284,142 @@ def run_adaptive(x, clock, t_stop, t_end, method, control, c, w, probe, env, tai
             tn = t + y
             comp = (tn - t) - y
             t = tn
-            if counters[N_ACCEPTED] > 0:  # the first step is the starting guess, not the controller's
-                clock[K_HMIN] = min(clock[K_HMIN], h_try)
-                clock[K_HMAX] = max(clock[K_HMAX], h_try)
-        counters[N_ACCEPTED] += 1
+            if count.accepted > 0:  # the first step is the starting guess, not the controller's
+                clock.h_min = min(clock.h_min, h_try)
+                clock.h_max = max(clock.h_max, h_try)
+        count.accepted += 1
         s = new
-        i = counters[N_SAMPLES]
-        if landing and i < samples.size and t == samples[i]:
-            sampled[i, 0], sampled[i, 1], sampled[i, 2], sampled[i, 3] = s
-            counters[N_SAMPLES] = i + 1
-        observe(t, s, probe, env, tail, counters, c, w)
-        factor = control[R_FMAX] if norm == 0.0 else min(control[R_FMAX], control[R_SAFETY] * norm ** (-control[R_EXPONENT]))
+        k = count.samples
+        if landing and k < samples.size and t == samples[k]:
+            sampled[i, k, 0], sampled[i, k, 1], sampled[i, k, 2], sampled[i, k, 3] = s
+            count.samples = k + 1
+        observe(energy, t, s, probe, env[i], tail[i], count, c, w)
+        factor = control.factor_max if norm == 0.0 else min(control.factor_max, control.safety * norm ** (-control.exponent))
         if not landing:  # a shortened step says nothing about the step the solution allows
             h = h_try * factor
         if t >= t_end:
             break
-    x[0], x[1], x[2], x[3] = s
-    clock[K_T], clock[K_COMP], clock[K_H] = t, comp, h
+    X[i, 0], X[i, 1], X[i, 2], X[i, 3] = s
+    clock.t, clock.compensation, clock.h = t, comp, h
 
 
-# ---------------------------------------------------------------- ensembles: one orbit per core at a time
-
-
-@njit(cache=True, parallel=True)
-def run_fixed_ensemble(X, done, n1, h, family, method, c, w, probes, env, tail, samples, sampled, counters, crossings):
-    """run_fixed for every running orbit (row of X) from its done[i] to n1, in parallel."""
-    for i in prange(X.shape[0]):
-        if counters[i, STATUS] == RUNNING:
-            done[i] = run_fixed(X[i], done[i], n1, h, family, method, c, w, probes[i], env[i], tail[i],
-                                samples, sampled[i], counters[i], crossings[i])  # fmt: skip
-
-
-@njit(cache=True, parallel=True)
-def run_adaptive_ensemble(X, clocks, t_stop, t_end, method, control, c, w, probes, env, tail, samples, sampled,
-                          counters, crossings):  # fmt: skip
-    """run_adaptive for every running orbit until t_stop, in parallel."""
-    for i in prange(X.shape[0]):
-        if counters[i, STATUS] == RUNNING:
-            run_adaptive(X[i], clocks[i], t_stop, t_end, method, control, c, w, probes[i], env[i], tail[i],
-                         samples, sampled[i], counters[i], crossings[i])  # fmt: skip
-
-
-@njit(cache=True, parallel=True, fastmath={"contract"})
-def run_composition_blocks(X, done, n1, h, method, c, w, probes, env, counters, crossings, block):
-    """A composition over an ensemble as structure of arrays: `block` orbits per core advance
-    together, each flow one SIMD loop over them; then each orbit's crossing and envelope.
-
-    No tail and no samples: this is the section ensembles' driver (see run_fixed for those).
+@njit(**INLINE)
+def block_orbits(block, step, energy, rotations, trig, scratch, Z, Phi, P_z, P_phi, before, running, no_tail, lo, hi,
+                 X, done, n1, h, c, w, probes, env, counters, crossings):  # fmt: skip
+    """Orbits lo..hi-1 as structure of arrays Z, Phi, P_z, P_phi: they advance together,
+    each flow one SIMD loop over them; then each orbit's crossing and envelope. No tail and
+    no samples (see fixed_orbit for those): this is the section ensembles' driver.
     """
-    rotations = rotation_fractions(method)
-    trig = rotation_table(rotations, h, w)
-    blocks = (X.shape[0] + block - 1) // block
-    for b in prange(blocks):
-        lo, hi = b * block, min(X.shape[0], (b + 1) * block)
-        Z, Phi, P_z, P_phi = X[lo:hi, 0].copy(), X[lo:hi, 1].copy(), X[lo:hi, 2].copy(), X[lo:hi, 3].copy()
-        before = np.empty((hi - lo, 4))
-        scratch, no_tail = np.empty((rotations.size, 6)), np.empty((0, 6))
-        sectioning = probes[lo, P_SECTION] != 0.0
-        watching = probes[lo, P_OBSERVABLE] != NO_OBSERVABLE
-        running = counters[lo:hi, STATUS] == RUNNING
-        alive = running.sum()
-        steps = done[lo]  # the running orbits of a block share their step count
-        for n in range(steps, n1):
-            if alive == 0:
-                break
-            before[:, 0], before[:, 1], before[:, 2], before[:, 3] = Z, Phi, P_z, P_phi
-            composition_block(method, Z, Phi, P_z, P_phi, h, trig, c)
-            for i in range(hi - lo):
-                if not running[i]:
-                    continue
-                s = (before[i, 0], before[i, 1], before[i, 2], before[i, 3])
-                new = (Z[i], Phi[i], P_z[i], P_phi[i])
-                o = lo + i
-                if not finite(new):
-                    running[i] = False
-                    alive -= 1
-                    counters[o, STATUS] = NONFINITE
-                    done[o] = n
-                    X[o, 0], X[o, 1], X[o, 2], X[o, 3] = s
-                    continue
-                if sectioning and s[0] < 0.0 and (new[0] >= 0.0 or (s[2] > 0.0 and new[2] < 0.0)):
-                    cross(n * h, s, new, h, COMPOSITION, method, rotations, scratch, w, c, probes[o], crossings[o],
-                          counters[o])  # fmt: skip
-                if watching:
-                    observe((n + 1) * h, new, probes[o], env[o], no_tail, counters[o], c, w)
-            steps = n + 1
+    for i in range(hi - lo):
+        Z[i], Phi[i], P_z[i], P_phi[i] = X[lo + i, 0], X[lo + i, 1], X[lo + i, 2], X[lo + i, 3]
+        running[i] = counters[lo + i].status == RUNNING
+    sectioning = probes[lo].section
+    watching = probes[lo].observable != NO_OBSERVABLE
+    alive = running.sum()
+    steps = done[lo]  # the running orbits of a block share their step count
+    for n in range(steps, n1):
+        if alive == 0:
+            break
+        before[:, 0], before[:, 1], before[:, 2], before[:, 3] = Z, Phi, P_z, P_phi
+        block(Z, Phi, P_z, P_phi, h, trig, c)
         for i in range(hi - lo):
-            if running[i]:
-                done[lo + i] = steps
-                X[lo + i, 0], X[lo + i, 1], X[lo + i, 2], X[lo + i, 3] = Z[i], Phi[i], P_z[i], P_phi[i]
+            if not running[i]:
+                continue
+            s = (before[i, 0], before[i, 1], before[i, 2], before[i, 3])
+            new = (Z[i], Phi[i], P_z[i], P_phi[i])
+            o = lo + i
+            if not finite(new):
+                running[i] = False
+                alive -= 1
+                counters[o].status = NONFINITE
+                done[o] = n
+                X[o, 0], X[o, 1], X[o, 2], X[o, 3] = s
+                continue
+            if sectioning:
+                cross(step, energy, rotations, n * h, s, new, h, scratch, w, c, probes[o], crossings[o], counters[o])
+            if watching:
+                observe(energy, (n + 1) * h, new, probes[o], env[o], no_tail, counters[o], c, w)
+        steps = n + 1
+    for i in range(hi - lo):
+        if running[i]:
+            done[lo + i] = steps
+            X[lo + i, 0], X[lo + i, 1], X[lo + i, 2], X[lo + i, 3] = Z[i], Phi[i], P_z[i], P_phi[i]
 
 
-# ---------------------------------------------------------------- the section map: counted returns
+@njit(**INLINE)
+def returns_orbit(step, rotations, trig, scratch, i, X, n_returns, stride, h, c, w, points, counts):
+    """Fixed steps from X[i] (updated in place) until its n_returns-th upward crossing of
+    Z = 0; points[i, j] = (Phi, P_phi) at crossing (j + 1) * stride; counts[i] the crossings
+    made: fewer than n_returns if the orbit left finite values or stopped returning.
 
-
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def run_returns(x, n_returns, stride, h, family, method, c, w, points):
-    """Fixed steps from x (updated in place) until its n_returns-th upward crossing of Z = 0;
-    points[j] = (Phi, P_phi) at crossing (j + 1) * stride. Returns the crossings made: fewer
-    than n_returns if the orbit left finite values or stopped returning.
-
-    The orbit is continuous: x is the grid state after the last crossing, so a later call
+    The orbit is continuous: X[i] is the grid state after the last crossing, so a later call
     continues the same trajectory (never restarted at a section point).
     """
-    rotations = rotation_fractions(method) if family == COMPOSITION else np.empty(0)
-    trig, scratch = rotation_table(rotations, h, w), np.empty((rotations.size, 6))
-    s = (x[0], x[1], x[2], x[3])
+    s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3])
     count, quiet = 0, 0
     patience = 8 * int(2.0 * math.pi / (w[0] * h)) + 64  # steps without a return: eight spring periods
     while count < n_returns and quiet < patience:
-        if family == COMPOSITION:
-            new = composition_step(method, s, h, trig, c)
-        else:
-            new = rk_step(method, s, h, c)[0]
+        new = step(s, h, trig, c)
         if not finite(new):
             break
         quiet += 1
         if may_cross(s, new):
-            tau, y = upward_crossing(s, new, h, family, method, rotations, scratch, w, c)
+            tau, y = upward_crossing(step, rotations, s, new, h, scratch, w, c)
             if tau >= 0.0:
                 count += 1
                 quiet = 0
                 if count % stride == 0:
-                    points[count // stride - 1, 0], points[count // stride - 1, 1] = y[1], y[3]
+                    points[i, count // stride - 1, 0], points[i, count // stride - 1, 1] = y[1], y[3]
         s = new
-    x[0], x[1], x[2], x[3] = s
-    return count
+    X[i, 0], X[i, 1], X[i, 2], X[i, 3] = s
+    counts[i] = count
 
 
-@njit(cache=True, parallel=True)
-def run_returns_ensemble(X, n_returns, stride, h, family, method, c, w, points, counts):
-    """run_returns for every orbit (row of X), in parallel; counts[i] is its crossings made."""
+# ---------------------------------------------------------------- ensembles: one orbit per core at a time
+# (the arrays an orbit needs are allocated here, in the entry point: numba cannot cache a
+# function that allocates and is specialized on another compiled function)
+
+
+@njit(**INLINE)
+def run_fixed(step, energy, rotations, X, done, n1, h, c, w, probes, env, tail, samples, sampled, counters, crossings):
+    """fixed_orbit for every running orbit (row of X) from its done[i] to n1."""
+    trig = rotation_table(rotations, h, w)
     for i in prange(X.shape[0]):
-        counts[i] = run_returns(X[i], n_returns, stride, h, family, method, c, w, points[i])
+        if counters[i].status == RUNNING:
+            scratch = np.empty((rotations.size, 6))
+            fixed_orbit(step, energy, rotations, trig, scratch, i, X, done, n1, h, c, w, probes, env, tail, samples,
+                        sampled, counters, crossings)  # fmt: skip
+
+
+@njit(**INLINE)
+def run_adaptive(pair, step, energy, X, clocks, t_stop, t_end, control, c, w, probes, env, tail, samples, sampled,
+                 counters, crossings):  # fmt: skip
+    """adaptive_orbit for every running orbit until t_stop."""
+    no_rotations, scratch = np.empty(0), np.empty((0, 6))
+    for i in prange(X.shape[0]):
+        if counters[i].status == RUNNING:
+            adaptive_orbit(pair, step, energy, no_rotations, scratch, i, X, clocks, t_stop, t_end, control, c, w,
+                           probes, env, tail, samples, sampled, counters, crossings)  # fmt: skip
+
+
+@njit(**INLINE)
+def run_blocks(block, step, energy, rotations, X, done, n1, h, c, w, probes, env, counters, crossings, size):
+    """block_orbits over blocks of `size` orbits, one block per core at a time."""
+    trig = rotation_table(rotations, h, w)
+    blocks = (X.shape[0] + size - 1) // size
+    for b in prange(blocks):
+        lo, hi = b * size, min(X.shape[0], (b + 1) * size)
+        Z, Phi, P_z, P_phi = np.empty(hi - lo), np.empty(hi - lo), np.empty(hi - lo), np.empty(hi - lo)
+        before, running = np.empty((hi - lo, 4)), np.empty(hi - lo, dtype=np.bool_)
+        scratch, no_tail = np.empty((rotations.size, 6)), np.empty((0, 6))
+        block_orbits(block, step, energy, rotations, trig, scratch, Z, Phi, P_z, P_phi, before, running, no_tail, lo,
+                     hi, X, done, n1, h, c, w, probes, env, counters, crossings)  # fmt: skip
+
+
+@njit(**INLINE)
+def run_returns(step, rotations, X, n_returns, stride, h, c, w, points, counts):
+    """returns_orbit for every orbit."""
+    trig = rotation_table(rotations, h, w)
+    for i in prange(X.shape[0]):
+        scratch = np.empty((rotations.size, 6))
+        returns_orbit(step, rotations, trig, scratch, i, X, n_returns, stride, h, c, w, points, counts)

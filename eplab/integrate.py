@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from eplab import drivers, kernels
 from eplab.errors import EplabError
-from eplab.methods import METHODS
-from eplab.methods.base import Composition, Scipy
+from eplab.methods.base import Composition, RungeKutta, Scipy
 from eplab.model import Model
 
 OBSERVABLES = ("none", "energy", "normal_mode")
@@ -105,13 +105,26 @@ def crossing_capacity(model: Model, t_end: float) -> int:
     return int(1.25 * t_end * model.frequencies[0] / (2 * np.pi)) + 64
 
 
-def _probe_vector(probe: Probe, model: Model, x0: np.ndarray, t_end: float) -> np.ndarray:
-    kernels = model.kernels
-    kind = {"none": kernels.NO_OBSERVABLE, "energy": kernels.ENERGY_ERROR, "normal_mode": kernels.NORMAL_MODE_ERROR}[
-        probe.observable
-    ]
-    h0 = float(model.energy(x0)[0])
-    return np.array([kind, h0, t_end / probe.bins, t_end - probe.tail, float(probe.section), *x0], dtype=float)
+OBSERVABLE_CODES = {"none": drivers.NO_OBSERVABLE, "energy": drivers.ENERGY_ERROR, "normal_mode": drivers.NORMAL_MODE_ERROR}
+STATUS = {drivers.RUNNING: "complete", drivers.NONFINITE: "nonfinite", drivers.STEP_UNDERFLOW: "step_underflow"}
+
+
+def _probes(probe: Probe, model: Model, X: np.ndarray, t_end: float) -> np.ndarray:
+    """The drivers' PROBE record of each orbit (row of X)."""
+    out = np.zeros(X.shape[0], dtype=drivers.PROBE)
+    out["observable"] = OBSERVABLE_CODES[probe.observable]
+    out["h0"] = model.energy(X)
+    out["bin_width"] = t_end / probe.bins
+    out["tail_from"] = t_end - probe.tail
+    out["section"] = probe.section
+    out["x0"] = X
+    return out
+
+
+def prepare(model: Model, methods) -> None:
+    """Load (or write) the model's and the methods' kernels, saying first which must compile."""
+    compiled = [m for m in methods if isinstance(m, (Composition, RungeKutta))]
+    kernels.announce(model.structure, compiled)
 
 
 def integrate(model: Model, method, x0, t_end: float, **options) -> Trajectory:
@@ -153,66 +166,58 @@ def integrate_ensemble(
         if probe.section:
             raise EplabError(f"{method.name} does not draw Poincare sections (its steps are scipy's)")
         return [_integrate_scipy(model, method, x, t_end, rtol, atol, h0, h_max, probe, samples) for x in X]
-    kernels = model.kernels
-    c, w = tuple(model.coefficients), model.frequencies  # a tuple: held in registers, never aliased
-    probes = np.array([_probe_vector(probe, model, x, t_end) for x in X])
+    kernel = kernels.method_module(model.structure, method)
+    c, w = model.coefficients, model.frequencies
+    probes = _probes(probe, model, X, t_end)
     env = np.full((n, probe.bins, 2), [np.inf, -np.inf])
     sampled = np.full((n, samples.size, 4), np.nan)
-    counters = np.zeros((n, 6), dtype=np.int64)
+    counters = np.zeros(n, dtype=drivers.COUNTERS)
     crossings = np.empty((n, crossing_capacity(model, t_end) if probe.section else 0, 4))
     stop = stop or threading.Event()
     progress = progress or (lambda fraction: None)
     clock_of = time.thread_time if n == 1 else time.process_time
     _warm_up(model, method, X, t_end, dt, probe, samples)  # so that cpu_s never counts compiling
     cpu0, wall0 = clock_of(), time.perf_counter()
-    running = lambda: np.any(counters[:, kernels.STATUS] == kernels.RUNNING)
+    running = lambda: np.any(counters["status"] == drivers.RUNNING)
     if method.adaptive:
-        index = _compiled(kernels, method)[1]
+        run = kernel.run_adaptive if n == 1 else kernel.run_adaptive_parallel
         tail = np.empty((n, ADAPTIVE_TAIL_ROWS if probe.tail > 0 else 0, 6))
-        clocks = np.tile([0.0, 0.0, h0, np.inf, 0.0, np.nan], (n, 1))
-        control = np.array([rtol, atol, 1e-12 * t_end, h_max, 0.9, 0.2, 5.0, 1.0 / (method.order + 1)])
+        clocks = np.zeros(n, dtype=drivers.CLOCK)
+        clocks["h"], clocks["h_min"], clocks["failed_at"] = h0, np.inf, np.nan
+        control = drivers.Control(rtol=float(rtol), atol=float(atol), h_min=1e-12 * t_end, h_max=float(h_max),
+                                  safety=0.9, factor_min=0.2, factor_max=5.0, exponent=1.0 / (method.order + 1))  # fmt: skip
         span = t_end / ADAPTIVE_CHUNKS
         t_stop = 0.0
         while t_stop < t_end and running() and not stop.is_set():
             t_stop = min(t_end, t_stop + span)
             chunk0 = time.perf_counter()
-            if n == 1:
-                kernels.run_adaptive(X[0], clocks[0], t_stop, t_end, index, control, c, w, probes[0], env[0], tail[0],
-                                     samples, sampled[0], counters[0], crossings[0])  # fmt: skip
-            else:
-                kernels.run_adaptive_ensemble(X, clocks, t_stop, t_end, index, control, c, w, probes, env, tail,
-                                              samples, sampled, counters, crossings)  # fmt: skip
-            progress(float(clocks[:, 0].min()) / t_end)
+            run(X, clocks, t_stop, t_end, control, c, w, probes, env, tail, samples, sampled, counters, crossings)
+            progress(float(clocks["t"].min()) / t_end)
             if time.perf_counter() - chunk0 < CHUNK_S:  # a call costs microseconds: not for short runs
                 span *= 2
-        t = clocks[:, kernels.K_T]
-        steps = counters[:, kernels.N_ACCEPTED]
-        step_min, step_max = clocks[:, kernels.K_HMIN], clocks[:, kernels.K_HMAX]
-        failed_at = clocks[:, kernels.K_FAIL]
+        t, steps = clocks["t"], counters["accepted"]
+        step_min, step_max, failed_at = clocks["h_min"], clocks["h_max"], clocks["failed_at"]
     else:
         n_end = round(t_end / dt)
         tail = np.empty((n, int(np.ceil(probe.tail / dt)) + 2, 6))
-        family, index = _compiled(kernels, method)
         done = np.zeros(n, dtype=np.int64)
+        blocks = n > 1 and isinstance(method, Composition) and not samples.size and probe.tail == 0
+        block = -(-n // numba.get_num_threads())  # one block of orbits per core
         n1 = 0
         while n1 < n_end and running() and not stop.is_set():
             n1 = min(n_end, n1 + max(1, FIXED_CHUNK // n))
-            if n == 1:
-                done[0] = kernels.run_fixed(X[0], done[0], n1, dt, family, index, c, w, probes[0], env[0], tail[0],
-                                            samples, sampled[0], counters[0], crossings[0])  # fmt: skip
-            elif family == kernels.COMPOSITION and not samples.size and probe.tail == 0:
-                block = -(-n // numba.get_num_threads())  # one block of orbits per core
-                kernels.run_composition_blocks(X, done, n1, dt, index, c, w, probes, env, counters, crossings, block)
+            if blocks:
+                kernel.run_blocks_parallel(X, done, n1, dt, c, w, probes, env, counters, crossings, block)
             else:
-                kernels.run_fixed_ensemble(X, done, n1, dt, family, index, c, w, probes, env, tail,
-                                           samples, sampled, counters, crossings)  # fmt: skip
+                run = kernel.run_fixed if n == 1 else kernel.run_fixed_parallel
+                run(X, done, n1, dt, c, w, probes, env, tail, samples, sampled, counters, crossings)
             progress(n1 / n_end)
         t = done * dt
         steps = done
         step_min = step_max = np.full(n, dt)
         failed_at = (done + 1) * dt
     cpu, wall = (clock_of() - cpu0) / n, (time.perf_counter() - wall0) / n
-    return [_trajectory(kernels, method, probe, samples, t_end, cpu, wall, X[i], float(t[i]), int(steps[i]),
+    return [_trajectory(method, probe, samples, t_end, cpu, wall, X[i], float(t[i]), int(steps[i]),
                         float(step_min[i]), float(step_max[i]), float(failed_at[i]), env[i], tail[i], sampled[i],
                         counters[i], crossings[i]) for i in range(n)]  # fmt: skip
 
@@ -223,7 +228,7 @@ _WARM: set = set()
 def _warm_up(model, method, X, t_end, dt, probe, samples) -> None:
     """Compile, outside the clock, the driver this run will call: a few steps on the same path."""
     blocks = not method.adaptive and not samples.size and probe.tail == 0
-    key = (model.structure, method.name, X.shape[0] > 1, blocks, probe.section)
+    key = (model.structure, method, X.shape[0] > 1, blocks, probe.section)
     if key in _WARM:
         return
     _WARM.add(key)
@@ -233,81 +238,60 @@ def _warm_up(model, method, X, t_end, dt, probe, samples) -> None:
     integrate_ensemble(model, method, X, short, dt=dt, probe=tiny)
 
 
-def _trajectory(kernels, method, probe, samples, t_end, cpu, wall, x, t, steps, step_min, step_max, failed_at,
+def _trajectory(method, probe, samples, t_end, cpu, wall, x, t, steps, step_min, step_max, failed_at,
                 env, tail, sampled, counters, crossings) -> Trajectory:  # fmt: skip
-    status = {kernels.RUNNING: "complete", kernels.NONFINITE: "nonfinite", kernels.STEP_UNDERFLOW: "step_underflow"}[
-        int(counters[kernels.STATUS])
-    ]
+    status = STATUS[int(counters["status"])]
     if status == "complete" and t < t_end * (1 - 1e-12):
         status = "interrupted"
     if status == "complete":  # samples at the very end are the final state
-        done = counters[kernels.N_SAMPLES]
+        done = counters["samples"]
         at_end = np.abs(samples[done:] - t) <= 1e-9 * max(t, 1.0)
         sampled[done:][at_end] = x
     env = np.where(np.isfinite(env), env, np.nan)
     return Trajectory(
-        evaluations=evaluations_per_step(method) * (steps + int(counters[kernels.N_REJECTED])),
+        evaluations=evaluations_per_step(method) * (steps + int(counters["rejected"])),
         method=method.name,
         status=status,
         t=t,
         state=x.copy(),
         steps=steps,
-        rejected=int(counters[kernels.N_REJECTED]),
+        rejected=int(counters["rejected"]),
         step_min=step_min,
         step_max=step_max,
         cpu_s=cpu,
         wall_s=wall,
         bin_width=t_end / probe.bins,
         envelope=env,
-        tail=tail[: counters[kernels.N_TAIL]].copy(),
+        tail=tail[: counters["tail"]].copy(),
         sample_t=samples,
         sampled=sampled,
-        crossings=crossings[: counters[kernels.N_CROSSINGS]].copy(),
+        crossings=crossings[: counters["crossings"]].copy(),
         failed_at=failed_at if status in ("nonfinite", "step_underflow") else None,
     )
 
 
-def _compiled(kernels, method) -> tuple[int, int]:
-    """(family, index) of a method in the generated module, which holds eplab.methods' methods."""
-    known = METHODS.get(method.name)
-    same = known is not None and (
-        known.flows == method.flows if isinstance(method, Composition) else (known.A, known.b) == (method.A, method.b)
-    )
-    if not same:
-        raise EplabError(f"method {method.name!r} is not the one in eplab.methods, which the kernels are generated from")
-    if isinstance(method, Composition):
-        return kernels.COMPOSITION, kernels.COMPOSITION_METHODS.index(method.name)
-    return kernels.RUNGE_KUTTA, kernels.RUNGE_KUTTA_METHODS.index(method.name)
-
-
 def step(model: Model, method, x, h: float) -> np.ndarray:
     """One step of size h (negative h steps backwards) from x, with the compiled kernels."""
-    kernels = model.kernels
-    family, index = _compiled(kernels, method)
-    s, c = tuple(float(v) for v in x), tuple(model.coefficients)
-    if family == kernels.COMPOSITION:
-        trig = kernels.rotation_table(kernels.rotation_fractions(index), h, model.frequencies)
-        return np.array(kernels.composition_step(index, s, h, trig, c))
-    return np.array(kernels.rk_step(index, s, h, c)[0])
+    kernel = kernels.method_module(model.structure, method)
+    return np.array(kernel.one_step(tuple(float(v) for v in x), h, model.coefficients, model.frequencies))
 
 
 def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, samples) -> Trajectory:
     """The same Trajectory from scipy's solve_ivp: every step observed, samples from dense output."""
     from scipy.integrate import solve_ivp
 
-    kernels = model.kernels
+    kernel = model.kernels
     c, w = model.coefficients, model.frequencies
     cpu0, wall0 = time.thread_time(), time.perf_counter()
-    sol = solve_ivp(lambda t, y: kernels.field_array(y, c), (0.0, t_end), x0, method=method.scipy_name, rtol=rtol,
+    sol = solve_ivp(lambda t, y: kernel.field_array(y, c), (0.0, t_end), x0, method=method.scipy_name, rtol=rtol,
                     atol=atol, first_step=h0, max_step=h_max, dense_output=samples.size > 0)  # fmt: skip
     cpu, wall = time.thread_time() - cpu0, time.perf_counter() - wall0  # scipy's own work, not the observing
-    pvec = _probe_vector(probe, model, x0, t_end)
-    env = np.full((probe.bins, 2), [np.inf, -np.inf])
-    tail = np.empty((sol.t.size, 6))
-    counters = np.zeros(6, dtype=np.int64)
-    for i in range(1, sol.t.size):
-        kernels.observe(sol.t[i], tuple(sol.y[:, i]), pvec, env, tail, counters, c, w)
-    env[~np.isfinite(env)] = np.nan
+    env = np.full((1, probe.bins, 2), [np.inf, -np.inf])
+    tail = np.empty((1, sol.t.size, 6))
+    counters = np.zeros(1, dtype=drivers.COUNTERS)
+    kernel.observe_rows(sol.t[1:], np.ascontiguousarray(sol.y[:, 1:].T), _probes(probe, model, x0[None, :], t_end), env,
+                        tail, counters, c, w)  # fmt: skip
+    env = np.where(np.isfinite(env[0]), env[0], np.nan)
     steps = np.diff(sol.t)
     return Trajectory(
         method=method.name,
@@ -322,7 +306,7 @@ def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, sam
         wall_s=wall,
         bin_width=t_end / probe.bins,
         envelope=env,
-        tail=tail[: counters[kernels.N_TAIL]].copy(),
+        tail=tail[0, : counters[0]["tail"]].copy(),
         sample_t=samples,
         sampled=sol.sol(samples).T if samples.size else np.empty((0, 4)),
         crossings=np.empty((0, 4)),

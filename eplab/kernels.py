@@ -1,186 +1,44 @@
-"""Compiled kernels generated from the symbolic model and the methods' data.
+"""Compiled kernels: modules written from the symbolic model and a method's data, then cached.
 
-For a truncation degree, the monomials of H get one coefficient slot each, c[i]; for the
-full model, the closed forms take c = (sqrt(w_z), sqrt(w_phi), eps). The
-generated module holds energy, the vector field, the H^1 kick and the H^2 coupling g(Z)
-written in those slots; every method of eplab.methods written out as straight-line code
-(a composition as its flows in order, a tableau as its stages with only the non-zero
-entries: no interpreter loop, no multiply by zero, no stage array), inlined into one
-dispatcher per family; and then the source of `eplab.drivers`. The dispatchers are compiled
-once and called by every driver, so a method costs compile time once, not once per driver
-(the first run of 19 methods, measured: 198 s to compile with them inlined into each driver,
-42 s with them called; a step costs the same either way within this machine's noise). The module depends only on the degree, or on "full" (every resonance and eps shares it); its
-file name is a hash of its text, and numba caches the machine code beside it: a model
-compiles once per machine.
+Two kinds of generated module, each one file in the kernel cache:
+
+- a model module per structure (a truncation degree, or "full"): H, its vector field, the
+  H^1 kick and the H^2 coupling g(Z) as straight-line code in coefficient slots c[i], the
+  slots' values at (w_z, w_phi, eps), and the model's entry points;
+- a method module per structure and method: the method written out (a composition as its
+  flows in order, a tableau as its stages with only the non-zero entries), and the drivers
+  of eplab.drivers bound to it, each under its own name (and `<name>_parallel` on every core).
+
+numba compiles an entry point at its first call, so a run compiles only the methods and
+drivers it calls, and caches the machine code beside the module (or under NUMBA_CACHE_DIR),
+keyed there by the CPU. A module's file name is a digest of all its text follows from (the
+generating code of eplab, the method's data, the versions of sympy, numba and llvmlite), so
+a warm start finds it without running sympy.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import importlib.util
+import inspect
+import logging
 import os
+import re
 import sys
 from functools import cache
 from pathlib import Path
 
-import numba
-import numpy as np
-import sympy as sp
-
-from eplab import model as m
-from eplab.methods import METHODS
+from eplab import drivers
 from eplab.methods.base import Composition, RungeKutta
 
-C = sp.IndexedBase("c")
-ARGS = "Z, Phi, P_z, P_phi"
+log = logging.getLogger(__name__)
 
-
-@cache
-def structure(degree: int) -> tuple[tuple[tuple[int, ...], ...], tuple[sp.Expr, ...]]:
-    """Monomial exponents of the truncated H and their symbolic coefficients (w_z, w_phi, eps)."""
-    terms = sp.Poly(m.truncated_hamiltonian(degree), *m.STATE).terms()
-    powers, coefficients = zip(*terms)
-    return powers, coefficients
-
-
-# the full model's slots: c = (sqrt(w_z), sqrt(w_phi), eps), so that no square root is taken per call
-FULL_SLOTS = sp.symbols("s_z s_phi e", positive=True)
-FULL_VALUES = (sp.sqrt(m.w_z), sp.sqrt(m.w_phi), m.eps)
-
-
-def slotted_splitting(key: int | str) -> m.Splitting:
-    """The splitting of H written with coefficient slots c[i]: for a degree, one slot per
-    monomial's coefficient; for "full", the closed forms in (sqrt(w_z), sqrt(w_phi), eps)."""
-    if key == "full":
-        s_z, s_phi, e = FULL_SLOTS
-        parts = m.full_splitting()
-        put = lambda ex: ex.subs({m.w_z: s_z**2, m.w_phi: s_phi**2, m.eps: e}).subs({s_z: C[0], s_phi: C[1], e: C[2]})
-        return m.Splitting(h1=put(parts.h1), g=put(parts.g), h3=put(parts.h3))
-    powers, _ = structure(key)
-    slotted = sp.Add(*(C[i] * sp.Mul(*(s**k for s, k in zip(m.STATE, p))) for i, p in enumerate(powers)))
-    return m.split(slotted)
-
-
-@cache
-def _coefficient_function(key: int | str):
-    values = FULL_VALUES if key == "full" else structure(key)[1]
-    return sp.lambdify((m.w_z, m.w_phi, m.eps), list(values), modules="math")
-
-
-def coefficient_values(key: int | str, wz: float, wphi: float, eps: float) -> np.ndarray:
-    return np.array(_coefficient_function(key)(wz, wphi, eps), dtype=float)
-
-
-def _function(name: str, args: str, outputs: list[sp.Expr]) -> str:
-    shared, reduced = sp.cse(outputs, symbols=sp.numbered_symbols("t"))
-    body = [f"    {s} = {sp.pycode(e)}" for s, e in shared]
-    result = ", ".join(sp.pycode(e) for e in reduced)
-    return "\n".join(
-        ['@njit(cache=True, nogil=True, fastmath={"contract"})', f"def {name}({args}):", *body, f"    return {result}"]
-    )
-
-
-def _gradient(expr: sp.Expr, symbols) -> list[sp.Expr]:
-    return [sp.diff(expr, s) for s in symbols]
-
-
-def model_source(key: int | str) -> str:
-    """Python source of the generated functions for one truncation degree, or "full"."""
-    parts = slotted_splitting(key)
-    H = parts.total
-    dH = _gradient(H, m.STATE)
-    field = [dH[2], dH[3], -dH[0], -dH[1]]  # Hamilton's equations in (Z, Phi, P_z, P_phi)
-    header = [
-        f'"""Generated by eplab.kernels from the {key if key == "full" else f"degree-{key}"} model: do not edit."""',
-        "import math",
-        "import numpy as np",
-        "from numba import njit, prange",
-        f"STRUCTURE = {key!r}",
-        f"N_COEFFICIENTS = {len(FULL_SLOTS) if key == 'full' else len(structure(key)[0])}",
-    ]
-    functions = [
-        _function("energy", f"{ARGS}, c", [H]),
-        _function("field", f"{ARGS}, c", field),
-        _function("kick", "Z, Phi, c", _gradient(parts.h1, (m.Z, m.Phi))),
-        _function("coupling", "Z, c", [parts.g, sp.diff(parts.g, m.Z)]),
-    ]
-    return "\n\n\n".join(["\n".join(header), *functions]) + "\n"
-
-
-def _weighted(weights, q: int) -> str:
-    """sum_i w_i k_i[q] over the non-zero weights, with each rational as its nearest double."""
-    return " + ".join(f"{float(a)!r} * k{j + 1}[{q}]" for j, a in enumerate(weights) if a != 0) or "0.0"
-
-
-JIT = '@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")'
-
-
-def _rk_function(method: RungeKutta) -> str:
-    """rk_<name>(s, h, c) -> (new state, h * sum (b - b_hat)_i k_i), stage by stage."""
-    lines = [JIT, f"def rk_{method.name}(s, h, c):", "    y0, y1, y2, y3 = s"]
-    for i, row in enumerate(method.A, start=1):
-        stage = ", ".join(f"y{q} + h * ({_weighted(row, q)})" if any(row) else f"y{q}" for q in range(4))
-        lines.append(f"    k{i} = field({stage}, c)")
-    new = ", ".join(f"y{q} + h * ({_weighted(method.b, q)})" for q in range(4))
-    if method.adaptive:
-        e = [x - y for x, y in zip(method.b, method.b_hat)]
-        err = ", ".join(f"h * ({_weighted(e, q)})" for q in range(4))
-    else:
-        err = "0.0, 0.0, 0.0, 0.0"
-    lines.append(f"    return ({new}), ({err})")
-    return "\n".join(lines)
-
-
-# each flow written for one state tuple s, and for a block of orbits in arrays (Z, Phi, P_z, P_phi)
-FLOW_CALLS = {
-    "H1": ("s = kick_flow({a!r} * h, s, c)", "kick_block({a!r} * h, Z, Phi, P_z, P_phi, c)"),
-    "H2": ("s = coupling_flow({a!r} * h, s, c)", "coupling_block({a!r} * h, Z, Phi, P_z, P_phi, c)"),
-    "H3": ("s = rotation_flow(trig, {k}, s)", "rotation_block(trig, {k}, Z, Phi, P_z, P_phi)"),
-}
-
-
-def _composition_functions(method: Composition) -> str:
-    """step_<name>(s, h, trig, c) for one orbit, block_<name>(Z, Phi, P_z, P_phi, h, trig, c) for
-    a block of orbits in place: the flows in order; trig holds the rotations' shears."""
-    step = [JIT, f"def step_{method.name}(s, h, trig, c):"]
-    block = [JIT, f"def block_{method.name}(Z, Phi, P_z, P_phi, h, trig, c):"]
-    rotations = [a for part, a in method.flows if part == "H3"]
-    k = 0
-    for part, a in method.flows:
-        one, many = FLOW_CALLS[part]
-        step.append("    " + one.format(a=a, k=k))
-        block.append("    " + many.format(a=a, k=k))
-        k += part == "H3"
-    step.append("    return s")
-    fractions = [JIT, f"def rotations_{method.name}():", f"    return np.array({rotations!r})"]
-    return "\n\n\n".join("\n".join(f) for f in (step, block, fractions))
-
-
-def _dispatcher(name: str, args: str, targets: list[str]) -> str:
-    """name(method, args...) calling targets[method], each inlined into it; not itself inlined
-    (see the module's docstring). The branch is the same every step: predicted."""
-    lines = [JIT.replace(', inline="always"', ""), f"def {name}(method, {args}):" if args else f"def {name}(method):"]
-    for i, target in enumerate(targets[:-1]):
-        lines += [f"    if method == {i}:", f"        return {target}({args})"]
-    lines.append(f"    return {targets[-1]}({args})")
-    return "\n".join(lines)
-
-
-def methods_source() -> str:
-    """Every method of eplab.methods written out, with one dispatcher per family."""
-    rk = [mt for mt in METHODS.values() if isinstance(mt, RungeKutta)]
-    comp = [mt for mt in METHODS.values() if isinstance(mt, Composition)]
-    parts = [
-        f"RUNGE_KUTTA_METHODS = {tuple(mt.name for mt in rk)!r}",
-        f"COMPOSITION_METHODS = {tuple(mt.name for mt in comp)!r}",
-        *map(_rk_function, rk),
-        _dispatcher("rk_step", "s, h, c", [f"rk_{mt.name}" for mt in rk]),
-        *map(_composition_functions, comp),
-        _dispatcher("composition_step", "s, h, trig, c", [f"step_{mt.name}" for mt in comp]),
-        _dispatcher("composition_block", "Z, Phi, P_z, P_phi, h, trig, c", [f"block_{mt.name}" for mt in comp]),
-        _dispatcher("rotation_fractions", "", [f"rotations_{mt.name}" for mt in comp]),
-    ]
-    return "\n\n\n".join(parts) + "\n"
+OPTIONS = 'nogil=True, fastmath={"contract"}'
+ENTRY_OPTIONS = {False: f"cache=True, {OPTIONS}", True: 'cache=True, parallel=True, fastmath={"contract"}'}
+# the names a driver takes its kernels by (eplab.drivers); a module binds those it has
+KERNELS = ("step", "pair", "block", "energy", "field", "rotations")
+GENERATORS = ("hamiltonian.py", "kernels.py", "flows.py", "drivers.py")
 
 
 def cache_dir() -> Path:
@@ -189,20 +47,284 @@ def cache_dir() -> Path:
 
 
 @cache
-def compile_model(key: int | str):
-    """Import (and on first use write) the generated module for this degree, or "full"."""
-    drivers = (Path(__file__).parent / "drivers.py").read_text()
-    source = "\n\n".join([model_source(key), methods_source(), drivers])
-    digest = hashlib.sha256((source + numba.__version__).encode()).hexdigest()[:12]
-    name = f"eplab_model_{key if key == 'full' else f'd{key}'}_{digest}"
+def _code_digest() -> str:
+    """What every generated text follows from, besides its own inputs."""
+    here = Path(__file__).parent
+    parts = [(here / name).read_text() for name in GENERATORS]
+    parts += [importlib.metadata.version(p) for p in ("sympy", "numba", "llvmlite")]
+    return _digest(*parts)
+
+
+def _digest(*parts: str) -> str:
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
+
+
+def _slug(key: int | str) -> str:
+    return "full" if key == "full" else f"d{key}"
+
+
+def describe(key: int | str) -> str:
+    return "full" if key == "full" else f"degree-{key}"
+
+
+# ---------------------------------------------------------------- the model
+
+
+@cache
+def structure(degree: int):
+    """Monomial exponents of the truncated H and their symbolic coefficients (w_z, w_phi, eps)."""
+    import sympy as sp
+
+    from eplab import hamiltonian as ham
+
+    terms = sp.Poly(ham.truncated_hamiltonian(degree), *ham.STATE).terms()
+    powers, coefficients = zip(*terms)
+    return powers, coefficients
+
+
+def slots():
+    """The coefficient vector c as sympy symbols c[i]."""
+    import sympy as sp
+
+    return sp.IndexedBase("c")
+
+
+def slotted_splitting(key: int | str):
+    """The splitting of H written with coefficient slots c[i]: for a degree, one slot per
+    monomial's coefficient; for "full", the closed forms in c = (sqrt(w_z), sqrt(w_phi), eps),
+    so that no square root is taken per call."""
+    import sympy as sp
+
+    from eplab import hamiltonian as ham
+
+    C = slots()
+    if key == "full":
+        s_z, s_phi, e = sp.symbols("s_z s_phi e", positive=True)
+        parts = ham.full_splitting()
+        put = lambda ex: ex.subs({ham.w_z: s_z**2, ham.w_phi: s_phi**2, ham.eps: e}).subs({s_z: C[0], s_phi: C[1], e: C[2]})
+        return ham.Splitting(h1=put(parts.h1), g=put(parts.g), h3=put(parts.h3))
+    powers, _ = structure(key)
+    slotted = sp.Add(*(C[i] * sp.Mul(*(s**k for s, k in zip(ham.STATE, p))) for i, p in enumerate(powers)))
+    return ham.split(slotted)
+
+
+def slot_values(key: int | str):
+    """The value of each slot c[i] as a sympy expression in (w_z, w_phi, eps)."""
+    import sympy as sp
+
+    from eplab import hamiltonian as ham
+
+    return (sp.sqrt(ham.w_z), sp.sqrt(ham.w_phi), ham.eps) if key == "full" else structure(key)[1]
+
+
+def _function(name: str, args: str, outputs) -> str:
+    import sympy as sp
+
+    shared, reduced = sp.cse(list(outputs), symbols=sp.numbered_symbols("t"))
+    body = [f"    {s} = {sp.pycode(e)}" for s, e in shared]
+    result = ", ".join(sp.pycode(e) for e in reduced)
+    return "\n".join([f"@njit({OPTIONS})", f"def {name}({args}):", *body, f"    return {result}"])
+
+
+def model_source(key: int | str) -> str:
+    """Python source of the model module for one truncation degree, or "full"."""
+    import sympy as sp
+
+    from eplab import hamiltonian as ham
+
+    parts = slotted_splitting(key)
+    H = parts.total
+    dH = [sp.diff(H, s) for s in ham.STATE]
+    state = "Z, Phi, P_z, P_phi"
+    values = ", ".join(f"float({sp.pycode(v)})" for v in slot_values(key))
+    header = [
+        f'"""The {describe(key)} model, written by eplab.kernels from eplab.hamiltonian: do not edit."""',
+        "import math",
+        "",
+        "from numba import njit",
+        "",
+        "from eplab import drivers",
+        "",
+        f"STRUCTURE = {key!r}",
+    ]
+    coefficients = "\n".join([
+        f"def coefficients({', '.join(map(str, (ham.w_z, ham.w_phi, ham.eps)))}):",
+        '    """The slots c[i] at these frequencies and eps."""',
+        f"    return ({values},)",
+    ])  # fmt: skip
+    functions = [
+        _function("energy", f"{state}, c", [H]),
+        _function("field", f"{state}, c", [dH[2], dH[3], -dH[0], -dH[1]]),  # Hamilton's equations
+        _function("kick", "Z, Phi, c", [sp.diff(parts.h1, ham.Z), sp.diff(parts.h1, ham.Phi)]),
+        _function("coupling", "Z, c", [parts.g, sp.diff(parts.g, ham.Z)]),
+    ]
+    entries = [_entry(name, parallel=False) for name in drivers.MODEL_ENTRIES]
+    return "\n\n\n".join(["\n".join(header), coefficients, *functions, *entries]) + "\n"
+
+
+@cache
+def model_module(key: int | str):
+    """The model module of this structure, written on first use and imported."""
+    name = f"eplab_model_{_slug(key)}_{_digest(_code_digest(), repr(key))}"
+    return _load(name, lambda: model_source(key))
+
+
+# ---------------------------------------------------------------- the methods
+
+
+def _weighted(weights, q: int) -> str:
+    """sum_i w_i k_i[q] over the non-zero weights, with each rational as its nearest double."""
+    return " + ".join(f"{float(a)!r} * k{j + 1}[{q}]" for j, a in enumerate(weights) if a != 0) or "0.0"
+
+
+def _runge_kutta(method: RungeKutta) -> list[str]:
+    """step(s, h, trig, c), and for an embedded pair pair(s, h, c) -> (state, h sum (b - b_hat)_i k_i)."""
+    name, signature = ("pair", "s, h, c") if method.adaptive else ("step", "s, h, trig, c")
+    lines = [f"@njit({OPTIONS})", f"def {name}({signature}):", "    y0, y1, y2, y3 = s"]
+    for i, row in enumerate(method.A, start=1):
+        stage = ", ".join(f"y{q} + h * ({_weighted(row, q)})" if any(row) else f"y{q}" for q in range(4))
+        lines.append(f"    k{i} = field({stage}, c)")
+    new = ", ".join(f"y{q} + h * ({_weighted(method.b, q)})" for q in range(4))
+    if not method.adaptive:
+        return ["\n".join([*lines, f"    return ({new})"])]
+    error = ", ".join(f"h * ({_weighted([x - y for x, y in zip(method.b, method.b_hat)], q)})" for q in range(4))
+    step = "\n".join([f"@njit({OPTIONS})", "def step(s, h, trig, c):", "    return pair(s, h, c)[0]"])
+    return ["\n".join([*lines, f"    return ({new}), ({error})"]), step]
+
+
+def _composition(method: Composition) -> list[str]:
+    """step(s, h, trig, c) for one orbit, block(Z, Phi, P_z, P_phi, h, trig, c) for a block
+    of orbits in place: the flows in order; trig holds the rotations' shears, row by row."""
+    step = [f"@njit({OPTIONS})", "def step(s, h, trig, c):"]
+    block = [f"@njit({OPTIONS})", "def block(Z, Phi, P_z, P_phi, h, trig, c):"]
+    k = 0
+    for part, a in method.flows:
+        if part == "H1":
+            step.append(f"    s = kick_flow(kick, {a!r} * h, s, c)")
+            block.append(f"    kick_block(kick, {a!r} * h, Z, Phi, P_z, P_phi, c)")
+        elif part == "H2":
+            step.append(f"    s = coupling_flow(coupling, {a!r} * h, s, c)")
+            block.append(f"    coupling_block(coupling, {a!r} * h, Z, Phi, P_z, P_phi, c)")
+        elif part == "H3":
+            step.append(f"    s = rotation_flow(trig, {k}, s)")
+            block.append(f"    rotation_block(trig, {k}, Z, Phi, P_z, P_phi)")
+            k += 1
+        else:
+            raise ValueError(f"method {method.name}: unknown part {part!r} (the parts are H1, H2, H3)")
+    step.append("    return s")
+    return ["\n".join(step), "\n".join(block)]
+
+
+def _method_data(method) -> str:
+    if isinstance(method, Composition):
+        return repr(method.flows)
+    if isinstance(method, RungeKutta):
+        return repr((method.A, method.b, method.b_hat))
+    raise TypeError(f"method {method.name!r} is {type(method).__name__}, neither a Composition nor a RungeKutta")
+
+
+def method_source(key: int | str, method) -> str:
+    """Python source of the method module: the method on the model of this structure."""
+    model = model_module(key).__name__
+    if isinstance(method, Composition):
+        rotations = [a for part, a in method.flows if part == "H3"]
+        code, kernels = _composition(method), {"step", "block", "energy", "rotations"}
+        imports = [
+            "from eplab.flows import coupling_block, coupling_flow, kick_block, kick_flow, rotation_block, rotation_flow",
+            f"from {model} import coupling, energy, kick",
+        ]
+    else:
+        rotations = []
+        code, kernels = _runge_kutta(method), {"step", "energy", "rotations"} | ({"pair"} if method.adaptive else set())
+        imports = [f"from {model} import energy, field"]
+    header = [
+        f'"""{method.name} on the {describe(key)} model, written by eplab.kernels from its data: do not edit.',
+        "",
+        f"{method.source}",
+        '"""',
+        "import numpy as np",
+        "from numba import njit",
+        "",
+        "from eplab import drivers",
+        *imports,
+        "",
+        f"METHOD = {method.name!r}",
+        f"rotations = np.array({rotations!r}, dtype=np.float64)  # the H3 flows' fractions of h",
+    ]
+    entries = [
+        _entry(name, parallel)
+        for name in drivers.METHOD_ENTRIES
+        if set(_bound(name)) <= kernels
+        for parallel in ((False, True) if name in drivers.PARALLEL_ENTRIES else (False,))
+    ]
+    return "\n\n\n".join(["\n".join(header), *code, *entries]) + "\n"
+
+
+@cache
+def method_module(key: int | str, method):
+    """The method module of this method on the model of this structure, written on first use."""
+    model = model_module(key)  # imported first: the method module imports it by name
+    data = _method_data(method)
+    slug = re.sub(r"\W", "_", method.name)
+    name = f"eplab_{slug}_{_slug(key)}_{_digest(model.__name__, method.name, method.source, data)}"
+    return _load(name, lambda: method_source(key, method))
+
+
+# ---------------------------------------------------------------- entry points and the cache
+
+
+def _bound(name: str) -> list[str]:
+    """The leading parameters of a driver that name kernels."""
+    params = list(inspect.signature(getattr(drivers, name)).parameters)
+    return params[: next(i for i, p in enumerate(params) if p not in KERNELS)]
+
+
+def _entry(name: str, parallel: bool) -> str:
+    """A driver of eplab.drivers with this module's kernels bound: what Python calls."""
+    params = list(inspect.signature(getattr(drivers, name)).parameters)
+    free = params[len(_bound(name)) :]
+    suffix = "_parallel" if parallel else ""
+    return "\n".join([
+        f"@njit({ENTRY_OPTIONS[parallel]})",
+        f"def {name}{suffix}({', '.join(free)}):",
+        f"    return drivers.{name}({', '.join(params)})",
+    ])  # fmt: skip
+
+
+def _load(name: str, source):
+    """Import the module `name` from the cache, writing it first from source() if absent.
+
+    The text is written to a private file and linked into place, never replacing one that
+    is there: concurrent first runs each write their own and one wins, whole.
+    """
     path = cache_dir() / f"{name}.py"
     if not path.exists():
+        text = source()
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(source)
-        tmp.replace(path)  # atomic: concurrent runs never see a half-written module
+        tmp = path.with_name(f".{name}.{os.getpid()}.tmp")
+        tmp.write_text(text)
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            pass
+        finally:
+            tmp.unlink()
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
+
+
+def is_compiled(module) -> bool:
+    """Whether numba's cache holds machine code of any entry point of this module."""
+    entry = next(v for k, v in vars(module).items() if k in drivers.METHOD_ENTRIES + drivers.MODEL_ENTRIES)
+    locator = getattr(getattr(entry, "_cache", None), "_cache_path", None)
+    return locator is not None and any(Path(locator).glob(f"{module.__name__}.*.nbi"))
+
+
+def announce(key: int | str, methods) -> None:
+    """Log, before numba compiles, which of these methods this machine has not compiled yet."""
+    todo = [m.name for m in methods if not is_compiled(method_module(key, m))]
+    if todo:
+        log.info("compiling %s for the %s model: first run on this machine", ", ".join(todo), describe(key))

@@ -1,134 +1,27 @@
-"""The elastic pendulum, derived symbolically: full Hamiltonian, scaled expansion, splitting.
+"""The elastic pendulum at one resonance and one eps: the numbers the compiled kernels run on.
 
-Everything numeric downstream (coefficients, compiled kernels) is computed from the sympy
-expressions built here; no coefficient of the expansion is typed by hand.
-
-Coordinates follow Tuwankotta & Quispel (sec. 3): physical (z, phi, p_z, p_phi) with
-z = (r - l0)/l0, and scaled coordinates (Z, Phi, P_z, P_phi) with
-z = eps Z/sqrt(w_z), phi = eps Phi/sqrt(w_phi), p_z = eps sqrt(w_z) P_z,
-p_phi = eps sqrt(w_phi) P_phi, in which H/eps^2 = H2 + eps H3 + eps^2 H4 + ...
-The paper drops the bars; its printed initial states are scaled coordinates.
+The Hamiltonian itself, its expansion and its splitting are derived symbolically in
+eplab.hamiltonian; eplab.kernels turns them into compiled code, which Model loads.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cache, cached_property
+from functools import cached_property
 
 import numpy as np
-import sympy as sp
 
 from eplab.errors import EplabError
-
-# physical coordinates and parameters
-z, phi, p_z, p_phi = sp.symbols("z phi p_z p_phi", real=True)
-w_z, w_phi, eps = sp.symbols("omega_z omega_phi epsilon", positive=True)
-# scaled coordinates (the paper's, bars dropped); the state vector order everywhere
-Z, Phi, P_z, P_phi = STATE = sp.symbols("Z Phi P_z P_phi", real=True)
-
-
-def full_hamiltonian() -> sp.Expr:
-    """H of the elastic pendulum with sigma = m l^2 scaled to 1 (the paper's eq. (3))."""
-    return (
-        sp.Rational(1, 2) * (p_z**2 + p_phi**2 / (1 + z) ** 2)
-        + sp.Rational(1, 2) * w_z**2 * (z + (w_phi / w_z) ** 2) ** 2
-        - w_phi**2 * (1 + z) * sp.cos(phi)
-    )
-
-
-SCALING = {
-    z: eps * Z / sp.sqrt(w_z),
-    phi: eps * Phi / sp.sqrt(w_phi),
-    p_z: eps * sp.sqrt(w_z) * P_z,
-    p_phi: eps * sp.sqrt(w_phi) * P_phi,
-}
-
-
-@cache
-def expansion(degree: int) -> tuple[sp.Expr, ...]:
-    """(H2, H3, ..., H_degree): the homogeneous parts of H/eps^2, H_d weighted by eps^(d-2)."""
-    if degree < 2:
-        raise ValueError("the expansion starts at degree 2")
-    H = full_hamiltonian()
-    origin = {z: 0, phi: 0, p_z: 0, p_phi: 0}
-    scaled = (H - H.subs(origin)).subs(SCALING, simultaneous=True)
-    series = sp.expand(sp.series(scaled, eps, 0, degree + 1).removeO() / eps**2)
-    return tuple(sp.factor_terms(series.coeff(eps, d - 2)) for d in range(2, degree + 1))
-
-
-def truncated_hamiltonian(degree: int) -> sp.Expr:
-    """H2 + eps H3 + ... + eps^(degree-2) H_degree."""
-    return sum(eps ** (d - 2) * h for d, h in enumerate(expansion(degree), start=2))
-
-
-@dataclass(frozen=True)
-class Splitting:
-    """H = H^1 + H^2 + H^3 (paper sec. 4.1), each part with an exact flow.
-
-    H^1(Z, Phi): every position-only term; its flow kicks the momenta.
-    H^2 = g(Z) P_phi^2: its flow keeps Z and P_phi.
-    H^3 = H2: two harmonic rotations, by w_z t in (Z, P_z) and by w_phi t in (Phi, P_phi).
-    """
-
-    h1: sp.Expr
-    g: sp.Expr
-    h3: sp.Expr
-
-    @property
-    def h2(self) -> sp.Expr:
-        return self.g * P_phi**2
-
-    @property
-    def total(self) -> sp.Expr:
-        return self.h1 + self.h2 + self.h3
-
-
-def split(hamiltonian: sp.Expr) -> Splitting:
-    """Sort the monomials of a polynomial Hamiltonian into the paper's three parts.
-
-    The quadratic part is H^3; its flow is the rotation by the frequencies of the model, which
-    the tests check against the derived H2.
-    """
-    quadratic, h1, g = [], [], []
-    for term in sp.Add.make_args(sp.expand(hamiltonian)):
-        powers = sp.Poly(term, *STATE).monoms()[0]
-        _kz, kphi, kpz, kpphi = powers
-        if sum(powers) == 2:
-            quadratic.append(term)
-        elif kpz == 0 and kpphi == 0:
-            h1.append(term)
-        elif kpz == 0 and kphi == 0 and kpphi == 2:
-            g.append(term / P_phi**2)
-        else:
-            raise ValueError(f"term {term} fits none of the three exactly solvable parts")
-    return Splitting(h1=sp.Add(*h1), g=sp.Add(*g), h3=sp.Add(*quadratic))
-
-
-@cache
-def full_splitting() -> Splitting:
-    """The untruncated H/eps^2 split like the expansion (physics.md): closed forms in place of
-    the polynomials, H^1 the potential minus its quadratic part and
-    g(Z) = w_phi/2 ((1 + eps Z/sqrt(w_z))^(-2) - 1).
-
-    1 - cos(phi) is written 2 sin^2(phi/2) before scaling, so that no O(1) constant cancels
-    in an O(eps^2) energy.
-    """
-    H = full_hamiltonian().subs(sp.cos(phi), 1 - 2 * sp.sin(phi / 2) ** 2)
-    origin = {z: 0, phi: 0, p_z: 0, p_phi: 0}
-    scaled = sp.expand((H - H.subs(origin)).subs(SCALING, simultaneous=True) / eps**2)
-    h3 = sp.expand(expansion(2)[0])
-    g = sp.factor(scaled.coeff(P_phi, 2) - h3.coeff(P_phi, 2))
-    h1 = sp.expand(scaled.subs({P_z: 0, P_phi: 0}) - h3.subs({P_z: 0, P_phi: 0}))
-    return Splitting(h1=h1, g=g, h3=h3)
-
+from eplab.kernels import model_module
 
 MODELS = ("truncated", "full")
 
 
 @dataclass(frozen=True)
 class Resonance:
-    """w_z : w_phi = m : n, with the T-symmetry rule for the resonance order N (physics.md)."""
+    """w_z : w_phi = m : n, with the T-symmetry rule for the resonance order N
+    (Tuwankotta & Quispel sec. 2: T removes the odd powers of Phi)."""
 
     m: int
     n: int
@@ -213,18 +106,15 @@ class Model:
 
     @cached_property
     def kernels(self):
-        """The compiled module for this model's structure (see eplab.kernels)."""
-        from eplab.kernels import compile_model
-
-        return compile_model(self.structure)
+        """The compiled module of this model's structure: H, its field and flows (eplab.kernels)."""
+        return model_module(self.structure)
 
     @cached_property
-    def coefficients(self) -> np.ndarray:
-        """Values of the kernel coefficient vector c at this (w_z, w_phi, eps)."""
-        from eplab.kernels import coefficient_values
-
+    def coefficients(self) -> tuple[float, ...]:
+        """The kernels' coefficient vector c at this (w_z, w_phi, eps): a tuple, held in
+        registers by the compiled code and never aliased."""
         wz, wp = self.frequencies
-        return coefficient_values(self.structure, wz, wp, self.eps)
+        return self.kernels.coefficients(float(wz), float(wp), float(self.eps))
 
     def energy(self, states: np.ndarray) -> np.ndarray:
         """Compiled H at each row of an (n, 4) array of states."""

@@ -158,7 +158,7 @@ def test_frequencies_out_of_the_resonance_ratio_are_refused():
         Model(Resonance.parse("4:1"), 0.05, 5, w=(8.0, 1.0))
 
 
-# REBOUND's SABA tables (src/integrator_saba.c @ 6c44115; ../shared/methods.md sec. 2.3):
+# REBOUND's SABA tables (src/integrator_saba.c @ 6c44115):
 # first halves of the A (drift) and B (kick) fractions
 REBOUND_SABA = {
     "saba2": ((0.2113248654051871177454256097490212721762, 0.5773502691896257645091487805019574556476), (0.5,)),

@@ -7,8 +7,8 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from eplab import kernels
-from eplab import model as m
+from eplab import flows, kernels
+from eplab import hamiltonian as m
 from eplab.errors import EplabError
 from eplab.integrate import Probe, integrate
 from eplab.methods import METHODS
@@ -27,7 +27,7 @@ PAPER = {
 
 
 def general_term(d):
-    """physics.md's general term of degree d >= 3."""
+    """The general term of degree d >= 3 of H/eps^2 (docs/model.md)."""
     n = d - 2
     total = R(1, 2) * (-1) ** n * (n + 1) * wp * wz ** (-R(n, 2)) * Z**n * P_phi**2
     if d % 2 == 0:
@@ -75,7 +75,7 @@ def test_splitting_parts_have_the_papers_structure():
 
 
 def test_full_model_coefficient_of_the_split_g_is_the_closed_form():
-    # physics.md: for the untruncated H, g(Z) = 1/2 w_phi ((1 + eps Z/sqrt(w_z))^-2 - 1)
+    # for the untruncated H, g(Z) = 1/2 w_phi ((1 + eps Z/sqrt(w_z))^-2 - 1)
     closed = R(1, 2) * wp * ((1 + m.eps * Z / sp.sqrt(wz)) ** -2 - 1)
     g = m.split(m.truncated_hamiltonian(9)).g
     series = sp.series(closed, m.eps, 0, 8).removeO()
@@ -95,7 +95,7 @@ def test_compiled_energy_and_field_equal_the_symbolic_ones(resonance, eps, state
     exact = float(H.subs(point))
     assert model.energy(np.array(state))[0] == pytest.approx(exact, rel=1e-13, abs=1e-13)
     grad = [float(sp.diff(H, s).subs(point)) for s in m.STATE]
-    field = model.kernels.field_array(np.array(state), tuple(model.coefficients))
+    field = model.kernels.field_array(np.array(state), model.coefficients)
     np.testing.assert_allclose(field, [grad[2], grad[3], -grad[0], -grad[1]], rtol=1e-12, atol=1e-12)
 
 
@@ -103,16 +103,16 @@ def test_compiled_energy_and_field_equal_the_symbolic_ones(resonance, eps, state
                          ids=[*map(str, NAMED_RESONANCES), "4:1-full"])  # fmt: skip
 def test_each_exact_subflow_conserves_its_own_part(resonance, full, rng):
     model = Model(resonance, 0.2, resonance.degree, full=full)
-    k, c, w = model.kernels, tuple(model.coefficients), model.frequencies
+    k, c, w = model.kernels, model.coefficients, model.frequencies
     slots = kernels.slotted_splitting(model.structure)
-    values = dict(zip((kernels.C[i] for i in range(len(c))), c))
+    values = dict(zip((kernels.slots()[i] for i in range(len(c))), c))
     parts = {name: sp.lambdify(m.STATE, getattr(slots, name).subs(values)) for name in ("h1", "h2", "h3")}
-    flows = {
-        "h1": lambda t, x: k.kick_flow(t, x, c),
-        "h2": lambda t, x: k.coupling_flow(t, x, c),
-        "h3": lambda t, x: k.rotation_flow(k.rotation_table(np.array([1.0]), t, w), 0, x),
+    exact = {
+        "h1": lambda t, x: flows.kick_flow(k.kick, t, x, c),
+        "h2": lambda t, x: flows.coupling_flow(k.coupling, t, x, c),
+        "h3": lambda t, x: flows.rotation_flow(flows.rotation_table(np.array([1.0]), t, w), 0, x),
     }
-    for part, flow in flows.items():
+    for part, flow in exact.items():
         for _ in range(20):
             x = tuple(rng.uniform(-1.5, 1.5, 4))
             t = rng.uniform(-3, 3)

@@ -1,4 +1,4 @@
-"""The size d_eps of a resonance domain, from the separatrices of its chain (physics.md, study 4).
+"""The size d_eps of a resonance domain, from the separatrices of its chain (paper sec. 4.4).
 
 d_eps = max over theta of r_o(theta) - r_i(theta): the outer and inner separatrix of the island
 chain in polar coordinates about the section's origin. Both are traced as unstable manifolds

@@ -14,14 +14,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from eplab.errors import EplabError
-from eplab.integrate import _compiled
+from eplab.kernels import method_module
 from eplab.model import Model
 
 
 @dataclass(frozen=True)
 class SectionMap:
     model: Model
-    method: object  # a fixed-step method of eplab.methods
+    method: object  # a fixed-step method: a Composition or a Runge-Kutta tableau
     dt: float
     energy: float
 
@@ -47,8 +47,7 @@ class SectionMap:
         Returns the points (orbits, returns // stride, 2) of every stride-th return and a mask
         of the orbits that made all their returns; failed orbits are NaN from where they stopped.
         """
-        kernels = self.model.kernels
-        family, index = _compiled(kernels, self.method)
+        kernel = method_module(self.model.structure, self.method)
         n = states.shape[0]
         points = np.full((n, returns // stride, 2), np.nan)
         counts = np.zeros(n, dtype=np.int64)
@@ -57,8 +56,8 @@ class SectionMap:
         sub = np.full((X.shape[0], returns // stride, 2), np.nan)
         sub_counts = np.zeros(X.shape[0], dtype=np.int64)
         if X.shape[0]:
-            kernels.run_returns_ensemble(X, returns, stride, self.dt, family, index, tuple(self.model.coefficients),
-                                         self.model.frequencies, sub, sub_counts)  # fmt: skip
+            kernel.run_returns_parallel(X, returns, stride, self.dt, self.model.coefficients, self.model.frequencies,
+                                        sub, sub_counts)  # fmt: skip
         states[live], points[live], counts[live] = X, sub, sub_counts
         ok = counts == returns
         states[~ok] = np.nan

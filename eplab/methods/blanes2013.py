@@ -6,7 +6,7 @@ rotations.
 
 S. Blanes, F. Casas, A. Farres, J. Laskar, J. Makazaga & A. Murua, Appl. Numer. Math. 68
 (2013) 58, Table 3. Digits as in REBOUND, src/integrator_saba.c (hannorein/rebound @ 6c44115),
-first halves of the palindromes; ../shared/methods.md sec. 2.3.
+first halves of the palindromes.
 """
 
 from eplab.methods.base import Composition, chi_splitting, palindrome

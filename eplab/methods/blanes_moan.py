@@ -4,7 +4,7 @@ Here A = H2 (rotations) and B = H^1 + H^2 in the chi/chi* form (eplab.methods.ba
 keeps the order with three parts.
 
 S. Blanes & P. C. Moan, J. Comput. Appl. Math. 142 (2002) 313, Table 2 (S6) and Table 3 (S10);
-digits as checked in ../shared/methods.md sec. 2.5 (also pyhamsys, cchandre/pyhamsys @ 47ed4d9).
+the same digits as pyhamsys (cchandre/pyhamsys @ 47ed4d9).
 The last a and b of each half are fixed by consistency: sum a = sum b = 1.
 """
 

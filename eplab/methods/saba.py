@@ -50,7 +50,7 @@ def palindromic(a: np.ndarray) -> tuple[float, ...]:
 
 def corrector_coefficient(kicks, times) -> float:
     """g = (1/6 - sum_(i<j) b_i b_j (t_j - t_i)) / 2 for kicks b_i at times t_i of the step
-    (../shared/methods.md sec. 2.2)."""
+    (Laskar & Robutel 2001; REBOUND computes the same in reb_saba_cc)."""
     n = len(kicks)
     pairs = sum(kicks[i] * kicks[j] * (times[j] - times[i]) for i in range(n) for j in range(i + 1, n))
     return (1.0 / 6.0 - pairs) / 2.0

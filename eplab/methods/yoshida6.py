@@ -1,8 +1,7 @@
 """Yoshida's sixth-order composition of the Strang step (solution A, 7 stages).
 
 psi(h) = S(w3 h) S(w2 h) S(w1 h) S(w0 h) S(w1 h) S(w2 h) S(w3 h), w0 = 1 - 2 (w1 + w2 + w3).
-H. Yoshida, Phys. Lett. A 150 (1990) 262, Table 1, solution A (his w1..w3; the digits as
-verified in ../shared/methods.md, sec. 2.5).
+H. Yoshida, Phys. Lett. A 150 (1990) 262, Table 1, solution A (his w1..w3).
 """
 
 from eplab.methods.base import Composition, compose

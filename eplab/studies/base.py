@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from eplab.errors import EplabError
-from eplab.integrate import Probe, Trajectory, check_run, integrate
+from eplab.integrate import Probe, Trajectory, check_run, integrate, prepare
 from eplab.methods import get_method
 from eplab.model import MODELS, Model, Resonance
 
@@ -209,7 +209,7 @@ def run_methods(
             h0=params["h0"], h_max=params["h_max"], probe=probe, progress=lambda f: progress(method.name, f), stop=stop,
         )  # fmt: skip
 
-    model.kernels  # noqa: B018  compile (or load) once, before the threads start
+    prepare(model, methods)  # load the kernels once, before the threads start
     with ThreadPoolExecutor(max_workers=2) as pool:
         return {m.name: [tr] for m, tr in zip(methods, pool.map(one, methods))}
 

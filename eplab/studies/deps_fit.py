@@ -8,7 +8,7 @@ fit resumes. A task that fails is a message for that (resonance, eps); the fit g
 
 The fit. At the larger eps of the paper's window the domain is not asymptotic (it saturates,
 or a chaotic layer thickens it), and a straight line through ln d_eps against ln eps misses
-the exponent. Only eps^2 E0 enters the dynamics (physics.md: H_eps(sY) = s^2 H_(eps s)(Y)), so
+the exponent. Only eps^2 E0 enters the dynamics (H_eps(sY) = s^2 H_(eps s)(Y), docs/model.md), so
 d_eps = A eps^p (1 + c eps^2 + ...): the headline exponent p is the least-squares fit of
 ln d_eps = ln A + p ln eps + c eps^2 over the `fit_points` smallest eps with a measured
 d_eps. Beside it: the plain power law over the same window and over the whole grid, and every
