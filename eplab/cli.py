@@ -8,6 +8,7 @@ code is 128 + the signal number.
 from __future__ import annotations
 
 import json
+import logging
 import shlex
 import signal
 import sys
@@ -217,7 +218,18 @@ def replay(file: Annotated[Path, typer.Argument(help="an .rrd recording written 
     raise typer.Exit(0 if report.identical else 1)
 
 
+class _Stderr(logging.Handler):
+    """eplab's notes (what it compiles) as lines on stderr, resolved at each line so that the
+    progress bars, which take stderr over while they run, print them above themselves."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(f"eplab: {record.getMessage()}", file=sys.stderr, flush=True)
+
+
 def main() -> None:
+    log = logging.getLogger("eplab")
+    log.addHandler(_Stderr())
+    log.setLevel(logging.INFO)
     try:
         code = app(standalone_mode=False)
     except EplabError as e:

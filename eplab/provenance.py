@@ -5,12 +5,8 @@ from __future__ import annotations
 import platform
 import subprocess
 from functools import lru_cache
+from importlib.metadata import version
 from pathlib import Path
-
-import numba
-import numpy as np
-import scipy
-import sympy
 
 import eplab
 
@@ -31,16 +27,12 @@ def git_commit() -> str:
 
 
 def provenance() -> dict[str, str]:
-    import rerun
-
+    """The versions that determine a run's numbers (read from the installed metadata: no imports)."""
     return {
         "eplab": eplab.__version__,
         "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "sympy": sympy.__version__,
-        "numba": numba.__version__,
-        "rerun": rerun.__version__,
+        **{name: version(name) for name in ("numpy", "scipy", "sympy", "numba", "llvmlite")},
+        "rerun": version("rerun-sdk"),
         "git_commit": git_commit(),
         "machine": f"{platform.machine()} {platform.system()}",
     }

@@ -38,7 +38,7 @@ def test_run_prints_json_and_writes_the_recording(tmp_path):
     assert summary["parameters"]["dt"] == 0.05 and summary["parameters"]["bins"] == 20
     for name in ("si", "rk4", "rk78"):
         row = summary["methods"][name]
-        assert row["steps"] > 0 and row["cpu_s"] >= 0
+        assert row["steps"] > 0 and 0 <= row["cpu_s"] <= summary["wall_s"]  # its own thread's CPU time
         assert row["max_abs_energy_error"] >= abs(row["final_energy_error"])
     assert Path(summary["recording"]).is_file()
     again = json.loads(eplab("run", "energy-drift", *SHORT, "--set", "bins=20", "--out", str(tmp_path), "--json").stdout)

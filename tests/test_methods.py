@@ -211,20 +211,23 @@ def orbit_errors(eps, methods, dts, t_end=8.0):
 
 
 # Orders in dt where a method's eps-term dominates (see eplab.methods.saba, blanes2013):
-# SABA_n's eps h^(2n) at eps = 1e-5 (its eps^2 h^2 is then 1e-5 smaller), ABA(8,6,4)'s and
-# ABA(10,6,4)'s eps^2 h^6 at eps = 0.01, SABAC2's eps h^4 + eps^2 h^4 at eps = 0.03 (the
-# corrector took away eps^2 h^2). The tolerance allows for the next term at h = 0.4.
+# SABA_n's eps h^(2n) at small eps (its eps^2 h^2 is then 1e-5 smaller or less), ABA(8,6,4)'s
+# and ABA(10,6,4)'s eps^2 h^6 at eps = 0.01, SABAC2's eps h^4 + eps^2 h^4 at eps = 0.03 (the
+# corrector took away eps^2 h^2). The tolerance allows for the next term, relative h^2: 0.04
+# at h = 0.2 (measured 4.06 and 4.04 for SABA2, SBAB2), 0.25 at h = 0.5 (6.36, 6.39 for SABA3,
+# SBAB3, whose errors at smaller h reach round-off).
 @pytest.mark.parametrize(
     "eps, dts, names, term, tol",
-    [(1e-5, (0.4, 0.2), ("saba2", "sbab2", "saba3", "sbab3"), 0, 0.9),
+    [(1e-5, (0.2, 0.1), ("saba2", "sbab2"), 0, 0.1),
+     (1e-6, (0.5, 0.25), ("saba3", "sbab3"), 0, 0.5),
      (0.01, (0.4, 0.2), ("aba864", "aba1064"), 1, 0.5),
      (0.03, (0.2, 0.1), ("sabac2",), 1, 0.3)],
-    ids=["saba", "aba", "sabac"],
+    ids=["saba2", "saba3", "aba", "sabac"],
 )  # fmt: skip
 def test_measured_order_in_dt(eps, dts, names, term, tol):
     """term: which of the method's eps_orders (s, n, m) dominates, eps h^s or eps^2 h^n."""
     for name, errors in orbit_errors(eps, names, dts).items():
-        assert errors[1] > 1e-12, (name, errors)
+        assert errors[1] > 1e-13, (name, errors)  # round-off over <= 80 steps of an O(1) state: ~2e-14
         expected = METHODS[name].eps_orders[term]
         assert abs(np.log2(errors[0] / errors[1]) - expected) < tol, (name, errors, expected)
 

@@ -216,7 +216,9 @@ def test_an_interrupted_fit_keeps_its_finished_tasks_and_resumes(tmp_path):
     summary = json.loads(out)
     assert summary["status"] == "partial" and summary["finished"] == 1 and len(list(cache.glob("*.json"))) == 1
     assert len(summary["resonances"]["4:1"]["points"]) == 1 and summary["resonances"]["3:1"]["points"] == []
-    assert RrdReader(summary["recording"]).store().stream().collect() is not None
+    store = RrdReader(summary["recording"]).store().stream().collect()  # the finished point is recorded
+    fit = store.reader(index=None, contents="/deps_fit/fit/4_1/d_eps").to_arrow_table()
+    assert len(fit["/deps_fit/fit/4_1/d_eps:Points2D:positions"][0].as_py()) == 1
     resumed = eplab("run", "deps-fit", "--set", "resonances=4:1", *common)
     assert json.loads(resumed.stdout)["cached"] == 1
 

@@ -39,7 +39,7 @@ def test_every_method_runs_at_every_setting(short):
             (m, v) for m in ("strang", "si", "saba2", "yoshida6", "rk4") for v in (0.1, 0.05)
         ] + [("rk78", 1e-8), ("rk78", 1e-11), ("dop853", 1e-7)]
         for r in runs:
-            assert r["wall_s"] > 0 and r["steps"] > 0
+            assert r["steps"] > 0 and 1e-9 < r["wall_s"] / r["steps"] < 1e-3  # a step: over 1 ns, under 1 ms
             if r["method"] != "dop853":  # scipy counts its own (nfev)
                 assert r["evaluations"] == evaluations_per_step(METHODS[r["method"]]) * (r["steps"] + r["rejected"])
         # and by hand: SI kicks 4 times a step (its merged Strang steps), RKF7(8) has 13 stages

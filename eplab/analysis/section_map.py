@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from eplab.errors import EplabError
+from eplab.integrate import prepare
 from eplab.kernels import method_module
 from eplab.model import Model
 
@@ -47,7 +48,6 @@ class SectionMap:
         Returns the points (orbits, returns // stride, 2) of every stride-th return and a mask
         of the orbits that made all their returns; failed orbits are NaN from where they stopped.
         """
-        kernel = method_module(self.model.structure, self.method)
         n = states.shape[0]
         points = np.full((n, returns // stride, 2), np.nan)
         counts = np.zeros(n, dtype=np.int64)
@@ -56,12 +56,23 @@ class SectionMap:
         sub = np.full((X.shape[0], returns // stride, 2), np.nan)
         sub_counts = np.zeros(X.shape[0], dtype=np.int64)
         if X.shape[0]:
-            kernel.run_returns_parallel(X, returns, stride, self.dt, self.model.coefficients, self.model.frequencies,
-                                        sub, sub_counts)  # fmt: skip
+            self._returns(X, returns, stride, sub, sub_counts)
         states[live], points[live], counts[live] = X, sub, sub_counts
         ok = counts == returns
         states[~ok] = np.nan
         return points, ok
+
+    def compile(self) -> None:
+        """Compile, or load from the cache, what this map runs: before worker processes start,
+        so that none of them compiles."""
+        prepare(self.model, [self.method])
+        self.model.energy(np.zeros(4))
+        self._returns(np.empty((0, 4)), 1, 1, np.empty((0, 1, 2)), np.empty(0, dtype=np.int64))
+
+    def _returns(self, X, returns, stride, points, counts) -> None:
+        kernel = method_module(self.model.structure, self.method)
+        kernel.run_returns_parallel(X, returns, stride, self.dt, self.model.coefficients, self.model.frequencies,
+                                    points, counts)  # fmt: skip
 
     def __call__(self, xy, returns: int) -> np.ndarray:
         """P^returns of points of Sigma (NaN where an orbit leaves the level or stops returning)."""

@@ -232,9 +232,22 @@ def _num(v) -> str:
 
 
 
+def compile_tasks(tasks: list[Task]) -> None:
+    """Compile (or load) every model and method the tasks run, once, before the workers start."""
+    from eplab.analysis.section_map import SectionMap
+
+    maps = {}
+    for t in tasks:
+        model = Model(Resonance.parse(t.resonance), t.eps, t.degree, full=t.model == "full")
+        maps.setdefault((model.structure, t.method), SectionMap(model, get_method(t.method), t.dt, t.E0))
+    for section_map in maps.values():
+        section_map.compile()
+
+
 def run(params, progress=None, stop=None) -> StudyResult:
     tasks = tasks_of(params)
     t0 = time.perf_counter()
+    compile_tasks(tasks)
     results = run_tasks(measure, tasks, params["workers"], TaskCache(params["cache"]), progress, stop)
     report: dict[str, Any] = {"resonances": {}, "E0": params["E0"], "tasks": len(tasks), "finished": len(results),
                               "cached": sum(bool(r.get("cached")) for r in results.values()),
