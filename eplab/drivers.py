@@ -3,6 +3,7 @@
 A driver takes the kernels it calls as its first arguments, by name:
 
     step(s, h, trig, c) -> state       one step of the method (trig: its rotations' shears)
+    partial(s, tau, scratch, w, c)     the same step of any length tau, out of line (partial_step)
     pair(s, h, c) -> (state, error)    an embedded pair's step and its error estimate
     block(Z, Phi, P_z, P_phi, h, trig, c)   a composition's step on a block of orbits, in place
     energy(Z, Phi, P_z, P_phi, c), field(Z, Phi, P_z, P_phi, c)   the model's H and vector field
@@ -112,12 +113,14 @@ def observe(energy, t, s, probe, env, tail, count, c, w):
 
 @njit(**INLINE)
 def partial_step(step, rotations, s, tau, scratch, w, c):
-    """The method's own step of length tau; scratch is room for its rotation table."""
+    """The method's own step of length tau; scratch is room for its rotation table. The
+    generated modules bind it out of line as the kernel `partial`: one copy of the step for
+    the samples and the crossing search, which are rare."""
     return step(s, tau, fill_rotation_table(scratch, rotations, tau, w), c)
 
 
 @njit(**INLINE)
-def upward_crossing(step, rotations, s, new, h, scratch, w, c):
+def upward_crossing(partial, s, new, h, scratch, w, c):
     """The tau in (0, h] where the method's own step from s meets Z = 0 going up, or -1.
 
     A sign change of Z brackets it. Without one, Z may still have risen through 0 and fallen
@@ -144,7 +147,7 @@ def upward_crossing(step, rotations, s, new, h, scratch, w, c):
         peak_cubic = z0 * (2 * u**3 - 3 * u**2 + 1) + m0 * (u**3 - 2 * u**2 + u) + z1 * (3 * u**2 - 2 * u**3) + m1 * (u**3 - u**2)
         if peak_cubic <= 0.0:
             return -1.0, s
-        peak = partial_step(step, rotations, s, u * h, scratch, w, c)
+        peak = partial(s, u * h, scratch, w, c)
         if peak[0] < 0.0:  # the cubic overshot; the method's own orbit stays below
             return -1.0, s
         b = u * h
@@ -156,7 +159,7 @@ def upward_crossing(step, rotations, s, new, h, scratch, w, c):
     tau = a - s[0] * (b - a) / (new[0] - s[0])
     y = new
     for _ in range(60):
-        y = partial_step(step, rotations, s, tau, scratch, w, c)
+        y = partial(s, tau, scratch, w, c)
         if abs(y[0]) <= 1e-13 or b - a <= 4e-16 * h:
             break
         if y[0] < 0.0:
@@ -178,11 +181,11 @@ def may_cross(s, new):
 
 
 @njit(**INLINE)
-def cross(step, energy, rotations, t, s, new, h, scratch, w, c, probe, crossings, count):
+def cross(partial, energy, t, s, new, h, scratch, w, c, probe, crossings, count):
     """Record the upward crossing of Z = 0 in the step from s (at t) to new, if there is one."""
     if not may_cross(s, new):
         return
-    tau, y = upward_crossing(step, rotations, s, new, h, scratch, w, c)
+    tau, y = upward_crossing(partial, s, new, h, scratch, w, c)
     n = count.crossings
     if tau >= 0.0 and n < crossings.shape[0]:
         crossings[n, 0] = t + tau
@@ -200,7 +203,7 @@ def one_step(step, rotations, s, h, c, w):
 
 
 @njit(**INLINE)
-def fixed_orbit(step, energy, rotations, trig, scratch, i, X, done, n1, h, c, w, probes, env, tail, samples, sampled,
+def fixed_orbit(step, partial, energy, trig, scratch, i, X, done, n1, h, c, w, probes, env, tail, samples, sampled,
                 counters, crossings):  # fmt: skip
     """Orbit i (row of X, updated in place) from step done[i] to n1 - 1 of size h at t = n h
     (no accumulated sum).
@@ -208,7 +211,7 @@ def fixed_orbit(step, energy, rotations, trig, scratch, i, X, done, n1, h, c, w,
     A sample time between grid points is reached by a partial step of the method itself
     from the grid point before it; the orbit continues from the grid.
     """
-    probe, count = probes[i], counters[i]
+    probe, count, env_i, tail_i, crossings_i = probes[i], counters[i], env[i], tail[i], crossings[i]
     s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3])
     last = n1
     # kept in registers: the loop reads no memory it does not need
@@ -220,7 +223,7 @@ def fixed_orbit(step, energy, rotations, trig, scratch, i, X, done, n1, h, c, w,
         t = n * h
         while next_sample < t + h * (1.0 - 1e-9):
             tau = next_sample - t
-            y = partial_step(step, rotations, s, tau, scratch, w, c) if tau > 1e-9 * h else s
+            y = partial(s, tau, scratch, w, c) if tau > 1e-9 * h else s
             sampled[i, k, 0], sampled[i, k, 1], sampled[i, k, 2], sampled[i, k, 3] = y
             k += 1
             next_sample = samples[k] if k < samples.size else np.inf
@@ -230,25 +233,25 @@ def fixed_orbit(step, energy, rotations, trig, scratch, i, X, done, n1, h, c, w,
             last = n
             break
         if sectioning:
-            cross(step, energy, rotations, t, s, new, h, scratch, w, c, probe, crossings[i], count)
+            cross(partial, energy, t, s, new, h, scratch, w, c, probe, crossings_i, count)
         s = new  # the last finite state
         if watching:
-            observe(energy, (n + 1) * h, s, probe, env[i], tail[i], count, c, w)
+            observe(energy, (n + 1) * h, s, probe, env_i, tail_i, count, c, w)
     X[i, 0], X[i, 1], X[i, 2], X[i, 3] = s
     count.samples = k
     done[i] = last
 
 
 @njit(**INLINE)
-def adaptive_orbit(pair, step, energy, no_rotations, scratch, i, X, clocks, t_stop, t_end, control, c, w, probes, env,
-                   tail, samples, sampled, counters, crossings):  # fmt: skip
+def adaptive_orbit(pair, partial, energy, scratch, i, X, clocks, t_stop, t_end, control, c, w, probes, env, tail,
+                   samples, sampled, counters, crossings):  # fmt: skip
     """Orbit i with embedded-pair steps under error control until t_stop; steps land on
     the samples and on t_end.
 
     Time is a compensated (Kahan) sum of the accepted steps. Step statistics leave out the
     steps shortened to land on an output time.
     """
-    probe, count, clock = probes[i], counters[i], clocks[i]
+    probe, count, clock, env_i, tail_i, crossings_i = probes[i], counters[i], clocks[i], env[i], tail[i], crossings[i]
     s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3])
     t, comp, h = clock.t, clock.compensation, clock.h
     while t < t_stop:
@@ -276,7 +279,7 @@ def adaptive_orbit(pair, step, energy, no_rotations, scratch, i, X, clocks, t_st
                 break
             continue
         if probe.section:
-            cross(step, energy, no_rotations, t, s, new, h_try, scratch, w, c, probe, crossings[i], count)
+            cross(partial, energy, t, s, new, h_try, scratch, w, c, probe, crossings_i, count)
         if landing:
             t, comp = target, 0.0
         else:
@@ -293,7 +296,7 @@ def adaptive_orbit(pair, step, energy, no_rotations, scratch, i, X, clocks, t_st
         if landing and k < samples.size and t == samples[k]:
             sampled[i, k, 0], sampled[i, k, 1], sampled[i, k, 2], sampled[i, k, 3] = s
             count.samples = k + 1
-        observe(energy, t, s, probe, env[i], tail[i], count, c, w)
+        observe(energy, t, s, probe, env_i, tail_i, count, c, w)
         factor = control.factor_max if norm == 0.0 else min(control.factor_max, control.safety * norm ** (-control.exponent))
         if not landing:  # a shortened step says nothing about the step the solution allows
             h = h_try * factor
@@ -304,7 +307,7 @@ def adaptive_orbit(pair, step, energy, no_rotations, scratch, i, X, clocks, t_st
 
 
 @njit(**INLINE)
-def block_orbits(block, step, energy, rotations, trig, scratch, Z, Phi, P_z, P_phi, before, running, no_tail, lo, hi,
+def block_orbits(block, partial, energy, trig, scratch, Z, Phi, P_z, P_phi, before, running, no_tail, lo, hi,
                  X, done, n1, h, c, w, probes, env, counters, crossings):  # fmt: skip
     """Orbits lo..hi-1 as structure of arrays Z, Phi, P_z, P_phi: they advance together,
     each flow one SIMD loop over them; then each orbit's crossing and envelope. No tail and
@@ -312,6 +315,7 @@ def block_orbits(block, step, energy, rotations, trig, scratch, Z, Phi, P_z, P_p
     """
     for i in range(hi - lo):
         Z[i], Phi[i], P_z[i], P_phi[i] = X[lo + i, 0], X[lo + i, 1], X[lo + i, 2], X[lo + i, 3]
+        before[i, 0], before[i, 1], before[i, 2], before[i, 3] = Z[i], Phi[i], P_z[i], P_phi[i]
         running[i] = counters[lo + i].status == RUNNING
     sectioning = probes[lo].section
     watching = probes[lo].observable != NO_OBSERVABLE
@@ -320,7 +324,6 @@ def block_orbits(block, step, energy, rotations, trig, scratch, Z, Phi, P_z, P_p
     for n in range(steps, n1):
         if alive == 0:
             break
-        before[:, 0], before[:, 1], before[:, 2], before[:, 3] = Z, Phi, P_z, P_phi
         block(Z, Phi, P_z, P_phi, h, trig, c)
         for i in range(hi - lo):
             if not running[i]:
@@ -335,10 +338,11 @@ def block_orbits(block, step, energy, rotations, trig, scratch, Z, Phi, P_z, P_p
                 done[o] = n
                 X[o, 0], X[o, 1], X[o, 2], X[o, 3] = s
                 continue
-            if sectioning:
-                cross(step, energy, rotations, n * h, s, new, h, scratch, w, c, probes[o], crossings[o], counters[o])
+            if sectioning and may_cross(s, new):  # decided before the views below are made
+                cross(partial, energy, n * h, s, new, h, scratch, w, c, probes[o], crossings[o], counters[o])
             if watching:
                 observe(energy, (n + 1) * h, new, probes[o], env[o], no_tail, counters[o], c, w)
+            before[i, 0], before[i, 1], before[i, 2], before[i, 3] = new
         steps = n + 1
     for i in range(hi - lo):
         if running[i]:
@@ -347,7 +351,7 @@ def block_orbits(block, step, energy, rotations, trig, scratch, Z, Phi, P_z, P_p
 
 
 @njit(**INLINE)
-def returns_orbit(step, rotations, trig, scratch, i, X, n_returns, stride, h, c, w, points, counts):
+def returns_orbit(step, partial, trig, scratch, i, X, n_returns, stride, h, c, w, points, counts):
     """Fixed steps from X[i] (updated in place) until its n_returns-th upward crossing of
     Z = 0; points[i, j] = (Phi, P_phi) at crossing (j + 1) * stride; counts[i] the crossings
     made: fewer than n_returns if the orbit left finite values or stopped returning.
@@ -364,7 +368,7 @@ def returns_orbit(step, rotations, trig, scratch, i, X, n_returns, stride, h, c,
             break
         quiet += 1
         if may_cross(s, new):
-            tau, y = upward_crossing(step, rotations, s, new, h, scratch, w, c)
+            tau, y = upward_crossing(partial, s, new, h, scratch, w, c)
             if tau >= 0.0:
                 count += 1
                 quiet = 0
@@ -381,29 +385,30 @@ def returns_orbit(step, rotations, trig, scratch, i, X, n_returns, stride, h, c,
 
 
 @njit(**INLINE)
-def run_fixed(step, energy, rotations, X, done, n1, h, c, w, probes, env, tail, samples, sampled, counters, crossings):
+def run_fixed(step, partial, energy, rotations, X, done, n1, h, c, w, probes, env, tail, samples, sampled, counters,
+              crossings):  # fmt: skip
     """fixed_orbit for every running orbit (row of X) from its done[i] to n1."""
     trig = rotation_table(rotations, h, w)
     for i in prange(X.shape[0]):
         if counters[i].status == RUNNING:
             scratch = np.empty((rotations.size, 6))
-            fixed_orbit(step, energy, rotations, trig, scratch, i, X, done, n1, h, c, w, probes, env, tail, samples,
+            fixed_orbit(step, partial, energy, trig, scratch, i, X, done, n1, h, c, w, probes, env, tail, samples,
                         sampled, counters, crossings)  # fmt: skip
 
 
 @njit(**INLINE)
-def run_adaptive(pair, step, energy, X, clocks, t_stop, t_end, control, c, w, probes, env, tail, samples, sampled,
+def run_adaptive(pair, partial, energy, X, clocks, t_stop, t_end, control, c, w, probes, env, tail, samples, sampled,
                  counters, crossings):  # fmt: skip
     """adaptive_orbit for every running orbit until t_stop."""
-    no_rotations, scratch = np.empty(0), np.empty((0, 6))
+    scratch = np.empty((0, 6))  # a Runge-Kutta method has no rotations
     for i in prange(X.shape[0]):
         if counters[i].status == RUNNING:
-            adaptive_orbit(pair, step, energy, no_rotations, scratch, i, X, clocks, t_stop, t_end, control, c, w,
-                           probes, env, tail, samples, sampled, counters, crossings)  # fmt: skip
+            adaptive_orbit(pair, partial, energy, scratch, i, X, clocks, t_stop, t_end, control, c, w, probes, env,
+                           tail, samples, sampled, counters, crossings)  # fmt: skip
 
 
 @njit(**INLINE)
-def run_blocks(block, step, energy, rotations, X, done, n1, h, c, w, probes, env, counters, crossings, size):
+def run_blocks(block, partial, energy, rotations, X, done, n1, h, c, w, probes, env, counters, crossings, size):
     """block_orbits over blocks of `size` orbits, one block per core at a time."""
     trig = rotation_table(rotations, h, w)
     blocks = (X.shape[0] + size - 1) // size
@@ -412,14 +417,14 @@ def run_blocks(block, step, energy, rotations, X, done, n1, h, c, w, probes, env
         Z, Phi, P_z, P_phi = np.empty(hi - lo), np.empty(hi - lo), np.empty(hi - lo), np.empty(hi - lo)
         before, running = np.empty((hi - lo, 4)), np.empty(hi - lo, dtype=np.bool_)
         scratch, no_tail = np.empty((rotations.size, 6)), np.empty((0, 6))
-        block_orbits(block, step, energy, rotations, trig, scratch, Z, Phi, P_z, P_phi, before, running, no_tail, lo,
-                     hi, X, done, n1, h, c, w, probes, env, counters, crossings)  # fmt: skip
+        block_orbits(block, partial, energy, trig, scratch, Z, Phi, P_z, P_phi, before, running, no_tail, lo, hi, X,
+                     done, n1, h, c, w, probes, env, counters, crossings)  # fmt: skip
 
 
 @njit(**INLINE)
-def run_returns(step, rotations, X, n_returns, stride, h, c, w, points, counts):
+def run_returns(step, partial, rotations, X, n_returns, stride, h, c, w, points, counts):
     """returns_orbit for every orbit."""
     trig = rotation_table(rotations, h, w)
     for i in prange(X.shape[0]):
         scratch = np.empty((rotations.size, 6))
-        returns_orbit(step, rotations, trig, scratch, i, X, n_returns, stride, h, c, w, points, counts)
+        returns_orbit(step, partial, trig, scratch, i, X, n_returns, stride, h, c, w, points, counts)

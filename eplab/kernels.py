@@ -35,9 +35,10 @@ from eplab.methods.base import Composition, RungeKutta
 log = logging.getLogger(__name__)
 
 OPTIONS = 'nogil=True, fastmath={"contract"}'
+INLINE = f'{OPTIONS}, inline="always"'  # a method's step: inlined into each driver's loop
 ENTRY_OPTIONS = {False: f"cache=True, {OPTIONS}", True: 'cache=True, parallel=True, fastmath={"contract"}'}
 # the names a driver takes its kernels by (eplab.drivers); a module binds those it has
-KERNELS = ("step", "pair", "block", "energy", "field", "rotations")
+KERNELS = ("step", "partial", "pair", "block", "energy", "field", "rotations")
 GENERATORS = ("hamiltonian.py", "kernels.py", "flows.py", "drivers.py")
 
 
@@ -179,8 +180,9 @@ def _weighted(weights, q: int) -> str:
 
 def _runge_kutta(method: RungeKutta) -> list[str]:
     """step(s, h, trig, c), and for an embedded pair pair(s, h, c) -> (state, h sum (b - b_hat)_i k_i)."""
-    name, signature = ("pair", "s, h, c") if method.adaptive else ("step", "s, h, trig, c")
-    lines = [f"@njit({OPTIONS})", f"def {name}({signature}):", "    y0, y1, y2, y3 = s"]
+    # an embedded pair costs 13 stages a step: called, not inlined, it costs its call alone
+    name, signature, options = ("pair", "s, h, c", OPTIONS) if method.adaptive else ("step", "s, h, trig, c", INLINE)
+    lines = [f"@njit({options})", f"def {name}({signature}):", "    y0, y1, y2, y3 = s"]
     for i, row in enumerate(method.A, start=1):
         stage = ", ".join(f"y{q} + h * ({_weighted(row, q)})" if any(row) else f"y{q}" for q in range(4))
         lines.append(f"    k{i} = field({stage}, c)")
@@ -188,15 +190,15 @@ def _runge_kutta(method: RungeKutta) -> list[str]:
     if not method.adaptive:
         return ["\n".join([*lines, f"    return ({new})"])]
     error = ", ".join(f"h * ({_weighted([x - y for x, y in zip(method.b, method.b_hat)], q)})" for q in range(4))
-    step = "\n".join([f"@njit({OPTIONS})", "def step(s, h, trig, c):", "    return pair(s, h, c)[0]"])
+    step = "\n".join([f"@njit({INLINE})", "def step(s, h, trig, c):", "    return pair(s, h, c)[0]"])
     return ["\n".join([*lines, f"    return ({new}), ({error})"]), step]
 
 
 def _composition(method: Composition) -> list[str]:
     """step(s, h, trig, c) for one orbit, block(Z, Phi, P_z, P_phi, h, trig, c) for a block
     of orbits in place: the flows in order; trig holds the rotations' shears, row by row."""
-    step = [f"@njit({OPTIONS})", "def step(s, h, trig, c):"]
-    block = [f"@njit({OPTIONS})", "def block(Z, Phi, P_z, P_phi, h, trig, c):"]
+    step = [f"@njit({INLINE})", "def step(s, h, trig, c):"]
+    block = [f"@njit({INLINE})", "def block(Z, Phi, P_z, P_phi, h, trig, c):"]
     k = 0
     for part, a in method.flows:
         if part == "H1":
@@ -228,14 +230,15 @@ def method_source(key: int | str, method) -> str:
     model = model_module(key).__name__
     if isinstance(method, Composition):
         rotations = [a for part, a in method.flows if part == "H3"]
-        code, kernels = _composition(method), {"step", "block", "energy", "rotations"}
+        code, kernels = _composition(method), {"step", "partial", "block", "energy", "rotations"}
         imports = [
             "from eplab.flows import coupling_block, coupling_flow, kick_block, kick_flow, rotation_block, rotation_flow",
             f"from {model} import coupling, energy, kick",
         ]
     else:
         rotations = []
-        code, kernels = _runge_kutta(method), {"step", "energy", "rotations"} | ({"pair"} if method.adaptive else set())
+        code = _runge_kutta(method)
+        kernels = {"step", "partial", "energy", "rotations"} | ({"pair"} if method.adaptive else set())
         imports = [f"from {model} import energy, field"]
     header = [
         f'"""{method.name} on the {describe(key)} model, written by eplab.kernels from its data: do not edit.',
@@ -251,13 +254,14 @@ def method_source(key: int | str, method) -> str:
         f"METHOD = {method.name!r}",
         f"rotations = np.array({rotations!r}, dtype=np.float64)  # the H3 flows' fractions of h",
     ]
+    partial = _entry("partial_step", parallel=False, name="partial", options=OPTIONS)
     entries = [
         _entry(name, parallel)
         for name in drivers.METHOD_ENTRIES
         if set(_bound(name)) <= kernels
         for parallel in ((False, True) if name in drivers.PARALLEL_ENTRIES else (False,))
     ]
-    return "\n\n\n".join(["\n".join(header), *code, *entries]) + "\n"
+    return "\n\n\n".join(["\n".join(header), *code, partial, *entries]) + "\n"
 
 
 @cache
@@ -279,15 +283,16 @@ def _bound(name: str) -> list[str]:
     return params[: next(i for i, p in enumerate(params) if p not in KERNELS)]
 
 
-def _entry(name: str, parallel: bool) -> str:
-    """A driver of eplab.drivers with this module's kernels bound: what Python calls."""
-    params = list(inspect.signature(getattr(drivers, name)).parameters)
-    free = params[len(_bound(name)) :]
-    suffix = "_parallel" if parallel else ""
+def _entry(driver: str, parallel: bool, name: str | None = None, options: str | None = None) -> str:
+    """A driver of eplab.drivers with this module's kernels bound: by default an entry point
+    that Python calls, named after the driver (with `_parallel`, on every core)."""
+    params = list(inspect.signature(getattr(drivers, driver)).parameters)
+    free = params[len(_bound(driver)) :]
+    name = name or driver + ("_parallel" if parallel else "")
     return "\n".join([
-        f"@njit({ENTRY_OPTIONS[parallel]})",
-        f"def {name}{suffix}({', '.join(free)}):",
-        f"    return drivers.{name}({', '.join(params)})",
+        f"@njit({options or ENTRY_OPTIONS[parallel]})",
+        f"def {name}({', '.join(free)}):",
+        f"    return drivers.{driver}({', '.join(params)})",
     ])  # fmt: skip
 
 
