@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
 
 OPTIONS = 'nogil=True, fastmath={"contract"}'
 INLINE = f'{OPTIONS}, inline="always"'  # a method's step: inlined into each driver's loop
+INLINE_FLOWS = 16  # the longest composition inlined: SI has 13 flows, Yoshida's 8th order 61
 ENTRY_OPTIONS = {False: f"cache=True, {OPTIONS}", True: 'cache=True, parallel=True, fastmath={"contract"}'}
 # the names a driver takes its kernels by (eplab.drivers); a module binds those it has
 KERNELS = ("step", "partial", "pair", "block", "energy", "field", "rotations")
@@ -197,7 +198,8 @@ def _runge_kutta(method: RungeKutta) -> list[str]:
 def _composition(method: Composition) -> list[str]:
     """step(s, h, trig, c) for one orbit, block(Z, Phi, P_z, P_phi, h, trig, c) for a block
     of orbits in place: the flows in order; trig holds the rotations' shears, row by row."""
-    step = [f"@njit({INLINE})", "def step(s, h, trig, c):"]
+    # a short step is inlined into the loops; a long one costs its call alone, and compiles once
+    step = [f"@njit({INLINE if len(method.flows) <= INLINE_FLOWS else OPTIONS})", "def step(s, h, trig, c):"]
     block = [f"@njit({INLINE})", "def block(Z, Phi, P_z, P_phi, h, trig, c):"]
     k = 0
     for part, a in method.flows:

@@ -75,8 +75,8 @@ def test_same_name_other_data_is_another_module(model41, energy_start):
     assert np.abs(ra - rb).max() > 1e-9
 
 
-# a fresh process: integrates with si and rk78, then reports numba's cache statistics of the
-# entry points it called and the kernel modules it imported
+# a fresh process: integrates with Strang and RK4 (quick to compile), then reports numba's
+# cache statistics of the entry points it called
 PROBE_RUN = textwrap.dedent("""
     import json, sys
     from eplab import kernels
@@ -85,10 +85,9 @@ PROBE_RUN = textwrap.dedent("""
     from eplab.model import Model, Resonance
     model = Model(Resonance.parse("4:1"), 0.05, 5)
     x0 = model.on_h2_surface(5.0, 0.0, 1.55, 0.0)
-    si = integrate(model, METHODS["si"], x0, 5.0, dt=0.05, probe=Probe("energy"))
-    rk = integrate(model, METHODS["rk78"], x0, 5.0, probe=Probe("energy"))
-    entries = [kernels.method_module(5, METHODS["si"]).run_fixed, kernels.method_module(5, METHODS["rk78"]).run_adaptive,
-               model.kernels.energy_rows]
+    si = integrate(model, METHODS["strang"], x0, 5.0, dt=0.05, probe=Probe("energy"))
+    rk = integrate(model, METHODS["rk4"], x0, 5.0, dt=0.05, probe=Probe("energy"))
+    entries = [kernels.method_module(5, METHODS[m]).run_fixed for m in ("strang", "rk4")] + [model.kernels.energy_rows]
     print(json.dumps({"state": [*si.state, *rk.state],
                       "hits": sum(sum(e.stats.cache_hits.values()) for e in entries),
                       "misses": sum(sum(e.stats.cache_misses.values()) for e in entries)}))
@@ -117,7 +116,7 @@ def test_two_cold_processes_at_once_then_a_warm_one(tmp_path):
     a, b = finish(first), finish(second)
     assert a["misses"] == 3 and b["misses"] == 3 and a["state"] == b["state"]
     root = tmp_path / "kernels"
-    assert sorted(p.name.split("_")[1] for p in root.glob("*.py")) == ["model", "rk78", "si"]
+    assert sorted(p.name.split("_")[1] for p in root.glob("*.py")) == ["model", "rk4", "strang"]
     assert not list(root.glob(".*.tmp"))
     assert list((root / "__pycache__").glob("*.nbi"))  # numba's code lives beside the modules
     warm = finish(fresh_run(tmp_path))
@@ -127,6 +126,6 @@ def test_two_cold_processes_at_once_then_a_warm_one(tmp_path):
 def test_numba_cache_dir_holds_the_machine_code_when_set(tmp_path):
     finish(fresh_run(tmp_path / "eplab", tmp_path / "numba"))
     assert not (tmp_path / "eplab" / "kernels" / "__pycache__").exists()
-    assert list((tmp_path / "numba").rglob("eplab_si_d5_*.nbi"))
+    assert list((tmp_path / "numba").rglob("eplab_strang_d5_*.nbi"))
     warm = finish(fresh_run(tmp_path / "eplab", tmp_path / "numba"))
     assert (warm["hits"], warm["misses"]) == (3, 0)
