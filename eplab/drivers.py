@@ -4,6 +4,7 @@ A driver takes the kernels it calls as its first arguments, by name:
 
     step(s, h, trig, c) -> state       one step of the method (trig: its rotations' shears)
     partial(s, tau, scratch, w, c)     the same step of any length tau, out of line (partial_step)
+    fixed_orbit, adaptive_orbit, block_orbits, returns_orbit   an orbit's driver, out of line
     pair(s, h, c) -> (state, error)    an embedded pair's step and its error estimate
     block(Z, Phi, P_z, P_phi, h, trig, c)   a composition's step on a block of orbits, in place
     energy(Z, Phi, P_z, P_phi, c), field(Z, Phi, P_z, P_phi, c)   the model's H and vector field
@@ -14,8 +15,8 @@ for each method and model, a small module that binds these names and exposes eve
 under its own name with the remaining arguments, cached by numba; `eplab.integrate` is the
 Python side, which allocates the arrays and calls those entry points in chunks.
 
-The ensemble drivers loop over orbits with prange and are inlined into their entry point,
-which is compiled twice: serially (`run_fixed`) and on every core (`run_fixed_parallel`).
+The entry points loop over orbits with prange and are compiled twice: serially
+(`run_fixed`) and on every core (`run_fixed_parallel`).
 What an orbit's run keeps and reports travels in record arrays with named fields: PROBE,
 COUNTERS, CLOCK, one row per orbit.
 """
@@ -28,8 +29,9 @@ from numba import njit, prange
 
 from eplab.flows import fill_rotation_table, rotation_table
 
-# Everything that takes a kernel is inlined into the entry point that calls it: a compiled
-# function left out of line would receive the kernel as a pointer, which numba cannot cache.
+# Everything that takes a kernel is inlined into what calls it: a compiled function left out
+# of line would receive the kernel as a pointer, which numba cannot cache. What is shared
+# out of line, a generated module binds as a kernel of its own (BINDINGS).
 INLINE = {"nogil": True, "fastmath": {"contract"}, "inline": "always"}
 
 # what the probe watches
@@ -50,7 +52,10 @@ COUNTERS = np.dtype([(name, np.int64) for name in ("tail", "samples", "status", 
 CLOCK = np.dtype([(name, np.float64) for name in ("t", "compensation", "h", "h_min", "h_max", "failed_at")])
 Control = namedtuple("Control", "rtol atol h_min h_max safety factor_min factor_max exponent")
 
-# the drivers eplab.kernels exposes, and the kernels each needs
+# what eplab.kernels binds in a generated module: out-of-line kernels (name: driver), in the
+# order they build on each other, and the entry points that Python calls
+BINDINGS = {"partial": "partial_step", "fixed_orbit": "fixed_orbit", "adaptive_orbit": "adaptive_orbit",
+            "block_orbits": "block_orbits", "returns_orbit": "returns_orbit"}  # fmt: skip
 MODEL_ENTRIES = ("energy_rows", "field_array", "observe_rows")
 METHOD_ENTRIES = ("one_step", "run_fixed", "run_blocks", "run_adaptive", "run_returns")
 PARALLEL_ENTRIES = ("run_fixed", "run_blocks", "run_adaptive", "run_returns")
@@ -203,7 +208,7 @@ def one_step(step, rotations, s, h, c, w):
 
 
 @njit(**INLINE)
-def fixed_orbit(step, partial, energy, trig, scratch, i, X, done, n1, h, c, w, probes, env, tail, samples, sampled,
+def fixed_orbit(step, partial, energy, rotations, i, X, done, n1, h, c, w, probes, env, tail, samples, sampled,
                 counters, crossings):  # fmt: skip
     """Orbit i (row of X, updated in place) from step done[i] to n1 - 1 of size h at t = n h
     (no accumulated sum).
@@ -212,6 +217,7 @@ def fixed_orbit(step, partial, energy, trig, scratch, i, X, done, n1, h, c, w, p
     from the grid point before it; the orbit continues from the grid.
     """
     probe, count, env_i, tail_i, crossings_i = probes[i], counters[i], env[i], tail[i], crossings[i]
+    trig, scratch = rotation_table(rotations, h, w), np.empty((rotations.size, 6))
     s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3])
     last = n1
     # kept in registers: the loop reads no memory it does not need
@@ -243,8 +249,8 @@ def fixed_orbit(step, partial, energy, trig, scratch, i, X, done, n1, h, c, w, p
 
 
 @njit(**INLINE)
-def adaptive_orbit(pair, partial, energy, scratch, i, X, clocks, t_stop, t_end, control, c, w, probes, env, tail,
-                   samples, sampled, counters, crossings):  # fmt: skip
+def adaptive_orbit(pair, partial, energy, i, X, clocks, t_stop, t_end, control, c, w, probes, env, tail, samples,
+                   sampled, counters, crossings):  # fmt: skip
     """Orbit i with embedded-pair steps under error control until t_stop; steps land on
     the samples and on t_end.
 
@@ -254,6 +260,7 @@ def adaptive_orbit(pair, partial, energy, scratch, i, X, clocks, t_stop, t_end, 
     probe, count, clock, env_i, tail_i, crossings_i = probes[i], counters[i], clocks[i], env[i], tail[i], crossings[i]
     s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3])
     t, comp, h = clock.t, clock.compensation, clock.h
+    scratch = np.empty((0, 6))  # a Runge-Kutta method has no rotations
     while t < t_stop:
         target = t_end
         if count.samples < samples.size:
@@ -307,12 +314,14 @@ def adaptive_orbit(pair, partial, energy, scratch, i, X, clocks, t_stop, t_end, 
 
 
 @njit(**INLINE)
-def block_orbits(block, partial, energy, trig, scratch, Z, Phi, P_z, P_phi, before, running, no_tail, lo, hi,
-                 X, done, n1, h, c, w, probes, env, counters, crossings):  # fmt: skip
+def block_orbits(block, partial, energy, rotations, lo, hi, X, done, n1, h, c, w, probes, env, counters, crossings):
     """Orbits lo..hi-1 as structure of arrays Z, Phi, P_z, P_phi: they advance together,
     each flow one SIMD loop over them; then each orbit's crossing and envelope. No tail and
     no samples (see fixed_orbit for those): this is the section ensembles' driver.
     """
+    trig, scratch = rotation_table(rotations, h, w), np.empty((rotations.size, 6))
+    Z, Phi, P_z, P_phi = np.empty(hi - lo), np.empty(hi - lo), np.empty(hi - lo), np.empty(hi - lo)
+    before, running, no_tail = np.empty((hi - lo, 4)), np.empty(hi - lo, dtype=np.bool_), np.empty((0, 6))
     for i in range(hi - lo):
         Z[i], Phi[i], P_z[i], P_phi[i] = X[lo + i, 0], X[lo + i, 1], X[lo + i, 2], X[lo + i, 3]
         before[i, 0], before[i, 1], before[i, 2], before[i, 3] = Z[i], Phi[i], P_z[i], P_phi[i]
@@ -351,7 +360,7 @@ def block_orbits(block, partial, energy, trig, scratch, Z, Phi, P_z, P_phi, befo
 
 
 @njit(**INLINE)
-def returns_orbit(step, partial, trig, scratch, i, X, n_returns, stride, h, c, w, points, counts):
+def returns_orbit(step, partial, rotations, i, X, n_returns, stride, h, c, w, points, counts):
     """Fixed steps from X[i] (updated in place) until its n_returns-th upward crossing of
     Z = 0; points[i, j] = (Phi, P_phi) at crossing (j + 1) * stride; counts[i] the crossings
     made: fewer than n_returns if the orbit left finite values or stopped returning.
@@ -359,6 +368,7 @@ def returns_orbit(step, partial, trig, scratch, i, X, n_returns, stride, h, c, w
     The orbit is continuous: X[i] is the grid state after the last crossing, so a later call
     continues the same trajectory (never restarted at a section point).
     """
+    trig, scratch = rotation_table(rotations, h, w), np.empty((rotations.size, 6))
     s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3])
     count, quiet = 0, 0
     patience = 8 * int(2.0 * math.pi / (w[0] * h)) + 64  # steps without a return: eight spring periods
@@ -379,52 +389,38 @@ def returns_orbit(step, partial, trig, scratch, i, X, n_returns, stride, h, c, w
     counts[i] = count
 
 
-# ---------------------------------------------------------------- ensembles: one orbit per core at a time
-# (the arrays an orbit needs are allocated here, in the entry point: numba cannot cache a
-# function that allocates and is specialized on another compiled function)
+# ---------------------------------------------------------------- the entry points: every orbit of the arrays
+# Each takes its orbit's driver as a kernel: the generated module's copy of it, compiled once
+# and shared by the serial entry point and the one on every core.
 
 
 @njit(**INLINE)
-def run_fixed(step, partial, energy, rotations, X, done, n1, h, c, w, probes, env, tail, samples, sampled, counters,
-              crossings):  # fmt: skip
+def run_fixed(fixed_orbit, X, done, n1, h, c, w, probes, env, tail, samples, sampled, counters, crossings):
     """fixed_orbit for every running orbit (row of X) from its done[i] to n1."""
-    trig = rotation_table(rotations, h, w)
     for i in prange(X.shape[0]):
         if counters[i].status == RUNNING:
-            scratch = np.empty((rotations.size, 6))
-            fixed_orbit(step, partial, energy, trig, scratch, i, X, done, n1, h, c, w, probes, env, tail, samples,
-                        sampled, counters, crossings)  # fmt: skip
+            fixed_orbit(i, X, done, n1, h, c, w, probes, env, tail, samples, sampled, counters, crossings)
 
 
 @njit(**INLINE)
-def run_adaptive(pair, partial, energy, X, clocks, t_stop, t_end, control, c, w, probes, env, tail, samples, sampled,
-                 counters, crossings):  # fmt: skip
+def run_adaptive(adaptive_orbit, X, clocks, t_stop, t_end, control, c, w, probes, env, tail, samples, sampled, counters,
+                 crossings):  # fmt: skip
     """adaptive_orbit for every running orbit until t_stop."""
-    scratch = np.empty((0, 6))  # a Runge-Kutta method has no rotations
     for i in prange(X.shape[0]):
         if counters[i].status == RUNNING:
-            adaptive_orbit(pair, partial, energy, scratch, i, X, clocks, t_stop, t_end, control, c, w, probes, env,
-                           tail, samples, sampled, counters, crossings)  # fmt: skip
+            adaptive_orbit(i, X, clocks, t_stop, t_end, control, c, w, probes, env, tail, samples, sampled, counters,
+                           crossings)  # fmt: skip
 
 
 @njit(**INLINE)
-def run_blocks(block, partial, energy, rotations, X, done, n1, h, c, w, probes, env, counters, crossings, size):
+def run_blocks(block_orbits, X, done, n1, h, c, w, probes, env, counters, crossings, size):
     """block_orbits over blocks of `size` orbits, one block per core at a time."""
-    trig = rotation_table(rotations, h, w)
-    blocks = (X.shape[0] + size - 1) // size
-    for b in prange(blocks):
-        lo, hi = b * size, min(X.shape[0], (b + 1) * size)
-        Z, Phi, P_z, P_phi = np.empty(hi - lo), np.empty(hi - lo), np.empty(hi - lo), np.empty(hi - lo)
-        before, running = np.empty((hi - lo, 4)), np.empty(hi - lo, dtype=np.bool_)
-        scratch, no_tail = np.empty((rotations.size, 6)), np.empty((0, 6))
-        block_orbits(block, partial, energy, trig, scratch, Z, Phi, P_z, P_phi, before, running, no_tail, lo, hi, X,
-                     done, n1, h, c, w, probes, env, counters, crossings)  # fmt: skip
+    for b in prange((X.shape[0] + size - 1) // size):
+        block_orbits(b * size, min(X.shape[0], (b + 1) * size), X, done, n1, h, c, w, probes, env, counters, crossings)
 
 
 @njit(**INLINE)
-def run_returns(step, partial, rotations, X, n_returns, stride, h, c, w, points, counts):
+def run_returns(returns_orbit, X, n_returns, stride, h, c, w, points, counts):
     """returns_orbit for every orbit."""
-    trig = rotation_table(rotations, h, w)
     for i in prange(X.shape[0]):
-        scratch = np.empty((rotations.size, 6))
-        returns_orbit(step, partial, trig, scratch, i, X, n_returns, stride, h, c, w, points, counts)
+        returns_orbit(i, X, n_returns, stride, h, c, w, points, counts)

@@ -7,9 +7,13 @@ run still returns everything it computed.
 
 from __future__ import annotations
 
+import dataclasses
+import multiprocessing
+import signal
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numba
@@ -121,10 +125,31 @@ def _probes(probe: Probe, model: Model, X: np.ndarray, t_end: float) -> np.ndarr
     return out
 
 
-def prepare(model: Model, methods) -> None:
-    """Load (or write) the model's and the methods' kernels, saying first which must compile."""
-    compiled = [m for m in methods if isinstance(m, (Composition, RungeKutta))]
-    kernels.announce(model.structure, compiled)
+def prepare(model: Model, methods, X0=None, t_end: float = 1.0, dt: float | None = None, probe: Probe = Probe()):
+    """Load the model's and the methods' kernels, saying first which must compile; with the
+    start points X0 and the probe of a run, compile what that run calls, one method per core
+    (numba compiles one function at a time in a process)."""
+    todo = kernels.uncompiled(model.structure, [m for m in methods if isinstance(m, (Composition, RungeKutta))])
+    if X0 is None or len(todo) < 2 or _CORES < 2:
+        return
+    X = np.array(X0, dtype=float).reshape(-1, 4)
+    model.energy(X)  # the model's own kernels first, which every worker then loads
+    jobs = [(dataclasses.replace(model), m, X, t_end, dt, probe) for m in todo]
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(min(_CORES, len(jobs)), mp_context=context, initializer=_quiet) as pool:
+        list(pool.map(_compile, jobs))
+
+
+_CORES = numba.config.NUMBA_NUM_THREADS
+
+
+def _quiet() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt stops
+
+
+def _compile(job) -> None:
+    model, method, X, t_end, dt, probe = job
+    _warm_up(model, method, X, t_end, dt, probe, np.asarray(probe.samples, dtype=float))
 
 
 def integrate(model: Model, method, x0, t_end: float, **options) -> Trajectory:

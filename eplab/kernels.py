@@ -39,7 +39,7 @@ INLINE = f'{OPTIONS}, inline="always"'  # a method's step: inlined into each dri
 INLINE_FLOWS = 16  # the longest composition inlined: SI has 13 flows, Yoshida's 8th order 61
 ENTRY_OPTIONS = {False: f"cache=True, {OPTIONS}", True: 'cache=True, parallel=True, fastmath={"contract"}'}
 # the names a driver takes its kernels by (eplab.drivers); a module binds those it has
-KERNELS = ("step", "partial", "pair", "block", "energy", "field", "rotations")
+KERNELS = ("step", "pair", "block", "energy", "field", "rotations", *drivers.BINDINGS)
 GENERATORS = ("hamiltonian.py", "kernels.py", "flows.py", "drivers.py")
 
 
@@ -232,7 +232,7 @@ def method_source(key: int | str, method) -> str:
     model = model_module(key).__name__
     if isinstance(method, Composition):
         rotations = [a for part, a in method.flows if part == "H3"]
-        code, kernels = _composition(method), {"step", "partial", "block", "energy", "rotations"}
+        code, kernels = _composition(method), {"step", "block", "energy", "rotations"}
         imports = [
             "from eplab.flows import coupling_block, coupling_flow, kick_block, kick_flow, rotation_block, rotation_flow",
             f"from {model} import coupling, energy, kick",
@@ -240,7 +240,7 @@ def method_source(key: int | str, method) -> str:
     else:
         rotations = []
         code = _runge_kutta(method)
-        kernels = {"step", "partial", "energy", "rotations"} | ({"pair"} if method.adaptive else set())
+        kernels = {"step", "energy", "rotations"} | ({"pair"} if method.adaptive else set())
         imports = [f"from {model} import energy, field"]
     header = [
         f'"""{method.name} on the {describe(key)} model, written by eplab.kernels from its data: do not edit.',
@@ -256,14 +256,18 @@ def method_source(key: int | str, method) -> str:
         f"METHOD = {method.name!r}",
         f"rotations = np.array({rotations!r}, dtype=np.float64)  # the H3 flows' fractions of h",
     ]
-    partial = _entry("partial_step", parallel=False, name="partial", options=OPTIONS)
+    bindings = []
+    for name, driver in drivers.BINDINGS.items():
+        if set(_bound(driver)) <= kernels:
+            bindings.append(_entry(driver, parallel=False, name=name))
+            kernels.add(name)
     entries = [
         _entry(name, parallel)
         for name in drivers.METHOD_ENTRIES
         if set(_bound(name)) <= kernels
         for parallel in ((False, True) if name in drivers.PARALLEL_ENTRIES else (False,))
     ]
-    return "\n\n\n".join(["\n".join(header), *code, partial, *entries]) + "\n"
+    return "\n\n\n".join(["\n".join(header), *code, *bindings, *entries]) + "\n"
 
 
 @cache
@@ -330,8 +334,10 @@ def is_compiled(module) -> bool:
     return locator is not None and any(Path(locator).glob(f"{module.__name__}.*.nbi"))
 
 
-def announce(key: int | str, methods) -> None:
-    """Log, before numba compiles, which of these methods this machine has not compiled yet."""
-    todo = [m.name for m in methods if not is_compiled(method_module(key, m))]
+def uncompiled(key: int | str, methods) -> list:
+    """Those of the methods this machine has not compiled for the model, said in the log."""
+    todo = [m for m in methods if not is_compiled(method_module(key, m))]
     if todo:
-        log.info("compiling %s for the %s model: first run on this machine", ", ".join(todo), describe(key))
+        names = ", ".join(m.name for m in todo)
+        log.info("compiling %s for the %s model: first run on this machine", names, describe(key))
+    return todo

@@ -209,7 +209,7 @@ def run_methods(
             h0=params["h0"], h_max=params["h_max"], probe=probe, progress=lambda f: progress(method.name, f), stop=stop,
         )  # fmt: skip
 
-    prepare(model, methods)  # load the kernels once, before the threads start
+    prepare(model, methods, x0, params["t_end"], params["dt"], probe)  # compile before the threads start
     with ThreadPoolExecutor(max_workers=2) as pool:
         return {m.name: [tr] for m, tr in zip(methods, pool.map(one, methods))}
 
