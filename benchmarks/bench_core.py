@@ -2,10 +2,12 @@
 
     python benchmarks/bench_core.py [--repeat 5]
 
-Prints ns/step per method on the 4:1 degree-5 model (pure stepping, and with the energy
-probe a study uses), each study's CPU seconds per method next to the paper's, orbit-steps
-per second of section ensembles and the 4:1 section figure's wall time, and the wall time
-of `eplab run energy-drift --dt 0.05` end to end with a warm and a cold kernel cache.
+Prints the cold compile time of the model and of each method with the driver it runs (each
+in a fresh process with an empty kernel cache), ns/step per method on the 4:1 degree-5 model
+(pure stepping, and with the energy probe a study uses), each study's CPU seconds per method
+next to the paper's, orbit-steps per second of section ensembles and the 4:1 section
+figure's wall time, and the wall time of `eplab run` end to end with a cold and a warm
+kernel cache (energy-drift, section-4-1, section-3-1).
 Medians over --repeat runs; the machine is named at the top, since absolute numbers mean
 little elsewhere (ratios travel better).
 """
@@ -30,7 +32,34 @@ from eplab.methods import METHODS
 from eplab.model import Model, Resonance
 from eplab.studies import energy_drift, error_vs_time
 
-TARGET_NS = {"si": 65, "rk4": 30, "rk78": 200}
+TARGET_NS = {"si": 60, "rk4": 30, "rk78": 160}
+# a fresh process: the model's kernels, then one method with one driver, each compile timed
+COMPILE = """
+import sys, time
+import numpy as np
+from eplab.analysis.section_map import SectionMap
+from eplab.integrate import Probe, integrate, integrate_ensemble
+from eplab.methods import METHODS
+from eplab.model import Model, Resonance
+name, driver = sys.argv[1:]
+model = Model(Resonance.parse("4:1"), 0.05, 5)
+X = np.array([model.in_section(5.0, phi, 0.0) for phi in (1.0, 1.5)])
+t0 = time.perf_counter()
+model.energy(X)
+t1 = time.perf_counter()
+method = METHODS[name]
+dt = None if method.adaptive else 0.05
+if driver == "one orbit":
+    integrate(model, method, X[0], 1.0, dt=dt, probe=Probe("energy"))
+elif driver == "ensemble":
+    integrate_ensemble(model, method, X, 1.0, dt=dt, probe=Probe("energy", bins=10, tail=0.0, section=True))
+else:
+    SectionMap(model, method, dt, 5.0).compile()
+print(t1 - t0, time.perf_counter() - t1)
+"""
+COMPILED = (("si", "one orbit"), ("si", "ensemble"), ("si", "section map"), ("strang", "one orbit"),
+            ("yoshida8", "one orbit"), ("sabac4", "one orbit"), ("rk4", "one orbit"), ("rk4", "ensemble"),
+            ("rk78", "one orbit"), ("rk78", "ensemble"))  # fmt: skip
 
 
 def machine() -> str:
@@ -41,6 +70,18 @@ def machine() -> str:
     except OSError:
         pass
     return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}, Python {platform.python_version()}"
+
+
+def compile_times() -> None:
+    print("\n## Cold compile, each in a fresh process with an empty kernel cache (s)")
+    print(f"{'method':<9} {'driver':<12} {'model':>6} {'method + driver':>16}")
+    for name, driver in COMPILED:
+        with tempfile.TemporaryDirectory() as cold:
+            env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+            out = subprocess.run([sys.executable, "-c", COMPILE, name, driver], check=True, capture_output=True,
+                                 text=True, env={**env, "EPLAB_CACHE_DIR": cold}).stdout  # fmt: skip
+        model_s, method_s = map(float, out.split())
+        print(f"{name:<9} {driver:<12} {model_s:>6.2f} {method_s:>16.2f}")
 
 
 def ns_per_step(repeat: int) -> None:
@@ -104,7 +145,7 @@ def sections(repeat: int) -> None:
             wall = statistics.median(walls)
             print(f"  {name:<5} {what:<16}: 20 orbits to t = 5e3 in "
                   f"{wall:.2f} s wall, {steps / wall:.3g} orbit-steps/s, {2 * wall / steps * 1e9:.1f} ns per "
-                  f"orbit-step per core (target for si: 15)")
+                  f"orbit-step per core (target for si: 12)")
     for section in (False, True):
         probe = Probe("none", bins=1, tail=0.0, section=section)
         numba.set_num_threads(1)  # the whole ensemble as one block on one core
@@ -119,7 +160,7 @@ def sections(repeat: int) -> None:
             numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
         steps = sum(tr.steps for tr in orbits)
         print(f"  si    {'section' if section else 'stepping':<16}: on one core, 20 orbits in one block: "
-              f"{statistics.median(walls) / steps * 1e9:.1f} ns per orbit-step (target 15)")
+              f"{statistics.median(walls) / steps * 1e9:.1f} ns per orbit-step (target {25 if section else 10})")
     recipe = recipes.load("section-4-1")
     params = recipes.resolve(recipe, {"methods": "si,rk78"})
     recipe.study.run(params)
@@ -136,19 +177,23 @@ def energy_drift_paper_section() -> str:
 
 
 def end_to_end(repeat: int) -> None:
-    print("\n## `eplab run energy-drift --dt 0.05`, wall seconds end to end (target <= 15)")
-    with tempfile.TemporaryDirectory() as out, tempfile.TemporaryDirectory() as cold:
-        cmd = [sys.executable, "-m", "eplab", "run", "energy-drift", "--dt", "0.05", "--out", out, "--json"]
+    print("\n## `eplab run`, wall seconds end to end: an empty kernel cache, then warm (median)")
+    print(f"{'command':<32} {'cold':>6} {'warm':>6} {'cold - warm':>12}  targets: cold, warm")
+    targets = {"energy-drift --dt 0.05": "15, 2", "section-4-1": "20", "section-3-1": "cold - warm 20"}
+    for args in (["energy-drift", "--dt", "0.05"], ["section-4-1"], ["section-3-1"]):
+        with tempfile.TemporaryDirectory() as out, tempfile.TemporaryDirectory() as cold:
+            cmd = [sys.executable, "-m", "eplab", "run", *args, "--out", out, "--json"]
+            env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
 
-        def timed(env):
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True, env=env)
-            return time.perf_counter() - t0
+            def timed(cache):
+                t0 = time.perf_counter()
+                subprocess.run(cmd, check=True, capture_output=True, env={**env, "EPLAB_CACHE_DIR": cache})
+                return time.perf_counter() - t0
 
-        first = timed({**os.environ, "EPLAB_CACHE_DIR": cold})
-        warm = statistics.median(timed(os.environ) for _ in range(repeat))
-        print(f"first run, empty kernel cache (compiles): {first:.1f} s")
-        print(f"warm cache, median of {repeat}:            {warm:.1f} s")
+            first = timed(cold)
+            warm = statistics.median(timed(cold) for _ in range(repeat if args[0] == "energy-drift" else 1))
+        label = " ".join(args)
+        print(f"{label:<32} {first:>6.1f} {warm:>6.1f} {first - warm:>12.1f}  {targets[label]}")
 
 
 def main() -> None:
@@ -156,6 +201,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
     print(f"# eplab core benchmark on {machine()}")
+    compile_times()
     ns_per_step(args.repeat)
     studies(max(1, args.repeat // 2))
     sections(max(1, args.repeat // 2))

@@ -100,6 +100,14 @@ def _table(summary: dict, metrics: list[str]) -> str:
     return columns(rows)
 
 
+def _load_writer() -> None:
+    import pyarrow
+
+    import eplab.recording  # noqa: F401
+
+    pyarrow.array([0.0])  # its first array imports pandas
+
+
 @app.command()
 def run(
     recipe: Annotated[str, typer.Argument(help="recipe name (see `eplab list`) or path to a .toml file")],
@@ -112,15 +120,18 @@ def run(
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as one JSON object")] = False,
 ) -> None:
     """Run a recipe and write its recording."""
-    from eplab import recording  # rerun loads here, not for `eplab list`
+    from eplab import outputs
     from eplab.provenance import provenance
     from eplab.studies.base import summary as summarise
 
+    # the recording's libraries load (half a second) while the integrators, which release
+    # the GIL, run; not at all for `eplab list`
+    threading.Thread(target=_load_writer, daemon=True).start()
     r = recipes.load(recipe)
     overrides = {k: v for k, v in (("dt", dt), ("t_end", t_end), ("eps", eps), ("methods", methods)) if v is not None}
     overrides.update(recipes.parse_assignments(set_ or []))
     params = recipes.resolve(r, overrides)
-    recording.check_writable(out)
+    outputs.check_writable(out)
     stop, caught = threading.Event(), []
 
     def on_signal(signum, frame):
@@ -136,8 +147,10 @@ def run(
         if caught:
             summary["status"] = "partial"
         summary["versions"] = provenance()
-        path = recording.output_path(out, r.name, overrides)
+        path = outputs.output_path(out, r.name, overrides)
         summary["recording"] = str(path)
+        from eplab import recording
+
         recording.write(result, path, summary, shlex.join(["eplab", *sys.argv[1:]]))
     finally:
         for s, handler in previous.items():

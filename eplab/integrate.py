@@ -7,7 +7,6 @@ run still returns everything it computed.
 
 from __future__ import annotations
 
-import dataclasses
 import multiprocessing
 import signal
 import threading
@@ -130,17 +129,26 @@ def prepare(model: Model, methods, X0=None, t_end: float = 1.0, dt: float | None
     start points X0 and the probe of a run, compile what that run calls, one method per core
     (numba compiles one function at a time in a process)."""
     todo = kernels.uncompiled(model.structure, [m for m in methods if isinstance(m, (Composition, RungeKutta))])
-    if X0 is None or len(todo) < 2 or _CORES < 2:
+    if X0 is None or len(todo) < 2:
         return
     X = np.array(X0, dtype=float).reshape(-1, 4)
     model.energy(X)  # the model's own kernels first, which every worker then loads
-    jobs = [(dataclasses.replace(model), m, X, t_end, dt, probe) for m in todo]
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(min(_CORES, len(jobs)), mp_context=context, initializer=_quiet) as pool:
-        list(pool.map(_compile, jobs))
+    on_every_core(_compile, [(model, m, X, t_end, dt, probe) for m in todo])
 
 
 _CORES = numba.config.NUMBA_NUM_THREADS
+
+
+def on_every_core(function, jobs: list) -> None:
+    """function(job) for every job in spawned processes, one per core: for compiling, which
+    numba does one function at a time in a process. In this process if one core or job."""
+    if len(jobs) < 2 or _CORES < 2:
+        for job in jobs:
+            function(job)
+        return
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(min(_CORES, len(jobs)), mp_context=context, initializer=_quiet) as pool:
+        list(pool.map(function, jobs))
 
 
 def _quiet() -> None:

@@ -95,6 +95,9 @@ class Model:
             if not (wz > 0 and wp > 0 and abs(wz * n - wp * m) <= 1e-12 * wz * n):
                 raise EplabError(f"frequencies w_z = {wz}, w_phi = {wp} are not in the ratio {self.resonance}")
 
+    def __reduce__(self):  # pickled without its compiled kernels, which load again where it lands
+        return Model, (self.resonance, self.eps, self.degree, self.w, self.full)
+
     @property
     def frequencies(self) -> np.ndarray:
         return np.array(self.w if self.w is not None else (self.resonance.m, self.resonance.n), dtype=float)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import uuid
 from pathlib import Path
 
@@ -19,7 +18,6 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from eplab.errors import EplabError
 from eplab.provenance import manifest_markdown
 from eplab.studies.base import Panel, Series, StudyResult, colour
 
@@ -44,27 +42,6 @@ def root(study: str) -> str:
 def entity(study: str, series) -> str:
     """/<study>/<method>/<quantity> of a Series or a PointSet."""
     return f"{root(study)}/{series.method}/{series.quantity}"
-
-
-def output_path(out_dir: Path, recipe: str, overrides: dict) -> Path:
-    """recordings/<recipe>[_<key>=<value>...].rrd, with -2, -3 ... instead of overwriting."""
-    parts = [recipe] + [f"{k}={'+'.join(map(str, v)) if isinstance(v, list) else v}" for k, v in overrides.items()]
-    stem = re.sub(r"[^A-Za-z0-9.=+_-]", "-", "_".join(parts))
-    path, n = out_dir / f"{stem}.rrd", 1
-    while path.exists():
-        n += 1
-        path = out_dir / f"{stem}-{n}.rrd"
-    return path
-
-
-def check_writable(out_dir: Path) -> None:
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        probe = out_dir / f".eplab-write-test-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as e:
-        raise EplabError(f"--out {out_dir}: cannot write there ({e.strerror})") from None
 
 
 def group_by_scale(scales: dict[str, float]) -> list[list[str]]:

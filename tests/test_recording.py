@@ -10,7 +10,7 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from eplab import recipes, recording
+from eplab import outputs, recipes, recording
 from eplab.provenance import provenance
 from eplab.studies.base import summary
 
@@ -66,7 +66,7 @@ def test_blueprint_puts_a_swamping_method_on_its_own_axis():
 
 
 def test_output_names_never_overwrite(tmp_path):
-    first = recording.output_path(tmp_path, "energy-drift", {"dt": 0.05, "methods": ["si", "rk4"]})
+    first = outputs.output_path(tmp_path, "energy-drift", {"dt": 0.05, "methods": ["si", "rk4"]})
     assert first.name == "energy-drift_dt=0.05_methods=si+rk4.rrd"
     first.write_bytes(b"")
-    assert recording.output_path(tmp_path, "energy-drift", {"dt": 0.05, "methods": ["si", "rk4"]}).name.endswith("-2.rrd")
+    assert outputs.output_path(tmp_path, "energy-drift", {"dt": 0.05, "methods": ["si", "rk4"]}).name.endswith("-2.rrd")

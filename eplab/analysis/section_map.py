@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from eplab.errors import EplabError
-from eplab.integrate import prepare
 from eplab.kernels import method_module
 from eplab.model import Model
 
@@ -63,9 +62,7 @@ class SectionMap:
         return points, ok
 
     def compile(self) -> None:
-        """Compile, or load from the cache, what this map runs: before worker processes start,
-        so that none of them compiles."""
-        prepare(self.model, [self.method])
+        """Compile, or load from the cache, what this map runs."""
         self.model.energy(np.zeros(4))
         self._returns(np.empty((0, 4)), 1, 1, np.empty((0, 1, 2)), np.empty(0, dtype=np.int64))
 

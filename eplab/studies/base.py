@@ -210,8 +210,9 @@ def run_methods(
         )  # fmt: skip
 
     prepare(model, methods, x0, params["t_end"], params["dt"], probe)  # compile before the threads start
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        return {m.name: [tr] for m, tr in zip(methods, pool.map(one, methods))}
+    with ThreadPoolExecutor(max_workers=2) as pool:  # adaptive methods first: they take longest
+        futures = {m.name: pool.submit(one, m) for m in sorted(methods, key=lambda m: not m.adaptive)}
+        return {m.name: [futures[m.name].result()] for m in methods}
 
 
 def envelope_series(method: str, trajectory: Trajectory, quantity: str) -> list[Series]:

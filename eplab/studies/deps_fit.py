@@ -26,8 +26,10 @@ from typing import Any
 import numpy as np
 
 import eplab
+from eplab import kernels
 from eplab.analysis.periodic_orbits import wrap
 from eplab.errors import EplabError
+from eplab.integrate import on_every_core
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
 from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, columns, is_full
@@ -233,14 +235,16 @@ def _num(v) -> str:
 
 
 def compile_tasks(tasks: list[Task]) -> None:
-    """Compile (or load) every model and method the tasks run, once, before the workers start."""
+    """Compile every model and method the tasks run, one per core, before the workers start:
+    then none of them compiles."""
     from eplab.analysis.section_map import SectionMap
 
     maps = {}
     for t in tasks:
         model = Model(Resonance.parse(t.resonance), t.eps, t.degree, full=t.model == "full")
         maps.setdefault((model.structure, t.method), SectionMap(model, get_method(t.method), t.dt, t.E0))
-    for section_map in maps.values():
+    on_every_core(SectionMap.compile, [p for p in maps.values() if kernels.uncompiled(p.model.structure, [p.method])])
+    for section_map in maps.values():  # loaded here, or compiled where a module lacks this driver
         section_map.compile()
 
 
