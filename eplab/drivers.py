@@ -4,7 +4,7 @@ A driver takes the kernels it calls as its first arguments, by name:
 
     step(s, h, trig, c) -> state       one step of the method (trig: its rotations' shears)
     partial(s, tau, scratch, w, c)     the same step of any length tau, out of line (partial_step)
-    fixed_orbit, adaptive_orbit, block_orbits, returns_orbit   an orbit's driver, out of line
+    fixed_orbit, adaptive_orbit, returns_orbit   an orbit's driver, out of line
     pair(s, h, c) -> (state, error)    an embedded pair's step and its error estimate
     block(Z, Phi, P_z, P_phi, h, trig, c)   a composition's step on a block of orbits, in place
     energy(Z, Phi, P_z, P_phi, c), field(Z, Phi, P_z, P_phi, c)   the model's H and vector field
@@ -55,7 +55,7 @@ Control = namedtuple("Control", "rtol atol h_min h_max safety factor_min factor_
 # what eplab.kernels binds in a generated module: out-of-line kernels (name: driver), in the
 # order they build on each other, and the entry points that Python calls
 BINDINGS = {"partial": "partial_step", "fixed_orbit": "fixed_orbit", "adaptive_orbit": "adaptive_orbit",
-            "block_orbits": "block_orbits", "returns_orbit": "returns_orbit"}  # fmt: skip
+            "returns_orbit": "returns_orbit"}  # fmt: skip
 MODEL_ENTRIES = ("energy_rows", "field_array", "observe_rows")
 METHOD_ENTRIES = ("one_step", "run_fixed", "run_blocks", "run_adaptive", "run_returns")
 PARALLEL_ENTRIES = ("run_fixed", "run_blocks", "run_adaptive", "run_returns")
@@ -413,10 +413,13 @@ def run_adaptive(adaptive_orbit, X, clocks, t_stop, t_end, control, c, w, probes
 
 
 @njit(**INLINE)
-def run_blocks(block_orbits, X, done, n1, h, c, w, probes, env, counters, crossings, size):
-    """block_orbits over blocks of `size` orbits, one block per core at a time."""
+def run_blocks(block, partial, energy, rotations, X, done, n1, h, c, w, probes, env, counters, crossings, size):
+    """block_orbits over blocks of `size` orbits, one block per core at a time. Inlined here,
+    not bound out of line: bound, the same loop measured 19.2 against 12.4 ns per orbit-step
+    on one core and 28.4 against 22.4 on two (medians of three; why is not known)."""
     for b in prange((X.shape[0] + size - 1) // size):
-        block_orbits(b * size, min(X.shape[0], (b + 1) * size), X, done, n1, h, c, w, probes, env, counters, crossings)
+        block_orbits(block, partial, energy, rotations, b * size, min(X.shape[0], (b + 1) * size), X, done, n1, h, c,
+                     w, probes, env, counters, crossings)  # fmt: skip
 
 
 @njit(**INLINE)
