@@ -176,6 +176,12 @@ def energy_drift_paper_section() -> str:
     return " + ".join(f"{m} {v}" for m, v in PAPER_CPU_S.items())
 
 
+def timed(cmd: list[str], env: dict) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True, env=env)
+    return time.perf_counter() - t0
+
+
 def end_to_end(repeat: int) -> None:
     print("\n## `eplab run`, wall seconds end to end: an empty kernel cache, then warm (median)")
     print(f"{'command':<32} {'cold':>6} {'warm':>6} {'cold - warm':>12}  targets: cold, warm")
@@ -185,13 +191,9 @@ def end_to_end(repeat: int) -> None:
             cmd = [sys.executable, "-m", "eplab", "run", *args, "--out", out, "--json"]
             env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
 
-            def timed(cache):
-                t0 = time.perf_counter()
-                subprocess.run(cmd, check=True, capture_output=True, env={**env, "EPLAB_CACHE_DIR": cache})
-                return time.perf_counter() - t0
-
-            first = timed(cold)
-            warm = statistics.median(timed(cold) for _ in range(repeat if args[0] == "energy-drift" else 1))
+            first = timed(cmd, {**env, "EPLAB_CACHE_DIR": cold})
+            warm = statistics.median(timed(cmd, {**env, "EPLAB_CACHE_DIR": cold})
+                                     for _ in range(repeat if args[0] == "energy-drift" else 1))  # fmt: skip
         label = " ".join(args)
         print(f"{label:<32} {first:>6.1f} {warm:>6.1f} {first - warm:>12.1f}  {targets[label]}")
 

@@ -1,12 +1,12 @@
-"""A composition as written-out code against the same composition as a flow table, measured in one run.
+"""A composition read from a flow table against the same composition written out, in one run.
 
     python benchmarks/bench_flow_table.py [--repeat 7]
 
-eplab writes each composition out as straight-line code (eplab.kernels). The alternative is
-one compiled loop that reads the method's flows from a table (part, fraction) at run time:
-nothing to compile per method, at the price of one branch per flow. This prints SI's cost
-per step both ways, for one orbit and for a block of orbits, and the ratio. Medians over
---repeat runs on this machine.
+eplab runs every composition with one compiled loop that reads the method's flows from a
+table at run time (eplab.flows.composition_step): nothing compiles per method, at the price
+of a branch per flow. The alternative writes each method out as straight-line code, one
+call per flow, compiled per method. This prints SI's cost per step both ways, on one orbit
+and on blocks of orbits, and the ratio. Medians over --repeat runs on this machine.
 """
 
 from __future__ import annotations
@@ -23,69 +23,67 @@ from numba import njit
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_core import machine
 
-from eplab import flows, kernels
+from eplab import flows
+from eplab.integrate import flow_rows
 from eplab.methods import METHODS
 from eplab.model import Model, Resonance
 
-PARTS = {"H1": 0, "H2": 1, "H3": 2}
+CALLS = {
+    "H1": ("s = flows.kick_flow(kick, table[{k}, 1], s, c)", "flows.kick_block(kick, table[{k}, 1], Z, Phi, P_z, P_phi, c)"),
+    "H2": ("s = flows.coupling_flow(coupling, table[{k}, 1], s, c)",
+           "flows.coupling_block(coupling, table[{k}, 1], Z, Phi, P_z, P_phi, c)"),
+    "H3": ("s = flows.rotation_flow(table, {k}, s)", "flows.rotation_block(table, {k}, Z, Phi, P_z, P_phi)"),
+}  # fmt: skip
 
 
-def table(method) -> tuple[np.ndarray, np.ndarray]:
-    """(part, fraction) of every flow; for a rotation, its row of the shear table in place of its fraction."""
-    parts = np.array([PARTS[p] for p, _ in method.flows], dtype=np.int64)
-    row = np.cumsum(parts == 2) - 1
-    fractions = np.array([row[i] if parts[i] == 2 else a for i, (_, a) in enumerate(method.flows)], dtype=float)
-    return parts, fractions
+def written_out(method, kick, coupling):
+    """The method's step as straight-line code, one call per flow (for this comparison only)."""
+    one = ["def step(s, table, c):", *(f"    {CALLS[p][0].format(k=k)}" for k, (p, _) in enumerate(method.flows)),
+           "    return s"]  # fmt: skip
+    many = ["def block(Z, Phi, P_z, P_phi, table, c):",
+            *(f"    {CALLS[p][1].format(k=k)}" for k, (p, _) in enumerate(method.flows))]  # fmt: skip
+    space = {"flows": flows, "kick": kick, "coupling": coupling}
+    exec("\n".join(one) + "\n\n" + "\n".join(many), space)  # noqa: S102  a generated comparison, not a module
+    return (njit(nogil=True, fastmath={"contract"}, inline="always")(space[f]) for f in ("step", "block"))
 
 
-def interpreters(kick, coupling):
-    @njit(nogil=True, fastmath={"contract"})
-    def orbit(s, n, h, parts, fractions, trig, c):
+def loops(model, method):
+    """(one orbit, a block) n steps, from the flow table and written out."""
+    k = model.kernels
+    step, block = written_out(method, k.kick, k.coupling)
+    opts = {"nogil": True, "fastmath": {"contract"}}
+
+    @njit(**opts)
+    def table_orbit(s, n, table, c):
         for _ in range(n):
-            for k in range(parts.size):
-                if parts[k] == 0:
-                    s = flows.kick_flow(kick, fractions[k] * h, s, c)
-                elif parts[k] == 1:
-                    s = flows.coupling_flow(coupling, fractions[k] * h, s, c)
-                else:
-                    s = flows.rotation_flow(trig, int(fractions[k]), s)
+            s = flows.composition_step(k.kick, k.coupling, s, 0.0, table, c)
         return s
 
-    @njit(nogil=True, fastmath={"contract"})
-    def block(Z, Phi, P_z, P_phi, n, h, parts, fractions, trig, c):
+    @njit(**opts)
+    def table_block(Z, Phi, P_z, P_phi, n, table, c):
         for _ in range(n):
-            for k in range(parts.size):
-                if parts[k] == 0:
-                    flows.kick_block(kick, fractions[k] * h, Z, Phi, P_z, P_phi, c)
-                elif parts[k] == 1:
-                    flows.coupling_block(coupling, fractions[k] * h, Z, Phi, P_z, P_phi, c)
-                else:
-                    flows.rotation_block(trig, int(fractions[k]), Z, Phi, P_z, P_phi)
+            flows.composition_block(k.kick, k.coupling, Z, Phi, P_z, P_phi, 0.0, table, c)
 
-    return orbit, block
-
-
-def written_out(step, block):
-    @njit(nogil=True, fastmath={"contract"})
-    def orbit(s, n, h, trig, c):
+    @njit(**opts)
+    def code_orbit(s, n, table, c):
         for _ in range(n):
-            s = step(s, h, trig, c)
+            s = step(s, table, c)
         return s
 
-    @njit(nogil=True, fastmath={"contract"})
-    def blocks(Z, Phi, P_z, P_phi, n, h, trig, c):
+    @njit(**opts)
+    def code_block(Z, Phi, P_z, P_phi, n, table, c):
         for _ in range(n):
-            block(Z, Phi, P_z, P_phi, h, trig, c)
+            block(Z, Phi, P_z, P_phi, table, c)
 
-    return orbit, blocks
+    return (code_orbit, table_orbit), (code_block, table_block)
 
 
-def median_ns(call, steps: int, orbits: int, repeat: int) -> float:
-    call(10)
+def median_ns(run, steps: int, orbits: int, repeat: int) -> float:
+    run(10)
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        call(steps)
+        run(steps)
         times.append(time.perf_counter() - t0)
     return statistics.median(times) / (steps * orbits) * 1e9
 
@@ -94,28 +92,23 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7)
     args = parser.parse_args()
-    model = Model(Resonance.parse("4:1"), 0.05, 5)
-    si = METHODS["si"]
-    module, c, h = kernels.method_module(model.structure, si), model.coefficients, 0.05
-    trig = flows.rotation_table(module.rotations, h, model.frequencies)
-    parts, fractions = table(si)
-    table_orbit, table_block = interpreters(model.kernels.kick, model.kernels.coupling)
-    code_orbit, code_block = written_out(module.step, module.block)
+    model, si, h = Model(Resonance.parse("4:1"), 0.05, 5), METHODS["si"], 0.05
+    table, c = flows.flow_table(flow_rows(si), h, model.frequencies), model.coefficients
+    orbit, block = loops(model, si)
     x0 = tuple(model.on_h2_surface(5.0, 0.0, 1.55, 0.0))
-    X = np.array([model.in_section(5.0, phi, 0.0) for phi in np.linspace(0.3, 2.9, 20)])
-    assert np.allclose(code_orbit(x0, 100, h, trig, c), table_orbit(x0, 100, h, parts, fractions, trig, c), atol=1e-13)
-    print(f"# SI on 4:1, degree 5, dt = {h}: written out against a flow table ({machine()}; median of {args.repeat})")
-    print(f"{'':<24} {'written out':>12} {'flow table':>12} {'ratio':>7}")
-    one = [median_ns(lambda n: code_orbit(x0, n, h, trig, c), 1_000_000, 1, args.repeat),
-           median_ns(lambda n: table_orbit(x0, n, h, parts, fractions, trig, c), 1_000_000, 1, args.repeat)]  # fmt: skip
-    print(f"{'one orbit, ns/step':<24} {one[0]:>12.1f} {one[1]:>12.1f} {one[1] / one[0]:>7.2f}")
+    assert np.allclose(orbit[0](x0, 100, table, c), orbit[1](x0, 100, table, c), rtol=0, atol=1e-13)
+    print(f"# SI on 4:1, degree 5, dt = {h}: written out against the flow table")
+    print(f"# {machine()}; median of {args.repeat}")
+    print(f"{'':<30} {'written out':>12} {'flow table':>12} {'ratio':>7}")
+    ns = [median_ns(lambda n, f=f: f(x0, n, table, c), 1_000_000, 1, args.repeat) for f in orbit]
+    print(f"{'one orbit, ns/step':<30} {ns[0]:>12.1f} {ns[1]:>12.1f} {ns[1] / ns[0]:>7.2f}")
+    starts = np.array([model.in_section(5.0, phi, 0.0) for phi in np.linspace(0.3, 2.9, 100)])
     for size in (10, 20, 100):
-        arrays = lambda: [X[:size, q].copy() if size <= 20 else np.resize(X[:, q], size) for q in range(4)]
-        a, b = arrays(), arrays()
-        ns = [median_ns(lambda n: code_block(*a, n, h, trig, c), 100_000, size, args.repeat),
-              median_ns(lambda n: table_block(*b, n, h, parts, fractions, trig, c), 100_000, size, args.repeat)]  # fmt: skip
-        label = f"block of {size}, ns/orbit-step"
-        print(f"{label:<24} {ns[0]:>12.1f} {ns[1]:>12.1f} {ns[1] / ns[0]:>7.2f}")
+        ns = []
+        for f in block:
+            Z, Phi, P_z, P_phi = (starts[:size, q].copy() for q in range(4))
+            ns.append(median_ns(lambda n, f=f, a=(Z, Phi, P_z, P_phi): f(*a, n, table, c), 100_000, size, args.repeat))
+        print(f"{f'block of {size}, ns per orbit-step':<30} {ns[0]:>12.1f} {ns[1]:>12.1f} {ns[1] / ns[0]:>7.2f}")
 
 
 if __name__ == "__main__":

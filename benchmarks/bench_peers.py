@@ -121,7 +121,7 @@ def pyhamsys_runs(model, x0, t_end, ref, dts, repeat) -> list[dict] | str:
 
     def rotate(h, y):
         if h not in table:
-            table[h] = flows.rotation_table(np.array([1.0]), h, w)
+            table[h] = flows.flow_table(np.array([[flows.ROTATION, 1.0]]), h, w)
         return flows.rotation_flow(table[h], 0, y)
 
     # chi(h) = exp(h X_n) ... exp(h X_1) with X_1, X_2, X_3 the flows of H^3, H^2, H^1: eplab's

@@ -2,13 +2,12 @@
 
 A driver takes the kernels it calls as its first arguments, by name:
 
-    step(s, h, trig, c) -> state       one step of the method (trig: its rotations' shears)
-    partial(s, tau, scratch, w, c)     the same step of any length tau, out of line (partial_step)
+    step(s, h, table, c) -> state      one step of the method (table: a composition's flow table)
+    partial(flows, s, tau, scratch, w, c)   the same step of any length tau, out of line (partial_step)
     fixed_orbit, adaptive_orbit, returns_orbit   an orbit's driver, out of line
     pair(s, h, c) -> (state, error)    an embedded pair's step and its error estimate
-    block(Z, Phi, P_z, P_phi, h, trig, c)   a composition's step on a block of orbits, in place
+    block(Z, Phi, P_z, P_phi, h, table, c)   a composition's step on a block of orbits, in place
     energy(Z, Phi, P_z, P_phi, c), field(Z, Phi, P_z, P_phi, c)   the model's H and vector field
-    rotations                          the method's rotations as fractions of h (none for Runge-Kutta)
 
 numba compiles a driver once for each method and model it is given. eplab.kernels writes,
 for each method and model, a small module that binds these names and exposes every driver
@@ -27,7 +26,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit, prange
 
-from eplab.flows import fill_rotation_table, rotation_table
+from eplab.flows import COLUMNS, fill_flow_table, flow_table
 
 # Everything that takes a kernel is inlined into what calls it: a compiled function left out
 # of line would receive the kernel as a pointer, which numba cannot cache. What is shared
@@ -117,15 +116,15 @@ def observe(energy, t, s, probe, env, tail, count, c, w):
 
 
 @njit(**INLINE)
-def partial_step(step, rotations, s, tau, scratch, w, c):
+def partial_step(step, flows, s, tau, scratch, w, c):
     """The method's own step of length tau; scratch is room for its rotation table. The
     generated modules bind it out of line as the kernel `partial`: one copy of the step for
     the samples and the crossing search, which are rare."""
-    return step(s, tau, fill_rotation_table(scratch, rotations, tau, w), c)
+    return step(s, tau, fill_flow_table(scratch, flows, tau, w), c)
 
 
 @njit(**INLINE)
-def upward_crossing(partial, s, new, h, scratch, w, c):
+def upward_crossing(partial, flows, s, new, h, scratch, w, c):
     """The tau in (0, h] where the method's own step from s meets Z = 0 going up, or -1.
 
     A sign change of Z brackets it. Without one, Z may still have risen through 0 and fallen
@@ -152,7 +151,7 @@ def upward_crossing(partial, s, new, h, scratch, w, c):
         peak_cubic = z0 * (2 * u**3 - 3 * u**2 + 1) + m0 * (u**3 - 2 * u**2 + u) + z1 * (3 * u**2 - 2 * u**3) + m1 * (u**3 - u**2)
         if peak_cubic <= 0.0:
             return -1.0, s
-        peak = partial(s, u * h, scratch, w, c)
+        peak = partial(flows, s, u * h, scratch, w, c)
         if peak[0] < 0.0:  # the cubic overshot; the method's own orbit stays below
             return -1.0, s
         b = u * h
@@ -164,7 +163,7 @@ def upward_crossing(partial, s, new, h, scratch, w, c):
     tau = a - s[0] * (b - a) / (new[0] - s[0])
     y = new
     for _ in range(60):
-        y = partial(s, tau, scratch, w, c)
+        y = partial(flows, s, tau, scratch, w, c)
         if abs(y[0]) <= 1e-13 or b - a <= 4e-16 * h:
             break
         if y[0] < 0.0:
@@ -186,11 +185,11 @@ def may_cross(s, new):
 
 
 @njit(**INLINE)
-def cross(partial, energy, t, s, new, h, scratch, w, c, probe, crossings, count):
+def cross(partial, energy, flows, t, s, new, h, scratch, w, c, probe, crossings, count):
     """Record the upward crossing of Z = 0 in the step from s (at t) to new, if there is one."""
     if not may_cross(s, new):
         return
-    tau, y = upward_crossing(partial, s, new, h, scratch, w, c)
+    tau, y = upward_crossing(partial, flows, s, new, h, scratch, w, c)
     n = count.crossings
     if tau >= 0.0 and n < crossings.shape[0]:
         crossings[n, 0] = t + tau
@@ -202,13 +201,13 @@ def cross(partial, energy, t, s, new, h, scratch, w, c, probe, crossings, count)
 
 
 @njit(**INLINE)
-def one_step(step, rotations, s, h, c, w):
+def one_step(step, flows, s, h, c, w):
     """One step of size h from the state tuple s (negative h steps backwards)."""
-    return step(s, h, rotation_table(rotations, h, w), c)
+    return step(s, h, flow_table(flows, h, w), c)
 
 
 @njit(**INLINE)
-def fixed_orbit(step, partial, energy, rotations, i, X, done, n1, h, c, w, probes, env, tail, samples, sampled,
+def fixed_orbit(step, partial, energy, flows, i, X, done, n1, h, c, w, probes, env, tail, samples, sampled,
                 counters, crossings):  # fmt: skip
     """Orbit i (row of X, updated in place) from step done[i] to n1 - 1 of size h at t = n h
     (no accumulated sum).
@@ -217,7 +216,7 @@ def fixed_orbit(step, partial, energy, rotations, i, X, done, n1, h, c, w, probe
     from the grid point before it; the orbit continues from the grid.
     """
     probe, count, env_i, tail_i, crossings_i = probes[i], counters[i], env[i], tail[i], crossings[i]
-    trig, scratch = rotation_table(rotations, h, w), np.empty((rotations.size, 6))
+    table, scratch = flow_table(flows, h, w), np.empty((flows.shape[0], COLUMNS))
     s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3])
     last = n1
     # kept in registers: the loop reads no memory it does not need
@@ -229,17 +228,17 @@ def fixed_orbit(step, partial, energy, rotations, i, X, done, n1, h, c, w, probe
         t = n * h
         while next_sample < t + h * (1.0 - 1e-9):
             tau = next_sample - t
-            y = partial(s, tau, scratch, w, c) if tau > 1e-9 * h else s
+            y = partial(flows, s, tau, scratch, w, c) if tau > 1e-9 * h else s
             sampled[i, k, 0], sampled[i, k, 1], sampled[i, k, 2], sampled[i, k, 3] = y
             k += 1
             next_sample = samples[k] if k < samples.size else np.inf
-        new = step(s, h, trig, c)
+        new = step(s, h, table, c)
         if not finite(new):
             count.status = NONFINITE
             last = n
             break
         if sectioning:
-            cross(partial, energy, t, s, new, h, scratch, w, c, probe, crossings_i, count)
+            cross(partial, energy, flows, t, s, new, h, scratch, w, c, probe, crossings_i, count)
         s = new  # the last finite state
         if watching:
             observe(energy, (n + 1) * h, s, probe, env_i, tail_i, count, c, w)
@@ -260,7 +259,7 @@ def adaptive_orbit(pair, partial, energy, i, X, clocks, t_stop, t_end, control, 
     probe, count, clock, env_i, tail_i, crossings_i = probes[i], counters[i], clocks[i], env[i], tail[i], crossings[i]
     s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3])
     t, comp, h = clock.t, clock.compensation, clock.h
-    scratch = np.empty((0, 6))  # a Runge-Kutta method has no rotations
+    no_flows, scratch = np.empty((0, 2)), np.empty((0, COLUMNS))  # a Runge-Kutta method has no flows
     while t < t_stop:
         target = t_end
         if count.samples < samples.size:
@@ -286,7 +285,7 @@ def adaptive_orbit(pair, partial, energy, i, X, clocks, t_stop, t_end, control, 
                 break
             continue
         if probe.section:
-            cross(partial, energy, t, s, new, h_try, scratch, w, c, probe, crossings_i, count)
+            cross(partial, energy, no_flows, t, s, new, h_try, scratch, w, c, probe, crossings_i, count)
         if landing:
             t, comp = target, 0.0
         else:
@@ -314,12 +313,12 @@ def adaptive_orbit(pair, partial, energy, i, X, clocks, t_stop, t_end, control, 
 
 
 @njit(**INLINE)
-def block_orbits(block, partial, energy, rotations, lo, hi, X, done, n1, h, c, w, probes, env, counters, crossings):
+def block_orbits(block, partial, energy, flows, lo, hi, X, done, n1, h, c, w, probes, env, counters, crossings):
     """Orbits lo..hi-1 as structure of arrays Z, Phi, P_z, P_phi: they advance together,
     each flow one SIMD loop over them; then each orbit's crossing and envelope. No tail and
     no samples (see fixed_orbit for those): this is the section ensembles' driver.
     """
-    trig, scratch = rotation_table(rotations, h, w), np.empty((rotations.size, 6))
+    table, scratch = flow_table(flows, h, w), np.empty((flows.shape[0], COLUMNS))
     Z, Phi, P_z, P_phi = np.empty(hi - lo), np.empty(hi - lo), np.empty(hi - lo), np.empty(hi - lo)
     before, running, no_tail = np.empty((hi - lo, 4)), np.empty(hi - lo, dtype=np.bool_), np.empty((0, 6))
     for i in range(hi - lo):
@@ -333,7 +332,7 @@ def block_orbits(block, partial, energy, rotations, lo, hi, X, done, n1, h, c, w
     for n in range(steps, n1):
         if alive == 0:
             break
-        block(Z, Phi, P_z, P_phi, h, trig, c)
+        block(Z, Phi, P_z, P_phi, h, table, c)
         for i in range(hi - lo):
             if not running[i]:
                 continue
@@ -348,7 +347,7 @@ def block_orbits(block, partial, energy, rotations, lo, hi, X, done, n1, h, c, w
                 X[o, 0], X[o, 1], X[o, 2], X[o, 3] = s
                 continue
             if sectioning and may_cross(s, new):  # decided before the views below are made
-                cross(partial, energy, n * h, s, new, h, scratch, w, c, probes[o], crossings[o], counters[o])
+                cross(partial, energy, flows, n * h, s, new, h, scratch, w, c, probes[o], crossings[o], counters[o])
             if watching:
                 observe(energy, (n + 1) * h, new, probes[o], env[o], no_tail, counters[o], c, w)
             before[i, 0], before[i, 1], before[i, 2], before[i, 3] = new
@@ -360,7 +359,7 @@ def block_orbits(block, partial, energy, rotations, lo, hi, X, done, n1, h, c, w
 
 
 @njit(**INLINE)
-def returns_orbit(step, partial, rotations, i, X, n_returns, stride, h, c, w, points, counts):
+def returns_orbit(step, partial, flows, i, X, n_returns, stride, h, c, w, points, counts):
     """Fixed steps from X[i] (updated in place) until its n_returns-th upward crossing of
     Z = 0; points[i, j] = (Phi, P_phi) at crossing (j + 1) * stride; counts[i] the crossings
     made: fewer than n_returns if the orbit left finite values or stopped returning.
@@ -368,17 +367,17 @@ def returns_orbit(step, partial, rotations, i, X, n_returns, stride, h, c, w, po
     The orbit is continuous: X[i] is the grid state after the last crossing, so a later call
     continues the same trajectory (never restarted at a section point).
     """
-    trig, scratch = rotation_table(rotations, h, w), np.empty((rotations.size, 6))
+    table, scratch = flow_table(flows, h, w), np.empty((flows.shape[0], COLUMNS))
     s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3])
     count, quiet = 0, 0
     patience = 8 * int(2.0 * math.pi / (w[0] * h)) + 64  # steps without a return: eight spring periods
     while count < n_returns and quiet < patience:
-        new = step(s, h, trig, c)
+        new = step(s, h, table, c)
         if not finite(new):
             break
         quiet += 1
         if may_cross(s, new):
-            tau, y = upward_crossing(partial, s, new, h, scratch, w, c)
+            tau, y = upward_crossing(partial, flows, s, new, h, scratch, w, c)
             if tau >= 0.0:
                 count += 1
                 quiet = 0
@@ -395,11 +394,11 @@ def returns_orbit(step, partial, rotations, i, X, n_returns, stride, h, c, w, po
 
 
 @njit(**INLINE)
-def run_fixed(fixed_orbit, X, done, n1, h, c, w, probes, env, tail, samples, sampled, counters, crossings):
+def run_fixed(fixed_orbit, flows, X, done, n1, h, c, w, probes, env, tail, samples, sampled, counters, crossings):
     """fixed_orbit for every running orbit (row of X) from its done[i] to n1."""
     for i in prange(X.shape[0]):
         if counters[i].status == RUNNING:
-            fixed_orbit(i, X, done, n1, h, c, w, probes, env, tail, samples, sampled, counters, crossings)
+            fixed_orbit(flows, i, X, done, n1, h, c, w, probes, env, tail, samples, sampled, counters, crossings)
 
 
 @njit(**INLINE)
@@ -413,17 +412,17 @@ def run_adaptive(adaptive_orbit, X, clocks, t_stop, t_end, control, c, w, probes
 
 
 @njit(**INLINE)
-def run_blocks(block, partial, energy, rotations, X, done, n1, h, c, w, probes, env, counters, crossings, size):
+def run_blocks(block, partial, energy, flows, X, done, n1, h, c, w, probes, env, counters, crossings, size):
     """block_orbits over blocks of `size` orbits, one block per core at a time. Inlined here,
     not bound out of line: bound, the same loop measured 19.2 against 12.4 ns per orbit-step
     on one core and 28.4 against 22.4 on two (medians of three; why is not known)."""
     for b in prange((X.shape[0] + size - 1) // size):
-        block_orbits(block, partial, energy, rotations, b * size, min(X.shape[0], (b + 1) * size), X, done, n1, h, c,
+        block_orbits(block, partial, energy, flows, b * size, min(X.shape[0], (b + 1) * size), X, done, n1, h, c,
                      w, probes, env, counters, crossings)  # fmt: skip
 
 
 @njit(**INLINE)
-def run_returns(returns_orbit, X, n_returns, stride, h, c, w, points, counts):
+def run_returns(returns_orbit, flows, X, n_returns, stride, h, c, w, points, counts):
     """returns_orbit for every orbit."""
     for i in prange(X.shape[0]):
-        returns_orbit(i, X, n_returns, stride, h, c, w, points, counts)
+        returns_orbit(flows, i, X, n_returns, stride, h, c, w, points, counts)

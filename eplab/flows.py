@@ -1,10 +1,14 @@
-"""The exact flows of the three parts H^1, H^2, H^3 of the splitting, as compiled code.
+"""The exact flows of the three parts H^1, H^2, H^3 of the splitting, and the compositions of them.
 
-A composition's step (written out by eplab.kernels) is a sequence of these calls. The
-model's own functions (`kick`, the gradient of H^1; `coupling`, g and g') come in as
-arguments, so this module is ordinary code that numba specializes per model. Each flow
-exists for one orbit (a state tuple) and for a block of orbits (arrays, updated in place:
-one loop per flow that the compiler turns into SIMD lanes).
+A composition is data: its flows as rows (part, fraction of the step), which one compiled
+loop runs for every method (`composition_step`); at a step size h they become a flow table,
+each row the flow's time or, for a rotation, its shears. The model's own functions (`kick`,
+the gradient of H^1; `coupling`, g and g') come in as arguments, so this module is ordinary
+code that numba specializes per model. Each flow exists for one orbit (a state tuple) and
+for a block of orbits (arrays, updated in place: one loop per flow that the compiler turns
+into SIMD lanes). Written out as straight-line code per method instead, a composition costs
+the same per step on one orbit and up to twice as much on a block of 10 to 20 orbits, and
+compiles once per method (benchmarks/bench_flow_table.py).
 """
 
 import math
@@ -13,6 +17,11 @@ import numpy as np
 from numba import njit
 
 INLINE = {"nogil": True, "fastmath": {"contract"}, "inline": "always"}
+KICK, COUPLING, ROTATION = 0, 1, 2  # the parts H^1, H^2, H^3 in a flow table
+PARTS = {"H1": KICK, "H2": COUPLING, "H3": ROTATION}
+# a flow table's columns: part, the flow's time (kick, coupling), shears (rotation: spring, swing)
+PART, TIME, SHEARS = 0, 1, 2
+COLUMNS = 8
 
 
 @njit(nogil=True, fastmath={"contract"})
@@ -29,18 +38,20 @@ def shears(angle):
 
 
 @njit(nogil=True, fastmath={"contract"})
-def fill_rotation_table(trig, fractions, h, w):
-    """Shear coefficients of a composition's rotations (fractions of h) for step size h:
-    row i holds the spring's (tan, sin, sign), then the swing's."""
-    for i in range(fractions.size):
-        trig[i, 0], trig[i, 1], trig[i, 2] = shears(w[0] * fractions[i] * h)
-        trig[i, 3], trig[i, 4], trig[i, 5] = shears(w[1] * fractions[i] * h)
-    return trig
+def fill_flow_table(table, flows, h, w):
+    """The flow table of a composition's flows (rows part, fraction) at step size h."""
+    for k in range(flows.shape[0]):
+        part, a = flows[k, 0], flows[k, 1]
+        table[k, PART], table[k, TIME] = part, a * h
+        if part == ROTATION:
+            table[k, 2], table[k, 3], table[k, 4] = shears(w[0] * a * h)
+            table[k, 5], table[k, 6], table[k, 7] = shears(w[1] * a * h)
+    return table
 
 
 @njit(nogil=True, fastmath={"contract"})
-def rotation_table(fractions, h, w):
-    return fill_rotation_table(np.empty((fractions.size, 6)), fractions, h, w)
+def flow_table(flows, h, w):
+    return fill_flow_table(np.empty((flows.shape[0], COLUMNS)), flows, h, w)
 
 
 @njit(**INLINE)
@@ -71,11 +82,11 @@ def coupling_flow(coupling, t, s, c):
 
 
 @njit(**INLINE)
-def rotation_flow(trig, i, s):
-    """Exact flow of H^3 = H2: both rotations of row i of the shear table."""
+def rotation_flow(table, k, s):
+    """Exact flow of H^3 = H2: both rotations of row k of the flow table."""
     Z, Phi, P_z, P_phi = s
-    Z, P_z = rotate(Z, P_z, trig[i, 0], trig[i, 1], trig[i, 2])
-    Phi, P_phi = rotate(Phi, P_phi, trig[i, 3], trig[i, 4], trig[i, 5])
+    Z, P_z = rotate(Z, P_z, table[k, 2], table[k, 3], table[k, 4])
+    Phi, P_phi = rotate(Phi, P_phi, table[k, 5], table[k, 6], table[k, 7])
     return (Z, Phi, P_z, P_phi)
 
 
@@ -96,8 +107,8 @@ def coupling_block(coupling, t, Z, Phi, P_z, P_phi, c):
 
 
 @njit(**INLINE)
-def rotation_block(trig, k, Z, Phi, P_z, P_phi):
-    tz, sz, signz, tp, sp, signp = trig[k, 0], trig[k, 1], trig[k, 2], trig[k, 3], trig[k, 4], trig[k, 5]
+def rotation_block(table, k, Z, Phi, P_z, P_phi):
+    tz, sz, signz, tp, sp, signp = table[k, 2], table[k, 3], table[k, 4], table[k, 5], table[k, 6], table[k, 7]
     for i in range(Z.size):
         q = Z[i] + tz * P_z[i]
         p = P_z[i] - sz * q
@@ -105,3 +116,30 @@ def rotation_block(trig, k, Z, Phi, P_z, P_phi):
         q = Phi[i] + tp * P_phi[i]
         p = P_phi[i] - sp * q
         Phi[i], P_phi[i] = signp * (q + tp * p), signp * p
+
+
+@njit(**INLINE)
+def composition_step(kick, coupling, s, h, table, c):
+    """One step of the composition whose flow table (at step size h) this is, from the state s."""
+    for k in range(table.shape[0]):
+        part = table[k, PART]
+        if part == KICK:
+            s = kick_flow(kick, table[k, TIME], s, c)
+        elif part == COUPLING:
+            s = coupling_flow(coupling, table[k, TIME], s, c)
+        else:
+            s = rotation_flow(table, k, s)
+    return s
+
+
+@njit(**INLINE)
+def composition_block(kick, coupling, Z, Phi, P_z, P_phi, h, table, c):
+    """The same step on a block of orbits, in place."""
+    for k in range(table.shape[0]):
+        part = table[k, PART]
+        if part == KICK:
+            kick_block(kick, table[k, TIME], Z, Phi, P_z, P_phi, c)
+        elif part == COUPLING:
+            coupling_block(coupling, table[k, TIME], Z, Phi, P_z, P_phi, c)
+        else:
+            rotation_block(table, k, Z, Phi, P_z, P_phi)

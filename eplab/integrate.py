@@ -20,6 +20,7 @@ import numpy as np
 
 from eplab import drivers, kernels
 from eplab.errors import EplabError
+from eplab.flows import PARTS
 from eplab.methods.base import Composition, RungeKutta, Scipy
 from eplab.model import Model
 
@@ -236,14 +237,15 @@ def integrate_ensemble(
         done = np.zeros(n, dtype=np.int64)
         blocks = n > 1 and isinstance(method, Composition) and not samples.size and probe.tail == 0
         block = -(-n // numba.get_num_threads())  # one block of orbits per core
+        flows = flow_rows(method)
         n1 = 0
         while n1 < n_end and running() and not stop.is_set():
             n1 = min(n_end, n1 + max(1, FIXED_CHUNK // n))
             if blocks:
-                kernel.run_blocks_parallel(X, done, n1, dt, c, w, probes, env, counters, crossings, block)
+                kernel.run_blocks_parallel(flows, X, done, n1, dt, c, w, probes, env, counters, crossings, block)
             else:
                 run = kernel.run_fixed if n == 1 else kernel.run_fixed_parallel
-                run(X, done, n1, dt, c, w, probes, env, tail, samples, sampled, counters, crossings)
+                run(flows, X, done, n1, dt, c, w, probes, env, tail, samples, sampled, counters, crossings)
             progress(n1 / n_end)
         t = done * dt
         steps = done
@@ -306,7 +308,19 @@ def _trajectory(method, probe, samples, t_end, cpu, wall, x, t, steps, step_min,
 def step(model: Model, method, x, h: float) -> np.ndarray:
     """One step of size h (negative h steps backwards) from x, with the compiled kernels."""
     kernel = kernels.method_module(model.structure, method)
-    return np.array(kernel.one_step(tuple(float(v) for v in x), h, model.coefficients, model.frequencies))
+    s = tuple(float(v) for v in x)
+    return np.array(kernel.one_step(flow_rows(method), s, h, model.coefficients, model.frequencies))
+
+
+def flow_rows(method) -> np.ndarray:
+    """A composition's flows as the drivers read them: rows (part, fraction of the step);
+    none for a Runge-Kutta method."""
+    if not isinstance(method, Composition):
+        return np.empty((0, 2))
+    unknown = {p for p, _ in method.flows} - set(PARTS)
+    if unknown:
+        raise EplabError(f"method {method.name}: unknown parts {sorted(unknown)} (the parts are H1, H2, H3)")
+    return np.array([(PARTS[p], a) for p, a in method.flows], dtype=float)
 
 
 def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, samples) -> Trajectory:

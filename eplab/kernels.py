@@ -4,16 +4,18 @@ Two kinds of generated module, each one file in the kernel cache:
 
 - a model module per structure (a truncation degree, or "full"): H, its vector field, the
   H^1 kick and the H^2 coupling g(Z) as straight-line code in coefficient slots c[i], the
-  slots' values at (w_z, w_phi, eps), and the model's entry points;
-- a method module per structure and method: the method written out (a composition as its
-  flows in order, a tableau as its stages with only the non-zero entries), and the drivers
-  of eplab.drivers bound to it, each under its own name (and `<name>_parallel` on every core).
+  slots' values at (w_z, w_phi, eps), and the drivers of eplab.drivers bound to the
+  compositions' step (eplab.flows), which reads a method's flows from a table at run time:
+  every composition, a user's own too, runs on this module without compiling anything new;
+- a module per structure and Runge-Kutta tableau: its stages written out with only the
+  non-zero entries, and the same drivers bound to it.
 
-numba compiles an entry point at its first call, so a run compiles only the methods and
-drivers it calls, and caches the machine code beside the module (or under NUMBA_CACHE_DIR),
-keyed there by the CPU. A module's file name is a digest of all its text follows from (the
-generating code of eplab, the method's data, the versions of sympy, numba and llvmlite), so
-a warm start finds it without running sympy.
+A driver bound to a module's kernels is an entry point of that module, under the driver's
+name (and `<name>_parallel`, on every core). numba compiles an entry point at its first
+call, so a run compiles only what it calls, and caches the machine code beside the module
+(or under NUMBA_CACHE_DIR), keyed there by the CPU. A module's file name is a digest of all
+its text follows from (the generating code of eplab, the tableau, the versions of sympy,
+numba and llvmlite), so a warm start finds it without running sympy.
 """
 
 from __future__ import annotations
@@ -29,17 +31,16 @@ import sys
 from functools import cache
 from pathlib import Path
 
-from eplab import drivers
+from eplab import drivers, flows
 from eplab.methods.base import Composition, RungeKutta
 
 log = logging.getLogger(__name__)
 
 OPTIONS = 'nogil=True, fastmath={"contract"}'
 INLINE = f'{OPTIONS}, inline="always"'  # a method's step: inlined into each driver's loop
-INLINE_FLOWS = 16  # the longest composition inlined: SI has 13 flows, Yoshida's 8th order 61
 ENTRY_OPTIONS = {False: f"cache=True, {OPTIONS}", True: 'cache=True, parallel=True, fastmath={"contract"}'}
-# the names a driver takes its kernels by (eplab.drivers); a module binds those it has
-KERNELS = ("step", "pair", "block", "energy", "field", "rotations", *drivers.BINDINGS)
+# the names a driver takes its kernels by (eplab.drivers, eplab.flows); a module binds those it has
+KERNELS = ("step", "pair", "block", "energy", "field", "kick", "coupling", *drivers.BINDINGS)
 GENERATORS = ("hamiltonian.py", "kernels.py", "flows.py", "drivers.py")
 
 
@@ -145,7 +146,7 @@ def model_source(key: int | str) -> str:
         "",
         "from numba import njit",
         "",
-        "from eplab import drivers",
+        "from eplab import drivers, flows",
         "",
         f"STRUCTURE = {key!r}",
     ]
@@ -160,8 +161,13 @@ def model_source(key: int | str) -> str:
         _function("kick", "Z, Phi, c", [sp.diff(parts.h1, ham.Z), sp.diff(parts.h1, ham.Phi)]),
         _function("coupling", "Z, c", [parts.g, sp.diff(parts.g, ham.Z)]),
     ]
-    entries = [_entry(name, parallel=False) for name in drivers.MODEL_ENTRIES]
-    return "\n\n\n".join(["\n".join(header), coefficients, *functions, *entries]) + "\n"
+    compositions = [
+        _entry(flows.composition_step, name="step", options=INLINE),
+        _entry(flows.composition_block, name="block", options=INLINE),
+    ]
+    entries = [_entry(getattr(drivers, name)) for name in drivers.MODEL_ENTRIES]
+    kernels = {"step", "block", "energy", "field", "kick", "coupling"}
+    return "\n\n\n".join(["\n".join(header), coefficients, *functions, *compositions, *entries, *_drivers(kernels)]) + "\n"
 
 
 @cache
@@ -180,9 +186,9 @@ def _weighted(weights, q: int) -> str:
 
 
 def _runge_kutta(method: RungeKutta) -> list[str]:
-    """step(s, h, trig, c), and for an embedded pair pair(s, h, c) -> (state, h sum (b - b_hat)_i k_i)."""
+    """step(s, h, table, c), and for an embedded pair pair(s, h, c) -> (state, h sum (b - b_hat)_i k_i)."""
     # an embedded pair costs 13 stages a step: called, not inlined, it costs its call alone
-    name, signature, options = ("pair", "s, h, c", OPTIONS) if method.adaptive else ("step", "s, h, trig, c", INLINE)
+    name, signature, options = ("pair", "s, h, c", OPTIONS) if method.adaptive else ("step", "s, h, table, c", INLINE)
     lines = [f"@njit({options})", f"def {name}({signature}):", "    y0, y1, y2, y3 = s"]
     for i, row in enumerate(method.A, start=1):
         stage = ", ".join(f"y{q} + h * ({_weighted(row, q)})" if any(row) else f"y{q}" for q in range(4))
@@ -191,115 +197,84 @@ def _runge_kutta(method: RungeKutta) -> list[str]:
     if not method.adaptive:
         return ["\n".join([*lines, f"    return ({new})"])]
     error = ", ".join(f"h * ({_weighted([x - y for x, y in zip(method.b, method.b_hat)], q)})" for q in range(4))
-    step = "\n".join([f"@njit({INLINE})", "def step(s, h, trig, c):", "    return pair(s, h, c)[0]"])
+    step = "\n".join([f"@njit({INLINE})", "def step(s, h, table, c):", "    return pair(s, h, c)[0]"])
     return ["\n".join([*lines, f"    return ({new}), ({error})"]), step]
 
 
-def _composition(method: Composition) -> list[str]:
-    """step(s, h, trig, c) for one orbit, block(Z, Phi, P_z, P_phi, h, trig, c) for a block
-    of orbits in place: the flows in order; trig holds the rotations' shears, row by row."""
-    # a short step is inlined into the loops; a long one costs its call alone, and compiles once
-    step = [f"@njit({INLINE if len(method.flows) <= INLINE_FLOWS else OPTIONS})", "def step(s, h, trig, c):"]
-    block = [f"@njit({INLINE})", "def block(Z, Phi, P_z, P_phi, h, trig, c):"]
-    k = 0
-    for part, a in method.flows:
-        if part == "H1":
-            step.append(f"    s = kick_flow(kick, {a!r} * h, s, c)")
-            block.append(f"    kick_block(kick, {a!r} * h, Z, Phi, P_z, P_phi, c)")
-        elif part == "H2":
-            step.append(f"    s = coupling_flow(coupling, {a!r} * h, s, c)")
-            block.append(f"    coupling_block(coupling, {a!r} * h, Z, Phi, P_z, P_phi, c)")
-        elif part == "H3":
-            step.append(f"    s = rotation_flow(trig, {k}, s)")
-            block.append(f"    rotation_block(trig, {k}, Z, Phi, P_z, P_phi)")
-            k += 1
-        else:
-            raise ValueError(f"method {method.name}: unknown part {part!r} (the parts are H1, H2, H3)")
-    step.append("    return s")
-    return ["\n".join(step), "\n".join(block)]
-
-
-def _method_data(method) -> str:
-    if isinstance(method, Composition):
-        return repr(method.flows)
-    if isinstance(method, RungeKutta):
-        return repr((method.A, method.b, method.b_hat))
-    raise TypeError(f"method {method.name!r} is {type(method).__name__}, neither a Composition nor a RungeKutta")
-
-
-def method_source(key: int | str, method) -> str:
-    """Python source of the method module: the method on the model of this structure."""
+def runge_kutta_source(key: int | str, method: RungeKutta) -> str:
+    """Python source of the module of a Runge-Kutta tableau on the model of this structure."""
     model = model_module(key).__name__
-    if isinstance(method, Composition):
-        rotations = [a for part, a in method.flows if part == "H3"]
-        code, kernels = _composition(method), {"step", "block", "energy", "rotations"}
-        imports = [
-            "from eplab.flows import coupling_block, coupling_flow, kick_block, kick_flow, rotation_block, rotation_flow",
-            f"from {model} import coupling, energy, kick",
-        ]
-    else:
-        rotations = []
-        code = _runge_kutta(method)
-        kernels = {"step", "energy", "rotations"} | ({"pair"} if method.adaptive else set())
-        imports = [f"from {model} import energy, field"]
     header = [
-        f'"""{method.name} on the {describe(key)} model, written by eplab.kernels from its data: do not edit.',
+        f'"""{method.name} on the {describe(key)} model, written by eplab.kernels from its tableau: do not edit.',
         "",
         f"{method.source}",
         '"""',
-        "import numpy as np",
         "from numba import njit",
         "",
         "from eplab import drivers",
-        *imports,
+        f"from {model} import energy, field",
         "",
         f"METHOD = {method.name!r}",
-        f"rotations = np.array({rotations!r}, dtype=np.float64)  # the H3 flows' fractions of h",
     ]
-    bindings = []
-    for name, driver in drivers.BINDINGS.items():
-        if set(_bound(driver)) <= kernels:
-            bindings.append(_entry(driver, parallel=False, name=name))
-            kernels.add(name)
-    entries = [
-        _entry(name, parallel)
-        for name in drivers.METHOD_ENTRIES
-        if set(_bound(name)) <= kernels
-        for parallel in ((False, True) if name in drivers.PARALLEL_ENTRIES else (False,))
-    ]
-    return "\n\n\n".join(["\n".join(header), *code, *bindings, *entries]) + "\n"
+    kernels = {"step", "energy", "field"} | ({"pair"} if method.adaptive else set())
+    return "\n\n\n".join(["\n".join(header), *_runge_kutta(method), *_drivers(kernels)]) + "\n"
+
+
+def method_module(key: int | str, method):
+    """The module a method runs on: the model module for a composition (its flows are data),
+    a module of its own, written on first use, for a Runge-Kutta tableau."""
+    if isinstance(method, Composition):
+        return model_module(key)
+    if isinstance(method, RungeKutta):
+        return _runge_kutta_module(key, method)
+    raise TypeError(f"method {method.name!r} is {type(method).__name__}, neither a Composition nor a RungeKutta")
 
 
 @cache
-def method_module(key: int | str, method):
-    """The method module of this method on the model of this structure, written on first use."""
-    model = model_module(key)  # imported first: the method module imports it by name
-    data = _method_data(method)
+def _runge_kutta_module(key: int | str, method: RungeKutta):
+    model = model_module(key)  # imported first: the method's module imports it by name
     slug = re.sub(r"\W", "_", method.name)
+    data = repr((method.A, method.b, method.b_hat))
     name = f"eplab_{slug}_{_slug(key)}_{_digest(model.__name__, method.name, method.source, data)}"
-    return _load(name, lambda: method_source(key, method))
+    return _load(name, lambda: runge_kutta_source(key, method))
 
 
 # ---------------------------------------------------------------- entry points and the cache
 
 
-def _bound(name: str) -> list[str]:
+def _bound(function) -> list[str]:
     """The leading parameters of a driver that name kernels."""
-    params = list(inspect.signature(getattr(drivers, name)).parameters)
+    params = list(inspect.signature(function).parameters)
     return params[: next(i for i, p in enumerate(params) if p not in KERNELS)]
 
 
-def _entry(driver: str, parallel: bool, name: str | None = None, options: str | None = None) -> str:
-    """A driver of eplab.drivers with this module's kernels bound: by default an entry point
-    that Python calls, named after the driver (with `_parallel`, on every core)."""
-    params = list(inspect.signature(getattr(drivers, driver)).parameters)
-    free = params[len(_bound(driver)) :]
-    name = name or driver + ("_parallel" if parallel else "")
+def _entry(function, name: str | None = None, options: str = ENTRY_OPTIONS[False]) -> str:
+    """A function of eplab.drivers or eplab.flows with this module's kernels bound: by default
+    an entry point that Python calls, under the function's name, cached."""
+    params = list(inspect.signature(function).parameters)
+    free = params[len(_bound(function)) :]
+    where = function.__module__.rsplit(".", 1)[-1]
     return "\n".join([
-        f"@njit({options or ENTRY_OPTIONS[parallel]})",
-        f"def {name}({', '.join(free)}):",
-        f"    return drivers.{driver}({', '.join(params)})",
+        f"@njit({options})",
+        f"def {name or function.__name__}({', '.join(free)}):",
+        f"    return {where}.{function.__name__}({', '.join(params)})",
     ])  # fmt: skip
+
+
+def _drivers(kernels: set) -> list[str]:
+    """The out-of-line kernels and the entry points a module with these kernels can bind."""
+    out = []
+    for name, driver in drivers.BINDINGS.items():
+        if set(_bound(getattr(drivers, driver))) <= kernels:
+            out.append(_entry(getattr(drivers, driver), name=name))
+            kernels = kernels | {name}
+    for name in drivers.METHOD_ENTRIES:
+        function = getattr(drivers, name)
+        if set(_bound(function)) <= kernels:
+            out.append(_entry(function))
+            if name in drivers.PARALLEL_ENTRIES:
+                out.append(_entry(function, name=f"{name}_parallel", options=ENTRY_OPTIONS[True]))
+    return out
 
 
 def _load(name: str, source):
@@ -328,16 +303,21 @@ def _load(name: str, source):
 
 
 def is_compiled(module) -> bool:
-    """Whether numba's cache holds machine code of any entry point of this module."""
-    entry = next(v for k, v in vars(module).items() if k in drivers.METHOD_ENTRIES + drivers.MODEL_ENTRIES)
+    """Whether numba's cache holds machine code of a driver bound in this module."""
+    entry = next(v for k, v in vars(module).items() if k in drivers.METHOD_ENTRIES)
     locator = getattr(getattr(entry, "_cache", None), "_cache_path", None)
-    return locator is not None and any(Path(locator).glob(f"{module.__name__}.*.nbi"))
+    return locator is not None and any(Path(locator).glob(f"{module.__name__}.run_*.nbi"))
 
 
 def uncompiled(key: int | str, methods) -> list:
-    """Those of the methods this machine has not compiled for the model, said in the log."""
-    todo = [m for m in methods if not is_compiled(method_module(key, m))]
+    """Of these methods, one for each module this machine has not compiled drivers of (the
+    compositions share one), said in the log."""
+    todo = {}
+    for m in methods:
+        module = method_module(key, m)
+        if not is_compiled(module):
+            todo.setdefault(module.__name__, []).append(m)
     if todo:
-        names = ", ".join(m.name for m in todo)
+        names = ", ".join(m.name for group in todo.values() for m in group)
         log.info("compiling %s for the %s model: first run on this machine", names, describe(key))
-    return todo
+    return [group[0] for group in todo.values()]

@@ -1,5 +1,6 @@
 """The compiled core: methods as data (a user's own included), what compiles, and the cache."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -64,15 +65,25 @@ def test_a_users_own_tableau_runs_unregistered(coupled):
     assert abs(measured_order(coupled, KUTTA3, x0, (0.01, 0.005)) - 3) < 0.1
 
 
-def test_same_name_other_data_is_another_module(model41, energy_start):
-    """A module is keyed by the method's data, not by its name: a changed flow is a new module."""
-    other = Composition("suzuki4", 4, compose(METHODS["strang"].flows, (0.5, 0.5)), "two half Strang steps")
-    a, b = kernels.method_module(5, SUZUKI4), kernels.method_module(5, other)
-    assert a.__name__ != b.__name__
-    assert a.__name__.startswith("eplab_suzuki4_d5_")
-    ra = integrate(model41, SUZUKI4, energy_start, 1.0, dt=0.05, probe=Probe("none")).state
-    rb = integrate(model41, other, energy_start, 1.0, dt=0.05, probe=Probe("none")).state
-    assert np.abs(ra - rb).max() > 1e-9
+def test_compositions_share_the_models_kernels_and_keep_their_own_flows(model41, energy_start):
+    """A composition is data: any number of them, a user's own with a registered name among
+    them, run on the model's one compiled module, each with its own flows."""
+    other = Composition("si", 4, compose(METHODS["strang"].flows, (0.5, 0.5)), "two half Strang steps")
+    module = kernels.method_module(5, METHODS["si"])
+    assert kernels.method_module(5, SUZUKI4) is module and kernels.method_module(5, other) is module
+    integrate(model41, METHODS["si"], energy_start, 1.0, dt=0.05, probe=Probe("none"))
+    compiled = len(module.run_fixed.overloads)
+    runs = {m.flows: integrate(model41, m, energy_start, 1.0, dt=0.05, probe=Probe("none")).state
+            for m in (METHODS["si"], SUZUKI4, other)}  # fmt: skip
+    assert len(module.run_fixed.overloads) == compiled  # nothing compiled for the other two
+    si, suzuki, halves = runs.values()
+    assert np.abs(si - halves).max() > 1e-9 and np.abs(si - suzuki).max() > 1e-9
+
+
+def test_a_tableau_is_keyed_by_its_data_not_its_name():
+    renamed = dataclasses.replace(KUTTA3, b=(F(1, 4), F(1, 2), F(1, 4)))
+    a, b = kernels.method_module(5, KUTTA3), kernels.method_module(5, renamed)
+    assert a.__name__ != b.__name__ and a.__name__.startswith("eplab_kutta3_d5_")
 
 
 # a fresh process: integrates with Strang and RK4 (quick to compile), then reports numba's
@@ -116,7 +127,7 @@ def test_two_cold_processes_at_once_then_a_warm_one(tmp_path):
     a, b = finish(first), finish(second)
     assert a["misses"] == 3 and b["misses"] == 3 and a["state"] == b["state"]
     root = tmp_path / "kernels"
-    assert sorted(p.name.split("_")[1] for p in root.glob("*.py")) == ["model", "rk4", "strang"]
+    assert sorted(p.name.split("_")[1] for p in root.glob("*.py")) == ["model", "rk4"]  # Strang runs on the model
     assert not list(root.glob(".*.tmp"))
     assert list((root / "__pycache__").glob("*.nbi"))  # numba's code lives beside the modules
     warm = finish(fresh_run(tmp_path))
@@ -126,6 +137,6 @@ def test_two_cold_processes_at_once_then_a_warm_one(tmp_path):
 def test_numba_cache_dir_holds_the_machine_code_when_set(tmp_path):
     finish(fresh_run(tmp_path / "eplab", tmp_path / "numba"))
     assert not (tmp_path / "eplab" / "kernels" / "__pycache__").exists()
-    assert list((tmp_path / "numba").rglob("eplab_strang_d5_*.nbi"))
+    assert list((tmp_path / "numba").rglob("eplab_model_d5_*.run_fixed-*.nbi"))
     warm = finish(fresh_run(tmp_path / "eplab", tmp_path / "numba"))
     assert (warm["hits"], warm["misses"]) == (3, 0)

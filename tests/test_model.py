@@ -110,7 +110,7 @@ def test_each_exact_subflow_conserves_its_own_part(resonance, full, rng):
     exact = {
         "h1": lambda t, x: flows.kick_flow(k.kick, t, x, c),
         "h2": lambda t, x: flows.coupling_flow(k.coupling, t, x, c),
-        "h3": lambda t, x: flows.rotation_flow(flows.rotation_table(np.array([1.0]), t, w), 0, x),
+        "h3": lambda t, x: flows.rotation_flow(flows.flow_table(np.array([[flows.ROTATION, 1.0]]), t, w), 0, x),
     }
     for part, flow in exact.items():
         for _ in range(20):

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from eplab.errors import EplabError
+from eplab.integrate import flow_rows
 from eplab.kernels import method_module
 from eplab.model import Model
 
@@ -68,8 +69,8 @@ class SectionMap:
 
     def _returns(self, X, returns, stride, points, counts) -> None:
         kernel = method_module(self.model.structure, self.method)
-        kernel.run_returns_parallel(X, returns, stride, self.dt, self.model.coefficients, self.model.frequencies,
-                                    points, counts)  # fmt: skip
+        c, w = self.model.coefficients, self.model.frequencies
+        kernel.run_returns_parallel(flow_rows(self.method), X, returns, stride, self.dt, c, w, points, counts)
 
     def __call__(self, xy, returns: int) -> np.ndarray:
         """P^returns of points of Sigma (NaN where an orbit leaves the level or stops returning)."""
