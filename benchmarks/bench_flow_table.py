@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_core import machine
@@ -59,10 +59,16 @@ def loops(model, method):
             s = flows.composition_step(k.kick, k.coupling, s, 0.0, table, c)
         return s
 
-    @njit(**opts)
-    def table_block(Z, Phi, P_z, P_phi, n, table, c):
-        for _ in range(n):
-            flows.composition_block(k.kick, k.coupling, Z, Phi, P_z, P_phi, 0.0, table, c)
+    # a block runs as eplab's does, in the body of a prange loop: numba compiles that body with
+    # its arrays marked as not aliased, which its loops need to vectorize (a plain function of
+    # the same code measured 3 to 5 times slower)
+    @njit(parallel=True, fastmath={"contract"})
+    def table_block(X, n, table, c):
+        for _block in prange(1):
+            Z, Phi, P_z, P_phi = X[:, 0].copy(), X[:, 1].copy(), X[:, 2].copy(), X[:, 3].copy()
+            for _ in range(n):
+                flows.composition_block(k.kick, k.coupling, Z, Phi, P_z, P_phi, 0.0, table, c)
+            X[0, 0] = Z[0]
 
     @njit(**opts)
     def code_orbit(s, n, table, c):
@@ -70,10 +76,13 @@ def loops(model, method):
             s = step(s, table, c)
         return s
 
-    @njit(**opts)
-    def code_block(Z, Phi, P_z, P_phi, n, table, c):
-        for _ in range(n):
-            block(Z, Phi, P_z, P_phi, table, c)
+    @njit(parallel=True, fastmath={"contract"})
+    def code_block(X, n, table, c):
+        for _block in prange(1):
+            Z, Phi, P_z, P_phi = X[:, 0].copy(), X[:, 1].copy(), X[:, 2].copy(), X[:, 3].copy()
+            for _ in range(n):
+                block(Z, Phi, P_z, P_phi, table, c)
+            X[0, 0] = Z[0]
 
     return (code_orbit, table_orbit), (code_block, table_block)
 
@@ -104,10 +113,7 @@ def main() -> None:
     print(f"{'one orbit, ns/step':<30} {ns[0]:>12.1f} {ns[1]:>12.1f} {ns[1] / ns[0]:>7.2f}")
     starts = np.array([model.in_section(5.0, phi, 0.0) for phi in np.linspace(0.3, 2.9, 100)])
     for size in (10, 20, 100):
-        ns = []
-        for f in block:
-            Z, Phi, P_z, P_phi = (starts[:size, q].copy() for q in range(4))
-            ns.append(median_ns(lambda n, f=f, a=(Z, Phi, P_z, P_phi): f(*a, n, table, c), 100_000, size, args.repeat))
+        ns = [median_ns(lambda n, f=f: f(starts[:size].copy(), n, table, c), 100_000, size, args.repeat) for f in block]
         print(f"{f'block of {size}, ns per orbit-step':<30} {ns[0]:>12.1f} {ns[1]:>12.1f} {ns[1] / ns[0]:>7.2f}")
 
 

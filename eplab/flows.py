@@ -6,9 +6,9 @@ each row the flow's time or, for a rotation, its shears. The model's own functio
 the gradient of H^1; `coupling`, g and g') come in as arguments, so this module is ordinary
 code that numba specializes per model. Each flow exists for one orbit (a state tuple) and
 for a block of orbits (arrays, updated in place: one loop per flow that the compiler turns
-into SIMD lanes). Written out as straight-line code per method instead, a composition costs
-the same per step on one orbit and up to twice as much on a block of 10 to 20 orbits, and
-compiles once per method (benchmarks/bench_flow_table.py).
+into SIMD lanes). Written out as straight-line code per method instead, SI's step measured
+3% faster on one orbit and 8-26% on blocks of 20 and 10 orbits, 8% slower on 100, and would
+compile once per method (benchmarks/bench_flow_table.py).
 """
 
 import math
