@@ -113,7 +113,8 @@ def main() -> None:
     print(f"{'one orbit, ns/step':<30} {ns[0]:>12.1f} {ns[1]:>12.1f} {ns[1] / ns[0]:>7.2f}")
     starts = np.array([model.in_section(5.0, phi, 0.0) for phi in np.linspace(0.3, 2.9, 100)])
     for size in (10, 20, 100):
-        ns = [median_ns(lambda n, f=f: f(starts[:size].copy(), n, table, c), 100_000, size, args.repeat) for f in block]
+        X = starts[:size]
+        ns = [median_ns(lambda n, f=f, X=X: f(X.copy(), n, table, c), 100_000, size, args.repeat) for f in block]
         print(f"{f'block of {size}, ns per orbit-step':<30} {ns[0]:>12.1f} {ns[1]:>12.1f} {ns[1] / ns[0]:>7.2f}")
 
 
