@@ -1,23 +1,21 @@
 """The compiled drivers: the loops that advance orbits with a method's step.
 
-A driver takes the kernels it calls as its first arguments, by name:
+A driver takes the compiled functions it calls, its kernels, as its first arguments, by name:
 
-    step(s, h, table, c) -> state      one step of the method (table: a composition's flow table)
-    partial(flows, s, tau, scratch, w, c)   the same step of any length tau, out of line (partial_step)
-    fixed_orbit, adaptive_orbit, returns_orbit   an orbit's driver, out of line
-    pair(s, h, c) -> (state, error)    an embedded pair's step and its error estimate
+    step(s, h, table, c) -> state            one step (table: a composition's flow table at h)
+    pair(s, h, c) -> (state, error)          an embedded pair's step and its error estimate
     block(Z, Phi, P_z, P_phi, h, table, c)   a composition's step on a block of orbits, in place
     energy(Z, Phi, P_z, P_phi, c), field(Z, Phi, P_z, P_phi, c)   the model's H and vector field
+    partial, fixed_orbit, adaptive_orbit, returns_orbit   drivers below, bound out of line
 
-numba compiles a driver once for each method and model it is given. eplab.kernels writes,
-for each method and model, a small module that binds these names and exposes every driver
-under its own name with the remaining arguments, cached by numba; `eplab.integrate` is the
-Python side, which allocates the arrays and calls those entry points in chunks.
-
-The entry points loop over orbits with prange and are compiled twice: serially
-(`run_fixed`) and on every core (`run_fixed_parallel`).
-What an orbit's run keeps and reports travels in record arrays with named fields: PROBE,
-COUNTERS, CLOCK, one row per orbit.
+The rest are arrays: `flows`, a composition's rows (part, fraction of the step), none for a
+Runge-Kutta method; the orbits' states X; and what an orbit's run keeps and reports, in
+record arrays with named fields (PROBE, COUNTERS, CLOCK, a row per orbit). eplab.kernels
+writes, per model and per tableau, a module that binds the kernels and exposes each entry
+point below under its own name, serially (`run_fixed`) and on every core with prange
+(`run_fixed_parallel`); numba compiles each at its first call and caches it.
+`eplab.integrate` is the Python side, which allocates the arrays and calls the entry points
+in chunks.
 """
 
 import math
@@ -26,12 +24,10 @@ from collections import namedtuple
 import numpy as np
 from numba import njit, prange
 
-from eplab.flows import COLUMNS, fill_flow_table, flow_table
-
-# Everything that takes a kernel is inlined into what calls it: a compiled function left out
-# of line would receive the kernel as a pointer, which numba cannot cache. What is shared
-# out of line, a generated module binds as a kernel of its own (BINDINGS).
-INLINE = {"nogil": True, "fastmath": {"contract"}, "inline": "always"}
+# Everything that takes a kernel is inlined into what calls it (INLINE): a compiled function
+# left out of line would receive the kernel as a pointer, which numba cannot cache. What is
+# shared out of line, a generated module binds as a kernel of its own (BINDINGS).
+from eplab.flows import COLUMNS, INLINE, fill_flow_table, flow_table
 
 # what the probe watches
 NO_OBSERVABLE, ENERGY_ERROR, NORMAL_MODE_ERROR = 0, 1, 2
