@@ -100,14 +100,6 @@ def _table(summary: dict, metrics: list[str]) -> str:
     return columns(rows)
 
 
-def _load_writer() -> None:
-    import pyarrow
-
-    import eplab.recording  # noqa: F401
-
-    pyarrow.array([0.0])  # its first array imports pandas
-
-
 @app.command()
 def run(
     recipe: Annotated[str, typer.Argument(help="recipe name (see `eplab list`) or path to a .toml file")],
@@ -124,9 +116,6 @@ def run(
     from eplab.provenance import provenance
     from eplab.studies.base import summary as summarise
 
-    # the recording's libraries load (half a second) while the integrators, which release
-    # the GIL, run; not at all for `eplab list`
-    threading.Thread(target=_load_writer, daemon=True).start()
     r = recipes.load(recipe)
     overrides = {k: v for k, v in (("dt", dt), ("t_end", t_end), ("eps", eps), ("methods", methods)) if v is not None}
     overrides.update(recipes.parse_assignments(set_ or []))
@@ -149,7 +138,7 @@ def run(
         summary["versions"] = provenance()
         path = outputs.output_path(out, r.name, overrides)
         summary["recording"] = str(path)
-        from eplab import recording
+        from eplab import recording  # rerun loads here, not for `eplab list`
 
         recording.write(result, path, summary, shlex.join(["eplab", *sys.argv[1:]]))
     finally:
