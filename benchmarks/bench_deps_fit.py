@@ -41,9 +41,9 @@ def main() -> None:
     ap.add_argument("--speedup", action="store_true", help="also time 1 worker against 2 on 4:1 and 3:1")
     args = ap.parse_args()
     print(f"# deps-fit benchmark on {machine()}")
-    # compile every degree's kernels outside the timing (a fresh machine adds ~10 s per degree)
-    warm = Path(tempfile.mkdtemp())
-    fit(warm, "eps=[0.3]")
+    # every degree's kernels compiled (or loaded) outside the timing: one point per resonance
+    first = fit(Path(tempfile.mkdtemp()), "eps=[0.3]")[1]
+    print(f"one point per resonance first (compiles every model on an empty kernel cache): {first:.1f} s wall")
     out = Path(tempfile.mkdtemp())
     summary, wall = fit(out)
     print(f"\ndefault deps-fit, empty cache: {wall:.0f} s wall ({wall / TARGET_S:.2f} of the 15 min target)")
