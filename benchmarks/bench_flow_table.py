@@ -47,44 +47,41 @@ def written_out(method, kick, coupling):
     return (njit(nogil=True, fastmath={"contract"}, inline="always")(space[f]) for f in ("step", "block"))
 
 
-def loops(model, method):
-    """(one orbit, a block) n steps, from the flow table and written out."""
-    k = model.kernels
-    step, block = written_out(method, k.kick, k.coupling)
-    opts = {"nogil": True, "fastmath": {"contract"}}
-
-    @njit(**opts)
-    def table_orbit(s, n, table, c):
-        for _ in range(n):
-            s = flows.composition_step(k.kick, k.coupling, s, 0.0, table, c)
-        return s
-
-    # a block runs as eplab's does, in the body of a prange loop: numba compiles that body with
-    # its arrays marked as not aliased, which its loops need to vectorize (a plain function of
-    # the same code measured 3 to 5 times slower)
-    @njit(parallel=True, fastmath={"contract"})
-    def table_block(X, n, table, c):
-        for _block in prange(1):
-            Z, Phi, P_z, P_phi = X[:, 0].copy(), X[:, 1].copy(), X[:, 2].copy(), X[:, 3].copy()
-            for _ in range(n):
-                flows.composition_block(k.kick, k.coupling, Z, Phi, P_z, P_phi, 0.0, table, c)
-            X[0, 0] = Z[0]
-
-    @njit(**opts)
-    def code_orbit(s, n, table, c):
+def orbit_runner(step):
+    @njit(nogil=True, fastmath={"contract"})
+    def run(s, n, table, c):
         for _ in range(n):
             s = step(s, table, c)
         return s
 
+    return run
+
+
+def block_runner(step):
+    # a block runs as eplab's does, in the body of a prange loop: numba compiles that body with
+    # its arrays marked as not aliased, which its loops need to vectorize (a plain function of
+    # the same code measured up to 3.5 times slower)
     @njit(parallel=True, fastmath={"contract"})
-    def code_block(X, n, table, c):
+    def run(X, n, table, c):
         for _block in prange(1):
             Z, Phi, P_z, P_phi = X[:, 0].copy(), X[:, 1].copy(), X[:, 2].copy(), X[:, 3].copy()
             for _ in range(n):
-                block(Z, Phi, P_z, P_phi, table, c)
+                step(Z, Phi, P_z, P_phi, table, c)
             X[0, 0] = Z[0]
 
-    return (code_orbit, table_orbit), (code_block, table_block)
+    return run
+
+
+def loops(model, method):
+    """(one orbit, a block) n steps: written out, and from the flow table."""
+    kick, coupling = model.kernels.kick, model.kernels.coupling
+    inline = {"nogil": True, "fastmath": {"contract"}, "inline": "always"}
+    step, block = written_out(method, kick, coupling)
+    table_step = njit(**inline)(lambda s, table, c: flows.composition_step(kick, coupling, s, 0.0, table, c))
+    table_block = njit(**inline)(
+        lambda Z, Phi, P_z, P_phi, table, c: flows.composition_block(kick, coupling, Z, Phi, P_z, P_phi, 0.0, table, c)
+    )
+    return (orbit_runner(step), orbit_runner(table_step)), (block_runner(block), block_runner(table_block))
 
 
 def median_ns(run, steps: int, orbits: int, repeat: int) -> float:

@@ -7,7 +7,7 @@ the gradient of H^1; `coupling`, g and g') come in as arguments, so this module 
 code that numba specializes per model. Each flow exists for one orbit (a state tuple) and
 for a block of orbits (arrays, updated in place: one loop per flow that the compiler turns
 into SIMD lanes). Written out as straight-line code per method instead, SI's step measured
-3% faster on one orbit and 8-26% on blocks of 20 and 10 orbits, 8% slower on 100, and would
+within 8% of this on one orbit and on blocks of 10 to 100 orbits, either way, and would
 compile once per method (benchmarks/bench_flow_table.py).
 """
 
