@@ -7,8 +7,8 @@ the gradient of H^1; `coupling`, g and g') come in as arguments, so this module 
 code that numba specializes per model. Each flow exists for one orbit (a state tuple) and
 for a block of orbits (arrays, updated in place: one loop per flow that the compiler turns
 into SIMD lanes). Written out as straight-line code per method instead, SI's step measured
-within 8% of this on one orbit and on blocks of 10 to 100 orbits, either way, and would
-compile once per method (benchmarks/bench_flow_table.py).
+within 3% of this on one orbit, from 8% slower to 26% faster on blocks of 10 to 100 orbits
+(three runs), and would compile once per method (benchmarks/bench_flow_table.py).
 """
 
 import math
