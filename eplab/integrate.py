@@ -125,12 +125,12 @@ def _probes(probe: Probe, model: Model, X: np.ndarray, t_end: float) -> np.ndarr
     return out
 
 
-def prepare(model: Model, methods, X0=None, t_end: float = 1.0, dt: float | None = None, probe: Probe = Probe()):
-    """Load the model's and the methods' kernels, saying first which must compile; with the
-    start points X0 and the probe of a run, compile what that run calls, one method per core
-    (numba compiles one function at a time in a process)."""
+def prepare(model: Model, methods, X0, t_end: float, dt: float | None, probe: Probe) -> None:
+    """Before a run of these methods from the start points X0 with this probe: say which
+    methods must compile, and compile what the run calls, one method per core (numba compiles
+    one function at a time in a process); a single one compiles at its first call."""
     todo = kernels.uncompiled(model.structure, [m for m in methods if isinstance(m, (Composition, RungeKutta))])
-    if X0 is None or len(todo) < 2:
+    if len(todo) < 2:
         return
     X = np.array(X0, dtype=float).reshape(-1, 4)
     model.energy(X)  # the model's own kernels first, which every worker then loads
