@@ -52,8 +52,9 @@ Control = namedtuple("Control", "rtol atol h_min h_max safety factor_min factor_
 BINDINGS = {"partial": "partial_step", "fixed_orbit": "fixed_orbit", "adaptive_orbit": "adaptive_orbit",
             "returns_orbit": "returns_orbit"}  # fmt: skip
 MODEL_ENTRIES = ("energy_rows", "field_array", "observe_rows")
-METHOD_ENTRIES = ("one_step", "run_fixed", "run_blocks", "run_adaptive", "run_returns")
-PARALLEL_ENTRIES = ("run_fixed", "run_blocks", "run_adaptive", "run_returns")
+# each entry point serially (False) and on every core (True); blocks are for ensembles only
+METHOD_ENTRIES = {"one_step": (False,), "run_fixed": (False, True), "run_blocks": (True,),
+                  "run_adaptive": (False, True), "run_returns": (False, True)}  # fmt: skip
 
 
 @njit(inline="always")

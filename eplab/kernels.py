@@ -268,12 +268,11 @@ def _drivers(kernels: set) -> list[str]:
         if set(_bound(getattr(drivers, driver))) <= kernels:
             out.append(_entry(getattr(drivers, driver), name=name))
             kernels = kernels | {name}
-    for name in drivers.METHOD_ENTRIES:
+    for name, variants in drivers.METHOD_ENTRIES.items():
         function = getattr(drivers, name)
         if set(_bound(function)) <= kernels:
-            out.append(_entry(function))
-            if name in drivers.PARALLEL_ENTRIES:
-                out.append(_entry(function, name=f"{name}_parallel", options=ENTRY_OPTIONS[True]))
+            out += [_entry(function, name + ("_parallel" if on_every_core else ""), ENTRY_OPTIONS[on_every_core])
+                    for on_every_core in variants]  # fmt: skip
     return out
 
 
@@ -304,7 +303,7 @@ def _load(name: str, source):
 
 def is_compiled(module) -> bool:
     """Whether numba's cache holds machine code of a driver bound in this module."""
-    entry = next(v for k, v in vars(module).items() if k in drivers.METHOD_ENTRIES)
+    entry = next(v for k, v in vars(module).items() if k.startswith("run_"))
     locator = getattr(getattr(entry, "_cache", None), "_cache_path", None)
     return locator is not None and any(Path(locator).glob(f"{module.__name__}.run_*.nbi"))
 

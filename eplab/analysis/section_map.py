@@ -10,6 +10,7 @@ modified-energy levels and break area preservation.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -62,6 +63,11 @@ class SectionMap:
         states[~ok] = np.nan
         return points, ok
 
+    @cached_property
+    def flows(self) -> np.ndarray:
+        """The method's flow rows, as the drivers read them (made once, not per evaluation)."""
+        return flow_rows(self.method)
+
     def compile(self) -> None:
         """Compile, or load from the cache, what this map runs."""
         self.model.energy(np.zeros(4))
@@ -70,7 +76,7 @@ class SectionMap:
     def _returns(self, X, returns, stride, points, counts) -> None:
         kernel = method_module(self.model.structure, self.method)
         c, w = self.model.coefficients, self.model.frequencies
-        kernel.run_returns_parallel(flow_rows(self.method), X, returns, stride, self.dt, c, w, points, counts)
+        kernel.run_returns_parallel(self.flows, X, returns, stride, self.dt, c, w, points, counts)
 
     def __call__(self, xy, returns: int) -> np.ndarray:
         """P^returns of points of Sigma (NaN where an orbit leaves the level or stops returning)."""
