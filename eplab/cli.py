@@ -7,6 +7,7 @@ code is 128 + the signal number.
 
 from __future__ import annotations
 
+import importlib
 import json
 import logging
 import shlex
@@ -14,6 +15,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
@@ -52,10 +54,12 @@ def show(recipe: Annotated[str, typer.Argument(help="recipe name or path to a .t
 
 
 class ProgressReport:
-    """Per-method progress on stderr: bars on a terminal, a line per 10% elsewhere."""
+    """Per-method progress on stderr: bars on a terminal, a line per 10% elsewhere.
+    `started`, if given, is called once, at the first report: the integrators are running."""
 
-    def __init__(self, methods: list[str]):
+    def __init__(self, methods: list[str], started: Callable[[], None] | None = None):
         self.lock = threading.Lock()
+        self.started = started
         self.tty = sys.stderr.isatty()
         self.shown = {m: -1 for m in methods}
         if self.tty:
@@ -76,6 +80,11 @@ class ProgressReport:
             self.bars.stop()
 
     def __call__(self, method: str, fraction: float) -> None:
+        if self.started:
+            with self.lock:
+                started, self.started = self.started, None
+            if started:
+                started()
         if self.tty:
             self.bars.update(self.tasks[method], completed=fraction)
             return
@@ -84,6 +93,12 @@ class ProgressReport:
             if tenth > self.shown[method]:
                 self.shown[method] = tenth
                 print(f"{method}: {10 * tenth}%", file=sys.stderr, flush=True)
+
+
+def _load_recording() -> None:
+    """Import the recording layer (rerun: about 0.5 s) on a thread, while the integrators,
+    which release the GIL, run on the cores; `eplab list` and `show` never load it."""
+    threading.Thread(target=importlib.import_module, args=("eplab.recording",), daemon=True).start()
 
 
 def _number(v) -> str:
@@ -130,7 +145,7 @@ def run(
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     wall0 = time.perf_counter()
     try:
-        with ProgressReport(r.study.labels(params)) as progress:
+        with ProgressReport(r.study.labels(params), started=_load_recording) as progress:
             result = r.study.run(params, progress=progress, stop=stop)
         summary = {"recipe": r.name, **summarise(result), "wall_s": round(time.perf_counter() - wall0, 3)}
         if caught:
@@ -138,7 +153,7 @@ def run(
         summary["versions"] = provenance()
         path = outputs.output_path(out, r.name, overrides)
         summary["recording"] = str(path)
-        from eplab import recording  # rerun loads here, not for `eplab list`
+        from eplab import recording  # loaded by now, or loading
 
         recording.write(result, path, summary, shlex.join(["eplab", *sys.argv[1:]]))
     finally:

@@ -123,6 +123,9 @@ def slot_values(key: int | str):
 def _function(name: str, args: str, outputs) -> str:
     import sympy as sp
 
+    from eplab import hamiltonian as ham
+
+    outputs = [sp.horner(e, *ham.STATE) if e.is_polynomial(*ham.STATE) else e for e in outputs]
     shared, reduced = sp.cse(list(outputs), symbols=sp.numbered_symbols("t"))
     body = [f"    {s} = {sp.pycode(e)}" for s, e in shared]
     result = ", ".join(sp.pycode(e) for e in reduced)
@@ -185,15 +188,20 @@ def _weighted(weights, q: int) -> str:
     return " + ".join(f"{float(a)!r} * k{j + 1}[{q}]" for j, a in enumerate(weights) if a != 0) or "0.0"
 
 
+def _advanced(weights, q: int) -> str:
+    """y_q + sum_i (h w_i) k_i[q], the latest stage added last: after it is known, one fused
+    multiply-add to go (h w_i is the same for every q and, inside a fixed-step loop, hoisted)."""
+    return " + ".join([f"y{q}", *(f"h * {float(a)!r} * k{j + 1}[{q}]" for j, a in enumerate(weights) if a != 0)])
+
+
 def _runge_kutta(method: RungeKutta) -> list[str]:
     """step(s, h, table, c), and for an embedded pair pair(s, h, c) -> (state, h sum (b - b_hat)_i k_i)."""
     # an embedded pair costs 13 stages a step: called, not inlined, it costs its call alone
     name, signature, options = ("pair", "s, h, c", OPTIONS) if method.adaptive else ("step", "s, h, table, c", INLINE)
     lines = [f"@njit({options})", f"def {name}({signature}):", "    y0, y1, y2, y3 = s"]
     for i, row in enumerate(method.A, start=1):
-        stage = ", ".join(f"y{q} + h * ({_weighted(row, q)})" if any(row) else f"y{q}" for q in range(4))
-        lines.append(f"    k{i} = field({stage}, c)")
-    new = ", ".join(f"y{q} + h * ({_weighted(method.b, q)})" for q in range(4))
+        lines.append(f"    k{i} = field({', '.join(_advanced(row, q) for q in range(4))}, c)")
+    new = ", ".join(_advanced(method.b, q) for q in range(4))
     if not method.adaptive:
         return ["\n".join([*lines, f"    return ({new})"])]
     error = ", ".join(f"h * ({_weighted([x - y for x, y in zip(method.b, method.b_hat)], q)})" for q in range(4))
