@@ -134,16 +134,17 @@ def sections(repeat: int) -> None:
     for observable, section, what in (("none", False, "stepping"), ("none", True, "section"),
                                       ("energy", True, "section + energy")):  # fmt: skip
         probe = Probe(observable, bins=100, tail=0.0, section=section)
-        for name, kw in (("si", {"dt": 0.05}), ("rk78", {"rtol": 1e-14, "atol": 1e-14})):
+        # long enough (about 0.2 s) that the calls' own cost does not count
+        for name, t_end, kw in (("si", 5e4, {"dt": 0.05}), ("rk78", 5e3, {"rtol": 1e-14, "atol": 1e-14})):
             integrate_ensemble(model, METHODS[name], X0[:2], 10.0, probe=probe, **kw)  # compile outside the timing
             walls = []
             for _ in range(repeat):
                 t0 = time.perf_counter()
-                orbits = integrate_ensemble(model, METHODS[name], X0, 5e3, probe=probe, **kw)
+                orbits = integrate_ensemble(model, METHODS[name], X0, t_end, probe=probe, **kw)
                 walls.append(time.perf_counter() - t0)
             steps = sum(tr.steps for tr in orbits)
             wall = statistics.median(walls)
-            print(f"  {name:<5} {what:<16}: 20 orbits to t = 5e3 in "
+            print(f"  {name:<5} {what:<16}: 20 orbits to t = {t_end:.0e} in "
                   f"{wall:.2f} s wall, {steps / wall:.3g} orbit-steps/s, {2 * wall / steps * 1e9:.1f} ns per "
                   f"orbit-step per core (target for si: 12)")
     for section in (False, True):
@@ -154,7 +155,7 @@ def sections(repeat: int) -> None:
             walls = []
             for _ in range(repeat):
                 t0 = time.perf_counter()
-                orbits = integrate_ensemble(model, METHODS["si"], X0, 5e3, dt=0.05, probe=probe)
+                orbits = integrate_ensemble(model, METHODS["si"], X0, 5e4, dt=0.05, probe=probe)
                 walls.append(time.perf_counter() - t0)
         finally:
             numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
