@@ -1,8 +1,9 @@
 """The eplab command line: list, show and run recipes.
 
-Bad input is one line on stderr and exit code 2. Ctrl-C or SIGTERM stops the integrators at
-their next chunk; what they computed is written as a recording marked partial, and the exit
-code is 128 + the signal number.
+Bad input is one line on stderr and exit code 2. A recording that cannot be written (a full
+disk, a folder gone) is one line and exit code 3, after the run's numbers. Ctrl-C or SIGTERM
+stops the integrators at their next chunk; what they computed is written as a recording marked
+partial, and the exit code is 128 + the signal number.
 """
 
 from __future__ import annotations
@@ -23,8 +24,10 @@ import typer
 from typer._click.exceptions import ClickException  # typer >= 0.29 vendors click
 
 from eplab import recipes
-from eplab.errors import EplabError
+from eplab.errors import EplabError, WriteError
 from eplab.studies.base import columns
+
+WRITE_FAILED = 3  # the run's numbers printed, its recording not written
 
 app = typer.Typer(
     add_completion=False,
@@ -151,11 +154,14 @@ def run(
         if caught:
             summary["status"] = "partial"
         summary["versions"] = provenance()
-        path = outputs.output_path(out, r.name, overrides)
-        summary["recording"] = str(path)
         from eplab import recording  # loaded by now, or loading
 
-        recording.write(result, path, summary, shlex.join(["eplab", *sys.argv[1:]]))
+        target = out / f"{outputs.recording_stem(r.name, overrides)}.rrd"
+        try:
+            path = recording.write(result, target, summary, shlex.join(["eplab", *sys.argv[1:]]))
+        except WriteError as e:  # the numbers are printed all the same
+            path, not_written = None, e
+        summary["recording"] = None if path is None else str(path)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -167,7 +173,11 @@ def run(
         typer.echo(json.dumps(summary))
     else:
         typer.echo(result.table if result.table is not None else _table(summary, list(r.study.metrics)))
-        typer.echo(f"recording: {path}  ({summary['status']}, {summary['wall_s']:.1f} s wall)")
+        if path is not None:
+            typer.echo(f"recording: {path}  ({summary['status']}, {summary['wall_s']:.1f} s wall)")
+    if path is None:
+        typer.echo(f"eplab: error: {not_written}", err=True)
+        raise typer.Exit(WRITE_FAILED)
     if caught:
         typer.echo(f"eplab: interrupted by {signal.Signals(caught[0]).name}; recording is partial", err=True)
         raise typer.Exit(128 + caught[0])
@@ -249,6 +259,9 @@ def main() -> None:
     log.setLevel(logging.INFO)
     try:
         code = app(standalone_mode=False)
+    except WriteError as e:
+        print(f"eplab: error: {e}", file=sys.stderr)
+        sys.exit(WRITE_FAILED)
     except EplabError as e:
         print(f"eplab: error: {e}", file=sys.stderr)
         sys.exit(2)

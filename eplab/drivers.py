@@ -268,12 +268,13 @@ def adaptive_orbit(pair, partial, energy, i, X, clocks, t_stop, t_end, control, 
         new, err = pair(s, h_try, c)
         norm = 0.0
         for q in range(4):
-            scale = control.atol + control.rtol * max(abs(s[q]), abs(new[q]))
-            norm = max(norm, abs(err[q]) / scale)
+            e = abs(err[q]) / (control.atol + control.rtol * max(abs(s[q]), abs(new[q])))
+            if not e <= norm:  # a NaN too: max() would drop it and call the step exact
+                norm = e
         if not (norm <= 1.0 and finite(new)):
             count.rejected += 1
-            factor = control.factor_min
-            if math.isfinite(norm):
+            factor = control.factor_min  # a step that left finite values shrinks the most
+            if math.isfinite(norm) and finite(new):
                 factor = max(factor, control.safety * norm ** (-control.exponent))
             h = h_try * factor
             if h < control.h_min:

@@ -3,3 +3,7 @@
 
 class EplabError(Exception):
     """Bad input or an impossible request, stated in one line for the user."""
+
+
+class WriteError(EplabError):
+    """A result computed but not written (a full disk, a folder gone or read-only): exit code 3."""

@@ -25,6 +25,7 @@ from eplab.methods.base import Composition, RungeKutta, Scipy
 from eplab.model import Model
 
 OBSERVABLES = ("none", "energy", "normal_mode")
+MAX_STEPS = 1 << 53  # of a fixed-step run: every step count is an exact double
 FIXED_CHUNK = 1 << 19  # steps per call: tens of milliseconds, so progress moves and stops are prompt
 ADAPTIVE_CHUNKS = 400  # the first chunk's share of the run; a chunk quicker than CHUNK_S doubles the next
 CHUNK_S = 0.02
@@ -93,6 +94,8 @@ def check_run(method, t_end: float, dt: float | None) -> None:
     if not method.adaptive:
         if dt is None or not dt > 0:
             raise EplabError(f"dt = {dt} must be positive")
+        if not t_end / dt <= MAX_STEPS:
+            raise EplabError(f"t_end / dt = {t_end / dt:.3g} steps; at most 2^53 = {MAX_STEPS:.3g} (where t = n dt is exact)")
         n_end = round(t_end / dt)
         if n_end < 1 or abs(n_end * dt - t_end) > 1e-9 * t_end:
             raise EplabError(f"t_end = {t_end:g} is not a whole number of steps of dt = {dt:g}")
@@ -233,7 +236,7 @@ def integrate_ensemble(
         step_min, step_max, failed_at = clocks["h_min"], clocks["h_max"], clocks["failed_at"]
     else:
         n_end = round(t_end / dt)
-        tail = np.empty((n, int(np.ceil(probe.tail / dt)) + 2, 6))
+        tail = np.empty((n, int(np.ceil(min(probe.tail, t_end) / dt)) + 2, 6))  # a tail longer than the run is the run
         done = np.zeros(n, dtype=np.int64)
         blocks = n > 1 and isinstance(method, Composition) and not samples.size and probe.tail == 0
         block = -(-n // numba.get_num_threads())  # one block of orbits per core

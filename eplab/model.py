@@ -134,12 +134,22 @@ class Model:
         choice) or, with surface "H", on the energy surface of the integrated Hamiltonian."""
         return self.on_surface(energy, 0.0, Phi0, P_phi0, surface)
 
+    def check_energy(self, energy: float) -> None:
+        """Refuse an energy at which the spring could pass through the pivot: on H2 = E the
+        spring's amplitude is |z| <= eps sqrt(2 E) / w_z (z = eps Z / sqrt(w_z)), and r = l0 (1 + z)
+        needs z > -1, where the expansion of H means anything."""
+        reach = self.eps * math.sqrt(2.0 * abs(energy)) / self.frequencies[0]
+        if not reach < 1.0:
+            raise EplabError(f"energy {energy:g} is too high for eps = {self.eps}: the spring's amplitude "
+                             f"eps sqrt(2 E) / w_z = {reach:.3g} must stay below 1")  # fmt: skip
+
     def on_surface(self, energy: float, Z0: float, Phi0: float, P_phi0: float, surface: str = "H2") -> np.ndarray:
         """State (Z0, Phi0, P_z > 0, P_phi0) on H2 = energy or, with surface "H", on H = energy.
 
         P_z enters the Hamiltonian only as w_z P_z^2 / 2 (its kinetic term; sympy's expansion
         keeps it so), so P_z solves in closed form on either surface.
         """
+        self.check_energy(energy)
         if surface == "H2":
             return self.on_h2_surface(energy, Z0, Phi0, P_phi0)
         if surface != "H":

@@ -26,6 +26,9 @@ def available() -> dict[str, Path]:
     return {p.stem: p for p in sorted(recipe_dir().glob("*.toml"))}
 
 
+TOP_LEVEL = {"study", "title", "parameters"}
+
+
 @dataclass(frozen=True)
 class Recipe:
     name: str
@@ -36,26 +39,36 @@ class Recipe:
 
 
 def load(name_or_path: str) -> Recipe:
-    """A shipped recipe by name, or a recipe file by path."""
+    """A shipped recipe by name, or a recipe file by path (a name ending in .toml, or with a /)."""
     path = Path(name_or_path)
-    if not (path.suffix == ".toml" and path.is_file()):
+    if path.suffix != ".toml" and "/" not in name_or_path:
         known = available()
         if name_or_path not in known:
             raise EplabError(f"unknown recipe {name_or_path!r}; known: {', '.join(known)} (or a path to a .toml file)")
         path = known[name_or_path]
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise EplabError(f"{path}: malformed TOML: {e}") from None
+    except UnicodeDecodeError:
+        raise EplabError(f"{path}: not a recipe (not UTF-8 text)") from None
+    except IsADirectoryError:
+        raise EplabError(f"{path}: a directory, not a recipe file") from None
     except OSError as e:
         raise EplabError(f"{path}: cannot read: {e.strerror}") from None
+    unknown = sorted(set(data) - TOP_LEVEL)
+    if unknown:
+        raise EplabError(f"{path}: unknown key {unknown[0]!r}; a recipe has {', '.join(sorted(TOP_LEVEL))}")
     study = data.get("study")
-    if study not in STUDIES:
+    if not isinstance(study, str) or study not in STUDIES:
         raise EplabError(f"{path}: 'study' must be one of {', '.join(STUDIES)}, got {study!r}")
+    title = data.get("title", path.stem)
+    if not isinstance(title, str):
+        raise EplabError(f"{path}: 'title' must be a string, got {title!r}")
     parameters = data.get("parameters", {})
     if not isinstance(parameters, dict):
         raise EplabError(f"{path}: [parameters] must be a table")
-    return Recipe(path.stem, path, STUDIES[study], data.get("title", path.stem), parameters)
+    return Recipe(path.stem, path, STUDIES[study], title, parameters)
 
 
 def parse_value(text: str) -> Any:

@@ -3,8 +3,9 @@
 The only module that imports rerun. Entity paths are /<study>/<method>/<quantity>; every
 series goes out with send_columns in blocks the viewer can stream. The blueprint lays out
 the paper's figure: one row per panel, methods whose scales are comparable side by side on
-shared axes, a method whose scale would flatten the others (RK4) on its own axis. The file is
-written under a temporary name and renamed when complete, so a recording is never half-written.
+shared axes, a method whose scale would flatten the others (RK4) on its own axis. Every
+recording eplab writes goes through `save` (eplab.outputs: whole, under a name of its own, or not
+at all); rerun's file writer says why it failed in log lines, which eplab says in one.
 """
 
 from __future__ import annotations
@@ -12,12 +13,17 @@ from __future__ import annotations
 import json
 import os
 import uuid
+from collections.abc import Callable
 from pathlib import Path
+
+os.environ.setdefault("RUST_LOG", "warn,re_log_encoding=off,re_sdk::recording_stream=off")
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from eplab import outputs
+from eplab.errors import WriteError
 from eplab.provenance import manifest_markdown
 from eplab.studies.base import Panel, Series, StudyResult, colour
 
@@ -134,24 +140,31 @@ def _seconds(t: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(t) * 1e9).astype(np.int64).astype("timedelta64[ns]")
 
 
-def write(result: StudyResult, path: Path, summary: dict, command: str) -> Path:
-    """Write the recording to path (atomically). summary: the run's summary, with its versions."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"eplab:{path.stem}:{uuid.uuid4().hex[:12]}")
-    try:
-        _write(rec, tmp, result, summary, command)
-    except BaseException:
-        rec.disconnect()
-        tmp.unlink(missing_ok=True)
-        raise
-    tmp.replace(path)
-    return path
+def save(target: Path, name: str, blueprint, send: Callable[[rr.RecordingStream], None], unique: bool = True) -> Path:
+    """A recording written by send(rec), landed at target (or target-2, ... if unique and
+    taken; see eplab.outputs). Returns where it landed."""
+    with outputs.Output(target, unique) as out:
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"eplab:{name}:{uuid.uuid4().hex[:12]}")
+        try:
+            rec.save(str(out.tmp), default_blueprint=blueprint)
+            rec.set_log_time_enabled(False)
+            send(rec)
+            rec.flush()
+        except (RuntimeError, OSError):  # rerun's file writer stopped: a full disk, a folder gone
+            raise WriteError(f"{target}: cannot write the recording: {outputs.cause(target.parent)}") from None
+        finally:
+            rec.disconnect()
+    return out.path
 
 
-def _write(rec, tmp: Path, result: StudyResult, summary: dict, command: str) -> None:
+def write(result: StudyResult, target: Path, summary: dict, command: str) -> Path:
+    """The run's recording at target, or target-2, ... (see save). summary: the run's
+    summary, with its versions."""
+    return save(target, target.stem, blueprint(result), lambda rec: _send(rec, result, summary, command))
+
+
+def _send(rec, result: StudyResult, summary: dict, command: str) -> None:
     info = summary["versions"]
-    rec.save(str(tmp), default_blueprint=blueprint(result))
-    rec.set_log_time_enabled(False)
     rec.send_recording_name(f"{summary['recipe']} ({summary['status']})")
     methods = list(result.trajectories)
     for s in result.series:
@@ -197,8 +210,6 @@ def _write(rec, tmp: Path, result: StudyResult, summary: dict, command: str) -> 
     rec.send_property("parameters", rr.AnyValues(**{k: _property(v) for k, v in result.parameters.items()}))
     if methods:
         rec.send_property("cpu_s", rr.AnyValues(**{m: summary["methods"][m]["cpu_s"] for m in methods}))
-    rec.flush()
-    rec.disconnect()
 
 
 def _property(value):

@@ -12,6 +12,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,13 +20,15 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
+from rerun.error_utils import RerunWarning
 
 from eplab.errors import EplabError
 from eplab.provenance import provenance
-from eplab.recording import APPLICATION_ID, BLOCK, entity, time_series_view
+from eplab.recording import APPLICATION_ID, BLOCK, entity, save, time_series_view
 from eplab.studies import STUDIES
 
 RUN_COLOURS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75))
+RRD_MAGIC = b"RRF2"  # the first bytes of an .rrd file (rerun >= 0.23)
 SNAPSHOT_PACKAGES = "xvfb xauth mesa-vulkan-drivers libgl1-mesa-dri libvulkan1"
 
 
@@ -42,14 +45,33 @@ class Recorded:
         return self.summary["study"]
 
 
+def check_recording(path: Path) -> None:
+    """That path is an eplab recording rerun can read; else one line (EplabError): not a
+    recording, a truncated one (its writer stopped mid-write), or another program's."""
+    if not path.is_file():
+        raise EplabError(f"{path}: a directory, not a recording" if path.is_dir() else f"{path}: no such recording")
+    with path.open("rb") as f:
+        if f.read(len(RRD_MAGIC)) != RRD_MAGIC:
+            raise EplabError(f"{path}: not an .rrd recording")
+    truncated = EplabError(f"{path}: a truncated recording (its writer stopped mid-write); "
+                           f"`rerun rrd optimize {path} -o recovered.rrd` may recover what it holds")  # fmt: skip
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RerunWarning)
+        try:
+            reader = RrdReader(str(path))
+        except RuntimeError:
+            raise truncated from None
+    if any("no footer" in str(w.message) for w in caught):  # eplab's recordings all end in one
+        raise truncated
+    apps = sorted({r.application_id for r in reader.recordings()})
+    if apps != [APPLICATION_ID]:
+        raise EplabError(f"{path}: not an eplab recording (application {', '.join(apps) or 'none'})")
+
+
 def read(path: str | Path) -> Recorded:
     path = Path(path)
-    if not path.is_file():
-        raise EplabError(f"{path}: no such recording")
-    try:
-        chunks = list(RrdReader(str(path)).stream().to_chunks())
-    except Exception as e:  # noqa: BLE001  rerun raises plain exceptions for files that are not recordings
-        raise EplabError(f"{path}: not a readable .rrd recording ({e})") from None
+    check_recording(path)
+    chunks = list(RrdReader(str(path)).stream().to_chunks())
     summary, pieces = None, {}
     for ch in chunks:
         batch = ch.to_record_batch()
@@ -80,8 +102,7 @@ def rerun_executable() -> str:
 
 def _check_files(files: list[Path]) -> None:
     for f in files:
-        if not f.is_file() or f.suffix != ".rrd":
-            raise EplabError(f"{f}: not an .rrd recording")
+        check_recording(f)
 
 
 def view(files: list[Path], port: str = "9876") -> int:
@@ -191,25 +212,22 @@ def compare(files: list[Path], out: Path) -> tuple[Path, list[Difference], dict[
         for i, r in enumerate(runs[1:], start=1)
     ]
     differ = differing_parameters(runs)
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"eplab:compare:{out.stem}:{os.getpid()}")
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
-    rec.save(str(tmp), default_blueprint=_compare_blueprint(common, labels, runs))
-    rec.set_log_time_enabled(False)
-    rec.send_recording_name(f"compare {runs[0].summary['recipe']}: {' vs '.join(labels)}")
-    for label, r in zip(labels, runs):
-        for name, (t, v) in r.series.items():
-            path = f"/{_slug(label)}{name}"
-            ns = t.astype("timedelta64[ns]")
-            for a in range(0, len(t), BLOCK):
-                rec.send_columns(path, indexes=[rr.TimeColumn("t", duration=ns[a : a + BLOCK])],
-                                 columns=rr.Scalars.columns(scalars=v[a : a + BLOCK]))  # fmt: skip
-    rec.log("/manifest", rr.TextDocument(_compare_markdown(runs, labels, differ, differences),
-                                         media_type=rr.MediaType.MARKDOWN), static=True)  # fmt: skip
-    rec.send_property("compare", rr.AnyValues(runs=[str(f) for f in files], labels=labels,
-                                              differing_json=json.dumps(differ)))  # fmt: skip
-    rec.flush()
-    rec.disconnect()
-    tmp.replace(out)
+
+    def send(rec):
+        rec.send_recording_name(f"compare {runs[0].summary['recipe']}: {' vs '.join(labels)}")
+        for label, r in zip(labels, runs):
+            for name, (t, v) in r.series.items():
+                path = f"/{_slug(label)}{name}"
+                ns = t.astype("timedelta64[ns]")
+                for a in range(0, len(t), BLOCK):
+                    rec.send_columns(path, indexes=[rr.TimeColumn("t", duration=ns[a : a + BLOCK])],
+                                     columns=rr.Scalars.columns(scalars=v[a : a + BLOCK]))  # fmt: skip
+        rec.log("/manifest", rr.TextDocument(_compare_markdown(runs, labels, differ, differences),
+                                             media_type=rr.MediaType.MARKDOWN), static=True)  # fmt: skip
+        rec.send_property("compare", rr.AnyValues(runs=[str(f) for f in files], labels=labels,
+                                                  differing_json=json.dumps(differ)))  # fmt: skip
+
+    out = save(out, f"compare:{out.stem}", _compare_blueprint(common, labels, runs), send, unique=False)
     return out, differences, differ
 
 

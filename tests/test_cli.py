@@ -9,13 +9,10 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import eplab, start
 
 RERUN = str(Path(sys.executable).parent / "rerun")
 SHORT = ["--t-end", "200", "--dt", "0.05"]
-
-
-def eplab(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "eplab", *args], check=False, capture_output=True, text=True, timeout=300, **kw)
 
 
 def test_list_and_show():
@@ -100,7 +97,7 @@ def test_a_diverging_method_stops_and_the_others_go_on(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_interrupted_run_keeps_a_valid_partial_recording(sig, tmp_path):
     args = ["run", "energy-drift", "--t-end", "1e7", "--methods", "si", "--out", str(tmp_path), "--json"]
-    p = subprocess.Popen([sys.executable, "-m", "eplab", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = start(*args)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:  # wait until it integrates
         line = p.stderr.readline()

@@ -33,6 +33,17 @@ def test_adaptive_steps_land_on_samples_and_agree_with_dop853(model41, energy_st
     assert 0.01 < rk.step_min <= rk.step_max < 0.1
 
 
+@pytest.mark.parametrize("h0", [1e10, np.inf])
+def test_a_first_step_that_overflows_is_rejected_and_shrinks(model41, energy_start, h0):
+    """A trial step that leaves finite values has no error estimate (NaN): it counts as the
+    worst, shrinks by factor_min and the run goes on (the controller once read NaN as exact
+    and grew the step back to infinity, for ever)."""
+    rk = integrate(model41, RK78, energy_start, 5.0, h0=h0, probe=Probe("energy"))
+    ref = integrate(model41, RK78, energy_start, 5.0, probe=Probe("energy"))
+    assert rk.complete and rk.rejected <= 10  # from 5 (t_end) to the ~0.02 it accepts: 3 measured
+    assert np.abs(rk.state - ref.state).max() < 1e-12
+
+
 def test_fixed_step_time_is_n_dt(model41, energy_start):
     tr = integrate(model41, SI, energy_start, 10.0, dt=0.1, probe=Probe("energy", tail=10.0))
     np.testing.assert_array_equal(tr.tail[:, 0], np.arange(1, 101) * 0.1)

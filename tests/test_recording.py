@@ -66,7 +66,23 @@ def test_blueprint_puts_a_swamping_method_on_its_own_axis():
 
 
 def test_output_names_never_overwrite(tmp_path):
-    first = outputs.output_path(tmp_path, "energy-drift", {"dt": 0.05, "methods": ["si", "rk4"]})
-    assert first.name == "energy-drift_dt=0.05_methods=si+rk4.rrd"
-    first.write_bytes(b"")
-    assert outputs.output_path(tmp_path, "energy-drift", {"dt": 0.05, "methods": ["si", "rk4"]}).name.endswith("-2.rrd")
+    stem = outputs.recording_stem("energy-drift", {"dt": 0.05, "methods": ["si", "rk4"]})
+    assert stem == "energy-drift_dt=0.05_methods=si+rk4"
+    target = tmp_path / f"{stem}.rrd"
+    paths = []
+    for content in (b"one", b"two"):
+        with outputs.Output(target) as out:
+            out.tmp.write_bytes(content)
+        paths.append(out.path)
+    assert [p.name for p in paths] == [target.name, f"{stem}-2.rrd"]
+    assert [p.read_bytes() for p in paths] == [b"one", b"two"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in paths)  # no temporary left
+
+
+def test_a_failed_output_leaves_nothing(tmp_path):
+    with pytest.raises(OSError, match="the writer stopped"), outputs.Output(tmp_path / "x.rrd") as out:
+        out.tmp.write_bytes(b"half")
+        raise OSError("the writer stopped")
+    assert list(tmp_path.iterdir()) == []
+
+

@@ -3,10 +3,9 @@ independent pendulum estimate, the local exponent, and the deps-fit study end to
 
 import json
 import signal
-import subprocess
-import sys
 import time
 
+import helpers
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
@@ -123,7 +122,7 @@ def test_the_section_map_refuses_adaptive_methods():
 
 
 def eplab(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "eplab", *args], check=False, capture_output=True, text=True, timeout=600, **kw)
+    return helpers.eplab(*args, timeout=600, **kw)
 
 
 @pytest.mark.parametrize(
@@ -204,7 +203,7 @@ def test_an_interrupted_fit_keeps_its_finished_tasks_and_resumes(tmp_path):
     # one worker each: 4:1 at 0.05 takes seconds, 3:1 at 0.05 a minute; interrupt once 4:1 is done
     common = ["--set", "eps=[0.05]", "--set", "fit_points=3", "--set", f"cache={cache}", "--out", str(tmp_path), "--json"]
     args = ["run", "deps-fit", "--set", "resonances=4:1,3:1", *common]
-    p = subprocess.Popen([sys.executable, "-m", "eplab", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = helpers.start(*args)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline:
         line = p.stderr.readline()

@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+from helpers import eplab
 from PIL import Image
 
 from eplab import recording, review
@@ -21,10 +22,6 @@ needs_display = pytest.mark.skipif(
     shutil.which("xvfb-run") is None and not os.environ.get("CI"),
     reason=f"needs xvfb-run and Mesa ({review.SNAPSHOT_PACKAGES}); CI installs them",
 )
-
-
-def eplab(*args):
-    return subprocess.run([sys.executable, "-m", "eplab", *args], check=False, capture_output=True, text=True, timeout=300)
 
 
 @pytest.fixture(scope="module")

@@ -1,11 +1,10 @@
 """The work-precision study: its numbers against the methods' orders, its recording read back."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from helpers import eplab
 from rerun.chunk import RrdReader
 
 from eplab.integrate import evaluations_per_step
@@ -14,10 +13,6 @@ from eplab.methods import METHODS
 SHORT = ["--set", "t_end=100", "--set", 'methods=["strang", "si", "saba2", "yoshida6", "rk4", "rk78", "dop853"]',
          "--set", "dts=[0.1, 0.05]", "--set", "tolerances=[1e-8, 1e-11]", "--set", "scipy_tolerances=[1e-7]",
          "--set", "repeats=1", "--set", "reference_dt=0.01"]  # fmt: skip
-
-
-def eplab(*args):
-    return subprocess.run([sys.executable, "-m", "eplab", *args], check=False, capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")

@@ -31,6 +31,7 @@ class Parameter:
     kind: type = float
     positive: bool = False
     item: type = str  # for kind=list: names (str), numbers (float), or [x, y] pairs (list)
+    at_most: float | None = None  # a count's bound: what fits in memory and on a screen
 
     def coerce(self, name: str, value: Any) -> Any:
         if self.kind is list and self.item is str:
@@ -52,6 +53,8 @@ class Parameter:
         value = self.kind(value)
         if self.positive and not value > 0:
             raise EplabError(f"{name} = {value} must be positive")
+        if self.at_most is not None and not value <= self.at_most:
+            raise EplabError(f"{name} = {value} exceeds its bound {self.at_most:g}")
         return value
 
 
@@ -60,7 +63,7 @@ COMMON = {
     "w_z": Parameter("spring frequency; 0 means m of the resonance m:n"),
     "w_phi": Parameter("swing frequency; 0 means n of the resonance m:n"),
     "model": Parameter("truncated: the expansion to `degree` (the paper); full: the untruncated H", str),
-    "degree": Parameter("truncation degree of the expansion; 0 means the resonance order N", int),
+    "degree": Parameter("truncation degree of the expansion; 0 means the resonance order N", int, at_most=24),
     "eps": Parameter("the small parameter (scaled amplitude), in (0, 1)"),
     "t_end": Parameter("integration time", positive=True),
     "dt": Parameter("step of the fixed-step methods", positive=True),
@@ -69,7 +72,7 @@ COMMON = {
     "atol": Parameter("absolute tolerance of the adaptive methods", positive=True),
     "h0": Parameter("first trial step of the adaptive methods", positive=True),
     "h_max": Parameter("largest step of the adaptive methods (inf: no bound)", positive=True),
-    "bins": Parameter("bins of the min/max envelope over the whole run", int, positive=True),
+    "bins": Parameter("bins of the min/max envelope over the whole run", int, positive=True, at_most=1e6),
 }
 
 

@@ -46,13 +46,13 @@ PARAMETERS = {
     "resonances": Parameter("resonances m:n to measure", list),
     "eps": Parameter("the eps grid, every value in (0, 1)", list, item=float),
     "model": Parameter("truncated: the expansion to `degree` (the paper); full: the untruncated H", str),
-    "degree": Parameter("truncation degree; 0 means each resonance's order N", int),
+    "degree": Parameter("truncation degree; 0 means each resonance's order N", int, at_most=24),
     "E0": Parameter("the energy level H = E0 of the section map", positive=True),
     "dt": Parameter("step of the section map's method (the check reruns at dt/2)", positive=True),
     "methods": Parameter("fixed-step methods to measure with", list),
     "fit_points": Parameter("the headline fit uses this many of the smallest eps measured", int, positive=True),
     "k_max": Parameter("largest k of M = P^(k q) a task may need (cost ~ k ~ eps^(-N/2))", int, positive=True),
-    "workers": Parameter("worker processes running the (resonance, eps) tasks", int, positive=True),
+    "workers": Parameter("worker processes running the (resonance, eps) tasks", int, positive=True, at_most=512),
     "cache": Parameter("directory of finished tasks (empty: no cache)", str),
 }
 

@@ -42,7 +42,8 @@ def run(params, progress=None, stop=None) -> StudyResult:
     methods = check_methods(params)
     x0 = model.on_surface(params["E0"], params["z0"], params["phi0"], params["p_phi0"], params["surface"])
     h0 = float(model.energy(x0)[0])
-    probe = Probe("energy", bins=params["bins"], tail=params["tail"])
+    t_end, tail = params["t_end"], min(params["tail"], params["t_end"])  # a tail longer than the run is the run
+    probe = Probe("energy", bins=params["bins"], tail=tail)
     trajectories = run_methods(model, methods, x0, params, probe, progress, stop)
     metrics, series = {}, []
     for name, (tr,) in trajectories.items():
@@ -52,7 +53,6 @@ def run(params, progress=None, stop=None) -> StudyResult:
         }
         series.append(Series(name, "energy/tail", tr.tail[:, 0], tr.tail[:, 5], name))
         series += envelope_series(name, tr, "energy/envelope")
-    t_end, tail = params["t_end"], params["tail"]
     figure = [
         Panel(f"H - H(0), last {tail:g} s", "energy/tail", (t_end - tail, t_end)),
         Panel("H - H(0), min/max over the run", "energy/envelope", (0.0, t_end)),

@@ -51,6 +51,7 @@ def sample_times(params) -> np.ndarray:
 def run(params, progress=None, stop=None) -> StudyResult:
     model = model_of(params)
     methods = check_methods(params)
+    model.check_energy(params["E0"])
     amplitude = math.sqrt(2.0 * params["E0"] / model.frequencies[0])
     x0 = np.array([0.0, 0.0, amplitude, 0.0])
     s = sample_times(params)

@@ -34,7 +34,7 @@ PARAMETERS = {
     "E0": Parameter("energy of the start points", positive=True),
     "surface": Parameter("H2: start on H2 = E0 (the paper); H: on H = E0 of the integrated model", str),
     "start": Parameter("ray: `orbits` points along p_phi = 0 over `ray`; points: the list `points`", str),
-    "orbits": Parameter("number of orbits on the ray", int, positive=True),
+    "orbits": Parameter("number of orbits on the ray", int, positive=True, at_most=1e5),
     "ray": Parameter("[phi_lo, phi_hi] of the start points on p_phi = 0", list, item=float),
     "points": Parameter("start points [[phi, p_phi], ...] when start = points", list, item=list),
     "zoom": Parameter("[phi_lo, phi_hi, p_phi_lo, p_phi_hi] of the zoom panel (the paper's blow-up)", list,
