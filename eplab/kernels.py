@@ -120,13 +120,47 @@ def slot_values(key: int | str):
     return (sp.sqrt(ham.w_z), sp.sqrt(ham.w_phi), ham.eps) if key == "full" else structure(key)[1]
 
 
-def _function(name: str, args: str, outputs) -> str:
+class _Slots:
+    """The coefficient vector c of a model module: the model's own slots, then one slot per
+    compound coefficient of a generated polynomial (-3 c[0], 2 c[1] + c[4], ...), computed once
+    per model in `coefficients`, so that a call multiplies no constant of its own."""
+
+    def __init__(self, base: int):
+        self.base, self.compound = base, {}
+
+    def fold(self, e):
+        """e as sum_k c[k] m_k over its monomials m_k in the state: the monomials' common
+        factor outside, the rest in Horner form."""
+        import sympy as sp
+
+        from eplab import hamiltonian as ham
+
+        if not e.is_polynomial(*ham.STATE):
+            return e
+        monomial = lambda m: sp.Mul(*(s**k for s, k in zip(ham.STATE, m)))
+        common, rest = sp.Poly(e, *ham.STATE).terms_gcd()
+        terms = [self._slot(a) * monomial(m) for m, a in rest.terms()]
+        return monomial(common) * sp.horner(sp.Add(*terms), *ham.STATE)
+
+    def _slot(self, a):
+        import sympy as sp
+
+        if isinstance(a, sp.Indexed):
+            return a
+        k = self.compound.setdefault(a, self.base + len(self.compound))
+        return slots()[k]
+
+    def compound_values(self) -> str:
+        """The compound slots as Python on the tuple c of the model's own."""
+        import sympy as sp
+
+        return "".join(f"float({sp.pycode(a)}), " for a in self.compound)
+
+
+def _function(name: str, args: str, outputs, slots_: _Slots) -> str:
     import sympy as sp
 
-    from eplab import hamiltonian as ham
-
-    outputs = [sp.horner(e, *ham.STATE) if e.is_polynomial(*ham.STATE) else e for e in outputs]
-    shared, reduced = sp.cse(list(outputs), symbols=sp.numbered_symbols("t"))
+    shared, reduced = sp.cse([slots_.fold(e) for e in outputs], symbols=sp.numbered_symbols("t"))
     body = [f"    {s} = {sp.pycode(e)}" for s, e in shared]
     result = ", ".join(sp.pycode(e) for e in reduced)
     return "\n".join([f"@njit({OPTIONS})", f"def {name}({args}):", *body, f"    return {result}"])
@@ -143,6 +177,7 @@ def model_source(key: int | str) -> str:
     dH = [sp.diff(H, s) for s in ham.STATE]
     state = "Z, Phi, P_z, P_phi"
     values = ", ".join(f"float({sp.pycode(v)})" for v in slot_values(key))
+    slots_ = _Slots(len(slot_values(key)))
     header = [
         f'"""The {describe(key)} model, written by eplab.kernels from eplab.hamiltonian: do not edit."""',
         "import math",
@@ -153,17 +188,18 @@ def model_source(key: int | str) -> str:
         "",
         f"STRUCTURE = {key!r}",
     ]
+    functions = [
+        _function("energy", f"{state}, c", [H], slots_),
+        _function("field", f"{state}, c", [dH[2], dH[3], -dH[0], -dH[1]], slots_),  # Hamilton's equations
+        _function("kick", "Z, Phi, c", [sp.diff(parts.h1, ham.Z), sp.diff(parts.h1, ham.Phi)], slots_),
+        _function("coupling", "Z, c", [parts.g, sp.diff(parts.g, ham.Z)], slots_),
+    ]
     coefficients = "\n".join([
         f"def coefficients({', '.join(map(str, (ham.w_z, ham.w_phi, ham.eps)))}):",
-        '    """The slots c[i] at these frequencies and eps."""',
-        f"    return ({values},)",
+        '    """The slots c[i] at these frequencies and eps: the model\'s own, then the compound ones."""',
+        f"    c = ({values},)",
+        f"    return c + ({slots_.compound_values()})",
     ])  # fmt: skip
-    functions = [
-        _function("energy", f"{state}, c", [H]),
-        _function("field", f"{state}, c", [dH[2], dH[3], -dH[0], -dH[1]]),  # Hamilton's equations
-        _function("kick", "Z, Phi, c", [sp.diff(parts.h1, ham.Z), sp.diff(parts.h1, ham.Phi)]),
-        _function("coupling", "Z, c", [parts.g, sp.diff(parts.g, ham.Z)]),
-    ]
     compositions = [
         _entry(flows.composition_step, name="step", options=INLINE),
         _entry(flows.composition_block, name="block", options=INLINE),
