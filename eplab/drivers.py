@@ -120,14 +120,25 @@ def partial_step(step, flows, s, tau, scratch, w, c):
     return step(s, tau, fill_flow_table(scratch, flows, tau, w), c)
 
 
+@njit(inline="always")
+def hermite(z0, m0, z1, m1, u):
+    """The cubic through (0, z0) and (1, z1) with slopes m0, m1, and its slope, at u."""
+    p = z0 * (2 * u**3 - 3 * u**2 + 1) + m0 * (u**3 - 2 * u**2 + u) + z1 * (3 * u**2 - 2 * u**3) + m1 * (u**3 - u**2)
+    dp = (z1 - z0) * (6 * u - 6 * u**2) + m0 * (3 * u**2 - 4 * u + 1) + m1 * (3 * u**2 - 2 * u)
+    return p, dp
+
+
 @njit(**INLINE)
 def upward_crossing(partial, flows, s, new, h, scratch, w, c):
     """The tau in (0, h] where the method's own step from s meets Z = 0 going up, or -1.
 
-    A sign change of Z brackets it. Without one, Z may still have risen through 0 and fallen
-    back within the step: the Hermite cubic through Z and dZ/dt = w_z P_z at both ends says
-    so, and the method's state at the cubic's peak brackets the upward crossing. Inside the
-    bracket, secant steps on tau, bisection where they leave it.
+    Over a step, Z is close to the Hermite cubic through Z and dZ/dt = w_z P_z at both ends.
+    A sign change of Z brackets the crossing. Without one, Z may still have risen through 0
+    and fallen back within the step: the cubic says so, and the method's state at the cubic's
+    peak brackets the crossing. The first guess is the cubic's root; then Newton steps on tau
+    with dZ/dtau = w_z P_z, bisection where they leave the bracket. Two evaluations of the
+    method's step reach |Z| <= 1e-13 (three with secant steps from the linear guess), which puts
+    the crossing time within 1e-13 / (w_z P_z), far inside any method's own error.
     """
     a, b = 0.0, h
     if not (s[0] < 0.0 <= new[0]):
@@ -145,19 +156,21 @@ def upward_crossing(partial, flows, s, new, h, scratch, w, c):
             u = (-qb - root) / (2.0 * qa)
             if not 0.0 < u < 1.0:
                 u = (-qb + root) / (2.0 * qa)
-        peak_cubic = z0 * (2 * u**3 - 3 * u**2 + 1) + m0 * (u**3 - 2 * u**2 + u) + z1 * (3 * u**2 - 2 * u**3) + m1 * (u**3 - u**2)
-        if peak_cubic <= 0.0:
+        if hermite(z0, m0, z1, m1, u)[0] <= 0.0:
             return -1.0, s
         peak = partial(flows, s, u * h, scratch, w, c)
         if peak[0] < 0.0:  # the cubic overshot; the method's own orbit stays below
             return -1.0, s
         b = u * h
         new = peak
-    # secant steps from the far end, kept inside the bracket: near a crossing Z is almost
-    # linear in tau (Z'' = -w_z^2 Z), so two or three evaluations reach |Z| <= 1e-13, which
-    # puts the crossing time within 1e-13 / (w_z P_z), far inside any method's own error
-    t_old, z_old = b, new[0]
-    tau = a - s[0] * (b - a) / (new[0] - s[0])
+    z0, m0, z1, m1 = s[0], w[0] * s[2] * b, new[0], w[0] * new[2] * b
+    u = z0 / (z0 - z1)  # the chord's root, then Newton on the cubic
+    for _ in range(3):
+        p, dp = hermite(z0, m0, z1, m1, u)
+        if dp <= 0.0:
+            break
+        u -= p / dp
+    tau = u * b if 0.0 < u < 1.0 else z0 * b / (z0 - z1)
     y = new
     for _ in range(60):
         y = partial(flows, s, tau, scratch, w, c)
@@ -167,9 +180,8 @@ def upward_crossing(partial, flows, s, new, h, scratch, w, c):
             a = tau
         else:
             b = tau
-        secant = tau - y[0] * (tau - t_old) / (y[0] - z_old) if y[0] != z_old else -1.0
-        t_old, z_old = tau, y[0]
-        tau = secant if a < secant < b else 0.5 * (a + b)
+        newton = tau - y[0] / (w[0] * y[2]) if y[2] > 0.0 else -1.0
+        tau = newton if a < newton < b else 0.5 * (a + b)
     return tau, y
 
 
