@@ -15,6 +15,7 @@ little elsewhere (ratios travel better).
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import platform
 import statistics
@@ -70,6 +71,29 @@ def machine() -> str:
     except OSError:
         pass
     return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}, Python {platform.python_version()}"
+
+
+def _spin(n: int) -> None:
+    while n:
+        n -= 1
+
+
+def parallel_capacity(repeat: int) -> float:
+    """How many cores' worth two busy processes get now: 2 on an idle 2-core machine, less
+    where the host shares its cores (per-core figures on two cores read against this)."""
+    ratios = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        _spin(5_000_000)
+        one = time.perf_counter() - t0
+        pool = [multiprocessing.Process(target=_spin, args=(5_000_000,)) for _ in range(2)]
+        t0 = time.perf_counter()
+        for p in pool:
+            p.start()
+        for p in pool:
+            p.join()
+        ratios.append(2 * one / (time.perf_counter() - t0))
+    return statistics.median(ratios)
 
 
 def compile_times() -> None:
@@ -204,6 +228,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
     print(f"# eplab core benchmark on {machine()}")
+    print(f"two busy processes get {parallel_capacity(args.repeat):.2f} cores' worth now (2.00: two free cores)")
     compile_times()
     ns_per_step(args.repeat)
     studies(max(1, args.repeat // 2))

@@ -6,7 +6,7 @@ A driver takes the compiled functions it calls, its kernels, as its first argume
     pair(s, h, c) -> (state, error)          an embedded pair's step and its error estimate
     block(Z, Phi, P_z, P_phi, h, table, c)   a composition's step on a block of orbits, in place
     energy(Z, Phi, P_z, P_phi, c), field(Z, Phi, P_z, P_phi, c)   the model's H and vector field
-    partial, fixed_orbit, adaptive_orbit, returns_orbit   drivers below, bound out of line
+    partial, crossing, fixed_orbit, adaptive_orbit, returns_orbit   drivers below, bound out of line
 
 The rest are arrays: `flows`, a composition's rows (part, fraction of the step), none for a
 Runge-Kutta method; the orbits' states X; and what an orbit's run keeps and reports, in
@@ -49,8 +49,8 @@ Control = namedtuple("Control", "rtol atol h_min h_max safety factor_min factor_
 
 # what eplab.kernels binds in a generated module: out-of-line kernels (name: driver), in the
 # order they build on each other, and the entry points that Python calls
-BINDINGS = {"partial": "partial_step", "fixed_orbit": "fixed_orbit", "adaptive_orbit": "adaptive_orbit",
-            "returns_orbit": "returns_orbit"}  # fmt: skip
+BINDINGS = {"partial": "partial_step", "crossing": "upward_crossing", "fixed_orbit": "fixed_orbit",
+            "adaptive_orbit": "adaptive_orbit", "returns_orbit": "returns_orbit"}  # fmt: skip
 MODEL_ENTRIES = ("energy_rows", "field_array", "observe_rows")
 # each entry point serially (False) and on every core (True); blocks are for ensembles only
 METHOD_ENTRIES = {"one_step": (False,), "run_fixed": (False, True), "run_blocks": (True,),
@@ -138,7 +138,8 @@ def upward_crossing(partial, flows, s, new, h, scratch, w, c):
     peak brackets the crossing. The first guess is the cubic's root; then Newton steps on tau
     with dZ/dtau = w_z P_z, bisection where they leave the bracket. Two evaluations of the
     method's step reach |Z| <= 1e-13 (three with secant steps from the linear guess), which puts
-    the crossing time within 1e-13 / (w_z P_z), far inside any method's own error.
+    the crossing time within 1e-13 / (w_z P_z), far inside any method's own error. Bound
+    out of line as the kernel `crossing`: one copy per module, for a search one step in 30 makes.
     """
     a, b = 0.0, h
     if not (s[0] < 0.0 <= new[0]):
@@ -194,11 +195,11 @@ def may_cross(s, new):
 
 
 @njit(**INLINE)
-def cross(partial, energy, flows, t, s, new, h, scratch, w, c, probe, crossings, count):
+def cross(crossing, energy, flows, t, s, new, h, scratch, w, c, probe, crossings, count):
     """Record the upward crossing of Z = 0 in the step from s (at t) to new, if there is one."""
     if not may_cross(s, new):
         return
-    tau, y = upward_crossing(partial, flows, s, new, h, scratch, w, c)
+    tau, y = crossing(flows, s, new, h, scratch, w, c)
     n = count.crossings
     if tau >= 0.0 and n < crossings.shape[0]:
         crossings[n, 0] = t + tau
@@ -216,7 +217,7 @@ def one_step(step, flows, s, h, c, w):
 
 
 @njit(**INLINE)
-def fixed_orbit(step, partial, energy, flows, i, X, done, n1, h, c, w, probes, env, tail, samples, sampled,
+def fixed_orbit(step, partial, crossing, energy, flows, i, X, done, n1, h, c, w, probes, env, tail, samples, sampled,
                 counters, crossings):  # fmt: skip
     """Orbit i (row of X, updated in place) from step done[i] to n1 - 1 of size h at t = n h
     (no accumulated sum).
@@ -247,7 +248,7 @@ def fixed_orbit(step, partial, energy, flows, i, X, done, n1, h, c, w, probes, e
             last = n
             break
         if sectioning:
-            cross(partial, energy, flows, t, s, new, h, scratch, w, c, probe, crossings_i, count)
+            cross(crossing, energy, flows, t, s, new, h, scratch, w, c, probe, crossings_i, count)
         s = new  # the last finite state
         if watching:
             observe(energy, (n + 1) * h, s, probe, env_i, tail_i, count, c, w)
@@ -257,7 +258,7 @@ def fixed_orbit(step, partial, energy, flows, i, X, done, n1, h, c, w, probes, e
 
 
 @njit(**INLINE)
-def adaptive_orbit(pair, partial, energy, i, X, clocks, t_stop, t_end, control, c, w, probes, env, tail, samples,
+def adaptive_orbit(pair, crossing, energy, i, X, clocks, t_stop, t_end, control, c, w, probes, env, tail, samples,
                    sampled, counters, crossings):  # fmt: skip
     """Orbit i with embedded-pair steps under error control until t_stop; steps land on
     the samples and on t_end.
@@ -295,7 +296,7 @@ def adaptive_orbit(pair, partial, energy, i, X, clocks, t_stop, t_end, control, 
                 break
             continue
         if probe.section:
-            cross(partial, energy, no_flows, t, s, new, h_try, scratch, w, c, probe, crossings_i, count)
+            cross(crossing, energy, no_flows, t, s, new, h_try, scratch, w, c, probe, crossings_i, count)
         if landing:
             t, comp = target, 0.0
         else:
@@ -323,7 +324,7 @@ def adaptive_orbit(pair, partial, energy, i, X, clocks, t_stop, t_end, control, 
 
 
 @njit(**INLINE)
-def block_orbits(block, partial, energy, flows, lo, hi, X, done, n1, h, c, w, probes, env, counters, crossings):
+def block_orbits(block, crossing, energy, flows, lo, hi, X, done, n1, h, c, w, probes, env, counters, crossings):
     """Orbits lo..hi-1 as structure of arrays Z, Phi, P_z, P_phi: they advance together,
     each flow one SIMD loop over them; then each orbit's crossing and envelope. No tail and
     no samples (see fixed_orbit for those): this is the section ensembles' driver.
@@ -357,7 +358,7 @@ def block_orbits(block, partial, energy, flows, lo, hi, X, done, n1, h, c, w, pr
                 X[o, 0], X[o, 1], X[o, 2], X[o, 3] = s
                 continue
             if sectioning and may_cross(s, new):  # decided before the views below are made
-                cross(partial, energy, flows, n * h, s, new, h, scratch, w, c, probes[o], crossings[o], counters[o])
+                cross(crossing, energy, flows, n * h, s, new, h, scratch, w, c, probes[o], crossings[o], counters[o])
             if watching:
                 observe(energy, (n + 1) * h, new, probes[o], env[o], no_tail, counters[o], c, w)
             before[i, 0], before[i, 1], before[i, 2], before[i, 3] = new
@@ -369,7 +370,7 @@ def block_orbits(block, partial, energy, flows, lo, hi, X, done, n1, h, c, w, pr
 
 
 @njit(**INLINE)
-def returns_orbit(step, partial, flows, i, X, n_returns, stride, h, c, w, points, counts):
+def returns_orbit(step, crossing, flows, i, X, n_returns, stride, h, c, w, points, counts):
     """Fixed steps from X[i] (updated in place) until its n_returns-th upward crossing of
     Z = 0; points[i, j] = (Phi, P_phi) at crossing (j + 1) * stride; counts[i] the crossings
     made: fewer than n_returns if the orbit left finite values or stopped returning.
@@ -387,7 +388,7 @@ def returns_orbit(step, partial, flows, i, X, n_returns, stride, h, c, w, points
             break
         quiet += 1
         if may_cross(s, new):
-            tau, y = upward_crossing(partial, flows, s, new, h, scratch, w, c)
+            tau, y = crossing(flows, s, new, h, scratch, w, c)
             if tau >= 0.0:
                 count += 1
                 quiet = 0
@@ -422,12 +423,12 @@ def run_adaptive(adaptive_orbit, X, clocks, t_stop, t_end, control, c, w, probes
 
 
 @njit(**INLINE)
-def run_blocks(block, partial, energy, flows, X, done, n1, h, c, w, probes, env, counters, crossings, size):
+def run_blocks(block, crossing, energy, flows, X, done, n1, h, c, w, probes, env, counters, crossings, size):
     """block_orbits over blocks of `size` orbits, one block per core at a time. Inlined here,
     not bound out of line: bound, the same loop measured 19.2 against 12.4 ns per orbit-step
     on one core and 28.4 against 22.4 on two (medians of three; why is not known)."""
     for b in prange((X.shape[0] + size - 1) // size):
-        block_orbits(block, partial, energy, flows, b * size, min(X.shape[0], (b + 1) * size), X, done, n1, h, c,
+        block_orbits(block, crossing, energy, flows, b * size, min(X.shape[0], (b + 1) * size), X, done, n1, h, c,
                      w, probes, env, counters, crossings)  # fmt: skip
 
 
