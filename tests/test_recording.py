@@ -1,5 +1,6 @@
 """Recordings read back with rerun's own reader: what was logged is what was computed."""
 
+import errno
 import json
 import subprocess
 import sys
@@ -77,6 +78,21 @@ def test_output_names_never_overwrite(tmp_path):
     assert [p.name for p in paths] == [target.name, f"{stem}-2.rrd"]
     assert [p.read_bytes() for p in paths] == [b"one", b"two"]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in paths)  # no temporary left
+
+
+def test_output_names_never_overwrite_without_hard_links(tmp_path, monkeypatch):
+    """On a file system with no hard links (FAT, some network ones) a name is reserved by
+    creating it exclusively, then the finished temporary renamed over the reservation."""
+
+    def no_links(src, dst):
+        raise OSError(errno.EPERM, "Operation not permitted")
+
+    monkeypatch.setattr(outputs.os, "link", no_links)
+    (tmp_path / "x.rrd").write_bytes(b"older")
+    for content in (b"one", b"two"):
+        with outputs.Output(tmp_path / "x.rrd") as out:
+            out.tmp.write_bytes(content)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == {"x.rrd": b"older", "x-2.rrd": b"one", "x-3.rrd": b"two"}
 
 
 def test_a_failed_output_leaves_nothing(tmp_path):
