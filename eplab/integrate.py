@@ -7,6 +7,7 @@ run still returns everything it computed.
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import signal
 import threading
@@ -24,7 +25,10 @@ from eplab.flows import PARTS
 from eplab.methods.base import Composition, RungeKutta, Scipy
 from eplab.model import Model
 
+log = logging.getLogger(__name__)
+
 OBSERVABLES = ("none", "energy", "normal_mode")
+SCIPY_RTOL_FLOOR = 100 * np.finfo(float).eps  # scipy's explicit Runge-Kutta methods take no smaller rtol
 MAX_STEPS = 1 << 53  # of a fixed-step run: every step count is an exact double
 FIXED_CHUNK = 1 << 19  # steps per call: tens of milliseconds, so progress moves and stops are prompt
 ADAPTIVE_CHUNKS = 400  # the first chunk's share of the run; a chunk quicker than CHUNK_S doubles the next
@@ -332,6 +336,9 @@ def _integrate_scipy(model, method, x0, t_end, rtol, atol, h0, h_max, probe, sam
 
     kernel = model.kernels
     c, w = model.coefficients, model.frequencies
+    if rtol < SCIPY_RTOL_FLOOR:  # scipy would raise it with a warning of two lines; one here
+        log.info("%s: rtol = %g raised to scipy's floor %.3g", method.name, rtol, SCIPY_RTOL_FLOOR)
+        rtol = SCIPY_RTOL_FLOOR
     cpu0, wall0 = time.thread_time(), time.perf_counter()
     sol = solve_ivp(lambda t, y: kernel.field_array(y, c), (0.0, t_end), x0, method=method.scipy_name, rtol=rtol,
                     atol=atol, first_step=h0, max_step=h_max, dense_output=samples.size > 0)  # fmt: skip
