@@ -28,7 +28,7 @@ import numba
 import numpy as np
 
 from eplab import recipes
-from eplab.integrate import Probe, integrate, integrate_ensemble
+from eplab.integration import Probe, integrate, integrate_ensemble
 from eplab.methods import METHODS
 from eplab.model import Model, Resonance
 from eplab.studies import energy_drift, error_vs_time
@@ -39,7 +39,7 @@ COMPILE = """
 import sys, time
 import numpy as np
 from eplab.analysis.section_map import SectionMap
-from eplab.integrate import Probe, integrate, integrate_ensemble
+from eplab.integration import Probe, integrate, integrate_ensemble
 from eplab.methods import METHODS
 from eplab.model import Model, Resonance
 name, driver = sys.argv[1:]

@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_core import machine
 
 from eplab import flows
-from eplab.integrate import flow_rows
+from eplab.integration import flow_rows
 from eplab.methods import METHODS
 from eplab.model import Model, Resonance
 

@@ -1,3 +1,26 @@
-"""eplab: a numerical laboratory for the elastic pendulum at higher-order resonance."""
+"""eplab: a numerical laboratory for the elastic pendulum at higher-order resonance.
+
+The public API (eplab.api), loaded on first use so that `import eplab` stays cheap:
+
+    run(recipe, **overrides) -> Result        a study, as `eplab run` runs it
+    integrate(method, x0, t_end, ...)         one orbit or an ensemble
+    section(method, points, returns, ...)     the section map's returns
+    resonance_domain(resonance, eps, ...)     d_eps of one resonance at one eps
+    paper_model(resonance, eps, degree)       a truncated Model
+    EplabError                                what bad input raises, with a one-line message
+"""
 
 __version__ = "0.1.0"
+__all__ = ["EplabError", "Orbit", "Result", "integrate", "paper_model", "resonance_domain", "run", "section"]
+
+
+def __getattr__(name: str):
+    if name == "EplabError":
+        from eplab.errors import EplabError
+
+        return EplabError
+    if name in __all__:
+        from eplab import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'eplab' has no attribute {name!r}")

@@ -15,7 +15,6 @@ import shlex
 import signal
 import sys
 import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
@@ -130,9 +129,7 @@ def run(
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as one JSON object")] = False,
 ) -> None:
     """Run a recipe and write its recording."""
-    from eplab import outputs
-    from eplab.provenance import provenance
-    from eplab.studies.base import summary as summarise
+    from eplab import api, outputs
 
     r = recipes.load(recipe)
     overrides = {k: v for k, v in (("dt", dt), ("t_end", t_end), ("eps", eps), ("methods", methods)) if v is not None}
@@ -146,19 +143,12 @@ def run(
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    wall0 = time.perf_counter()
     try:
         with ProgressReport(r.study.labels(params), started=_load_recording) as progress:
-            result = r.study.run(params, progress=progress, stop=stop)
-        summary = {"recipe": r.name, **summarise(result), "wall_s": round(time.perf_counter() - wall0, 3)}
-        if caught:
-            summary["status"] = "partial"
-        summary["versions"] = provenance()
-        from eplab import recording  # loaded by now, or loading
-
-        target = out / f"{outputs.recording_stem(r.name, overrides)}.rrd"
+            result = api.run(recipe, progress=progress, stop=stop, **overrides)
+        summary = result.summary
         try:
-            path = recording.write(result, target, summary, shlex.join(["eplab", *sys.argv[1:]]))
+            path = result.write(out, shlex.join(["eplab", *sys.argv[1:]]))
         except WriteError as e:  # the numbers are printed all the same
             path, not_written = None, e
         summary["recording"] = None if path is None else str(path)

@@ -14,7 +14,7 @@ record arrays with named fields (PROBE, COUNTERS, CLOCK, a row per orbit). eplab
 writes, per model and per tableau, a module that binds the kernels and exposes each entry
 point below under its own name, serially (`run_fixed`) and on every core with prange
 (`run_fixed_parallel`); numba compiles each at its first call and caches it.
-`eplab.integrate` is the Python side, which allocates the arrays and calls the entry points
+`eplab.integration` is the Python side, which allocates the arrays and calls the entry points
 in chunks.
 """
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from eplab.errors import EplabError
-from eplab.integrate import Probe, integrate, step
+from eplab.integration import Probe, integrate, step
 from eplab.methods import METHODS
 
 SI, RK4, RK78, DOP853 = (METHODS[n] for n in ("si", "rk4", "rk78", "dop853"))

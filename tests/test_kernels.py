@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from eplab import kernels
-from eplab.integrate import Probe, integrate
+from eplab.integration import Probe, integrate
 from eplab.methods import METHODS
 from eplab.methods.base import Composition, RungeKutta, compose, tableau_rows
 from eplab.model import Model, Resonance
@@ -91,7 +91,7 @@ def test_a_tableau_is_keyed_by_its_data_not_its_name():
 PROBE_RUN = textwrap.dedent("""
     import json, sys
     from eplab import kernels
-    from eplab.integrate import Probe, integrate
+    from eplab.integration import Probe, integrate
     from eplab.methods import METHODS
     from eplab.model import Model, Resonance
     model = Model(Resonance.parse("4:1"), 0.05, 5)

@@ -6,7 +6,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from eplab.integrate import Probe, integrate, step
+from eplab.integration import Probe, integrate, step
 from eplab.methods import METHODS
 from eplab.methods.base import Composition
 from eplab.model import Model, Resonance

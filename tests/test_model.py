@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from eplab import flows, kernels
 from eplab import hamiltonian as m
 from eplab.errors import EplabError
-from eplab.integrate import Probe, integrate
+from eplab.integration import Probe, integrate
 from eplab.methods import METHODS
 from eplab.model import NAMED_RESONANCES, Model, Resonance
 

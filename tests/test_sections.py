@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from eplab.integrate import Probe, integrate, integrate_ensemble
+from eplab.integration import Probe, integrate, integrate_ensemble
 from eplab.methods import METHODS
 from eplab.model import Model, Resonance
 

@@ -7,7 +7,7 @@ import pytest
 from helpers import eplab
 from rerun.chunk import RrdReader
 
-from eplab.integrate import evaluations_per_step
+from eplab.integration import evaluations_per_step
 from eplab.methods import METHODS
 
 SHORT = ["--set", "t_end=100", "--set", 'methods=["strang", "si", "saba2", "yoshida6", "rk4", "rk78", "dop853"]',

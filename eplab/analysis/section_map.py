@@ -15,7 +15,7 @@ from functools import cached_property
 import numpy as np
 
 from eplab.errors import EplabError
-from eplab.integrate import flow_rows
+from eplab.integration import flow_rows
 from eplab.kernels import method_module
 from eplab.model import Model
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from eplab.errors import EplabError
-from eplab.integrate import Probe, Trajectory, check_run, integrate, prepare
+from eplab.integration import Probe, Trajectory, check_run, integrate, prepare
 from eplab.methods import get_method
 from eplab.model import MODELS, Model, Resonance
 

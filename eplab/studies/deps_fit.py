@@ -29,7 +29,7 @@ import eplab
 from eplab import kernels
 from eplab.analysis.periodic_orbits import wrap
 from eplab.errors import EplabError
-from eplab.integrate import on_every_core
+from eplab.integration import on_every_core
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
 from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, columns, is_full

@@ -8,7 +8,7 @@ to RK78's (dt = 0.01, and dt = 0.05 for its second panel).
 
 from __future__ import annotations
 
-from eplab.integrate import Probe
+from eplab.integration import Probe
 from eplab.studies.base import (
     COMMON,
     Panel,

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from eplab.errors import EplabError
-from eplab.integrate import Probe
+from eplab.integration import Probe
 from eplab.studies.base import (
     COMMON,
     Panel,

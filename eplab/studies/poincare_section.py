@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from eplab.errors import EplabError
-from eplab.integrate import Probe, integrate_ensemble, prepare
+from eplab.integration import Probe, integrate_ensemble, prepare
 from eplab.studies.base import (
     COMMON,
     Panel,

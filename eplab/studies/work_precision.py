@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from eplab.errors import EplabError
-from eplab.integrate import Probe, check_run, integrate
+from eplab.integration import Probe, check_run, integrate
 from eplab.methods import get_method
 from eplab.methods.base import Scipy
 from eplab.studies.base import COMMON, Panel, Parameter, Shape, Study, StudyResult, colour, columns, model_of

@@ -1,0 +1,207 @@
+"""The lab from Python: run a study, integrate an orbit, map a section, measure a resonance domain.
+
+Everything here raises EplabError with the command line's one-line message on bad input.
+The command line (eplab.cli) is a thin layer over `run` and `Result.save`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eplab import outputs, recipes
+from eplab.errors import EplabError, WriteError
+from eplab.integration import Probe, integrate_ensemble
+from eplab.methods import get_method
+from eplab.methods.base import Composition, RungeKutta
+from eplab.model import Model, Resonance
+from eplab.provenance import provenance
+from eplab.studies.base import Progress, StudyResult, summary
+
+# the paper's model of its figures: 4:1 at eps = 0.05, truncated at N = 5
+PAPER_RESONANCE, PAPER_EPS = "4:1", 0.05
+
+
+@dataclass
+class Result:
+    """A study's run: its summary (what `eplab run --json` prints), its series and section
+    points as numpy arrays, and the recording on demand (`save`)."""
+
+    recipe: str
+    overrides: dict[str, Any]
+    computed: StudyResult
+    summary: dict[str, Any]
+
+    @property
+    def parameters(self) -> dict[str, Any]:
+        return self.computed.parameters
+
+    @property
+    def metrics(self) -> dict[str, dict[str, Any]]:
+        """Per method: status, steps, cost and the study's headline numbers."""
+        return self.summary["methods"]
+
+    @property
+    def series(self) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
+        """Per method and quantity (e.g. "energy/tail"): the time axis t and the values."""
+        out: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
+        for s in self.computed.series:
+            name = s.quantity if s.orbit is None else f"{s.quantity}/orbit_{s.orbit}"
+            out.setdefault(s.method, {})[name] = (s.t, s.values)
+        return out
+
+    @property
+    def points(self) -> dict[str, dict[str, np.ndarray]]:
+        """Per method and quantity: section points (n, 2) in (phi, p_phi) of the study's panels."""
+        out: dict[str, dict[str, np.ndarray]] = {}
+        for p in self.computed.points:
+            out.setdefault(p.method, {})[p.quantity] = p.xy
+        return out
+
+    @property
+    def table(self) -> str | None:
+        return self.computed.table
+
+    def save(self, folder: str | Path = "recordings", command: str | None = None) -> Path:
+        """Write the recording into `folder` (created if need be) under the run's own name,
+        never over another file, as `eplab run --out folder` does; returns its path. command:
+        what the manifest says replays the run (default: its `eplab run` line)."""
+        folder = Path(folder)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise WriteError(f"{folder}: cannot write there ({e.strerror})") from None
+        return self.write(folder, command)
+
+    def write(self, folder: Path, command: str | None = None) -> Path:
+        """save() into a folder that must exist: the command line's, checked before the run,
+        which may have vanished since (WriteError, as every failed write)."""
+        from eplab import recording  # rerun loads here: computing needs none of it
+
+        target = Path(folder) / f"{outputs.recording_stem(self.recipe, self.overrides)}.rrd"
+        command = command or " ".join(["eplab", "run", self.recipe,
+                                       *(f"--set '{k}={_toml(v)}'" for k, v in self.overrides.items())])  # fmt: skip
+        return recording.write(self.computed, target, self.summary, command)
+
+
+def _toml(value) -> str:
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    return f'"{value}"' if isinstance(value, str) else repr(value)
+
+
+def run(recipe: str, *, progress: Progress | None = None, stop: threading.Event | None = None,
+        **overrides) -> Result:  # fmt: skip
+    """Run a recipe (a shipped name, see `eplab list`, or a path to a .toml file) with any of
+    its parameters overridden, as `eplab run` does.
+
+    progress(method, fraction) is called as the integrators advance; setting `stop` ends
+    them at their next chunk (the result is then partial).
+
+    >>> r = run("energy-drift", dt=0.05, t_end=100.0, methods=["si", "rk4"])
+    >>> r.metrics["si"]["max_abs_energy_error"] < 1e-5 < r.metrics["rk4"]["max_abs_energy_error"]
+    True
+    >>> t, dH = r.series["si"]["energy/tail"]
+    >>> bool(t[-1] == 100.0 and abs(dH).max() < 1e-5)
+    True
+    """
+    r = recipes.load(recipe)
+    params = recipes.resolve(r, overrides)
+    wall0 = time.perf_counter()
+    computed = r.study.run(params, progress=progress, stop=stop)
+    report = {"recipe": r.name, **summary(computed), "wall_s": round(time.perf_counter() - wall0, 3)}
+    if stop is not None and stop.is_set():
+        report["status"] = "partial"
+    report["versions"] = provenance()
+    return Result(r.name, overrides, computed, report)
+
+
+@dataclass(frozen=True)
+class Orbit:
+    """One integrated orbit: its states at the requested times, where it ended, and the
+    largest |H - H(0)| over every step it took."""
+
+    times: np.ndarray  # (k,)
+    states: np.ndarray  # (k, 4): (Z, Phi, P_z, P_phi) at each time
+    final: np.ndarray  # (4,) at t
+    t: float  # where the orbit ended: t_end, or where it left finite values
+    status: str  # complete, nonfinite, step_underflow
+    steps: int
+    max_energy_error: float
+
+
+def paper_model(resonance: str = PAPER_RESONANCE, eps: float = PAPER_EPS, degree: int = 0) -> Model:
+    """The truncated model of a resonance m:n at eps; degree 0 means its order N."""
+    res = Resonance.parse(resonance)
+    return Model(res, eps, degree or res.degree)
+
+
+def method_of(method) -> Composition | RungeKutta:
+    """A method by name (see eplab.methods.METHODS), or a user's own Composition or RungeKutta."""
+    return method if isinstance(method, (Composition, RungeKutta)) else get_method(method)
+
+
+def integrate(method, x0, t_end: float, *, dt: float | None = None, model: Model | None = None, times=(),
+              rtol: float = 1e-12, atol: float = 1e-12) -> Orbit | list[Orbit]:  # fmt: skip
+    """Integrate x0 = (Z, Phi, P_z, P_phi), or the rows of an (n, 4) array, from t = 0 to t_end.
+
+    method: a name ("si", "rk4", "rk78", ...) or your own Composition or RungeKutta; dt for the
+    fixed-step ones, rtol/atol for the adaptive ones. model: default the paper's 4:1 model at
+    eps = 0.05 (see `paper_model`). times: where to report the states (within [0, t_end]);
+    t_end is always reported. An ensemble runs on every core.
+
+    >>> x0 = paper_model().on_h2_surface(5.0, 0.0, 1.55, 0.0)
+    >>> orbit = integrate("si", x0, 100.0, dt=0.05, times=[50.0])
+    >>> orbit.states.shape, orbit.status
+    ((2, 4), 'complete')
+    >>> bool(orbit.max_energy_error < 1e-5)
+    True
+    """
+    model = model or paper_model()
+    X = np.asarray(x0, dtype=float)
+    if X.shape not in ((4,), (X.shape[0], 4)) or X.ndim > 2:
+        raise EplabError(f"x0 must have shape (4,) or (n, 4), got {X.shape}")
+    samples = np.unique(np.append(np.asarray(times, dtype=float), t_end))
+    orbits = integrate_ensemble(model, method_of(method), X.reshape(-1, 4), t_end, dt=dt, rtol=rtol, atol=atol,
+                                probe=Probe("energy", bins=1, samples=samples))  # fmt: skip
+    out = [Orbit(samples, tr.sampled, tr.state, tr.t, tr.status, tr.steps, float(np.nanmax(np.abs(tr.envelope))))
+           for tr in orbits]  # fmt: skip
+    return out[0] if X.ndim == 1 else out
+
+
+def section(method, points, returns: int, *, dt: float = 0.05, E0: float = 5.0, model: Model | None = None) -> np.ndarray:
+    """The first `returns` returns of the points (phi, p_phi) of Sigma = {z = 0, p_z > 0} on
+    H = E0 under the method's own map: an array (points, returns, 2), NaN where an orbit
+    stopped. model: default the paper's 4:1 model at eps = 0.05.
+
+    >>> P = section("si", [[1.0, 0.0]], 20)
+    >>> P.shape
+    (1, 20, 2)
+    """
+    from eplab.analysis.section_map import SectionMap
+
+    P = SectionMap(model or paper_model(), method_of(method), dt, E0)
+    states = P.lift(points)
+    return P.advance(states, returns)[0]
+
+
+def resonance_domain(resonance: str, eps: float, *, E0: float = 5.0, dt: float = 0.025, method="si",
+                     degree: int = 0, k_max: int = 10_000):  # fmt: skip
+    """Measure the width d_eps of the resonance domain of m:n at eps on H = E0, as deps-fit
+    does for one point: the chain's periodic points, its separatrices, d_eps and the
+    pendulum-model check beside it (eplab.analysis.resonance_domain.ResonanceDomain).
+
+    >>> d = resonance_domain("4:1", 0.05)
+    >>> bool(0.1 < d.d_eps < 0.3 and abs(d.d_check / d.d_eps - 1) < 0.05)
+    True
+    """
+    from eplab.analysis.resonance_domain import resonance_domain as measure
+    from eplab.analysis.section_map import SectionMap
+
+    model = paper_model(resonance, eps, degree)
+    return measure(SectionMap(model, method_of(method), dt, E0), model.resonance, k_max=k_max)
