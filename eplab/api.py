@@ -1,7 +1,7 @@
 """The lab from Python: run a study, integrate an orbit, map a section, measure a resonance domain.
 
 Everything here raises EplabError with the command line's one-line message on bad input.
-The command line (eplab.cli) is a thin layer over `run` and `Result.save`.
+The command line (eplab.cli) is a thin layer over `run` and `Result.write`.
 """
 
 from __future__ import annotations
