@@ -17,7 +17,7 @@ import numpy as np
 from eplab import outputs, recipes
 from eplab.errors import EplabError, WriteError
 from eplab.integration import Probe, integrate_ensemble
-from eplab.methods import get_method
+from eplab.methods import get_method, register
 from eplab.methods.base import Composition, RungeKutta
 from eplab.model import Model, Resonance
 from eplab.provenance import provenance
@@ -98,7 +98,8 @@ def _toml(value) -> str:
 def run(recipe: str, *, progress: Progress | None = None, stop: threading.Event | None = None,
         **overrides) -> Result:  # fmt: skip
     """Run a recipe (a shipped name, see `eplab list`, or a path to a .toml file) with any of
-    its parameters overridden, as `eplab run` does.
+    its parameters overridden, as `eplab run` does. `methods` may hold your own Composition or
+    RungeKutta beside names: it is registered under its name (eplab.methods.register).
 
     progress(method, fraction) is called as the integrators advance; setting `stop` ends
     them at their next chunk (the result is then partial).
@@ -110,6 +111,8 @@ def run(recipe: str, *, progress: Progress | None = None, stop: threading.Event 
     >>> bool(t[-1] == 100.0 and abs(dH).max() < 1e-5)
     True
     """
+    if isinstance(overrides.get("methods"), (list, tuple)):  # a user's own methods by their names
+        overrides = {**overrides, "methods": [m if isinstance(m, str) else register(m) for m in overrides["methods"]]}
     r = recipes.load(recipe)
     params = recipes.resolve(r, overrides)
     wall0 = time.perf_counter()

@@ -25,9 +25,14 @@ from eplab.errors import EplabError
 _QUEUE = None  # a worker's progress queue, set by _worker_init
 
 
-def _worker_init(queue) -> None:
+def _worker_init(queue, user_methods) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt stops
     import numba
+
+    from eplab.methods import register
+
+    for method in user_methods:  # the parent's own methods, known here by the same names
+        register(method)
 
     numba.set_num_threads(1)
     global _QUEUE
@@ -86,8 +91,10 @@ def run_tasks(function, tasks: list, workers: int, cache: TaskCache, progress=No
     context = multiprocessing.get_context("spawn")
     manager = context.Manager()
     queue = manager.Queue()
+    from eplab.methods import USER
+
     pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context, initializer=_worker_init,
-                               initargs=(queue,))  # fmt: skip
+                               initargs=(queue, list(USER.values())))  # fmt: skip
     try:
         futures: dict[Future, Any] = {pool.submit(_run, function, t): t for t in todo}
         pending = set(futures)

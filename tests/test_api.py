@@ -2,6 +2,7 @@
 
 import doctest
 import json
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -9,8 +10,10 @@ from helpers import eplab
 
 import eplab as lab
 from eplab import api
-from eplab.methods import METHODS
+from eplab.integration import step
+from eplab.methods import METHODS, USER, get_method, register
 from eplab.methods.base import Composition, compose
+from eplab.tasks import TaskCache, run_tasks
 
 SHORT = {"t_end": 200.0, "dt": 0.05, "methods": ["si", "rk78"]}
 
@@ -74,6 +77,52 @@ def test_your_own_composition_runs_where_a_method_name_does():
     assert points.shape == (1, 10, 2) and np.isfinite(points).all()
 
 
+def test_a_study_runs_your_own_method_beside_the_shipped_ones():
+    p = 1 / (4 - 4 ** (1 / 3))
+    suzuki4 = Composition("suzuki4", 4, compose(METHODS["strang"].flows, (p, p, 1 - 4 * p, p, p)), "Suzuki (1990)")
+    try:
+        r = lab.run("energy-drift", t_end=100.0, dt=0.05, methods=["si", suzuki4])
+        assert r.summary["parameters"]["methods"] == ["si", "suzuki4"]
+        # both 4th order from Strang steps: Suzuki's five substeps err less than Yoshida's three
+        assert r.metrics["suzuki4"]["max_abs_energy_error"] < r.metrics["si"]["max_abs_energy_error"]
+        other = Composition("suzuki4", 2, METHODS["strang"].flows, "not Suzuki's")
+        with pytest.raises(lab.EplabError, match="another method is already named 'suzuki4'"):
+            lab.run("energy-drift", t_end=100.0, dt=0.05, methods=[other])
+    finally:
+        METHODS.pop("suzuki4", None)
+        USER.pop("suzuki4", None)
+
+
 def test_integrate_refuses_a_state_of_the_wrong_shape():
     with pytest.raises(lab.EplabError, match=r"shape \(4,\) or \(n, 4\)"):
         lab.integrate("si", [0.0, 1.0, 2.0], 1.0, dt=0.1)
+
+
+@dataclass(frozen=True)
+class OneStep:
+    """A task for the worker processes: one step of a method known there by name only."""
+
+    method: str
+    label: str = "one step"
+    cost: float = 1.0
+
+    def key(self) -> str:
+        return self.method
+
+
+def one_step(task: OneStep, report) -> dict:
+    model = lab.paper_model()
+    return {"state": step(model, get_method(task.method), model.on_h2_surface(5.0, 0.0, 1.55, 0.0), 0.05).tolist()}
+
+
+def test_worker_processes_know_the_methods_registered_here():
+    p = 1 / (4 - 4 ** (1 / 3))
+    suzuki4 = Composition("suzuki4", 4, compose(METHODS["strang"].flows, (p, p, 1 - 4 * p, p, p)), "Suzuki (1990)")
+    register(suzuki4)
+    try:
+        (result,) = run_tasks(one_step, [OneStep("suzuki4")], workers=1, cache=TaskCache("")).values()
+        model = lab.paper_model()
+        assert result["state"] == step(model, suzuki4, model.on_h2_surface(5.0, 0.0, 1.55, 0.0), 0.05).tolist()
+    finally:
+        METHODS.pop("suzuki4", None)
+        USER.pop("suzuki4", None)

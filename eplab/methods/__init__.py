@@ -1,6 +1,7 @@
 """The integrators, by name. Each is data (eplab.methods.base) run by a compiled driver."""
 
 from eplab.errors import EplabError
+from eplab.methods.base import Composition, RungeKutta
 from eplab.methods.blanes2013 import ABA864, ABA1064
 from eplab.methods.blanes_moan import BM4, BM6
 from eplab.methods.dop853 import DOP853
@@ -16,6 +17,21 @@ METHODS = {
     m.name: m
     for m in (SI, STRANG, YOSHIDA6_METHOD, YOSHIDA8_METHOD, *SABA, *SABAC, *SBAB, ABA864, ABA1064, BM4, BM6, RK4, RKF78, DOP853)
 }
+
+
+USER: dict = {}  # methods registered at run time (eplab.run), which worker processes are sent too
+
+
+def register(method) -> str:
+    """Make a user's own Composition or RungeKutta known by its name, wherever a study takes
+    method names; returns the name. A name already taken by a different method is refused."""
+    if not isinstance(method, (Composition, RungeKutta)):
+        raise EplabError(f"{method!r} is not a method: a name, a Composition or a RungeKutta")
+    known = METHODS.get(method.name)
+    if known is not None and known != method:
+        raise EplabError(f"another method is already named {method.name!r}")
+    METHODS[method.name] = USER[method.name] = method
+    return method.name
 
 
 def get_method(name: str):

@@ -94,7 +94,8 @@ class Task:
         return f"{self.method} {self.resonance} eps={self.eps:.4g}"
 
     def key(self) -> str:
-        text = json.dumps([asdict(self), eplab.__version__, CACHE_FORMAT], sort_keys=True)
+        # the method's data, not only its name: a user's own method may reuse a name
+        text = json.dumps([asdict(self), repr(get_method(self.method)), eplab.__version__, CACHE_FORMAT], sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
