@@ -1,0 +1,23 @@
+"""The notebooks of docs/notebooks, kept as text, run through a real Jupyter kernel; their cells
+assert the numbers they show."""
+
+from pathlib import Path
+
+import jupytext
+import pytest
+from nbclient import NotebookClient
+
+NOTEBOOKS = sorted((Path(__file__).parent.parent / "docs" / "notebooks").glob("*.py"))
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_the_notebook_runs_and_its_checks_hold(path):
+    notebook = jupytext.read(path)
+    NotebookClient(notebook, kernel_name="python3", timeout=600, resources={"metadata": {"path": str(path.parent)}}).execute()
+    outputs = [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.get("outputs", [])]
+    assert not [o for o in outputs if o.output_type == "error"]
+    assert any(o.output_type == "stream" for o in outputs)  # it showed its numbers
+
+
+def test_there_are_two_notebooks():
+    assert [p.stem for p in NOTEBOOKS] == ["paper", "your_method"]
