@@ -67,6 +67,23 @@ class Result:
     def table(self) -> str | None:
         return self.computed.table
 
+    def _repr_mimebundle_(self, include=None, exclude=None):
+        """In Jupyter: the recording in rerun's viewer, inline (with eplab[notebook]), above the
+        run's table; elsewhere, or without the viewer, the table alone."""
+        import tempfile
+
+        from eplab import recording
+
+        text = {"text/plain": self.table or f"{self.recipe}: {self.summary['status']}, methods {list(self.metrics)}"}
+        try:
+            with tempfile.TemporaryDirectory() as folder:
+                viewer = recording.notebook_viewer(self.write(Path(folder)))
+        except EplabError:
+            return text
+        bundle = viewer._repr_mimebundle_(include=include, exclude=exclude)
+        data, metadata = bundle if isinstance(bundle, tuple) else (bundle, {})  # anywidget gives both
+        return {**data, **text}, metadata
+
     def save(self, folder: str | Path = "recordings", command: str | None = None) -> Path:
         """Write the recording into `folder` (created if need be) under the run's own name,
         never over another file, as `eplab run --out folder` does; returns its path. command:

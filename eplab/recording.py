@@ -23,7 +23,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from eplab import outputs
-from eplab.errors import WriteError
+from eplab.errors import EplabError, WriteError
 from eplab.provenance import manifest_markdown
 from eplab.studies.base import Panel, Series, StudyResult, colour
 
@@ -216,3 +216,15 @@ def _property(value):
     if isinstance(value, list):
         return ",".join(value) if all(isinstance(v, str) for v in value) else json.dumps(value)
     return value
+
+
+def notebook_viewer(path: Path, width: int | str = "auto", height: int = 720):
+    """rerun's viewer as a Jupyter widget, showing the recording at path (eplab[notebook])."""
+    try:
+        from rerun_notebook import Viewer
+    except ImportError:
+        raise EplabError("the notebook viewer needs rerun's notebook package: pip install 'eplab[notebook]'") from None
+    viewer = Viewer(width=width, height=height)
+    viewer.send_rrd(Path(path).read_bytes())  # queued until the front end says it is ready
+    return viewer
+

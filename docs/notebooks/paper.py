@@ -22,6 +22,13 @@ assert drift.metrics["rk4"]["max_abs_energy_error"] > 1.0
 assert drift.metrics["rk78"]["max_abs_energy_error"] < 1e-6
 
 # %% [markdown]
+# A result shows its recording inline, in rerun's viewer (with `pip install 'eplab[notebook]'`),
+# the methods side by side as in `eplab view`:
+
+# %%
+drift
+
+# %% [markdown]
 # The last 10 s of SI's H - H(0) at every step, as numpy arrays:
 
 # %%
