@@ -87,7 +87,13 @@ class Result:
     def save(self, folder: str | Path = "recordings", command: str | None = None) -> Path:
         """Write the recording into `folder` (created if need be) under the run's own name,
         never over another file, as `eplab run --out folder` does; returns its path. command:
-        what the manifest says replays the run (default: its `eplab run` line)."""
+        what the manifest says replays the run (default: its `eplab run` line).
+
+        >>> import tempfile
+        >>> with tempfile.TemporaryDirectory() as folder:
+        ...     print(run("energy-drift", dt=0.05, t_end=10.0, methods=["si"]).save(folder).name)
+        energy-drift_dt=0.05_t_end=10.0_methods=si.rrd
+        """
         folder = Path(folder)
         try:
             folder.mkdir(parents=True, exist_ok=True)
@@ -156,13 +162,22 @@ class Orbit:
 
 
 def paper_model(resonance: str = PAPER_RESONANCE, eps: float = PAPER_EPS, degree: int = 0) -> Model:
-    """The truncated model of a resonance m:n at eps; degree 0 means its order N."""
+    """The truncated model of a resonance m:n at eps; degree 0 means its order N.
+
+    >>> model = paper_model("6:1", 0.05)
+    >>> model.degree, [float(w) for w in model.frequencies]
+    (7, [6.0, 1.0])
+    """
     res = Resonance.parse(resonance)
     return Model(res, eps, degree or res.degree)
 
 
 def method_of(method) -> Composition | RungeKutta:
-    """A method by name (see eplab.methods.METHODS), or a user's own Composition or RungeKutta."""
+    """A method by name (see eplab.methods.METHODS), or a user's own Composition or RungeKutta.
+
+    >>> method_of("si").order, method_of(method_of("rk4")).name
+    (4, 'rk4')
+    """
     return method if isinstance(method, (Composition, RungeKutta)) else get_method(method)
 
 
