@@ -17,10 +17,14 @@ def test_the_notebook_runs_and_its_checks_hold(path):
     outputs = [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.get("outputs", [])]
     assert not [o for o in outputs if o.output_type == "error"]
     assert any(o.output_type == "stream" for o in outputs)  # it showed its numbers
-    if path.stem == "paper":  # a result displayed: rerun's viewer as a widget, the table as text
-        shown = [o for o in outputs if o.output_type == "execute_result"]
-        assert shown and "application/vnd.jupyter.widget-view+json" in shown[0].data
-        assert shown[0].data["text/plain"].startswith("energy-drift: complete")
+    # each displays a result: rerun's viewer as a widget, the run as text beside it
+    (shown,) = [o for o in outputs if o.output_type == "execute_result"]
+    assert "application/vnd.jupyter.widget-view+json" in shown.data
+    assert shown.data["text/plain"].startswith({"paper": "energy-drift: complete", "your_method": "energy-drift: x0"}[path.stem])
+
+
+def test_the_paper_is_in_ten_cells():
+    assert len(jupytext.read(NOTEBOOKS[0]).cells) == 10
 
 
 def test_there_are_two_notebooks():

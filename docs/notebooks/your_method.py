@@ -44,6 +44,6 @@ assert all(2 * evaluations["suzuki4", dt] == 3 * evaluations["si", dt] for dt in
 assert all(10 * error["suzuki4", dt] < error["si", dt] for dt in (0.1, 0.05, 0.025))
 assert error["suzuki4", 0.05] < error["si", 0.025]  # 120000 evaluations against 160000
 
-# %% [markdown]
-# The work-precision diagram is in the recording, with both methods' lines:
-# `wp.save("recordings")`, then `eplab view` the file it names.
+# %%
+# the work-precision diagram, inline in rerun's viewer (pip install 'eplab[notebook]')
+wp
