@@ -24,3 +24,7 @@ def __getattr__(name: str):
 
         return getattr(api, name)
     raise AttributeError(f"module 'eplab' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted([*globals(), *__all__])
