@@ -32,6 +32,7 @@ class SectionMap:
             raise EplabError(f"the section map needs a fixed-step method; {self.method.name} is adaptive")
         if not self.dt > 0:
             raise EplabError(f"dt = {self.dt} must be positive")
+        self.model.check_energy(self.energy)
 
     def lift(self, xy) -> np.ndarray:
         """States (Z = 0, Phi, P_z > 0, P_phi) above points of Sigma; NaN rows off the level."""

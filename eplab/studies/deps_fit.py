@@ -63,7 +63,8 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
     resonances = [Resonance.parse(r) for r in params["resonances"]]
     for eps in params["eps"]:
         for r in resonances:
-            Model(r, eps, params["degree"] or r.degree, full=is_full(params["model"]))  # checks eps and degree
+            model = Model(r, eps, params["degree"] or r.degree, full=is_full(params["model"]))  # checks eps, degree
+            model.check_energy(params["E0"])
     for name in params["methods"]:
         if get_method(name).adaptive:
             raise EplabError(f"method {name}: the section map needs a fixed-step method")
