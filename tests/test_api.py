@@ -16,6 +16,8 @@ from eplab.methods.base import Composition, compose
 from eplab.tasks import TaskCache, run_tasks
 
 SHORT = {"t_end": 200.0, "dt": 0.05, "methods": ["si", "rk78"]}
+P = 1 / (4 - 4 ** (1 / 3))  # Suzuki (1990): five Strang steps, fourth order
+SUZUKI4 = Composition("suzuki4", 4, compose(METHODS["strang"].flows, (P, P, 1 - 4 * P, P, P)), "Suzuki (1990)")
 
 
 def test_every_example_in_the_docstrings_runs():
@@ -68,29 +70,29 @@ def test_an_ensemble_equals_its_orbits():
 
 
 def test_your_own_composition_runs_where_a_method_name_does():
-    p = 1 / (4 - 4 ** (1 / 3))  # Suzuki (1990): five Strang steps, fourth order
-    suzuki4 = Composition("suzuki4", 4, compose(METHODS["strang"].flows, (p, p, 1 - 4 * p, p, p)), "Suzuki (1990)")
     x0 = lab.paper_model().on_h2_surface(5.0, 0.0, 1.55, 0.0)
-    errors = [lab.integrate(suzuki4, x0, 100.0, dt=dt).max_energy_error for dt in (0.1, 0.05)]
+    errors = [lab.integrate(SUZUKI4, x0, 100.0, dt=dt).max_energy_error for dt in (0.1, 0.05)]
     assert 3.5 < np.log2(errors[0] / errors[1]) < 4.5  # H - H(0) of a 4th-order method: O(dt^4)
-    points = lab.section(suzuki4, [[1.0, 0.0]], 10)
+    points = lab.section(SUZUKI4, [[1.0, 0.0]], 10)
     assert points.shape == (1, 10, 2) and np.isfinite(points).all()
 
 
-def test_a_study_runs_your_own_method_beside_the_shipped_ones():
-    p = 1 / (4 - 4 ** (1 / 3))
-    suzuki4 = Composition("suzuki4", 4, compose(METHODS["strang"].flows, (p, p, 1 - 4 * p, p, p)), "Suzuki (1990)")
-    try:
-        r = lab.run("energy-drift", t_end=100.0, dt=0.05, methods=["si", suzuki4])
-        assert r.summary["parameters"]["methods"] == ["si", "suzuki4"]
-        # both 4th order from Strang steps: Suzuki's five substeps err less than Yoshida's three
-        assert r.metrics["suzuki4"]["max_abs_energy_error"] < r.metrics["si"]["max_abs_energy_error"]
-        other = Composition("suzuki4", 2, METHODS["strang"].flows, "not Suzuki's")
-        with pytest.raises(lab.EplabError, match="another method is already named 'suzuki4'"):
-            lab.run("energy-drift", t_end=100.0, dt=0.05, methods=[other])
-    finally:
-        METHODS.pop("suzuki4", None)
-        USER.pop("suzuki4", None)
+@pytest.fixture
+def suzuki4_registered_here():
+    """SUZUKI4 known by name for the test, forgotten after it."""
+    yield SUZUKI4
+    METHODS.pop("suzuki4", None)
+    USER.pop("suzuki4", None)
+
+
+def test_a_study_runs_your_own_method_beside_the_shipped_ones(suzuki4_registered_here):
+    r = lab.run("energy-drift", t_end=100.0, dt=0.05, methods=["si", suzuki4_registered_here])
+    assert r.summary["parameters"]["methods"] == ["si", "suzuki4"]
+    # both 4th order from Strang steps: Suzuki's five substeps err less than Yoshida's three
+    assert r.metrics["suzuki4"]["max_abs_energy_error"] < r.metrics["si"]["max_abs_energy_error"]
+    other = Composition("suzuki4", 2, METHODS["strang"].flows, "not Suzuki's")
+    with pytest.raises(lab.EplabError, match="another method is already named 'suzuki4'"):
+        lab.run("energy-drift", t_end=100.0, dt=0.05, methods=[other])
 
 
 def test_integrate_refuses_a_state_of_the_wrong_shape():
@@ -115,14 +117,8 @@ def one_step(task: OneStep, report) -> dict:
     return {"state": step(model, get_method(task.method), model.on_h2_surface(5.0, 0.0, 1.55, 0.0), 0.05).tolist()}
 
 
-def test_worker_processes_know_the_methods_registered_here():
-    p = 1 / (4 - 4 ** (1 / 3))
-    suzuki4 = Composition("suzuki4", 4, compose(METHODS["strang"].flows, (p, p, 1 - 4 * p, p, p)), "Suzuki (1990)")
-    register(suzuki4)
-    try:
-        (result,) = run_tasks(one_step, [OneStep("suzuki4")], workers=1, cache=TaskCache("")).values()
-        model = lab.paper_model()
-        assert result["state"] == step(model, suzuki4, model.on_h2_surface(5.0, 0.0, 1.55, 0.0), 0.05).tolist()
-    finally:
-        METHODS.pop("suzuki4", None)
-        USER.pop("suzuki4", None)
+def test_worker_processes_know_the_methods_registered_here(suzuki4_registered_here):
+    register(suzuki4_registered_here)
+    (result,) = run_tasks(one_step, [OneStep("suzuki4")], workers=1, cache=TaskCache("")).values()
+    model = lab.paper_model()
+    assert result["state"] == step(model, SUZUKI4, model.on_h2_surface(5.0, 0.0, 1.55, 0.0), 0.05).tolist()
