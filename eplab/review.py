@@ -45,9 +45,10 @@ class Recorded:
         return self.summary["study"]
 
 
-def check_recording(path: Path) -> None:
-    """That path is an eplab recording rerun can read; else one line (EplabError): not a
-    recording, a truncated one (its writer stopped mid-write), or another program's."""
+def check_recording(path: Path) -> RrdReader:
+    """rerun's reader of path if it is an eplab recording rerun can read; else one line
+    (EplabError): not a recording, a truncated one (its writer stopped mid-write), or another
+    program's."""
     if not path.is_file():
         raise EplabError(f"{path}: a directory, not a recording" if path.is_dir() else f"{path}: no such recording")
     with path.open("rb") as f:
@@ -66,12 +67,12 @@ def check_recording(path: Path) -> None:
     apps = sorted({r.application_id for r in reader.recordings()})
     if apps != [APPLICATION_ID]:
         raise EplabError(f"{path}: not an eplab recording (application {', '.join(apps) or 'none'})")
+    return reader
 
 
 def read(path: str | Path) -> Recorded:
     path = Path(path)
-    check_recording(path)
-    chunks = list(RrdReader(str(path)).stream().to_chunks())
+    chunks = list(check_recording(path).stream().to_chunks())
     summary, pieces = None, {}
     for ch in chunks:
         batch = ch.to_record_batch()

@@ -3,6 +3,7 @@
 import contextlib
 import io
 import json
+import logging
 import os
 import re
 import shutil
@@ -213,13 +214,13 @@ def run_in_process(argv: list[str]) -> tuple[int, str, str]:
     """eplab's main() as the console script runs it: (exit code, stdout, stderr)."""
     out, err = io.StringIO(), io.StringIO()
     old, sys.argv = sys.argv, ["eplab", *argv]
-    handlers = list(cli.logging.getLogger("eplab").handlers)
+    handlers = list(logging.getLogger("eplab").handlers)
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), pytest.raises(SystemExit) as stop:
             cli.main()
     finally:
         sys.argv = old
-        cli.logging.getLogger("eplab").handlers[:] = handlers
+        logging.getLogger("eplab").handlers[:] = handlers
     return stop.value.code, out.getvalue(), err.getvalue()
 
 
