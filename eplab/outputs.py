@@ -84,14 +84,6 @@ def numbered(target: Path, n: int) -> Path:
     return target if n == 1 else target.with_name(f"{target.stem}-{n}{target.suffix}")
 
 
-def first_free(target: Path) -> Path:
-    """The first of target, target-2, ... that does not exist now (a later run may take it)."""
-    n = 1
-    while numbered(target, n).exists():
-        n += 1
-    return numbered(target, n)
-
-
 class Output:
     """A file being written: `with Output(target) as out:` write out.tmp, then out.path is
     where it landed. unique: never replace (target-2, ... when taken); else replace target."""
