@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from eplab import outputs, recipes
+from eplab import outputs, recipes, tasks
 from eplab.errors import EplabError, WriteError
 from eplab.integration import Probe, integrate_ensemble
 from eplab.methods import get_method, register
@@ -119,13 +119,15 @@ def _toml(value) -> str:
 
 
 def run(recipe: str, *, progress: Progress | None = None, stop: threading.Event | None = None,
-        **overrides) -> Result:  # fmt: skip
+        scheduler: str | None = None, **overrides) -> Result:  # fmt: skip
     """Run a recipe (a shipped name, see `eplab list`, or a path to a .toml file) with any of
     its parameters overridden, as `eplab run` does. `methods` may hold your own Composition or
     RungeKutta beside names: it is registered under its name (eplab.methods.register).
 
     progress(method, fraction) is called as the integrators advance; setting `stop` ends
-    them at their next chunk (the result is then partial).
+    them at their next chunk (the result is then partial). scheduler: the address of a dask
+    scheduler (tcp://HOST:PORT) for a study that runs tasks (deps-fit); default
+    $EPLAB_SCHEDULER, else a local cluster.
 
     >>> r = run("energy-drift", dt=0.05, t_end=100.0, methods=["si", "rk4"])
     >>> r.metrics["si"]["max_abs_energy_error"] < 1e-5 < r.metrics["rk4"]["max_abs_energy_error"]
@@ -138,8 +140,11 @@ def run(recipe: str, *, progress: Progress | None = None, stop: threading.Event 
         overrides = {**overrides, "methods": [m if isinstance(m, str) else register(m) for m in overrides["methods"]]}
     r = recipes.load(recipe)
     params = recipes.resolve(r, overrides)
+    on = {"scheduler": tasks.scheduler_address(scheduler)} if r.study.cluster else {}
+    if scheduler is not None and not r.study.cluster:
+        raise EplabError(f"study {r.study.name} runs in this process: a scheduler is for deps-fit and sweeps")
     wall0 = time.perf_counter()
-    computed = r.study.run(params, progress=progress, stop=stop)
+    computed = r.study.run(params, progress=progress, stop=stop, **on)
     report = {"recipe": r.name, **summary(computed), "wall_s": round(time.perf_counter() - wall0, 3)}
     if stop is not None and stop.is_set():
         report["status"] = "partial"

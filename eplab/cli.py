@@ -1,7 +1,8 @@
 """The eplab command line: list, show and run recipes.
 
 Bad input is one line on stderr and exit code 2. A recording that cannot be written (a full
-disk, a folder gone) is one line and exit code 3, after the run's numbers. Ctrl-C or SIGTERM
+disk, a folder gone) is one line and exit code 3, after the run's numbers; a dask scheduler
+unreachable or lost is one line and exit code 4 (after a partial recording, if it was lost). Ctrl-C or SIGTERM
 stops the integrators at their next chunk; what they computed is written as a recording marked
 partial, and the exit code is 128 + the signal number.
 """
@@ -23,10 +24,11 @@ import typer
 from typer._click.exceptions import ClickException  # typer >= 0.29 vendors click
 
 from eplab import recipes
-from eplab.errors import EplabError, WriteError
+from eplab.errors import ClusterError, EplabError, WriteError
 from eplab.studies.base import columns
 
 WRITE_FAILED = 3  # the run's numbers printed, its recording not written
+CLUSTER_LOST = 4  # the dask scheduler unreachable or gone; finished tasks kept in the cache
 
 app = typer.Typer(
     add_completion=False,
@@ -56,13 +58,17 @@ def show(recipe: Annotated[str, typer.Argument(help="recipe name or path to a .t
 
 
 class ProgressReport:
-    """Per-method progress on stderr: bars on a terminal, a line per 10% elsewhere.
-    `started`, if given, is called once, at the first report: the integrators are running."""
+    """Per-method (or per-task) progress on stderr: bars on a terminal, a line per 10%
+    elsewhere; with `overall`, also the mean of them all under that label. `started`, if
+    given, is called once, at the first report: the integrators are running."""
 
-    def __init__(self, methods: list[str], started: Callable[[], None] | None = None):
+    def __init__(self, methods: list[str], started: Callable[[], None] | None = None, overall: str | None = None):
         self.lock = threading.Lock()
         self.started = started
         self.tty = sys.stderr.isatty()
+        self.fractions = dict.fromkeys(methods, 0.0)
+        self.overall = overall
+        methods = methods + [overall] if overall else methods
         self.shown = {m: -1 for m in methods}
         if self.tty:
             from rich.console import Console
@@ -87,6 +93,9 @@ class ProgressReport:
                 started, self.started = self.started, None
             if started:
                 started()
+        if self.overall and method != self.overall:
+            self.fractions[method] = fraction
+            self(self.overall, sum(self.fractions.values()) / len(self.fractions))
         if self.tty:
             self.bars.update(self.tasks[method], completed=fraction)
             return
@@ -127,6 +136,8 @@ def run(
     set_: Annotated[list[str] | None, typer.Option("--set", help="key=value for any other parameter")] = None,
     out: Annotated[Path, typer.Option(help="directory for the recording")] = Path("recordings"),
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as one JSON object")] = False,
+    scheduler: Annotated[str | None, typer.Option(help="dask scheduler tcp://HOST:PORT for deps-fit's tasks "
+                                                       "(default $EPLAB_SCHEDULER, else a local cluster)")] = None,
 ) -> None:
     """Run a recipe and write its recording."""
     from eplab import api, outputs
@@ -144,8 +155,9 @@ def run(
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with ProgressReport(r.study.labels(params), started=_load_recording) as progress:
-            result = api.run(recipe, progress=progress, stop=stop, **overrides)
+        overall = "all tasks" if r.study.cluster else None
+        with ProgressReport(r.study.labels(params), started=_load_recording, overall=overall) as progress:
+            result = api.run(recipe, progress=progress, stop=stop, scheduler=scheduler, **overrides)
         summary = result.summary
         try:
             path = result.write(out, shlex.join(["eplab", *sys.argv[1:]]))
@@ -171,6 +183,67 @@ def run(
     if caught:
         typer.echo(f"eplab: interrupted by {signal.Signals(caught[0]).name}; recording is partial", err=True)
         raise typer.Exit(128 + caught[0])
+    if summary.get("cluster_lost"):
+        typer.echo(f"eplab: error: {summary['cluster_lost']}; recording is partial", err=True)
+        raise typer.Exit(CLUSTER_LOST)
+
+
+@app.command()
+def sweep(
+    recipe: Annotated[str, typer.Argument(help="recipe name (see `eplab list`) or path to a .toml file")],
+    grid: Annotated[list[str] | None, typer.Option(help="key=v1,v2,... swept (repeat for a product of grids); "
+                                                        "default: the recipe's [sweep]")] = None,
+    methods: Annotated[str | None, typer.Option(help="comma-separated, e.g. si,rk4,rk78")] = None,
+    set_: Annotated[list[str] | None, typer.Option("--set", help="key=value at every point")] = None,
+    out: Annotated[Path, typer.Option(help="directory for the recordings")] = Path("recordings"),
+    workers: Annotated[int, typer.Option(help="worker processes of the local cluster (0: one per core)")] = 0,
+    scheduler: Annotated[str | None, typer.Option(help="dask scheduler tcp://HOST:PORT "
+                                                       "(default $EPLAB_SCHEDULER, else a local cluster)")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print the summary as one JSON object")] = False,
+) -> None:
+    """Run a recipe at every point of a grid, one recording each, and a summary of their metrics."""
+    from eplab import outputs
+    from eplab import sweep as sweeps
+    from eplab.tasks import scheduler_address
+
+    overrides = {"methods": methods} if methods is not None else {}
+    overrides.update(recipes.parse_assignments(set_ or []))
+    grids = recipes.parse_grid(grid or [])
+    if workers < 0:
+        raise EplabError(f"--workers {workers} must be 0 (one per core) or more")
+    r, grids, points = sweeps.plan(recipe, grids, overrides)
+    address = scheduler_address(scheduler)
+    outputs.check_writable(out)
+    stop, caught = threading.Event(), []
+
+    def on_signal(signum, frame):
+        caught.append(signum)
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with ProgressReport([p.label for p in points], started=_load_recording, overall="sweep") as progress:
+            result = sweeps.run(recipe, grids, overrides, out, workers=workers, scheduler=address, progress=progress,
+                                stop=stop)  # fmt: skip
+        from eplab import recording
+
+        command = shlex.join(["eplab", *sys.argv[1:]])
+        path = recording.write_sweep(result, out / f"{sweeps.stem(r.name, grids, overrides)}.rrd", command)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    summary = {**result.summary(), "recording": str(path)}
+    if as_json:
+        typer.echo(json.dumps(summary))
+    else:
+        typer.echo(sweeps.table(result))
+        typer.echo(f"recording: {path}  ({summary['status']})")
+    if caught:
+        typer.echo(f"eplab: interrupted by {signal.Signals(caught[0]).name}; the sweep is partial", err=True)
+        raise typer.Exit(128 + caught[0])
+    if result.lost:
+        typer.echo(f"eplab: error: {result.lost}; the sweep is partial", err=True)
+        raise typer.Exit(CLUSTER_LOST)
 
 
 @app.command()
@@ -252,6 +325,9 @@ def main() -> None:
     except WriteError as e:
         print(f"eplab: error: {e}", file=sys.stderr)
         sys.exit(WRITE_FAILED)
+    except ClusterError as e:
+        print(f"eplab: error: {e}", file=sys.stderr)
+        sys.exit(CLUSTER_LOST)
     except EplabError as e:
         print(f"eplab: error: {e}", file=sys.stderr)
         sys.exit(2)

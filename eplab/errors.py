@@ -7,3 +7,7 @@ class EplabError(Exception):
 
 class WriteError(EplabError):
     """A result computed but not written (a full disk, a folder gone or read-only): exit code 3."""
+
+
+class ClusterError(EplabError):
+    """The scheduler unreachable, or lost during a run (finished tasks kept): exit code 4."""

@@ -149,8 +149,9 @@ _CORES = numba.config.NUMBA_NUM_THREADS
 
 def on_every_core(function, jobs: list) -> None:
     """function(job) for every job in spawned processes, one per core: for compiling, which
-    numba does one function at a time in a process. In this process if one core or job."""
-    if len(jobs) < 2 or _CORES < 2:
+    numba does one function at a time in a process. In this process if one core or job, or
+    in a daemon process (a dask worker), which may have no children."""
+    if len(jobs) < 2 or _CORES < 2 or multiprocessing.current_process().daemon:
         for job in jobs:
             function(job)
         return

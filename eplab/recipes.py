@@ -8,7 +8,7 @@ file works as a recipe too.
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,7 @@ def available() -> dict[str, Path]:
     return {p.stem: p for p in sorted(recipe_dir().glob("*.toml"))}
 
 
-TOP_LEVEL = {"study", "title", "parameters"}
+TOP_LEVEL = {"study", "title", "parameters", "sweep"}
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,7 @@ class Recipe:
     study: Study
     title: str
     parameters: dict[str, Any]
+    sweep: dict[str, list] = field(default_factory=dict)  # its default grid for `eplab sweep`
 
 
 def load(name_or_path: str) -> Recipe:
@@ -68,7 +69,10 @@ def load(name_or_path: str) -> Recipe:
     parameters = data.get("parameters", {})
     if not isinstance(parameters, dict):
         raise EplabError(f"{path}: [parameters] must be a table")
-    return Recipe(path.stem, path, STUDIES[study], title, parameters)
+    sweep = data.get("sweep", {})
+    if not isinstance(sweep, dict) or not all(isinstance(v, list) and v for v in sweep.values()):
+        raise EplabError(f"{path}: [sweep] must be a table of non-empty lists, one per swept parameter")
+    return Recipe(path.stem, path, STUDIES[study], title, parameters, sweep)
 
 
 def parse_value(text: str) -> Any:
@@ -77,6 +81,18 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+
+
+def parse_grid(items: list[str]) -> dict[str, list]:
+    """--grid key=v1,v2,... (or key=[v1, v2, ...] in TOML) as {key: [v1, v2, ...]}."""
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip() or not text.strip():
+            raise EplabError(f"--grid takes key=v1,v2,..., got {item!r}")
+        value = parse_value(text.strip())
+        out[key.strip()] = value if isinstance(value, list) else [parse_value(v.strip()) for v in text.split(",")]
+    return out
 
 
 def parse_assignments(items: list[str]) -> dict[str, Any]:

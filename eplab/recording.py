@@ -228,3 +228,47 @@ def notebook_viewer(path: Path, width: int | str = "auto", height: int = 720):
     viewer.send_rrd(Path(path).read_bytes())  # queued until the front end says it is ready
     return viewer
 
+
+
+def write_sweep(result, target: Path, command: str) -> Path:
+    """A sweep's summary (eplab.sweep.SweepResult): per headline metric a plot of log10 |metric|
+    of every method against the sweep's points in grid order, and the table in the manifest."""
+    from eplab.provenance import provenance
+    from eplab.sweep import table
+
+    summary = result.summary()
+    methods = list(dict.fromkeys(m for p in result.points for m in p["methods"]))
+    grid = "; ".join(f"{k} = {', '.join(map(str, v))}" for k, v in result.grid.items())
+    views = []
+    for metric, meaning in result.metrics.items():
+        views.append(rrb.TimeSeriesView(
+            name=f"log10 {meaning}, per point of {grid}", origin=f"/sweep/{metric}",
+            plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
+            time_ranges=[rrb.VisibleTimeRange("point", start=rrb.TimeRangeBoundary.infinite(),
+                                              end=rrb.TimeRangeBoundary.infinite())]))  # fmt: skip
+    blueprint_ = rrb.Blueprint(rrb.Vertical(*views, rrb.TextDocumentView(name="Manifest", origin="/manifest")),
+                               rrb.TimePanel(state="collapsed", timeline="point"), collapse_panels=True)  # fmt: skip
+
+    def send(rec) -> None:
+        rec.send_recording_name(f"sweep of {result.recipe} ({summary['status']})")
+        for i, m in enumerate(methods):
+            for metric in result.metrics:
+                values = [(k, p["methods"][m].get(metric)) for k, p in enumerate(result.points) if m in p["methods"]]
+                values = [(k, np.log10(abs(v))) for k, v in values if isinstance(v, (int, float)) and v and np.isfinite(v)]
+                if not values:
+                    continue
+                path_ = f"/sweep/{metric}/{m}"
+                rec.log(path_, rr.SeriesLines(colors=[colour(m, i)], names=[m], widths=[1.5]), static=True)
+                rec.log(path_, rr.SeriesPoints(colors=[colour(m, i)], names=[m], marker_sizes=[4.0]), static=True)
+                k, v = np.array(values).T
+                rec.send_columns(path_, indexes=[rr.TimeColumn("point", sequence=k.astype(np.int64))],
+                                 columns=rr.Scalars.columns(scalars=v))  # fmt: skip
+        text = "\n".join([f"# sweep of {result.recipe}: {summary['status']}", "", f"`{command}`", "", "```",
+                          table(result), "```", "", "| point | recording |", "|---|---|",
+                          *(f"| {k} | {p['recording'] or p['status']} |" for k, p in enumerate(result.points))])  # fmt: skip
+        rec.log("/manifest", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+        rec.send_property("manifest", rr.AnyValues(recipe=result.recipe, study="sweep", status=summary["status"],
+                                                   command=command, summary_json=json.dumps(summary),
+                                                   **{k: str(v) for k, v in provenance().items()}))  # fmt: skip
+
+    return save(target, target.stem, blueprint_, send)

@@ -1,81 +1,177 @@
-"""Independent tasks run in worker processes, each finished one cached on disk.
+"""Independent tasks on dask.distributed, every finished one cached on the client as it arrives.
 
-A task is a frozen dataclass with a `label` (for progress), a `key()` (for the cache) and a
-`cost` (the costliest run first, so the last to finish is a cheap one). The function is
-called in a worker as function(task, report) with report(fraction) for progress; it returns
-a JSON-ready dict, with "error" set when the task failed (cached like any result; a worker
-that crashed is not, and its task runs again next time). Workers
-are spawned processes with one numba thread each: the parallelism is across tasks, and a
-cluster executor could run the same tasks.
+A task is a frozen dataclass with a `label` (progress), a `key()` (its own data, for the
+cache) and a `cost` (the costliest are submitted first, so the last to finish is a cheap one).
+function(task, report) runs on a worker, report(fraction) telling its progress; it returns a
+value that `keep` (on the client, default: the value itself) turns into a JSON-ready dict,
+with "error" set when the task failed. A task's own failure is its result and is cached like
+any other; a worker lost in the middle of a task (killed, out of memory) costs only that task,
+which the scheduler runs again on another worker.
+
+The cluster: a LocalCluster of `workers` processes, one thread each, on 127.0.0.1, or an
+existing scheduler by its address (`--scheduler`, or EPLAB_SCHEDULER). The cache is keyed by
+the task and by eplab's own code (provenance.code_digest), so a change of the code never
+serves a stale result.
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
 import json
-import multiprocessing
+import logging
 import os
+import re
 import signal
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import asdict
+import threading
+import uuid
+from collections.abc import Callable
+from contextlib import ExitStack, contextmanager
+from dataclasses import asdict, is_dataclass
 from pathlib import Path
 from typing import Any
 
-from eplab.errors import EplabError
+from eplab.errors import ClusterError, EplabError
+from eplab.provenance import code_digest
 
-_QUEUE = None  # a worker's progress queue, set by _worker_init
-
-
-def _worker_init(queue, user_methods) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt stops
-    import numba
-
-    from eplab.methods import register
-
-    for method in user_methods:  # the parent's own methods, known here by the same names
-        register(method)
-
-    numba.set_num_threads(1)
-    global _QUEUE
-    _QUEUE = queue
+SCHEDULER_ENV = "EPLAB_SCHEDULER"
+CONNECT_S = 10  # how long a scheduler has to answer
+log = logging.getLogger(__name__)
+ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):\d{1,5}$")
 
 
-def _run(function, task) -> dict[str, Any]:
-    return function(task, lambda fraction: _QUEUE.put((task.label, fraction)))
+def task_id(task) -> str:
+    """The task and the code that computes it, in 24 hex digits."""
+    return hashlib.sha256(f"{task.key()} {code_digest()}".encode()).hexdigest()[:24]
 
 
 class TaskCache:
-    """Finished tasks as JSON files named by the task's key (written whole, then renamed)."""
+    """Finished tasks as JSON files named by the task's key and the code's digest (written
+    whole, then renamed). `valid(value)` may refuse a cached value (its recording deleted)."""
 
-    def __init__(self, directory: str):
+    def __init__(self, directory: str | Path, valid: Callable[[dict], bool] = lambda value: True):
         self.dir = Path(directory) if directory else None
+        self.valid = valid
         if self.dir is not None:
             try:
                 self.dir.mkdir(parents=True, exist_ok=True)
             except OSError as e:
                 raise EplabError(f"cache {self.dir}: cannot create it ({e.strerror})") from None
 
+    def path(self, task) -> Path | None:
+        return None if self.dir is None else self.dir / f"{task_id(task)}.json"
+
     def get(self, task) -> dict[str, Any] | None:
-        path = self.dir / f"{task.key()}.json" if self.dir is not None else None
+        path = self.path(task)
         if path is None or not path.is_file():
             return None
         try:
-            return json.loads(path.read_text())
+            value = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError):
             return None  # unreadable: run it again
+        return value if self.valid(value) else None
 
     def put(self, task, value: dict[str, Any]) -> None:
-        if self.dir is None:
+        path = self.path(task)
+        if path is None:
             return
-        path = self.dir / f"{task.key()}.json"
         tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
         tmp.write_text(json.dumps(value))
         tmp.replace(path)
 
 
-def run_tasks(function, tasks: list, workers: int, cache: TaskCache, progress=None, stop=None) -> dict:
-    """Every task's result: from the cache, or computed in worker processes. On stop, the
-    running tasks are abandoned and the finished ones returned."""
+def scheduler_address(scheduler: str | None) -> str | None:
+    """The scheduler to use: the one given, else $EPLAB_SCHEDULER, else None (a local cluster)."""
+    scheduler = scheduler or os.environ.get(SCHEDULER_ENV) or None
+    if scheduler is not None and not ADDRESS.match(scheduler):
+        raise EplabError(f"scheduler {scheduler!r} is not an address like tcp://HOST:PORT")
+    return scheduler
+
+
+class _Setup:
+    """Every worker, present or joining later: the client's own methods known by their names,
+    and one numba thread (the parallelism is across tasks)."""
+
+    name = "eplab"
+
+    def __init__(self, methods: list):
+        self.methods = methods
+
+    def setup(self, worker) -> None:
+        import numba
+
+        from eplab.methods import register
+
+        for method in self.methods:
+            register(method)
+        numba.set_num_threads(1)
+
+
+@contextmanager
+def _sigint_ignored():
+    """Worker processes started meanwhile ignore SIGINT: Ctrl-C reaches the whole process
+    group, and only this process decides what an interrupt stops."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextmanager
+def cluster(workers: int, scheduler: str | None = None):
+    """A dask client: of the scheduler at `scheduler`, or of a LocalCluster of `workers` processes."""
+    from distributed import Client, LocalCluster
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    from eplab.methods import USER
+
+    for name in [n for n in logging.root.manager.loggerDict if n.split(".")[0] == "distributed"]:
+        logging.getLogger(name).setLevel(logging.CRITICAL)  # its failures become eplab's one line
+    with ExitStack() as stack:
+        if scheduler is None:
+            with _sigint_ignored():
+                local = stack.enter_context(LocalCluster(
+                    n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                    dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL))  # fmt: skip
+            client = stack.enter_context(Client(local))
+            if importlib.util.find_spec("bokeh") is not None:  # the dashboard is on where bokeh is installed
+                log.info("dask dashboard: %s", client.dashboard_link)
+        else:
+            try:
+                client = stack.enter_context(Client(scheduler, timeout=CONNECT_S))
+            except (OSError, TimeoutError) as e:
+                raise ClusterError(f"scheduler {scheduler}: no answer within {CONNECT_S} s ({e})") from None
+        plugin = type("EplabSetup", (_Setup, WorkerPlugin), {})(list(USER.values()))
+        client.register_plugin(plugin, name="eplab")
+        yield client
+
+
+def _run(function, task, topic: str):
+    from distributed import get_worker
+
+    worker = get_worker()
+    return function(task, lambda fraction: worker.log_event(topic, (task.label, fraction)))
+
+
+def _failure(task, message: str) -> dict[str, Any]:
+    return {"task": asdict(task) if is_dataclass(task) else repr(task), "error": message, "crashed": True}
+
+
+def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, scheduler: str | None = None,
+              progress=None, stop=None, keep=None) -> tuple[dict, str | None]:  # fmt: skip
+    """Every task's result, from the cache or computed on the cluster, and why the run ended
+    early if the cluster was lost (None otherwise). On stop, the running tasks are abandoned
+    and the finished ones returned."""
+    from concurrent.futures import CancelledError
+
+    from distributed import KilledWorker, wait
+
     progress = progress or (lambda label, fraction: None)
+    keep = keep or (lambda task, value: value)
     done: dict = {}
     todo = []
     for t in tasks:
@@ -86,36 +182,39 @@ def run_tasks(function, tasks: list, workers: int, cache: TaskCache, progress=No
         else:
             todo.append(t)
     if not todo:
-        return done
-    todo.sort(key=lambda t: -t.cost)
-    context = multiprocessing.get_context("spawn")
-    manager = context.Manager()
-    queue = manager.Queue()
-    from eplab.methods import USER
-
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context, initializer=_worker_init,
-                               initargs=(queue, list(USER.values())))  # fmt: skip
-    try:
-        futures: dict[Future, Any] = {pool.submit(_run, function, t): t for t in todo}
+        return done, None
+    lost = None
+    topic = f"eplab-progress-{uuid.uuid4().hex}"
+    with cluster(min(workers, len(todo)), scheduler) as client:
+        client.subscribe_topic(topic, lambda event: progress(*event[1]))
+        order = sorted(todo, key=lambda t: -t.cost)
+        futures = {client.submit(_run, function, t, topic, key=f"{t.label} {task_id(t)}", priority=len(order) - i): t
+                   for i, t in enumerate(order)}  # fmt: skip
         pending = set(futures)
-        while pending and not (stop is not None and stop.is_set()):
-            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-            while not queue.empty():
-                progress(*queue.get_nowait())
-            for f in finished:
-                t = futures[f]
+        try:
+            while pending and not (stop is not None and stop.is_set()):
                 try:
-                    value = f.result()
-                except Exception as e:  # noqa: BLE001  a crashed worker fails its task, not the run
-                    value = {"task": asdict(t), "error": f"worker failed: {type(e).__name__}: {e}", "crashed": True}
-                if not value.get("crashed"):  # a task's own failure is its result; a crash is tried again
-                    cache.put(t, value)
-                done[t] = value
-                progress(t.label, 1.0)
-    finally:
-        if stop is not None and stop.is_set():
-            for p in list((getattr(pool, "_processes", None) or {}).values()):
-                p.terminate()  # abandon the running tasks at once
-        pool.shutdown(wait=True, cancel_futures=True)
-        manager.shutdown()
-    return done
+                    finished, pending = wait(pending, timeout=0.5, return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    continue
+                for f in finished:
+                    t = futures[f]
+                    try:
+                        value = f.result()
+                    except KilledWorker:
+                        value = _failure(t, "every worker that ran it died (killed, or out of memory)")
+                    except CancelledError:
+                        raise
+                    except Exception as e:  # noqa: BLE001  a bug in one task fails that task, not the run
+                        value = _failure(t, f"{type(e).__name__}: {e}")
+                    else:
+                        value = keep(t, value)
+                    if not value.get("crashed"):
+                        cache.put(t, value)
+                    done[t] = value
+                    progress(t.label, 1.0)
+        except (CancelledError, OSError) as e:
+            lost = f"lost the scheduler ({type(e).__name__}); {len(done)} of {len(tasks)} tasks finished and kept"
+        if pending and lost is None:
+            client.cancel(list(pending))  # a shared cluster stops running them
+    return done, lost

@@ -102,7 +102,7 @@ def test_integrate_refuses_a_state_of_the_wrong_shape():
 
 @dataclass(frozen=True)
 class OneStep:
-    """A task for the worker processes: one step of a method known there by name only."""
+    """A task for the dask workers: one step of a method known there by name only."""
 
     method: str
     label: str = "one step"
@@ -119,6 +119,8 @@ def one_step(task: OneStep, report) -> dict:
 
 def test_worker_processes_know_the_methods_registered_here(suzuki4_registered_here):
     register(suzuki4_registered_here)
-    (result,) = run_tasks(one_step, [OneStep("suzuki4")], workers=1, cache=TaskCache("")).values()
+    results, lost = run_tasks(one_step, [OneStep("suzuki4")], TaskCache(""), workers=1)
+    assert lost is None
+    (result,) = results.values()
     model = lab.paper_model()
     assert result["state"] == step(model, SUZUKI4, model.on_h2_surface(5.0, 0.0, 1.55, 0.0), 0.05).tolist()

@@ -163,7 +163,7 @@ def test_deps_fit_json_has_the_table_and_the_points(short_fit):
         assert abs(p["d_eps_check"] / p["d_eps"] - 1) < 0.02 and abs(p["d_eps_half_dt"] / p["d_eps"] - 1) < 0.01
         kinds = [q["kind"] for q in p["periodic_points"]]
         assert kinds.count("elliptic") == 4 and kinds.count("hyperbolic") == 4
-    assert again["cached"] == 3 and again["resonances"] == summary["resonances"]
+    assert again["cached"] == 6 and again["resonances"] == summary["resonances"]  # 3 points at dt and dt/2
 
 
 def test_deps_fit_recording_draws_the_fit_and_the_measured_islands(short_fit):
@@ -200,26 +200,29 @@ def test_a_deps_fit_recording_replays_identically(short_fit):
 
 def test_an_interrupted_fit_keeps_its_finished_tasks_and_resumes(tmp_path):
     cache = tmp_path / "cache"
-    # one worker each: 4:1 at 0.05 takes seconds, 3:1 at 0.05 a minute; interrupt once 4:1 is done
+    # 4:1 at 0.05 takes seconds, 3:1 at 0.05 a minute, and 3:1 goes first (the costliest): with
+    # three workers 4:1's two tasks finish beside it; interrupt then
     common = ["--set", "eps=[0.05]", "--set", "fit_points=3", "--set", f"cache={cache}", "--out", str(tmp_path), "--json"]
-    args = ["run", "deps-fit", "--set", "resonances=4:1,3:1", *common]
-    p = helpers.start(*args)
+    p = helpers.start("run", "deps-fit", "--set", "resonances=4:1,3:1", "--set", "workers=3", *common)
+    waiting = {"si 4:1 eps=0.05 dt=0.025: 100%", "si 4:1 eps=0.05 dt=0.0125: 100%"}
     deadline = time.monotonic() + 300
-    while time.monotonic() < deadline:
+    while waiting and time.monotonic() < deadline:
         line = p.stderr.readline()
-        if line.startswith("si 4:1 eps=0.05: 100%") or not line:
+        if not line:
             break
+        waiting.discard(line.strip())
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
     assert p.returncode == 130 and "Traceback" not in err, err
     summary = json.loads(out)
-    assert summary["status"] == "partial" and summary["finished"] == 1 and len(list(cache.glob("*.json"))) == 1
+    finished = len(list(cache.glob("*.json")))  # 4:1 at dt and dt/2, perhaps a 3:1 task
+    assert summary["status"] == "partial" and summary["finished"] == finished and finished in (2, 3)
     assert len(summary["resonances"]["4:1"]["points"]) == 1 and summary["resonances"]["3:1"]["points"] == []
     store = RrdReader(summary["recording"]).store().stream().collect()  # the finished point is recorded
     fit = store.reader(index=None, contents="/deps_fit/fit/4_1/d_eps").to_arrow_table()
     assert len(fit["/deps_fit/fit/4_1/d_eps:Points2D:positions"][0].as_py()) == 1
     resumed = eplab("run", "deps-fit", "--set", "resonances=4:1", *common)
-    assert json.loads(resumed.stdout)["cached"] == 1
+    assert json.loads(resumed.stdout)["cached"] == 2
 
 
 def test_show_prints_the_fit_parameters():

@@ -234,6 +234,18 @@ def columns(rows) -> str:
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
 
 
+def fit_line(x: np.ndarray, y: np.ndarray, *extra: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares of y against (1, x, *extra): the coefficients and their standard errors
+    (NaN with no degree of freedom left)."""
+    A = np.column_stack([np.ones_like(x), x, *extra])
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    dof = len(x) - A.shape[1]
+    if dof <= 0:
+        return coef, np.full(A.shape[1], np.nan)
+    residual = y - A @ coef
+    return coef, np.sqrt(np.diag(residual @ residual / dof * np.linalg.inv(A.T @ A)))
+
+
 def max_abs(values: np.ndarray) -> float:
     values = values[np.isfinite(values)]
     return float(np.max(np.abs(values))) if values.size else float("nan")
@@ -250,6 +262,7 @@ class Study:
     run: Callable[..., StudyResult]
     check: Callable[[dict[str, Any]], dict[str, Any]] | None = None  # None: check_integration
     progress_labels: Callable[[dict[str, Any]], list[str]] | None = None  # None: the methods
+    cluster: bool = False  # runs its tasks on a dask cluster: run(..., scheduler=address or None)
 
     def resolve(self, params: dict[str, Any]) -> dict[str, Any]:
         return (self.check or check_integration)(params)

@@ -1,10 +1,10 @@
 """The size of the resonance domain d_eps against eps, and the fit of its exponent (paper
 sec. 4.4, Table 1 and Fig. 6).
 
-Each (resonance, eps, method) is one task: eplab.analysis.resonance_domain at dt and again at
-dt/2 (they must agree to CONVERGENCE or the point is flagged). Tasks are independent: they run
-in worker processes (eplab.tasks), and each finished task is cached on disk, so an interrupted
-fit resumes. A task that fails is a message for that (resonance, eps); the fit goes on.
+Each (resonance, eps, method) is two tasks: eplab.analysis.resonance_domain at dt and at dt/2
+(they must agree to CONVERGENCE or the point is flagged). Tasks are independent: they run on a
+dask cluster (eplab.tasks), and each finished task is cached on disk, so an interrupted fit
+resumes. A task that fails is a message for that (resonance, eps); the fit goes on.
 
 The fit. At the larger eps of the paper's window the domain is not asymptotic (it saturates,
 or a chaotic layer thickens it), and a straight line through ln d_eps against ln eps misses
@@ -17,27 +17,25 @@ local slope between neighbouring eps.
 
 from __future__ import annotations
 
-import hashlib
 import json
+import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 
-import eplab
 from eplab import kernels
 from eplab.analysis.periodic_orbits import wrap
 from eplab.errors import EplabError
 from eplab.integration import on_every_core
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
-from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, columns, is_full
+from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, columns, fit_line, is_full
 from eplab.tasks import TaskCache, run_tasks
 
 CONVERGENCE = 0.01  # d_eps at dt and at dt/2 agree to this, relative, or the point is flagged
 STRIP_POINTS = 1500  # points kept per separatrix branch for the recording
-CACHE_FORMAT = 1  # bump when a task's stored fields change
 
 # Tuwankotta & Quispel, Table 1: the numerical log_eps(d_eps) they fitted by hand-tuned orbits
 PAPER_EXPONENT = {"4:1": 0.5091568, "6:1": 1.5079998, "4:3": 1.4478968, "3:1": 2.0898136}
@@ -52,7 +50,7 @@ PARAMETERS = {
     "methods": Parameter("fixed-step methods to measure with", list),
     "fit_points": Parameter("the headline fit uses this many of the smallest eps measured", int, positive=True),
     "k_max": Parameter("largest k of M = P^(k q) a task may need (cost ~ k ~ eps^(-N/2))", int, positive=True),
-    "workers": Parameter("worker processes running the (resonance, eps) tasks", int, positive=True, at_most=512),
+    "workers": Parameter("worker processes of the local cluster (0: one per core)", int, at_most=512),
     "cache": Parameter("directory of finished tasks (empty: no cache)", str),
 }
 
@@ -68,6 +66,8 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
     for name in params["methods"]:
         if get_method(name).adaptive:
             raise EplabError(f"method {name}: the section map needs a fixed-step method")
+    if params["workers"] < 0:
+        raise EplabError(f"workers = {params['workers']} must be 0 (one per core) or more")
     if params["fit_points"] < 3:
         raise EplabError(f"fit_points = {params['fit_points']} must be at least 3 (ln A, p and c are fitted)")
     params["resonances"] = [str(r) for r in resonances]
@@ -77,6 +77,8 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class Task:
+    """d_eps of one resonance at one eps, measured with one method at one step dt."""
+
     resonance: str
     eps: float
     model: str
@@ -88,57 +90,50 @@ class Task:
 
     @property
     def cost(self) -> float:
-        return self.eps ** (-Resonance.parse(self.resonance).order / 2)  # M's k grows like eps^(-N/2)
+        return self.eps ** (-Resonance.parse(self.resonance).order / 2) / self.dt  # M's k grows like eps^(-N/2)
 
     @property
     def label(self) -> str:
-        return f"{self.method} {self.resonance} eps={self.eps:.4g}"
+        return f"{self.method} {self.resonance} eps={self.eps:.4g} dt={self.dt:g}"
 
     def key(self) -> str:
         # the method's data, not only its name: a user's own method may reuse a name
-        text = json.dumps([asdict(self), repr(get_method(self.method)), eplab.__version__, CACHE_FORMAT], sort_keys=True)
-        return hashlib.sha256(text.encode()).hexdigest()[:20]
+        return json.dumps([asdict(self), repr(get_method(self.method))], sort_keys=True)
 
 
-def tasks_of(params: dict[str, Any]) -> list[Task]:
-    return [
-        Task(r, eps, params["model"], params["degree"] or Resonance.parse(r).degree, params["E0"], params["dt"], m,
-             params["k_max"])
-        for m in params["methods"] for r in params["resonances"] for eps in params["eps"]
-    ]  # fmt: skip
+def pairs(params: dict[str, Any]) -> list[tuple[Task, Task]]:
+    """Per (method, resonance, eps): its task at dt and its check at dt/2."""
+    out = []
+    for m in params["methods"]:
+        for r in params["resonances"]:
+            for eps in params["eps"]:
+                task = Task(r, eps, params["model"], params["degree"] or Resonance.parse(r).degree, params["E0"],
+                            params["dt"], m, params["k_max"])  # fmt: skip
+                out.append((task, replace(task, dt=task.dt / 2)))
+    return out
 
 
 def labels(params: dict[str, Any]) -> list[str]:
-    return [t.label for t in tasks_of(params)]
+    return [t.label for pair in pairs(params) for t in pair]
 
 
 def measure(task: Task, report=None) -> dict[str, Any]:
-    """One task: d_eps at dt and dt/2 with everything a reviewer needs to see how."""
+    """d_eps at the task's dt with everything a reviewer needs to see how."""
     from eplab.analysis.resonance_domain import resample, resonance_domain
     from eplab.analysis.section_map import SectionMap
 
-    report = report or (lambda fraction: None)
     t0 = time.perf_counter()
     resonance = Resonance.parse(task.resonance)
     model = Model(resonance, task.eps, task.degree, full=task.model == "full")
-    method = get_method(task.method)
     out: dict[str, Any] = {"task": asdict(task), "error": None}
-    dt = task.dt
     try:
-        d = resonance_domain(SectionMap(model, method, dt, task.E0), resonance, k_max=task.k_max)
-        report(1 / 3)
-        dt = task.dt / 2
-        half = resonance_domain(SectionMap(model, method, dt, task.E0), resonance, k_max=task.k_max)
+        d = resonance_domain(SectionMap(model, get_method(task.method), task.dt, task.E0), resonance, k_max=task.k_max)
     except EplabError as e:
-        out.update(error=f"{e} (dt = {dt:g})" if dt != task.dt else str(e), wall_s=time.perf_counter() - t0)
+        out.update(error=f"{e} (dt = {task.dt:g})", wall_s=time.perf_counter() - t0)
         return out
-    flags = list(d.flags)
-    change = half.d_eps / d.d_eps - 1
-    if abs(change) > CONVERGENCE:
-        flags.append(f"d_eps at dt/2 differs by {100 * change:+.2f}%")
     chain = d.chain
     out.update(
-        d_eps=d.d_eps, d_eps_check=d.d_check, d_eps_half_dt=half.d_eps, island_widths=d.widths, flags=flags,
+        d_eps=d.d_eps, d_eps_check=d.d_check, island_widths=d.widths, flags=list(d.flags),
         k=chain.k, libration=chain.libration, twist_radius=chain.twist.radius, twist_slope=chain.twist.slope,
         periodic_points=[
             {"kind": p.kind, "xy": p.xy.tolist(), "trace": p.trace,
@@ -154,19 +149,19 @@ def measure(task: Task, report=None) -> dict[str, Any]:
     return out
 
 
+def point(measured: dict[str, Any], check: dict[str, Any]) -> dict[str, Any]:
+    """One (resonance, eps): the measurement at dt with its check at dt/2 (flagged where they
+    differ by more than CONVERGENCE); a failure of either is the point's."""
+    wall = measured["wall_s"] + check["wall_s"]
+    failed = measured if measured["error"] is not None else check
+    if failed["error"] is not None:
+        return {"task": measured["task"], "error": failed["error"], "wall_s": wall}
+    change = check["d_eps"] / measured["d_eps"] - 1
+    flags = measured["flags"] + ([f"d_eps at dt/2 differs by {100 * change:+.2f}%"] if abs(change) > CONVERGENCE else [])
+    return {**measured, "d_eps_half_dt": check["d_eps"], "flags": flags, "wall_s": wall}
+
+
 # ------------------------------------------------------------------------------ the fit
-
-
-def fit_line(x: np.ndarray, y: np.ndarray, *extra: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least squares of y against (1, x, *extra): the coefficients and their standard errors
-    (NaN with no degree of freedom left)."""
-    A = np.column_stack([np.ones_like(x), x, *extra])
-    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-    dof = len(x) - A.shape[1]
-    if dof <= 0:
-        return coef, np.full(A.shape[1], np.nan)
-    residual = y - A @ coef
-    return coef, np.sqrt(np.diag(residual @ residual / dof * np.linalg.inv(A.T @ A)))
 
 
 def fit_resonance(resonance: str, rows: list[dict], fit_points: int) -> dict[str, Any]:
@@ -238,7 +233,7 @@ def _num(v) -> str:
 
 def compile_tasks(tasks: list[Task]) -> None:
     """Compile every model and method the tasks run, one per core, before the workers start:
-    then none of them compiles."""
+    then none of them compiles (a cluster on other machines compiles once per machine)."""
     from eplab.analysis.section_map import SectionMap
 
     maps = {}
@@ -250,20 +245,25 @@ def compile_tasks(tasks: list[Task]) -> None:
         section_map.compile()
 
 
-def run(params, progress=None, stop=None) -> StudyResult:
-    tasks = tasks_of(params)
+def run(params, progress=None, stop=None, scheduler: str | None = None) -> StudyResult:
+    tasks = [t for pair in pairs(params) for t in pair]
     t0 = time.perf_counter()
     compile_tasks(tasks)
-    results = run_tasks(measure, tasks, params["workers"], TaskCache(params["cache"]), progress, stop)
+    workers = params["workers"] or len(os.sched_getaffinity(0))
+    results, lost = run_tasks(measure, tasks, TaskCache(params["cache"]), workers=workers, scheduler=scheduler,
+                              progress=progress, stop=stop)  # fmt: skip
+    points = {a: point(results[a], results[b]) for a, b in pairs(params) if a in results and b in results}
     report: dict[str, Any] = {"resonances": {}, "E0": params["E0"], "tasks": len(tasks), "finished": len(results),
                               "cached": sum(bool(r.get("cached")) for r in results.values()),
                               "wall_s_tasks": time.perf_counter() - t0}  # fmt: skip
+    if lost is not None:
+        report["cluster_lost"] = lost
     for method in params["methods"]:
         for name in params["resonances"]:
-            rows = [results[t] for t in tasks if t.resonance == name and t.method == method and t in results]
+            rows = [row for t, row in points.items() if t.resonance == name and t.method == method]
             key = name if len(params["methods"]) == 1 else f"{name} {method}"
             report["resonances"][key] = fit_resonance(name, rows, params["fit_points"])
-    figure, shapes = drawing(params, report, {t: results[t] for t in tasks if t in results})
+    figure, shapes = drawing(params, report, points)
     return StudyResult("deps-fit", dict(params), {}, {}, figure, report=report, table=table(report), shapes=shapes,
                        interrupted=len(results) < len(tasks))  # fmt: skip
 
@@ -386,4 +386,4 @@ def drawing(params, report, results: dict[Task, dict]) -> tuple[list[Panel], lis
 
 
 STUDY = Study("deps-fit", "Size of the resonance domain against eps (paper Table 1, Fig. 6)", PARAMETERS, METRICS,
-              run, check=check, progress_labels=labels)  # fmt: skip
+              run, check=check, progress_labels=labels, cluster=True)  # fmt: skip

@@ -1,0 +1,121 @@
+"""Tasks on real dask clusters: a LocalCluster of worker processes over TCP on 127.0.0.1, and
+a `dask scheduler` with two `dask worker` processes; faults made by killing real processes."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from helpers import eplab, start
+from rerun.chunk import RrdReader
+
+from distributed import Client
+
+DASK = str(Path(sys.executable).parent / "dask")
+FIT = ["run", "deps-fit", "--set", "resonances=4:1", "--set", "fit_points=3", "--json"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def scheduler(tmp_path):
+    """A `dask scheduler` and two `dask worker` processes (one thread each) on 127.0.0.1."""
+    address = f"tcp://127.0.0.1:{free_port()}"
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1],
+                               "--no-dashboard"], **quiet)]  # fmt: skip
+    procs += [subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"],
+                               **quiet) for _ in range(2)]  # fmt: skip
+    with Client(address, timeout=60) as client:
+        client.wait_for_workers(2, timeout=60)
+    yield address, procs[0]
+    for p in procs:
+        p.kill()
+        p.wait()
+
+
+def numbers(summary: dict) -> dict:
+    """The fit's measured numbers, without its clocks."""
+    untimed = lambda v: {k: untimed(x) for k, x in v.items() if k != "wall_s"} if isinstance(v, dict) else (
+        [untimed(x) for x in v] if isinstance(v, list) else v)  # fmt: skip
+    return untimed(summary["resonances"])
+
+
+@pytest.fixture(scope="module")
+def local_fit(tmp_path_factory):
+    """deps-fit of 4:1 at two eps on the default local cluster (two worker processes)."""
+    out = tmp_path_factory.mktemp("local")
+    p = eplab(*FIT, "--set", "eps=[0.05,0.04]", "--set", "cache=", "--set", "workers=2", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout)
+
+
+def test_a_scheduler_elsewhere_gives_the_local_numbers_bit_for_bit(local_fit, scheduler, tmp_path):
+    address, _ = scheduler
+    p = eplab(*FIT, "--set", "eps=[0.05,0.04]", "--set", "cache=", "--scheduler", address, "--out", str(tmp_path))
+    assert p.returncode == 0, p.stderr
+    remote = json.loads(p.stdout)
+    assert remote["finished"] == remote["tasks"] == 4
+    assert numbers(remote) == numbers(local_fit)
+    assert len(remote["resonances"]["4:1"]["points"]) == 2
+
+
+def test_a_worker_killed_mid_task_costs_only_that_task(local_fit, scheduler, tmp_path):
+    address, _ = scheduler
+    cache = tmp_path / "cache"
+    p = start(*FIT, "--set", "eps=[0.05,0.04]", "--set", f"cache={cache}", "--scheduler", address,
+              "--out", str(tmp_path))  # fmt: skip
+    with Client(address, timeout=30) as client:
+        deadline = time.monotonic() + 120
+        busy = {}
+        while not busy and time.monotonic() < deadline:
+            busy = {w: keys for w, keys in client.processing().items() if keys}
+            time.sleep(0.05)
+        assert busy, "no task ever ran"
+        worker = next(iter(busy))
+        pid = client.run(os.getpid, workers=[worker])[worker]
+        time.sleep(0.5)  # well inside the task (each takes seconds)
+        os.kill(pid, signal.SIGKILL)
+    out, err = p.communicate(timeout=300)
+    assert p.returncode == 0 and "Traceback" not in err, err
+    summary = json.loads(out)
+    assert summary["finished"] == summary["tasks"] == 4 and len(list(cache.glob("*.json"))) == 4
+    assert numbers(summary) == numbers(local_fit)  # run again elsewhere, counted once
+
+
+def test_a_scheduler_gone_mid_run_keeps_the_finished_tasks(scheduler, tmp_path):
+    address, scheduler_process = scheduler
+    cache = tmp_path / "cache"
+    p = start(*FIT, "--set", "eps=[0.05,0.04,0.03]", "--set", f"cache={cache}", "--scheduler", address,
+              "--out", str(tmp_path))  # fmt: skip
+    deadline = time.monotonic() + 120
+    while not list(cache.glob("*.json")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    scheduler_process.kill()
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 4, err
+    assert "Traceback" not in err and "lost the scheduler" in err.strip().splitlines()[-1], err
+    summary = json.loads(out)
+    kept = len(list(cache.glob("*.json")))
+    assert summary["status"] == "partial" and 1 <= summary["finished"] == kept < 6
+    assert [r.application_id for r in RrdReader(summary["recording"]).recordings()] == ["eplab"]
+
+
+def test_scheduler_addresses_that_are_not_one_or_answer_nothing(tmp_path):
+    p = eplab(*FIT, "--scheduler", "banana", "--out", str(tmp_path))
+    assert p.returncode == 2 and p.stderr.strip() == "eplab: error: scheduler 'banana' is not an address like tcp://HOST:PORT"
+    p = eplab(*FIT, "--set", "eps=[0.05]", "--set", "cache=", "--scheduler", f"tcp://127.0.0.1:{free_port()}",
+              "--out", str(tmp_path))  # fmt: skip
+    assert p.returncode == 4 and "no answer within" in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert list(tmp_path.glob("*.rrd")) == []
+    p = eplab("run", "energy-drift", "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp_path))
+    assert p.returncode == 2 and "a scheduler is for deps-fit and sweeps" in p.stderr
