@@ -11,10 +11,9 @@ import time
 from pathlib import Path
 
 import pytest
+from distributed import Client
 from helpers import eplab, start
 from rerun.chunk import RrdReader
-
-from distributed import Client
 
 DASK = str(Path(sys.executable).parent / "dask")
 FIT = ["run", "deps-fit", "--set", "resonances=4:1", "--set", "fit_points=3", "--json"]
