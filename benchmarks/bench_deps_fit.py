@@ -1,12 +1,17 @@
-"""Wall time of the whole default `deps-fit` (target: 15 minutes on 2 cores), measured in one run.
+"""deps-fit and sweeps on the dask cluster, measured in one run:
 
-    python benchmarks/bench_deps_fit.py [--speedup]
+    python benchmarks/bench_deps_fit.py [--quick]
 
-Runs `eplab run deps-fit --json` with an empty task cache (kernels compiled beforehand, so the
-time is the measurement's), prints the total, the per-task wall seconds by resonance (each
-task is the measurement at dt and at dt/2), and the time of a resumed run that finds every
-task in its cache. With --speedup it also times a smaller fit (4:1 and 3:1) with one worker
-and with two and prints their ratio. The machine is named at the top.
+- the scheduler's overhead per task: 200 tasks that do nothing, through eplab.tasks on a
+  LocalCluster of 2 workers (the cluster's start timed apart);
+- a sweep of 16 energy-drift points at t = 1e4 (si, rk4, rk78): wall with 1 and 2 workers;
+- the whole default deps-fit from an empty task cache with 1 and 2 workers: wall, the task
+  sum, the costliest task (each (resonance, eps) is two tasks, dt and dt/2; before the split
+  the pair was one task), and what N machines would give: max(task sum / N, costliest task).
+  --quick fits 4:1 and 3:1 only.
+
+Kernels are compiled beforehand, so the times are the work's. The machine, and how many
+cores' worth two busy processes get on it now, are printed first.
 """
 
 from __future__ import annotations
@@ -17,48 +22,100 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_core import machine
+from bench_core import machine, parallel_capacity
 
-TARGET_S = 15 * 60
+from eplab.tasks import TaskCache, run_tasks
+
+SWEEP_DT = "0.1,0.08,0.05,0.04,0.025,0.02,0.016,0.0125,0.01,0.008,0.00625,0.005,0.004,0.003125,0.0025,0.002"
 
 
-def fit(out: Path, *sets: str) -> tuple[dict, float]:
-    args = [sys.executable, "-m", "eplab", "run", "deps-fit", "--json", "--out", str(out), "--set",
-            f"cache={out / 'cache'}", *[a for s in sets for a in ("--set", s)]]  # fmt: skip
+@dataclass(frozen=True)
+class Nothing:
+    index: int
+    cost: float = 1.0
+
+    @property
+    def label(self) -> str:
+        return f"nothing {self.index}"
+
+    def key(self) -> str:
+        return str(self.index)
+
+
+def nothing(task: Nothing, report) -> dict:
+    return {"index": task.index}
+
+
+def eplab(*args: str) -> tuple[dict, float]:
     t0 = time.perf_counter()
-    p = subprocess.run(args, check=False, capture_output=True, text=True)
+    p = subprocess.run([sys.executable, "-m", "eplab", *args, "--json"], check=False, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if p.returncode != 0:
-        sys.exit(f"deps-fit failed: {p.stderr.strip()}")
+        sys.exit(f"eplab {' '.join(args)} failed: {p.stderr.strip()}")
     return json.loads(p.stdout), wall
+
+
+def overhead(n: int = 200) -> None:
+    t0 = time.perf_counter()
+    run_tasks(nothing, [Nothing(0)], TaskCache(""), workers=2)
+    start = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    results, _ = run_tasks(nothing, [Nothing(i) for i in range(n)], TaskCache(""), workers=2)
+    wall = time.perf_counter() - t0
+    assert len(results) == n
+    print(f"scheduler: a LocalCluster of 2 workers starts, runs one task and stops in {start:.2f} s; "
+          f"{n} empty tasks take {wall:.2f} s: {1e3 * (wall - start) / n:.1f} ms per task beyond the start")
+
+
+def sweep() -> None:
+    eplab("run", "energy-drift", "--set", "t_end=10.0", "--out", tempfile.mkdtemp())  # compile its methods
+    walls = {}
+    for workers in (1, 2):
+        out = tempfile.mkdtemp()
+        _, walls[workers] = eplab("sweep", "energy-drift", "--grid", f"dt={SWEEP_DT}", "--set", "t_end=1e4",
+                                  "--workers", str(workers), "--out", out)  # fmt: skip
+    print(f"sweep of 16 energy-drift points (si, rk4, rk78) to t = 1e4: 1 worker {walls[1]:.1f} s, "
+          f"2 workers {walls[2]:.1f} s wall: speedup {walls[1] / walls[2]:.2f}")
+
+
+def fit(quick: bool) -> None:
+    sets = ["--set", "resonances=4:1,3:1"] if quick else []
+    eplab("run", "deps-fit", *sets, "--set", "eps=[0.3]", "--set", "cache=", "--out", tempfile.mkdtemp())  # compile
+    for workers in (2, 1):
+        out = tempfile.mkdtemp()
+        summary, wall = eplab("run", "deps-fit", *sets, "--set", f"workers={workers}", "--set", f"cache={out}/cache",
+                              "--out", out)  # fmt: skip
+        tasks = summary["task_wall_s"]
+        total = sum(tasks.values())
+        label, top = max(tasks.items(), key=lambda kv: kv[1])
+        pairs: dict[str, float] = {}
+        for name, s in tasks.items():
+            point = name.rsplit(" dt=", 1)[0]
+            pairs[point] = pairs.get(point, 0.0) + s
+        pair, pair_s = max(pairs.items(), key=lambda kv: kv[1])
+        print(f"\ndefault deps-fit ({'4:1, 3:1' if quick else 'every resonance'}), {workers} worker(s), empty cache: "
+              f"{wall:.0f} s wall; {len(tasks)} tasks summing to {total:.0f} s")
+        print(f"  costliest task {label}: {top:.0f} s (as one task with its dt/2 check, before the split: {pair} "
+              f"{pair_s:.0f} s)")
+        print("  N machines of this kind would take about: " + ", ".join(
+            f"N={n}: {max(total / n, top):.0f} s" for n in (1, 2, 4, 8, 16)))  # fmt: skip
+        for name, r in summary["resonances"].items():
+            exp = "-" if r["exponent"] is None else f"{r['exponent']:.4f} +- {r['stderr']:.4f}"
+            print(f"  {name}: {len(r['points'])} points, {len(r['failures'])} failed; exponent {exp}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--speedup", action="store_true", help="also time 1 worker against 2 on 4:1 and 3:1")
+    ap.add_argument("--quick", action="store_true", help="deps-fit of 4:1 and 3:1 only")
     args = ap.parse_args()
-    print(f"# deps-fit benchmark on {machine()}")
-    # every degree's kernels compiled (or loaded) outside the timing: one point per resonance
-    first = fit(Path(tempfile.mkdtemp()), "eps=[0.3]")[1]
-    print(f"one point per resonance first (compiles every model on an empty kernel cache): {first:.1f} s wall")
-    out = Path(tempfile.mkdtemp())
-    summary, wall = fit(out)
-    print(f"\ndefault deps-fit, empty cache: {wall:.0f} s wall ({wall / TARGET_S:.2f} of the 15 min target)")
-    for name, r in summary["resonances"].items():
-        times = [p["wall_s"] for p in r["points"]]
-        exp = "-" if r["exponent"] is None else f"{r['exponent']:.4f} +- {r['stderr']:.4f}"
-        print(f"  {name}: {len(times)} points ({len(r['failures'])} failed), task s: "
-              f"{' '.join(f'{t:.0f}' for t in times)}, sum {sum(times):.0f}; exponent {exp} (analytic {r['analytic']:g})")
-    _, resumed = fit(out)
-    print(f"resumed from the cache: {resumed:.1f} s wall ({wall / resumed:.0f}x faster)")
-    if args.speedup:
-        small = ("resonances=4:1,3:1",)
-        one = fit(Path(tempfile.mkdtemp()), *small, "workers=1")[1]
-        two = fit(Path(tempfile.mkdtemp()), *small, "workers=2")[1]
-        print(f"4:1 and 3:1: 1 worker {one:.0f} s, 2 workers {two:.0f} s: speedup {one / two:.2f}")
+    print(f"# cluster benchmark on {machine()}; two busy processes get {parallel_capacity(3):.2f} cores' worth")
+    overhead()
+    sweep()
+    fit(args.quick)
 
 
 if __name__ == "__main__":

@@ -138,6 +138,8 @@ def run(
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as one JSON object")] = False,
     scheduler: Annotated[str | None, typer.Option(help="dask scheduler tcp://HOST:PORT for deps-fit's tasks "
                                                        "(default $EPLAB_SCHEDULER, else a local cluster)")] = None,
+    figure: Annotated[Path | None, typer.Option(help="also draw the study's figure from the recording: "
+                                                     ".pdf, .svg or .png")] = None,
 ) -> None:
     """Run a recipe and write its recording."""
     from eplab import api, outputs
@@ -147,6 +149,8 @@ def run(
     overrides.update(recipes.parse_assignments(set_ or []))
     params = recipes.resolve(r, overrides)
     outputs.check_writable(out)
+    if figure is not None:
+        _check_figure(figure)
     stop, caught = threading.Event(), []
 
     def on_signal(signum, frame):
@@ -180,6 +184,8 @@ def run(
     if path is None:
         typer.echo(f"eplab: error: {not_written}", err=True)
         raise typer.Exit(WRITE_FAILED)
+    if figure is not None:
+        _figure([path], figure, err=as_json)
     if caught:
         typer.echo(f"eplab: interrupted by {signal.Signals(caught[0]).name}; recording is partial", err=True)
         raise typer.Exit(128 + caught[0])
@@ -244,6 +250,32 @@ def sweep(
     if result.lost:
         typer.echo(f"eplab: error: {result.lost}; the sweep is partial", err=True)
         raise typer.Exit(CLUSTER_LOST)
+
+
+def _check_figure(target: Path) -> None:
+    from eplab import figures, outputs
+
+    figures.check_format(target)
+    outputs.check_writable(target.parent)
+
+
+def _figure(files: list[Path], target: Path, err: bool = False) -> Path:
+    from eplab import figures, review
+
+    path = figures.save(figures.draw([review.read(f) for f in files]), target)
+    typer.echo(f"figure: {path}", err=err)
+    return path
+
+
+@app.command("figure")
+def figure_(
+    files: Annotated[list[Path], typer.Argument(help="recordings of one study (energy-drift, error-vs-time: "
+                                                     "several, side by side)")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="the figure: .pdf, .svg or .png")],
+) -> None:
+    """Draw the study's figure from its recording alone, with labelled axes, for a paper."""
+    _check_figure(output)
+    _figure(files, output)
 
 
 @app.command()

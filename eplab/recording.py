@@ -233,7 +233,6 @@ def notebook_viewer(path: Path, width: int | str = "auto", height: int = 720):
 def write_sweep(result, target: Path, command: str) -> Path:
     """A sweep's summary (eplab.sweep.SweepResult): per headline metric a plot of log10 |metric|
     of every method against the sweep's points in grid order, and the table in the manifest."""
-    from eplab.provenance import provenance
     from eplab.sweep import table
 
     summary = result.summary()
@@ -269,6 +268,6 @@ def write_sweep(result, target: Path, command: str) -> Path:
         rec.log("/manifest", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
         rec.send_property("manifest", rr.AnyValues(recipe=result.recipe, study="sweep", status=summary["status"],
                                                    command=command, summary_json=json.dumps(summary),
-                                                   **{k: str(v) for k, v in provenance().items()}))  # fmt: skip
+                                                   **{k: str(v) for k, v in summary["versions"].items()}))  # fmt: skip
 
     return save(target, target.stem, blueprint_, send)

@@ -13,7 +13,7 @@ import signal
 import subprocess
 import sys
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +39,7 @@ class Recorded:
     path: Path
     summary: dict
     series: dict[str, tuple[np.ndarray, np.ndarray]]  # entity -> (t in ns, values)
+    points: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # entity -> (xy, class ids)
 
     @property
     def study(self) -> str:
@@ -73,15 +74,20 @@ def check_recording(path: Path) -> RrdReader:
 def read(path: str | Path) -> Recorded:
     path = Path(path)
     chunks = list(check_recording(path).stream().to_chunks())
-    summary, pieces = None, {}
+    summary, pieces, points = None, {}, {}
     for ch in chunks:
         batch = ch.to_record_batch()
         if ch.entity_path == "/__properties/manifest":
             summary = json.loads(batch.column(batch.schema.names.index("summary_json")).to_pylist()[0][0])
-        elif not ch.is_static and "Scalars:scalars" in batch.schema.names:
+        elif not ch.is_static and "Scalars:scalars" in batch.schema.names and "t" in batch.schema.names:
             t = batch.column(batch.schema.names.index("t")).cast("int64").to_numpy()
             v = batch.column(batch.schema.names.index("Scalars:scalars")).flatten().to_numpy()
             pieces.setdefault(ch.entity_path, []).append((t, v))
+        elif ch.is_static and "Points2D:positions" in batch.schema.names:
+            xy = np.array(batch.column(batch.schema.names.index("Points2D:positions")).to_pylist()[0], dtype=float)
+            ids = (batch.column(batch.schema.names.index("Points2D:class_ids")).to_pylist()[0]
+                   if "Points2D:class_ids" in batch.schema.names else None)  # fmt: skip
+            points[ch.entity_path] = (xy.reshape(-1, 2), np.array(ids if ids is not None else [], dtype=int))
     if summary is None:
         raise EplabError(f"{path}: has no eplab manifest (not written by eplab run?)")
     series = {}
@@ -90,7 +96,7 @@ def read(path: str | Path) -> Recorded:
         v = np.concatenate([p[1] for p in parts])
         order = np.argsort(t, kind="stable")
         series[name] = (t[order], v[order])
-    return Recorded(path, summary, series)
+    return Recorded(path, summary, series, points)
 
 
 def rerun_executable() -> str:

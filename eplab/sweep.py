@@ -63,9 +63,12 @@ class SweepResult:
         return key if all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in values) else None
 
     def summary(self) -> dict[str, Any]:
-        return {"recipe": self.recipe, "study": self.study, "status": "complete" if self.complete else "partial",
-                "grid": self.grid, "overrides": self.overrides, "points": self.points, "powers": self.powers,
-                **({"cluster_lost": self.lost} if self.lost else {})}  # fmt: skip
+        from eplab.provenance import provenance
+
+        return {"recipe": self.recipe, "study": "sweep", "swept_study": self.study,
+                "status": "complete" if self.complete else "partial", "grid": self.grid, "overrides": self.overrides,
+                "metrics": self.metrics, "points": self.points, "powers": self.powers,
+                **({"cluster_lost": self.lost} if self.lost else {}), "versions": provenance()}  # fmt: skip
 
 
 def grid_points(grid: dict[str, list]) -> list[dict[str, Any]]:

@@ -256,6 +256,7 @@ def run(params, progress=None, stop=None, scheduler: str | None = None) -> Study
     report: dict[str, Any] = {"resonances": {}, "E0": params["E0"], "tasks": len(tasks), "finished": len(results),
                               "cached": sum(bool(r.get("cached")) for r in results.values()),
                               "wall_s_tasks": time.perf_counter() - t0}  # fmt: skip
+    report["task_wall_s"] = {t.label: round(r["wall_s"], 3) for t, r in results.items() if "wall_s" in r}
     if lost is not None:
         report["cluster_lost"] = lost
     for method in params["methods"]:
