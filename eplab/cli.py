@@ -279,6 +279,20 @@ def figure_(
 
 
 @app.command()
+def report(
+    files: Annotated[list[Path], typer.Argument(help=".rrd recordings")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="the bundle's folder (new, or empty)")],
+    replay_: Annotated[bool, typer.Option("--replay", help="replay each run and say whether it is identical")] = False,
+) -> None:
+    """A review bundle: README.md with each run's command, table, figure and versions, the
+    figures as PNG and PDF, the recordings, a snapshot from the viewer."""
+    from eplab import report as reports
+
+    path = reports.make(files, output, replay=replay_, progress=lambda line: typer.echo(f"eplab: {line}", err=True))
+    typer.echo(f"bundle: {path}/README.md")
+
+
+@app.command()
 def view(
     files: Annotated[list[Path], typer.Argument(help=".rrd recordings")],
     port: Annotated[str, typer.Option(help="the viewer's gRPC port, or auto")] = "9876",

@@ -90,11 +90,14 @@ def evaluations_per_step(method) -> int:
     return method.stages
 
 
-def check_run(method, t_end: float, dt: float | None) -> None:
+def check_run(method, t_end: float, dt: float | None, h_max: float = np.inf) -> None:
     """Refuse a run before it starts: non-positive lengths, a t_end that is not a whole
-    number of fixed steps, a run too long for scipy's Python loop."""
+    number of fixed steps, more than 2^53 steps (fixed, or adaptive at most h_max long), a
+    run too long for scipy's Python loop."""
     if not 0 < t_end < np.inf:
         raise EplabError(f"t_end = {t_end} must be positive and finite")
+    if method.adaptive and not t_end / h_max <= MAX_STEPS:
+        raise EplabError(f"h_max = {h_max:g} allows t_end / h_max = {t_end / h_max:.3g} steps; at most 2^53 = {MAX_STEPS:.3g}")
     if not method.adaptive:
         if dt is None or not dt > 0:
             raise EplabError(f"dt = {dt} must be positive")
@@ -198,7 +201,7 @@ def integrate_ensemble(
     """
     X = np.array(X0, dtype=float).reshape(-1, 4)
     n = X.shape[0]
-    check_run(method, t_end, dt)
+    check_run(method, t_end, dt, h_max)
     if probe.observable not in OBSERVABLES:
         raise EplabError(f"unknown observable {probe.observable!r}; known: {', '.join(OBSERVABLES)}")
     samples = np.asarray(probe.samples, dtype=float)

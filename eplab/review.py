@@ -40,6 +40,8 @@ class Recorded:
     summary: dict
     series: dict[str, tuple[np.ndarray, np.ndarray]]  # entity -> (t in ns, values)
     points: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # entity -> (xy, class ids)
+    manifest: str = ""  # the markdown the viewer shows: command, parameters, table, provenance
+    command: str = ""  # what replays the run
 
     @property
     def study(self) -> str:
@@ -74,11 +76,15 @@ def check_recording(path: Path) -> RrdReader:
 def read(path: str | Path) -> Recorded:
     path = Path(path)
     chunks = list(check_recording(path).stream().to_chunks())
-    summary, pieces, points = None, {}, {}
+    summary, pieces, points, manifest, command = None, {}, {}, "", ""
     for ch in chunks:
         batch = ch.to_record_batch()
         if ch.entity_path == "/__properties/manifest":
             summary = json.loads(batch.column(batch.schema.names.index("summary_json")).to_pylist()[0][0])
+            if "command" in batch.schema.names:
+                command = batch.column(batch.schema.names.index("command")).to_pylist()[0][0]
+        elif ch.entity_path == "/manifest" and "TextDocument:text" in batch.schema.names:
+            manifest = batch.column(batch.schema.names.index("TextDocument:text")).to_pylist()[0][0]
         elif not ch.is_static and "Scalars:scalars" in batch.schema.names and "t" in batch.schema.names:
             t = batch.column(batch.schema.names.index("t")).cast("int64").to_numpy()
             v = batch.column(batch.schema.names.index("Scalars:scalars")).flatten().to_numpy()
@@ -96,7 +102,7 @@ def read(path: str | Path) -> Recorded:
         v = np.concatenate([p[1] for p in parts])
         order = np.argsort(t, kind="stable")
         series[name] = (t[order], v[order])
-    return Recorded(path, summary, series, points)
+    return Recorded(path, summary, series, points, manifest, command)
 
 
 def rerun_executable() -> str:

@@ -62,6 +62,7 @@ def test_run_prints_a_table_by_default(tmp_path):
         (["run", "energy-drift", "--set", "resonance=four"], "coprime"),
         (["run", "energy-drift", "--set", "methods=dop853"], "short runs"),
         (["run", "energy-drift", "--dt", "0.03"], "whole number of steps"),
+        (["run", "energy-drift", "--set", "h_max=1e-12"], "h_max = 1e-12 allows t_end / h_max = 1e+17 steps"),
         (["run", "energy-drift", "--set", "dt"], "key=value"),
         (["run", "energy-drift", "--out", "/proc/eplab"], "cannot write"),
         (["run", "energy-drift", "--frobnicate"], "No such option"),

@@ -225,7 +225,7 @@ def run_in_process(argv: list[str]) -> tuple[int, str, str]:
 
 
 # every other key: dt and t_end are drawn below, where they are kept short
-KEYS = ["eps", "methods", "resonance", "degree", "model", "bins", "phi0", "E0", "orbits", "rtol", "atol", "h0", "h_max",
+KEYS = ["eps", "methods", "resonance", "degree", "model", "bins", "phi0", "E0", "orbits", "rtol", "atol", "h0",
         "w_z", "w_phi", "tail", "colour", ""]  # fmt: skip
 NUMBERS = st.sampled_from(["nan", "inf", "-inf", "-1", "0", "1e308", "1e-320", "1e400", "99999999999999999999999", "3"])
 VALUES = st.one_of(
@@ -248,6 +248,8 @@ def command_lines(draw):
         argv += ["--dt", draw(dt)]
     if draw(st.booleans()):
         argv += ["--methods", draw(st.sampled_from(["si", "rk4,rk78", "strang,si", "nope", "", "si,,rk4", "dop853"]))]
+    if draw(st.booleans()):  # the adaptive methods' largest step, as short as dt (below 2^-53 t_end: refused)
+        argv += ["--set", f"h_max={draw(dt)}"]
     for _ in range(draw(st.sampled_from([0, 0, 0, 1, 1, 2, 3]))):  # half the cases with no --set: more of them run
         argv += ["--set", f"{draw(st.sampled_from(KEYS))}={draw(VALUES)}"]
     return argv + (["--json"] if draw(st.booleans()) else [])

@@ -190,7 +190,7 @@ def check_integration(params: dict[str, Any]) -> dict[str, Any]:
 def check_methods(params: dict[str, Any]) -> list:
     methods = [get_method(name) for name in params["methods"]]
     for m in methods:
-        check_run(m, params["t_end"], params["dt"])
+        check_run(m, params["t_end"], params["dt"], params["h_max"])
     return methods
 
 

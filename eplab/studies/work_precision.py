@@ -62,7 +62,7 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
             raise EplabError(f"{values} must all be positive")
     for method in map(get_method, params["methods"]):
         for setting in settings(method, params):
-            check_run(method, params["t_end"], setting if not method.adaptive else None)
+            check_run(method, params["t_end"], setting if not method.adaptive else None, params["h_max"])
     check_run(get_method(REFERENCE), params["t_end"], params["reference_dt"] / 2)
     return params
 
