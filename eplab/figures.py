@@ -17,8 +17,8 @@ from matplotlib.figure import Figure
 import eplab
 from eplab import outputs
 from eplab.errors import EplabError
-from eplab.review import Recorded
-from eplab.studies.base import colour
+from eplab.recorded import Recorded
+from eplab.style import colour, orbit_colour
 
 COLUMN_IN, PAGE_IN = 3.4, 7.0  # widths: one journal column, a full page
 ROW_IN = 1.35  # height of a row of time panels
@@ -92,7 +92,7 @@ def section_figure(recordings: list[Recorded]) -> Figure:
     axes = fig.subplots(2, len(methods), squeeze=False)
     for j, m in enumerate(methods):
         xy, orbit = rec.points[f"{_root(rec.study)}/{m}/section"]
-        colours = [_orbit_colour(k) for k in orbit]
+        colours = np.array([orbit_colour(k) for k in orbit]) / 255
         for ax, box in ((axes[0, j], None), (axes[1, j], zoom)):
             ax.scatter(xy[:, 0], xy[:, 1], s=0.15, c=colours, linewidths=0, rasterized=True)
             ax.set_xlabel(r"$\phi$")
@@ -105,12 +105,6 @@ def section_figure(recordings: list[Recorded]) -> Figure:
         axes[0, j].set_title(m)
         axes[0, j].indicate_inset((zoom[0], zoom[2], zoom[1] - zoom[0], zoom[3] - zoom[2]), edgecolor="0.4")
     return fig
-
-
-def _orbit_colour(k: int) -> tuple[float, float, float]:
-    import colorsys
-
-    return colorsys.hsv_to_rgb((k * 0.618034) % 1.0, 0.75, 0.85)  # neighbouring orbits well apart in hue
 
 
 def deps_fit_figure(recordings: list[Recorded]) -> Figure:
@@ -242,6 +236,11 @@ def draw(recordings: list[Recorded]) -> Figure:
 def save(fig: Figure, target: Path) -> Path:
     """The figure at target (replaced whole if it exists, never left half-written)."""
     kind = check_format(target)
-    with rc_context(STYLE), outputs.Output(target, unique=False) as out:
-        fig.savefig(out.tmp, format=kind)
+    with outputs.Output(target, unique=False) as out:
+        save_to(fig, out.tmp, kind)
     return out.path
+
+
+def save_to(fig: Figure, file, kind: str, **options) -> None:
+    with rc_context(STYLE):
+        fig.savefig(file, format=kind, **options)

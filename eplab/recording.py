@@ -25,20 +25,13 @@ import rerun.blueprint as rrb
 from eplab import outputs
 from eplab.errors import EplabError, WriteError
 from eplab.provenance import manifest_markdown
-from eplab.studies.base import Panel, Series, StudyResult, colour
+from eplab.studies.base import Panel, Series, StudyResult
+from eplab.style import colour, orbit_colour
 
 APPLICATION_ID = "eplab"
 BLOCK = 65_536  # rows per send_columns call: ~2 MiB chunks stream well into the viewer
 POINTS_PER_ROW = 256  # section points per row of their timed copy
 SCALE_RATIO = 100.0  # methods more than this apart in scale get their own axis
-
-
-def orbit_colour(k: int) -> tuple[int, int, int]:
-    """Well-separated hues for neighbouring orbits (golden-angle steps around the wheel)."""
-    import colorsys
-
-    r, g, b = colorsys.hsv_to_rgb((k * 0.618034) % 1.0, 0.75, 0.95)
-    return int(255 * r), int(255 * g), int(255 * b)
 
 
 def root(study: str) -> str:
@@ -112,8 +105,34 @@ def _shape_view(study: str, view: str, box) -> rrb.Spatial2DView:
                              visual_bounds=rrb.VisualBounds2D(x_range=(x0, x1), y_range=(y0, y1)))  # fmt: skip
 
 
-def blueprint(result: StudyResult) -> rrb.Blueprint:
+SUMMARY_FIGURES = ("deps-fit", "work-precision")  # drawn from the summary by eplab.figures, shown as an image
+
+
+def figure_png(result: StudyResult, summary: dict) -> bytes | None:
+    """The study's figure drawn by matplotlib from its summary (log-log axes with ticks and a
+    legend, which rerun's views lack), as a PNG; None for a study drawn by rerun itself, or
+    with nothing to draw."""
+    if result.study not in SUMMARY_FIGURES:
+        return None
+    import io
+
+    from eplab import figures
+    from eplab.recorded import Recorded
+
+    try:
+        fig = figures.draw([Recorded(Path(summary["recipe"]), summary, {})])
+    except EplabError:  # no point measured yet
+        return None
+    buffer = io.BytesIO()
+    figures.save_to(fig, buffer, "png", dpi=150)
+    return buffer.getvalue()
+
+
+def blueprint(result: StudyResult, figure: bool = False) -> rrb.Blueprint:
     rows = []
+    if figure:
+        rows.append(rrb.Spatial2DView(name=f"{result.study}: the figure (eplab figure draws it as a file)",
+                                      origin=f"{root(result.study)}/figure"))  # fmt: skip
     for panel in result.figure:
         if panel.views:  # drawings of the study: one view each, side by side
             boxes = panel.boxes or [panel.box] * len(panel.views)
@@ -129,7 +148,7 @@ def blueprint(result: StudyResult) -> rrb.Blueprint:
         rows.append(rrb.Horizontal(*(_view(result.study, panel, g, mine) for g in groups)))
     rows.append(rrb.TextDocumentView(name="Manifest", origin="/manifest"))
     return rrb.Blueprint(
-        rrb.Vertical(*rows, row_shares=[p.share for p in result.figure] + [2]),
+        rrb.Vertical(*rows, row_shares=[8] * figure + [p.share for p in result.figure] + [2]),
         rrb.TimePanel(state="collapsed", play_state="paused"),
         collapse_panels=True,
     )
@@ -160,12 +179,16 @@ def save(target: Path, name: str, blueprint, send: Callable[[rr.RecordingStream]
 def write(result: StudyResult, target: Path, summary: dict, command: str) -> Path:
     """The run's recording at target, or target-2, ... (see save). summary: the run's
     summary, with its versions."""
-    return save(target, target.stem, blueprint(result), lambda rec: _send(rec, result, summary, command))
+    png = figure_png(result, summary)
+    return save(target, target.stem, blueprint(result, png is not None),
+                lambda rec: _send(rec, result, summary, command, png))  # fmt: skip
 
 
-def _send(rec, result: StudyResult, summary: dict, command: str) -> None:
+def _send(rec, result: StudyResult, summary: dict, command: str, png: bytes | None = None) -> None:
     info = summary["versions"]
     rec.send_recording_name(f"{summary['recipe']} ({summary['status']})")
+    if png is not None:
+        rec.log(f"{root(result.study)}/figure", rr.EncodedImage(contents=png, media_type="image/png"), static=True)
     methods = list(result.trajectories)
     for s in result.series:
         path_ = entity(result.study, s)

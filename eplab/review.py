@@ -13,7 +13,7 @@ import signal
 import subprocess
 import sys
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,28 +24,13 @@ from rerun.error_utils import RerunWarning
 
 from eplab.errors import EplabError
 from eplab.provenance import provenance
+from eplab.recorded import Recorded
 from eplab.recording import APPLICATION_ID, BLOCK, entity, save, time_series_view
 from eplab.studies import STUDIES
 
 RUN_COLOURS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75))
 RRD_MAGIC = b"RRF2"  # the first bytes of an .rrd file (rerun >= 0.23)
 SNAPSHOT_PACKAGES = "xvfb xauth mesa-vulkan-drivers libgl1-mesa-dri libvulkan1"
-
-
-@dataclass
-class Recorded:
-    """What a recording holds: its manifest (the run's summary) and every time series."""
-
-    path: Path
-    summary: dict
-    series: dict[str, tuple[np.ndarray, np.ndarray]]  # entity -> (t in ns, values)
-    points: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # entity -> (xy, class ids)
-    manifest: str = ""  # the markdown the viewer shows: command, parameters, table, provenance
-    command: str = ""  # what replays the run
-
-    @property
-    def study(self) -> str:
-        return self.summary["study"]
 
 
 def check_recording(path: Path) -> RrdReader:

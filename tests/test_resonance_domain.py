@@ -169,10 +169,9 @@ def test_deps_fit_json_has_the_table_and_the_points(short_fit):
 def test_deps_fit_recording_draws_the_fit_and_the_measured_islands(short_fit):
     summary, _ = short_fit
     store = RrdReader(summary["recording"]).store().stream().collect()
-    fit = store.reader(index=None, contents="/deps_fit/fit/4_1/d_eps").to_arrow_table()
-    xy = np.array(fit["/deps_fit/fit/4_1/d_eps:Points2D:positions"][0].as_py())
-    d = [p["d_eps"] for p in summary["resonances"]["4:1"]["points"]]
-    np.testing.assert_allclose(xy, np.column_stack([np.log([0.03, 0.04, 0.05]), -np.log(d)]), rtol=1e-6)
+    entity = "/deps_fit/figure"  # Fig. 6 as eplab.figures draws it from the summary (test_figures checks it)
+    png = store.reader(index=None, contents=entity).to_arrow_table()[f"{entity}:EncodedImage:blob"][0].as_py()[0]
+    assert bytes(png[:8]) == b"\x89PNG\r\n\x1a\n"
     view = "/deps_fit/si/4_1/eps_0.05"
     for kind in ("elliptic", "hyperbolic"):
         tb = store.reader(index=None, contents=f"{view}/{kind}").to_arrow_table()
@@ -219,8 +218,8 @@ def test_an_interrupted_fit_keeps_its_finished_tasks_and_resumes(tmp_path):
     assert summary["status"] == "partial" and summary["finished"] == finished and finished in (2, 3)
     assert len(summary["resonances"]["4:1"]["points"]) == 1 and summary["resonances"]["3:1"]["points"] == []
     store = RrdReader(summary["recording"]).store().stream().collect()  # the finished point is recorded
-    fit = store.reader(index=None, contents="/deps_fit/fit/4_1/d_eps").to_arrow_table()
-    assert len(fit["/deps_fit/fit/4_1/d_eps:Points2D:positions"][0].as_py()) == 1
+    view = "/deps_fit/si/4_1/eps_0.05/elliptic"
+    assert len(store.reader(index=None, contents=view).to_arrow_table()[f"{view}:Points2D:positions"][0].as_py()) == 4
     resumed = eplab("run", "deps-fit", "--set", "resonances=4:1", *common)
     assert json.loads(resumed.stdout)["cached"] == 2
 

@@ -89,11 +89,9 @@ def test_an_interrupted_sweep_keeps_its_points_and_resumes(tmp_path):
     args = ["sweep", "energy-drift", "--grid", "dt=0.1,0.0002,0.0001", "--methods", "si", "--set", "t_end=1e4",
             "--set", "tail=0.01", "--workers", "2", "--json", "--out", str(tmp_path)]  # fmt: skip
     p = start(*args)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        line = p.stderr.readline()
-        if line.startswith("dt=0.0002: 100%") or not line:
-            break
+    deadline = time.monotonic() + 180
+    while not list((tmp_path / ".cache" / "sweep").glob("*.json")) and time.monotonic() < deadline:
+        time.sleep(0.05)  # until a point is finished, recorded and cached
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
     assert p.returncode == 130 and "Traceback" not in err, err

@@ -1,5 +1,6 @@
 """The work-precision study: its numbers against the methods' orders, its recording read back."""
 
+import io
 import json
 
 import numpy as np
@@ -7,6 +8,7 @@ import pytest
 from helpers import eplab
 from rerun.chunk import RrdReader
 
+from eplab import figures, review
 from eplab.integration import evaluations_per_step
 from eplab.methods import METHODS
 
@@ -77,17 +79,21 @@ def test_the_cheapest_runs_are_ranked_by_the_cost(short):
             assert run["energy_error"] <= entry["target"]
 
 
-def test_the_recording_draws_log_log_curves(short):
+def figure_in(path: str, study: str) -> bytes:
+    """The PNG a recording shows as its study's figure."""
+    store = RrdReader(path).store().stream().collect()
+    entity = f"/{study}/figure"
+    return bytes(store.reader(index=None, contents=entity).to_arrow_table()[f"{entity}:EncodedImage:blob"][0].as_py()[0])
+
+
+def test_the_recording_shows_the_log_log_figure_of_its_numbers(short):
+    # the image is eplab.figures' drawing of the recorded summary, byte for byte (test_figures
+    # checks what that figure plots)
+    shown = figure_in(short["recording"], "work_precision")
+    drawn = io.BytesIO()
+    figures.save_to(figures.draw([review.read(short["recording"])]), drawn, "png", dpi=150)
+    assert shown[:8] == b"\x89PNG\r\n\x1a\n" and shown == drawn.getvalue()
     store = RrdReader(short["recording"]).store().stream().collect()
-    for measure in ("final_error", "energy_error"):
-        path = f"/work_precision/energy-drift/{measure}/si/runs"
-        xy = np.array(store.reader(index=None, contents=path).to_arrow_table()[f"{path}:Points2D:positions"][0].as_py())
-        runs = runs_of(short, "energy-drift", "si")
-        np.testing.assert_allclose(xy[:, 1], np.log10([r[measure] for r in runs]), rtol=1e-6)  # float32 positions
-        stretch = xy[:, 0] / np.log10([r["wall_s"] for r in runs])  # x: log10 cost, stretched to fill the view
-        np.testing.assert_allclose(stretch, stretch[0], rtol=1e-6)
-        strip = f"/work_precision/energy-drift/{measure}/si/curve"
-        assert store.reader(index=None, contents=strip).to_arrow_table().num_rows == 1
     text = store.reader(index=None, contents="/manifest").to_arrow_table()["/manifest:TextDocument:text"][0][0].as_py()
     assert "reference yoshida8 at dt = 0.01" in text  # the reference's provenance
 

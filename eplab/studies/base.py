@@ -76,23 +76,6 @@ COMMON = {
 }
 
 
-# a method's colour in every recording; the rest of the methods take the remaining tab20 hues
-COLOURS = {
-    "si": (31, 119, 180),
-    "rk78": (44, 160, 44),
-    "rk4": (255, 127, 14),
-    "strang": (148, 103, 189),
-    "dop853": (214, 39, 40),
-}
-FALLBACK = ((140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207), (174, 199, 232),
-            (255, 187, 120), (152, 223, 138), (255, 152, 150), (197, 176, 213), (196, 156, 148), (247, 182, 210),
-            (199, 199, 199), (219, 219, 141), (158, 218, 229))  # fmt: skip
-
-
-def colour(method: str, index: int) -> tuple[int, int, int]:
-    return COLOURS.get(method, FALLBACK[index % len(FALLBACK)])
-
-
 @dataclass
 class StudyResult:
     """Everything a run computed: per-method orbits and metrics, and the study's figure."""

@@ -264,14 +264,13 @@ def run(params, progress=None, stop=None, scheduler: str | None = None) -> Study
             rows = [row for t, row in points.items() if t.resonance == name and t.method == method]
             key = name if len(params["methods"]) == 1 else f"{name} {method}"
             report["resonances"][key] = fit_resonance(name, rows, params["fit_points"])
-    figure, shapes = drawing(params, report, points)
+    figure, shapes = drawing(params, points)
     return StudyResult("deps-fit", dict(params), {}, {}, figure, report=report, table=table(report), shapes=shapes,
                        interrupted=len(results) < len(tasks))  # fmt: skip
 
 
 # ------------------------------------------------------------------------------ the figure
 
-PALETTE = ((31, 119, 180), (44, 160, 44), (214, 39, 40), (148, 103, 189), (255, 127, 14), (140, 86, 75))
 ELLIPTIC, HYPERBOLIC, GREY = (44, 160, 44), (214, 39, 40), (150, 150, 150)
 
 
@@ -325,38 +324,11 @@ def _split_at_wrap(curve: np.ndarray) -> list[np.ndarray]:
     return [c for c in np.split(curve, jumps) if len(c) > 1]
 
 
-def drawing(params, report, results: dict[Task, dict]) -> tuple[list[Panel], list[Shape]]:
+def drawing(params, results: dict[Task, dict]) -> tuple[list[Panel], list[Shape]]:
+    """The measured islands, unrolled, per resonance and eps (the fit itself, Fig. 6, is drawn
+    from the report by eplab.figures)."""
     shapes: list[Shape] = []
-    xs, ys, views_fit = [], [], []
-    for i, (name, r) in enumerate(report["resonances"].items()):
-        c = PALETTE[i % len(PALETTE)]
-        if not r["points"]:
-            continue
-        x = np.log([p["eps"] for p in r["points"]])
-        y = -np.log([p["d_eps"] for p in r["points"]])  # the view's y axis points down
-        xs.append(x), ys.append(y)
-        slug = _slug(name)
-        views_fit.append(f"fit/{slug}")
-        shapes.append(Shape(f"fit/{slug}/d_eps", "points", [np.column_stack([x, y])], c, 4.0,
-                            [f"{name} eps={p['eps']:.3g}" for p in r["points"]]))  # fmt: skip
-        shapes.append(Shape(f"fit/{slug}/local", "strips", [np.column_stack([x, y])], c, 1.0))
-        if r["exponent"] is not None:
-            lo, hi = r["window"]
-            k = r["coefficients"]
-            xf = np.linspace(lo, hi, 32)
-            yf = k["ln_A"] + k["p"] * xf + k["c"] * np.exp(2 * xf)
-            shapes.append(Shape(f"fit/{slug}/fit", "strips", [np.column_stack([xf, -yf])], c, 2.5,
-                                [f"{name}: {r['exponent']:.3f} (analytic {r['analytic']:g})"]))  # fmt: skip
-            # the analytic slope through the fit's smallest-eps end
-            ref = np.array([[x.min(), -yf[0]], [x.max(), -(yf[0] + r["analytic"] * (x.max() - lo))]])
-            shapes.append(Shape(f"fit/{slug}/analytic", "strips", [ref], GREY, 1.0))
     figure = []
-    if xs:  # one view per resonance, each over its own points (the view keeps x and y to one scale)
-        boxes = []
-        for x, y in zip(xs, ys):
-            pad = 0.1 * max(np.ptp(x), np.ptp(y), 0.5)
-            boxes.append((x.min() - pad, x.max() + pad, y.min() - pad, y.max() + pad))
-        figure.append(Panel("ln d_eps (up) against ln eps", "fit", views=tuple(views_fit), boxes=tuple(boxes), share=6))
     for name in params["resonances"]:
         views = []
         for t, res in results.items():

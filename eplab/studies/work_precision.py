@@ -23,7 +23,7 @@ from eplab.errors import EplabError
 from eplab.integration import Probe, check_run, integrate
 from eplab.methods import get_method
 from eplab.methods.base import Scipy
-from eplab.studies.base import COMMON, Panel, Parameter, Shape, Study, StudyResult, colour, columns, model_of
+from eplab.studies.base import COMMON, Parameter, Study, StudyResult, columns, model_of
 
 PARAMETERS = {
     **{k: COMMON[k] for k in ("resonance", "w_z", "w_phi", "model", "degree", "eps", "t_end", "h0", "h_max")},
@@ -46,7 +46,6 @@ COSTS = {"wall_s": "wall s", "evaluations": "force evaluations", "steps": "steps
 MEASURES = {"final_error": "final-state error", "energy_error": "max |H - H(0)|"}
 REFERENCE = "yoshida8"
 CHECK_TOL = 1e-15
-FLOOR = 1e-16  # errors below this (round-off, or exact) are drawn at it
 TARGETS = (1e-4, 1e-6, 1e-8, 1e-10)
 
 
@@ -154,9 +153,9 @@ def run(params, progress=None, stop=None) -> StudyResult:
                                   "runs": runs, f"cheapest_by_{params['cost']}": cheapest(runs, params["cost"])}  # fmt: skip
         if interrupted:
             break
-    figure, shapes = drawing(report, params)
-    return StudyResult("work-precision", dict(params), {}, {}, figure, report=report, table=table(report),
-                       shapes=shapes, interrupted=interrupted)  # fmt: skip
+    # its figure (log-log, per orbit and measure) is drawn from the report by eplab.figures
+    return StudyResult("work-precision", dict(params), {}, {}, [], report=report, table=table(report),
+                       interrupted=interrupted)  # fmt: skip
 
 
 def cheapest(runs: list[dict], cost: str) -> dict[str, list[dict]]:
@@ -214,55 +213,6 @@ def table(report: dict[str, Any]) -> str:
 
 
 # ------------------------------------------------------------------------------ the figure
-
-GRID = (110, 110, 110)
-ASPECT = 1.6  # width over height of a view's box: the view keeps one scale for x and y
-
-
-def drawing(report: dict[str, Any], params) -> tuple[list[Panel], list[Shape]]:
-    """Per orbit one row, per accuracy measure one 2-D view: y = log10 error (the view's y axis
-    points down, so accurate runs are drawn at the top), x = log10 cost stretched so that the
-    view is filled (the grid's ticks give the decades); a label per point gives its numbers."""
-    cost = report["cost"]
-    figure, shapes = [], []
-    for name, orbit in report["orbits"].items():
-        runs = [r for r in orbit["runs"] if "failed" not in r]
-        if not runs:
-            continue
-        views, boxes = [], []
-        for measure_, title in MEASURES.items():
-            view = f"{name}/{measure_}"
-            lx = np.log10([r[cost] for r in runs])
-            y = np.log10(np.maximum([r[measure_] for r in runs], FLOOR))
-            x_lo, x_hi = math.floor(lx.min()), math.ceil(lx.max())
-            y_lo, y_hi = math.floor(y.min()), math.ceil(y.max())
-            stretch = ASPECT * max(y_hi - y_lo, 1) / max(x_hi - x_lo, 1)
-            x = lx * stretch
-            for i, method in enumerate(params["methods"]):
-                mine = [k for k, r in enumerate(runs) if r["method"] == method]
-                if not mine:
-                    continue
-                xy = np.column_stack([x[mine], y[mine]])
-                c = colour(method, i)
-                shapes.append(Shape(f"{view}/{method}/curve", "strips", [xy], c, 1.0, [method], show_labels=True))
-                labels = [f"{method} {runs[k]['setting']}={runs[k]['value']:g}: {runs[k][cost]:.3g} {COSTS[cost]}, "
-                          f"{title} {runs[k][measure_]:.2e}" for k in mine]  # fmt: skip
-                shapes.append(Shape(f"{view}/{method}/runs", "points", [xy], c, 3.0, labels))
-            left, right, top, bottom = x_lo * stretch, x_hi * stretch, y_lo, y_hi
-            xs, ys = range(x_lo, x_hi + 1), range(y_lo, y_hi + 1)
-            shapes.append(Shape(f"{view}/grid/lines", "strips",
-                                [np.array([[k * stretch, top], [k * stretch, bottom]]) for k in xs]
-                                + [np.array([[left, k], [right, k]]) for k in ys], GRID, 0.3, show_labels=False))
-            ticks = [(k * stretch, bottom + 0.4, f"1e{k} {COSTS[cost]}" if k == x_hi else f"1e{k}") for k in xs]
-            ticks += [(left - 0.5, k, f"1e{k}") for k in ys]
-            shapes.append(Shape(f"{view}/grid/ticks", "points", [np.array([t[:2] for t in ticks])], GRID, 0.5,
-                                [t[2] for t in ticks], show_labels=True))  # fmt: skip
-            views.append(view)
-            boxes.append((left - 1.2, right + 0.6, top - 0.6, bottom + 1.4))
-        figure.append(Panel(f"{name}: log10 error (up: more accurate) against log10 {COSTS[cost]}", name,
-                            views=tuple(views), boxes=tuple(boxes)))  # fmt: skip
-    return figure, shapes
-
 
 STUDY = Study(
     "work-precision",
