@@ -65,7 +65,8 @@ def time_figure(recordings: list[Recorded], observable: str) -> Figure:
             found = _series(rec, m, f"{observable}/{head}")
             if found is not None:
                 ax.plot(*found, color=np.array(colour(m, i)) / 255, label=m)
-                ax.legend(loc="upper left", frameon=False, handlelength=1)
+            # the method's name above the panel's right corner: a legend inside would cover data
+            ax.text(1.0, 1.02, m, transform=ax.transAxes, ha="right", va="bottom", color=np.array(colour(m, i)) / 255)
             ax.set_ylabel(LABELS[observable])
             ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
         ax = axes[-1, j]

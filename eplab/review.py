@@ -117,9 +117,10 @@ def snapshot(file: Path, out: Path, size: str = "1600x900", timeout: float = 180
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.stem}.{os.getpid()}.png")
     w, h = (int(v) for v in size.split("x"))
-    # a screen twice the window's size: X puts the pointer at the screen's centre, which is then
-    # off the window, so no hover tooltip lands in the picture
-    cmd = ["xvfb-run", "-a", "-s", f"-screen 0 {2 * w}x{2 * h}x24", rerun_executable(), "--bind", "127.0.0.1",
+    # X puts the pointer at the screen's centre; the viewer draws at twice the window's size
+    # (3200x1800 for 1600x900), from the top left corner: a screen 5 times the window's size
+    # has its centre off the window, so no hover tooltip lands in the picture
+    cmd = ["xvfb-run", "-a", "-s", f"-screen 0 {5 * w}x{5 * h}x24", rerun_executable(), "--bind", "127.0.0.1",
            "--port", "auto",
            "--screenshot-to", str(tmp), "--window-size", size, str(file)]  # fmt: skip
     env = {**os.environ, "CI": "true", "RUST_LOG": "error"}  # CI: no analytics, no first-run banner
