@@ -9,6 +9,7 @@ partial, and the exit code is 128 + the signal number.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import logging
@@ -126,6 +127,24 @@ def _table(summary: dict, metrics: list[str]) -> str:
     return columns(rows)
 
 
+@contextlib.contextmanager
+def _stopped_by_signals():
+    """While the block runs, Ctrl-C and SIGTERM set an event (the work stops at its next chunk
+    or task) instead of raising; yields the event and the signals caught."""
+    stop, caught = threading.Event(), []
+
+    def on_signal(signum, frame):
+        caught.append(signum)
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop, caught
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
 @app.command()
 def run(
     recipe: Annotated[str, typer.Argument(help="recipe name (see `eplab list`) or path to a .toml file")],
@@ -151,14 +170,7 @@ def run(
     outputs.check_writable(out)
     if figure is not None:
         _check_figure(figure)
-    stop, caught = threading.Event(), []
-
-    def on_signal(signum, frame):
-        caught.append(signum)
-        stop.set()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with _stopped_by_signals() as (stop, caught):
         overall = "all tasks" if r.study.cluster else None
         with ProgressReport(r.study.labels(params), started=_load_recording, overall=overall) as progress:
             result = api.run(recipe, progress=progress, stop=stop, scheduler=scheduler, **overrides)
@@ -168,9 +180,6 @@ def run(
         except WriteError as e:  # the numbers are printed all the same
             path, not_written = None, e
         summary["recording"] = None if path is None else str(path)
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     for m, row in summary["methods"].items():
         if row["status"] in ("nonfinite", "step_underflow"):
             what = "state became non-finite" if row["status"] == "nonfinite" else "step size fell below its minimum"
@@ -220,14 +229,7 @@ def sweep(
     r, grids, points = sweeps.plan(recipe, grids, overrides)
     address = scheduler_address(scheduler)
     outputs.check_writable(out)
-    stop, caught = threading.Event(), []
-
-    def on_signal(signum, frame):
-        caught.append(signum)
-        stop.set()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with _stopped_by_signals() as (stop, caught):
         with ProgressReport([p.label for p in points], started=_load_recording, overall="sweep") as progress:
             result = sweeps.run(recipe, grids, overrides, out, workers=workers, scheduler=address, progress=progress,
                                 stop=stop)  # fmt: skip
@@ -235,9 +237,6 @@ def sweep(
 
         command = shlex.join(["eplab", *sys.argv[1:]])
         path = recording.write_sweep(result, out / f"{sweeps.stem(r.name, grids, overrides)}.rrd", command)
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     summary = {**result.summary(), "recording": str(path)}
     if as_json:
         typer.echo(json.dumps(summary))
