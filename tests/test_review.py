@@ -15,7 +15,7 @@ from helpers import eplab
 from PIL import Image
 
 from eplab import recording, review
-from eplab.studies.base import COLOURS
+from eplab.style import COLOURS
 
 SHORT = ["--t-end", "200", "--dt", "0.05", "--set", "bins=200"]
 needs_display = pytest.mark.skipif(
