@@ -181,6 +181,8 @@ def sweep_figure(recordings: list[Recorded]) -> Figure:
                                                                  for k in row})  # fmt: skip
     (key, values), = s["grid"].items() if len(s["grid"]) == 1 else ((None, None),)
     numeric = values is not None and all(isinstance(v, (int, float)) and v > 0 for v in values)
+    if not metrics:
+        raise EplabError(f"{rec.path}: a sweep of {s['swept_study']}, which has no headline metrics to draw")
     fig = Figure(figsize=(COLUMN_IN * len(metrics), 2.4), layout="constrained")
     axes = fig.subplots(1, len(metrics), squeeze=False)[0]
     methods = list(dict.fromkeys(m for p in s["points"] for m in p["methods"]))

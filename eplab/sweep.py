@@ -77,7 +77,10 @@ def grid_points(grid: dict[str, list]) -> list[dict[str, Any]]:
 
 
 def compute(point: Point, report):
-    """On a worker: the run (api.Result), its progress the mean over its methods."""
+    """On a worker: the run (api.Result), its progress the mean over its methods. The recipe
+    comes as its text, so that a worker on another machine needs no copy of the file."""
+    import tempfile
+
     from eplab import api
 
     fractions: dict[str, float] = {}
@@ -86,7 +89,10 @@ def compute(point: Point, report):
         fractions[label] = fraction
         report(sum(fractions.values()) / point.parts)
 
-    return api.run(point.recipe, progress=progress, **json.loads(point.overrides))
+    with tempfile.TemporaryDirectory() as folder:
+        recipe = Path(folder) / Path(point.recipe).name
+        recipe.write_text(point.text, encoding="utf-8")
+        return api.run(str(recipe), progress=progress, **json.loads(point.overrides))
 
 
 def plan(recipe: str, grid: dict[str, list], overrides: dict[str, Any]) -> tuple[recipes.Recipe, dict, list[Point]]:
@@ -199,8 +205,7 @@ def table(result: SweepResult) -> str:
     from eplab.studies.base import columns
 
     metric = next(iter(result.metrics), None)
-    methods = sorted({m for p in result.points for m in p["methods"]}, key=[m for p in result.points
-                                                                             for m in p["methods"]].index)  # fmt: skip
+    methods = list(dict.fromkeys(m for p in result.points for m in p["methods"])) if metric else []
     rows = [(*result.grid, "status", *(f"{m} {metric}" for m in methods))]
     for p in result.points:
         cells = [_number(p["methods"].get(m, {}).get(metric)) for m in methods]

@@ -118,3 +118,14 @@ def test_scheduler_addresses_that_are_not_one_or_answer_nothing(tmp_path):
     assert list(tmp_path.glob("*.rrd")) == []
     p = eplab("run", "energy-drift", "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp_path))
     assert p.returncode == 2 and "a scheduler is for deps-fit and sweeps" in p.stderr
+
+
+def test_a_sweep_on_a_scheduler_elsewhere_gives_the_local_numbers(scheduler, tmp_path):
+    address, _ = scheduler
+    args = ["sweep", "energy-drift", "--grid", "dt=0.1,0.05", "--methods", "si,rk4", "--set", "t_end=100.0", "--json"]
+    local = eplab(*args, "--out", str(tmp_path / "local"))
+    remote = eplab(*args, "--scheduler", address, "--out", str(tmp_path / "remote"))
+    assert local.returncode == remote.returncode == 0, local.stderr + remote.stderr
+    here, there = (json.loads(p.stdout)["points"] for p in (local, remote))
+    assert [p["methods"] for p in here] == [p["methods"] for p in there]
+    assert all(Path(p["recording"]).parent == tmp_path / "remote" for p in there)  # written by the client
