@@ -65,7 +65,10 @@ class Result:
 
     @property
     def table(self) -> str | None:
-        return self.computed.table
+        """deps-fit's and work-precision's table, as the command line prints it."""
+        from eplab import tables
+
+        return tables.report(self.summary)
 
     def _repr_mimebundle_(self, include=None, exclude=None):
         """In Jupyter: the recording in rerun's viewer, inline (with eplab[notebook]), above the

@@ -24,9 +24,8 @@ from typing import Annotated
 import typer
 from typer._click.exceptions import ClickException  # typer >= 0.29 vendors click
 
-from eplab import recipes
+from eplab import recipes, tables
 from eplab.errors import ClusterError, EplabError, WriteError
-from eplab.studies.base import columns
 
 WRITE_FAILED = 3  # the run's numbers printed, its recording not written
 CLUSTER_LOST = 4  # the dask scheduler unreachable or gone; finished tasks kept in the cache
@@ -113,20 +112,6 @@ def _load_recording() -> None:
     threading.Thread(target=importlib.import_module, args=("eplab.recording",), daemon=True).start()
 
 
-def _number(v) -> str:
-    return "-" if v is None else str(v) if isinstance(v, int) else f"{v:.3e}"
-
-
-def _table(summary: dict, metrics: list[str]) -> str:
-    rows = [("method", "status", "steps", "step range", "CPU s", *metrics)]
-    for m, row in summary["methods"].items():
-        lo, hi = row["step_min"], row["step_max"]
-        steps = "-" if lo is None else f"{lo:.4g}" if lo == hi else f"{lo:.4g}..{hi:.4g}"
-        rows.append((m, row["status"], str(row["steps"]), steps, f"{row['cpu_s']:.2f}",
-                     *(_number(row[h]) for h in metrics)))  # fmt: skip
-    return columns(rows)
-
-
 @contextlib.contextmanager
 def _stopped_by_signals():
     """While the block runs, Ctrl-C and SIGTERM set an event (the work stops at its next chunk
@@ -187,7 +172,7 @@ def run(
     if as_json:
         typer.echo(json.dumps(summary))
     else:
-        typer.echo(result.table if result.table is not None else _table(summary, list(r.study.metrics)))
+        typer.echo(tables.report(summary) or tables.methods(summary, list(r.study.metrics)))
         if path is not None:
             typer.echo(f"recording: {path}  ({summary['status']}, {summary['wall_s']:.1f} s wall)")
     if path is None:
@@ -241,7 +226,7 @@ def sweep(
     if as_json:
         typer.echo(json.dumps(summary))
     else:
-        typer.echo(sweeps.table(result))
+        typer.echo(tables.sweep(summary))
         typer.echo(f"recording: {path}  ({summary['status']})")
     if caught:
         typer.echo(f"eplab: interrupted by {signal.Signals(caught[0]).name}; the sweep is partial", err=True)

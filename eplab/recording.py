@@ -22,7 +22,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from eplab import outputs
+from eplab import outputs, tables
 from eplab.errors import EplabError, WriteError
 from eplab.provenance import manifest_markdown
 from eplab.studies.base import Panel, Series, StudyResult
@@ -224,7 +224,7 @@ def _send(rec, result: StudyResult, summary: dict, command: str, png: bytes | No
         else:
             rec.log(path_, rr.LineStrips2D(shape.xy, colors=[shape.colour], radii=radius, labels=shape.labels,
                                            show_labels=shape.show_labels), static=True)  # fmt: skip
-    rec.log("/manifest", rr.TextDocument(manifest_markdown(summary, info, command, result.table), media_type=rr.MediaType.MARKDOWN),
+    rec.log("/manifest", rr.TextDocument(manifest_markdown(summary, info, command, tables.report(summary)), media_type=rr.MediaType.MARKDOWN),
             static=True)  # fmt: skip
     rec.send_property("manifest", rr.AnyValues(
         recipe=summary["recipe"], study=result.study, status=summary["status"], command=command,
@@ -256,7 +256,6 @@ def notebook_viewer(path: Path, width: int | str = "auto", height: int = 720):
 def write_sweep(result, target: Path, command: str) -> Path:
     """A sweep's summary (eplab.sweep.SweepResult): per headline metric a plot of log10 |metric|
     of every method against the sweep's points in grid order, and the table in the manifest."""
-    from eplab.sweep import table
 
     summary = result.summary()
     methods = list(dict.fromkeys(m for p in result.points for m in p["methods"]))
@@ -286,7 +285,7 @@ def write_sweep(result, target: Path, command: str) -> Path:
                 rec.send_columns(path_, indexes=[rr.TimeColumn("point", sequence=k.astype(np.int64))],
                                  columns=rr.Scalars.columns(scalars=v))  # fmt: skip
         text = "\n".join([f"# sweep of {result.recipe}: {summary['status']}", "", f"`{command}`", "", "```",
-                          table(result), "```", "", "| point | recording |", "|---|---|",
+                          tables.sweep(summary), "```", "", "| point | recording |", "|---|---|",
                           *(f"| {k} | {p['recording'] or p['status']} |" for k, p in enumerate(result.points))])  # fmt: skip
         rec.log("/manifest", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
         rec.send_property("manifest", rr.AnyValues(recipe=result.recipe, study="sweep", status=summary["status"],

@@ -113,13 +113,13 @@ def plan(recipe: str, grid: dict[str, list], overrides: dict[str, Any]) -> tuple
         these = {**overrides, **values}
         params = recipes.resolve(r, these)
         steps = params["t_end"] / params["dt"] if "t_end" in params and "dt" in params else 1.0
-        label = " ".join(f"{k}={_short(v)}" for k, v in values.items())
+        label = " ".join(f"{k}={short(v)}" for k, v in values.items())
         points.append(Point(str(r.path), text, json.dumps(these, sort_keys=True), label, len(r.study.labels(params)),
                             steps * len(params.get("methods", [None]))))  # fmt: skip
     return r, grid, points
 
 
-def _short(v) -> str:
+def short(v) -> str:
     return ",".join(map(str, v)) if isinstance(v, list) else f"{v:g}" if isinstance(v, float) else str(v)
 
 
@@ -197,34 +197,3 @@ def powers(result: SweepResult) -> dict[str, dict[str, dict[str, Any]]]:
 
 def stem(result_recipe: str, grid: dict[str, list], overrides: dict[str, Any]) -> str:
     return "sweep_" + outputs.recording_stem(result_recipe, {**grid, **overrides})
-
-
-def table(result: SweepResult) -> str:
-    """One row per point: the swept values, its status, each method's first headline metric;
-    then the fitted powers."""
-    from eplab.studies.base import columns
-
-    metric = next(iter(result.metrics), None)
-    methods = list(dict.fromkeys(m for p in result.points for m in p["methods"])) if metric else []
-    rows = [(*result.grid, "status", *(f"{m} {metric}" for m in methods))]
-    for p in result.points:
-        cells = [_number(p["methods"].get(m, {}).get(metric)) for m in methods]
-        rows.append((*(_short(v) for v in p["parameters"].values()), p["status"] + (" (cached)" if p.get("cached")
-                                                                                    else ""), *cells))  # fmt: skip
-    lines = [columns(rows)]
-    if result.powers:
-        lines += ["", (f"{metric} ~ C {result.swept}^p over each method's asymptotic range "
-                       f"(local slopes within {SLOPE_SPREAD} of each other)")]  # fmt: skip
-        rows = [("method", "p", "+-", f"{result.swept} range", "local slopes")]
-        for m, fits in result.powers.items():
-            f = fits.get(metric)
-            if f is not None:
-                where = "-" if f["range"] is None else f"{f['range'][0]:g}..{f['range'][1]:g}"
-                rows.append((m, _number(f["power"]), _number(f["stderr"]), where,
-                             " ".join(f"{v:.2f}" for v in f["local_slopes"])))  # fmt: skip
-        lines.append(columns(rows))
-    return "\n".join(lines)
-
-
-def _number(v) -> str:
-    return "-" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v)

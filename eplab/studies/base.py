@@ -88,7 +88,6 @@ class StudyResult:
     series: list[Series] = field(default_factory=list)
     points: list[PointSet] = field(default_factory=list)
     report: dict[str, Any] = field(default_factory=dict)  # study-specific results, JSON-ready, in the summary
-    table: str | None = None  # what the terminal shows instead of the per-method table
     shapes: list[Shape] = field(default_factory=list)
     interrupted: bool = False  # a study without trajectories says so itself
 
@@ -209,12 +208,6 @@ def envelope_series(method: str, trajectory: Trajectory, quantity: str) -> list[
         Series(method, f"{quantity}/{edge}", centres[reached], trajectory.envelope[reached, i], f"{method} {edge}")
         for i, edge in enumerate(("min", "max"))
     ]
-
-
-def columns(rows) -> str:
-    """Rows of strings as left-aligned columns, two spaces apart: the terminal's tables."""
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
 
 
 def fit_line(x: np.ndarray, y: np.ndarray, *extra: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

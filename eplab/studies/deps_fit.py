@@ -31,7 +31,7 @@ from eplab.errors import EplabError
 from eplab.integration import on_every_core
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
-from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, columns, fit_line, is_full
+from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, fit_line, is_full
 from eplab.tasks import TaskCache, run_tasks
 
 CONVERGENCE = 0.01  # d_eps at dt and at dt/2 agree to this, relative, or the point is flagged
@@ -201,36 +201,6 @@ def fit_resonance(resonance: str, rows: list[dict], fit_points: int) -> dict[str
     return out
 
 
-def table(report: dict[str, Any]) -> str:
-    """Table 1 of the paper beside eplab's fit, then d_eps per eps."""
-    head = ("resonance", "part", "analytic", "paper", "eplab", "+-", "window ln eps", "power law there", "whole grid")
-    rows = [head]
-    for name, r in report["resonances"].items():
-        if r["exponent"] is None:
-            rows.append((name, r["resonant_part"], f"{r['analytic']:g}", _num(r["paper"]), *["-"] * 5))
-            continue
-        rows.append((name, r["resonant_part"], f"{r['analytic']:g}", _num(r["paper"]), _num(r["exponent"]),
-                     _num(r["stderr"]), f"{r['window'][0]:.2f}..{r['window'][1]:.2f}",
-                     _num(r["power_law"]["exponent"]), _num(r["whole_grid"]["exponent"])))  # fmt: skip
-    lines = [columns(rows), ""]
-    detail = [("resonance", "eps", "d_eps", "pendulum", "d at dt/2", "local slope", "k", "s", "flags")]
-    for name, r in report["resonances"].items():
-        slopes = [s["slope"] for s in r["local_slopes"]] + [None]
-        for p, s in zip(r["points"], slopes):
-            detail.append((name, f"{p['eps']:.5g}", f"{p['d_eps']:.6g}", f"{p['d_eps_check']:.6g}",
-                           f"{p['d_eps_half_dt']:.6g}", "" if s is None else f"{s:.3f}", str(p["k"]),
-                           f"{p['wall_s']:.0f}", "; ".join(p["flags"])))  # fmt: skip
-        for f in r["failures"]:
-            detail.append((name, f"{f['eps']:.5g}", "failed", "", "", "", "", "", f["error"]))
-    lines.append(columns(detail))
-    return "\n".join(lines)
-
-
-def _num(v) -> str:
-    return "-" if v is None or not np.isfinite(v) else f"{v:.4f}"
-
-
-
 def compile_tasks(tasks: list[Task]) -> None:
     """Compile every model and method the tasks run, one per core, before the workers start:
     then none of them compiles (a cluster on other machines compiles once per machine)."""
@@ -265,7 +235,7 @@ def run(params, progress=None, stop=None, scheduler: str | None = None) -> Study
             key = name if len(params["methods"]) == 1 else f"{name} {method}"
             report["resonances"][key] = fit_resonance(name, rows, params["fit_points"])
     figure, shapes = drawing(params, points)
-    return StudyResult("deps-fit", dict(params), {}, {}, figure, report=report, table=table(report), shapes=shapes,
+    return StudyResult("deps-fit", dict(params), {}, {}, figure, report=report, shapes=shapes,
                        interrupted=len(results) < len(tasks))  # fmt: skip
 
 

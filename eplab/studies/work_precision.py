@@ -23,7 +23,7 @@ from eplab.errors import EplabError
 from eplab.integration import Probe, check_run, integrate
 from eplab.methods import get_method
 from eplab.methods.base import Scipy
-from eplab.studies.base import COMMON, Parameter, Study, StudyResult, columns, model_of
+from eplab.studies.base import COMMON, Parameter, Study, StudyResult, model_of
 
 PARAMETERS = {
     **{k: COMMON[k] for k in ("resonance", "w_z", "w_phi", "model", "degree", "eps", "t_end", "h0", "h_max")},
@@ -154,7 +154,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
         if interrupted:
             break
     # its figure (log-log, per orbit and measure) is drawn from the report by eplab.figures
-    return StudyResult("work-precision", dict(params), {}, {}, [], report=report, table=table(report),
+    return StudyResult("work-precision", dict(params), {}, {}, [], report=report,
                        interrupted=interrupted)  # fmt: skip
 
 
@@ -175,44 +175,6 @@ def cheapest(runs: list[dict], cost: str) -> dict[str, list[dict]]:
                 {"method": r["method"], "setting": f"{r['setting']}={r['value']:g}", cost: r[cost]} for r in ranked]})
     return out
 
-
-# ------------------------------------------------------------------------------ table
-
-def table(report: dict[str, Any]) -> str:
-    cost = report["cost"]
-    lines = []
-    for name, orbit in report["orbits"].items():
-        ref = orbit["reference"]
-        lines.append(f"{name}: x0 = {np.round(orbit['x0'], 6).tolist()}; reference {ref['how']}, "
-                     f"its error {ref['error']:.1e}"
-                     + (f" ({ref['error_how']}; {ref['rk78_difference']:.1e} {ref['rk78_how']})"
-                        if "error_how" in ref else ""))  # fmt: skip
-        rows = [("method", "setting", "steps", "evals", "wall ms", "final error", "max |dH|")]
-        for r in orbit["runs"]:
-            if "failed" in r:
-                rows.append((r["method"], f"{r['value']:g}", "-", "-", "-", r["failed"], ""))
-                continue
-            rows.append((r["method"], f"{r['setting']}={r['value']:g}", str(r["steps"]), str(r["evaluations"]),
-                         f"{1e3 * r['wall_s']:.3g}", f"{r['final_error']:.2e}", f"{r['energy_error']:.2e}"))  # fmt: skip
-        lines += [columns(rows), ""]
-        for measure_, title in MEASURES.items():
-            for entry in orbit[f"cheapest_by_{cost}"][measure_]:
-                ranking = entry["ranking"]
-                if not ranking:
-                    lines.append(f"  {title} <= {entry['target']:g}: no run reached it")
-                    continue
-                first = ranking[0]
-                text = f"  {title} <= {entry['target']:g}: {first['method']} ({first['setting']}, {first[cost]:.3g} {COSTS[cost]})"
-                if len(ranking) > 1:
-                    second = ranking[1]
-                    text += f"; next {second['method']} at {second[cost] / first[cost]:.2g}x"
-                lines.append(text)
-        lines.append("")
-    return "\n".join(lines).rstrip()
-
-
-
-# ------------------------------------------------------------------------------ the figure
 
 STUDY = Study(
     "work-precision",
