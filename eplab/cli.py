@@ -192,7 +192,7 @@ def run(
 def sweep(
     recipe: Annotated[str, typer.Argument(help="recipe name (see `eplab list`) or path to a .toml file")],
     grid: Annotated[list[str] | None, typer.Option(help="key=v1,v2,... swept (repeat for a product of grids); "
-                                                        "default: the recipe's [sweep]")] = None,
+                                                        "default: the recipe's sweep table")] = None,
     methods: Annotated[str | None, typer.Option(help="comma-separated, e.g. si,rk4,rk78")] = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="key=value at every point")] = None,
     out: Annotated[Path, typer.Option(help="directory for the recordings")] = Path("recordings"),
@@ -268,8 +268,11 @@ def report(
     output: Annotated[Path, typer.Option("-o", "--output", help="the bundle's folder (new, or empty)")],
     replay_: Annotated[bool, typer.Option("--replay", help="replay each run and say whether it is identical")] = False,
 ) -> None:
-    """A review bundle: README.md with each run's command, table, figure and versions, the
-    figures as PNG and PDF, the recordings, a snapshot from the viewer."""
+    """Write a review bundle: README.md, figures, recordings, snapshots, comparison.
+
+    README.md holds each run's command, table, figure, versions and (with --replay) the
+    verdict of a replay; the figures are PNG and PDF; a snapshot from the real viewer where
+    the machine can render one."""
     from eplab import report as reports
 
     path = reports.make(files, output, replay=replay_, progress=lambda line: typer.echo(f"eplab: {line}", err=True))
