@@ -94,7 +94,7 @@ def fit(quick: bool) -> None:
         total = sum(tasks.values())
         label, top = max(tasks.items(), key=lambda kv: kv[1])
         # a task's critical path: the chain, then the longer separatrix (both run at once), then d_eps
-        path = {k: s["chain"] + max(s["outer"], s["inner"]) + s["domain"] for k, s in steps.items()}
+        path = {k: s["chain"] + max(s["outer"], s["inner"]) + s.get("domain", 0.0) for k, s in steps.items()}
         longest, longest_s = max(path.items(), key=lambda kv: kv[1])
         pairs: dict[str, float] = {}
         for name, s in tasks.items():

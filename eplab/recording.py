@@ -105,14 +105,14 @@ def _shape_view(study: str, view: str, box) -> rrb.Spatial2DView:
                              visual_bounds=rrb.VisualBounds2D(x_range=(x0, x1), y_range=(y0, y1)))  # fmt: skip
 
 
-SUMMARY_FIGURES = ("deps-fit", "work-precision")  # drawn from the summary by eplab.figures, shown as an image
+SUMMARY_FIGURES = ("deps-fit", "work-precision", "sweep")  # drawn from the summary by eplab.figures, as an image
 
 
-def figure_png(result: StudyResult, summary: dict) -> bytes | None:
+def figure_png(summary: dict) -> bytes | None:
     """The study's figure drawn by matplotlib from its summary (log-log axes with ticks and a
     legend, which rerun's views lack), as a PNG; None for a study drawn by rerun itself, or
     with nothing to draw."""
-    if result.study not in SUMMARY_FIGURES:
+    if summary["study"] not in SUMMARY_FIGURES:
         return None
     import io
 
@@ -179,7 +179,7 @@ def save(target: Path, name: str, blueprint, send: Callable[[rr.RecordingStream]
 def write(result: StudyResult, target: Path, summary: dict, command: str) -> Path:
     """The run's recording at target, or target-2, ... (see save). summary: the run's
     summary, with its versions."""
-    png = figure_png(result, summary)
+    png = figure_png(summary)
     return save(target, target.stem, blueprint(result, png is not None),
                 lambda rec: _send(rec, result, summary, command, png))  # fmt: skip
 
@@ -254,8 +254,9 @@ def notebook_viewer(path: Path, width: int | str = "auto", height: int = 720):
 
 
 def write_sweep(result, target: Path, command: str) -> Path:
-    """A sweep's summary (eplab.sweep.SweepResult): per headline metric a plot of log10 |metric|
-    of every method against the sweep's points in grid order, and the table in the manifest."""
+    """A sweep's summary (eplab.sweep.SweepResult): its figure (the metrics against the swept
+    parameter, log-log, with the fitted powers), per headline metric a plot of log10 |metric| of
+    every method against the sweep's points in grid order, and the table in the manifest."""
 
     summary = result.summary()
     methods = list(dict.fromkeys(m for p in result.points for m in p["methods"]))
@@ -267,11 +268,17 @@ def write_sweep(result, target: Path, command: str) -> Path:
             plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
             time_ranges=[rrb.VisibleTimeRange("point", start=rrb.TimeRangeBoundary.infinite(),
                                               end=rrb.TimeRangeBoundary.infinite())]))  # fmt: skip
+    png = figure_png(summary)  # the metrics against the swept parameter on log-log axes
+    if png is not None:
+        views.insert(0, rrb.Spatial2DView(name="the sweep's figure (eplab figure draws it as a file)",
+                                          origin="/sweep/figure"))  # fmt: skip
     blueprint_ = rrb.Blueprint(rrb.Vertical(*views, rrb.TextDocumentView(name="Manifest", origin="/manifest")),
                                rrb.TimePanel(state="collapsed", timeline="point"), collapse_panels=True)  # fmt: skip
 
     def send(rec) -> None:
         rec.send_recording_name(f"sweep of {result.recipe} ({summary['status']})")
+        if png is not None:
+            rec.log("/sweep/figure", rr.EncodedImage(contents=png, media_type="image/png"), static=True)
         for i, m in enumerate(methods):
             for metric in result.metrics:
                 values = [(k, p["methods"][m].get(metric)) for k, p in enumerate(result.points) if m in p["methods"]]

@@ -1,5 +1,6 @@
 """eplab sweep on a real local dask cluster: one recording per point, the summary, resuming."""
 
+import io
 import json
 import signal
 import time
@@ -9,7 +10,7 @@ import pytest
 from helpers import eplab, start
 from rerun.chunk import RrdReader
 
-from eplab import review
+from eplab import figures, review
 
 SHORT = ["--methods", "si,strang", "--set", "t_end=100.0", "--set", "tail=1.0", "--set", "bins=100"]
 
@@ -54,6 +55,16 @@ def test_the_summary_recording_plots_log10_of_every_points_metric(dt_sweep):
     logged = scalars(summary["recording"], "/sweep/max_abs_energy_error/si")
     expected = [np.log10(p["methods"]["si"]["max_abs_energy_error"]) for p in summary["points"]]
     np.testing.assert_allclose(logged, expected, rtol=1e-12)
+
+
+def test_the_summary_recording_shows_the_log_log_figure(dt_sweep):
+    _, summary = dt_sweep
+    store = RrdReader(summary["recording"]).store().stream().collect()
+    table = store.reader(index=None, contents="/sweep/figure").to_arrow_table()
+    shown = bytes(table["/sweep/figure:EncodedImage:blob"][0].as_py()[0])
+    drawn = io.BytesIO()  # the figure of the recorded summary (test_figures checks its axes)
+    figures.save_to(figures.draw([review.read(summary["recording"])]), drawn, "png", dpi=150)
+    assert shown == drawn.getvalue()
 
 
 def test_a_second_sweep_computes_nothing_it_has(dt_sweep):
