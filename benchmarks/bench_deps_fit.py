@@ -6,9 +6,8 @@
   LocalCluster of 2 workers (the cluster's start timed apart);
 - a sweep of 16 energy-drift points at t = 1e4 (si, rk4, rk78): wall with 1 and 2 workers;
 - the whole default deps-fit from an empty task cache with 1 and 2 workers: wall, the task
-  sum, the costliest task and its critical path (each (resonance, eps) is two tasks, dt and
-  dt/2, each in steps: the chain, its two separatrices at once, d_eps), and what N machines
-  would give: max(task sum / N, longest critical path).
+  sum, the costliest task (each (resonance, eps) is two tasks, dt and dt/2; before the split
+  the pair was one task), and what N machines would give: max(task sum / N, costliest task).
   --quick fits 4:1 and 3:1 only.
 
 Kernels are compiled beforehand, so the times are the work's. The machine, and how many
@@ -90,12 +89,9 @@ def fit(quick: bool) -> None:
         out = tempfile.mkdtemp()
         summary, wall = eplab("run", "deps-fit", *sets, "--set", f"workers={workers}", "--set", f"cache={out}/cache",
                               "--out", out)  # fmt: skip
-        tasks, steps = summary["task_wall_s"], summary["step_wall_s"]
+        tasks = summary["task_wall_s"]
         total = sum(tasks.values())
         label, top = max(tasks.items(), key=lambda kv: kv[1])
-        # a task's critical path: the chain, then the longer separatrix (both run at once), then d_eps
-        path = {k: s["chain"] + max(s["outer"], s["inner"]) + s.get("domain", 0.0) for k, s in steps.items()}
-        longest, longest_s = max(path.items(), key=lambda kv: kv[1])
         pairs: dict[str, float] = {}
         for name, s in tasks.items():
             point = name.rsplit(" dt=", 1)[0]
@@ -103,10 +99,10 @@ def fit(quick: bool) -> None:
         pair, pair_s = max(pairs.items(), key=lambda kv: kv[1])
         print(f"\ndefault deps-fit ({'4:1, 3:1' if quick else 'every resonance'}), {workers} worker(s), empty cache: "
               f"{wall:.0f} s wall; {len(tasks)} tasks summing to {total:.0f} s")
-        print(f"  costliest task {label}: {top:.0f} s in steps {steps[label]}; its critical path {path[label]:.0f} s "
-              f"(longest of all: {longest} {longest_s:.0f} s); as one task with its dt/2 check: {pair} {pair_s:.0f} s")
+        print(f"  costliest task {label}: {top:.0f} s (as one task with its dt/2 check, before the split: {pair} "
+              f"{pair_s:.0f} s)")
         print("  N machines of this kind would take about: " + ", ".join(
-            f"N={n}: {max(total / n, longest_s):.0f} s" for n in (1, 2, 4, 8, 16)))  # fmt: skip
+            f"N={n}: {max(total / n, top):.0f} s" for n in (1, 2, 4, 8, 16)))  # fmt: skip
         for name, r in summary["resonances"].items():
             exp = "-" if r["exponent"] is None else f"{r['exponent']:.4f} +- {r['stderr']:.4f}"
             print(f"  {name}: {len(r['points'])} points, {len(r['failures'])} failed; exponent {exp}")

@@ -162,15 +162,10 @@ def _failure(task, message: str) -> dict[str, Any]:
 
 
 def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, scheduler: str | None = None,
-              progress=None, stop=None, keep=None, stages=None) -> tuple[dict, str | None]:  # fmt: skip
+              progress=None, stop=None, keep=None) -> tuple[dict, str | None]:  # fmt: skip
     """Every task's result, from the cache or computed on the cluster, and why the run ended
     early if the cluster was lost (None otherwise). On stop, the running tasks are abandoned
-    and the finished ones returned.
-
-    stages(submit, task), in place of function: a task computed in steps that may run on
-    different workers at once; submit(name, fn, *args) puts one step on the cluster (args may
-    be the futures of earlier steps) and stages returns the future of the task's value. Only
-    that value is cached."""
+    and the finished ones returned."""
     from concurrent.futures import CancelledError
 
     from distributed import KilledWorker, wait
@@ -193,15 +188,8 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
     with cluster(min(workers, len(todo)), scheduler) as client:
         client.subscribe_topic(topic, lambda event: progress(*event[1]))
         order = sorted(todo, key=lambda t: -t.cost)
-        stages = stages or (lambda submit, t: submit("run", _run, function, t, topic))
-        futures = {}
-        for i, t in enumerate(order):
-            rank = len(order) - i
-
-            def submit(name, fn, *args, t=t, rank=rank):
-                return client.submit(fn, *args, key=f"{name} {t.label} {task_id(t)}", priority=rank)
-
-            futures[stages(submit, t)] = t
+        futures = {client.submit(_run, function, t, topic, key=f"{t.label} {task_id(t)}", priority=len(order) - i): t
+                   for i, t in enumerate(order)}  # fmt: skip
         pending = set(futures)
         try:
             while pending and not (stop is not None and stop.is_set()):

@@ -16,7 +16,6 @@ from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
-from eplab.studies import deps_fit
 from eplab.studies.deps_fit import fit_line, islands
 
 R41 = Resonance.parse("4:1")
@@ -180,21 +179,6 @@ def test_deps_fit_recording_draws_the_fit_and_the_measured_islands(short_fit):
         assert pts.shape == (4, 2) and np.all(np.abs(pts[:, 1]) < 0.6)  # on the islands' mid-lines
     strips = store.reader(index=None, contents=f"{view}/separatrices").to_arrow_table()
     assert len(strips[f"{view}/separatrices:LineStrips2D:strips"][0].as_py()) >= 8
-
-
-def test_deps_fits_steps_measure_what_one_call_measures(d05):
-    # the chain, the two separatrices traced apart (on two workers), then d_eps: bit for bit
-    # the measurement that traces both separatrices in one ensemble
-    _, d = d05
-    task = deps_fit.Task("4:1", 0.05, "truncated", 5, 5.0, 0.05, "si", 10_000)
-    chain = deps_fit.chain_step(task)
-    outer, inner = (deps_fit.branch_step(task, chain, side) for side in ("outer", "inner"))
-    measured = deps_fit.domain_step(task, chain, outer, inner)
-    assert measured["error"] is None and measured["d_eps"] == d.d_eps and measured["island_widths"] == d.widths
-    assert [p["xy"] for p in measured["periodic_points"]] == [p.xy.tolist() for p in d.chain.elliptic + d.chain.hyperbolic]
-    assert set(measured["step_wall_s"]) == {"chain", "outer", "inner", "domain"}
-    failed = deps_fit.domain_step(task, {"error": "no chain", "wall_s": 1.0}, *[{"error": "no chain", "wall_s": 0.0}] * 2)
-    assert failed["error"] == "no chain (dt = 0.05)" and failed["wall_s"] >= 1.0
 
 
 def test_islands_unroll_to_eyes_of_height_one(d05):

@@ -168,19 +168,8 @@ def resample(points: np.ndarray, n: int) -> np.ndarray:
     return points[np.unique(np.searchsorted(s, np.linspace(0.0, s[-1], n)).clip(0, len(points) - 1))]
 
 
-@dataclass(frozen=True)
-class ChainFit:
-    """What the separatrices start from: the chain, its pendulum width, and the saddles that
-    bound the island of its first elliptic point (outer: a -> b, inner: b -> a)."""
-
-    chain: Chain
-    d_check: float
-    flags: list[str]
-    pairs: dict[str, tuple[PeriodicPoint, PeriodicPoint]]
-
-
-def fit_chain(P: SectionMap, resonance: Resonance, scan_returns: int = 1000, k_max: int = 1 << 16) -> ChainFit:
-    """The twist, the chain's periodic points, and the island whose separatrices give d_eps."""
+def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 1000, k_max: int = 1 << 16) -> ResonanceDomain:
+    """Measure d_eps for one (resonance, eps, dt): twist, chain, separatrices, widths, check."""
     r_max = float(np.sqrt(2 * P.energy / P.model.frequencies[1]))
     twist = locate_resonance(P, resonance, r_max, scan_returns, exclude=0.1 * r_max)
     chain = find_chain(P, resonance, twist, r_max, k_max=k_max)
@@ -203,18 +192,7 @@ def fit_chain(P: SectionMap, resonance: Resonance, scan_returns: int = 1000, k_m
         raise EplabError(f"{resonance}: the saddles do not alternate with the elliptic points")
     before, after = max(below, key=offset), min(above, key=offset)
     a, b = (before, after) if twist.slope > 0 else (after, before)
-    return ChainFit(chain, d_check, flags, {"outer": (a, b), "inner": (b, a)})
-
-
-def trace(P: SectionMap, fit: ChainFit, side: str) -> Separatrix:
-    """One separatrix of the island alone (deps-fit traces the two as separate tasks)."""
-    return trace_branches(P, fit.chain, [fit.pairs[side]], [side], fit.d_check)[0]
-
-
-def measure_domain(P: SectionMap, fit: ChainFit, outer: Separatrix, inner: Separatrix) -> ResonanceDomain:
-    """d_eps from the island's two separatrices and their images round the chain, flagged
-    where a check fails."""
-    resonance, chain, d_check, flags = fit.chain.resonance, fit.chain, fit.d_check, list(fit.flags)
+    outer, inner = trace_branches(P, chain, [(a, b), (b, a)], ["outer", "inner"], d_check)
     widths = []
     separatrices = []
     branches = [resample(s.points, RESAMPLE) for s in (outer, inner)]  # mapping every P^q image costs seconds
@@ -233,11 +211,3 @@ def measure_domain(P: SectionMap, fit: ChainFit, outer: Separatrix, inner: Separ
     if abs(d_check - d_eps) > CHECK_TOLERANCE * d_eps:
         flags.append(f"pendulum width differs by {100 * (d_check / d_eps - 1):+.1f}%")
     return ResonanceDomain(resonance, P.model.eps, P.energy, P.dt, chain, separatrices, widths, d_eps, d_check, flags)
-
-
-def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 1000, k_max: int = 1 << 16) -> ResonanceDomain:
-    """Measure d_eps for one (resonance, eps, dt): twist, chain, separatrices, widths, check."""
-    fit = fit_chain(P, resonance, scan_returns, k_max)
-    outer, inner = trace_branches(P, fit.chain, [fit.pairs["outer"], fit.pairs["inner"]], ["outer", "inner"],
-                                  fit.d_check)  # fmt: skip
-    return measure_domain(P, fit, outer, inner)

@@ -1,10 +1,9 @@
 """The size of the resonance domain d_eps against eps, and the fit of its exponent (paper
 sec. 4.4, Table 1 and Fig. 6).
 
-Each (resonance, eps, method) is two tasks: the resonance domain at dt and at dt/2 (they must
-agree to CONVERGENCE or the point is flagged). Tasks are independent: they run on a dask
-cluster (eplab.tasks), each in three steps, the second two at once on different workers: the
-chain, its two separatrices, d_eps. Each finished task is cached on disk, so an interrupted fit
+Each (resonance, eps, method) is two tasks: eplab.analysis.resonance_domain at dt and at dt/2
+(they must agree to CONVERGENCE or the point is flagged). Tasks are independent: they run on a
+dask cluster (eplab.tasks), and each finished task is cached on disk, so an interrupted fit
 resumes. A task that fails is a message for that (resonance, eps); the fit goes on.
 
 The fit. At the larger eps of the paper's window the domain is not asymptotic (it saturates,
@@ -118,81 +117,36 @@ def labels(params: dict[str, Any]) -> list[str]:
     return [t.label for pair in pairs(params) for t in pair]
 
 
-def _section_map(task: Task):
+def measure(task: Task, report=None) -> dict[str, Any]:
+    """d_eps at the task's dt with everything a reviewer needs to see how."""
+    from eplab.analysis.resonance_domain import resample, resonance_domain
     from eplab.analysis.section_map import SectionMap
 
-    model = Model(Resonance.parse(task.resonance), task.eps, task.degree, full=task.model == "full")
-    return SectionMap(model, get_method(task.method), task.dt, task.E0)
-
-
-def _failed(task: Task, *steps: dict[str, Any]) -> dict[str, Any] | None:
-    return next(({"task": asdict(task), "error": f"{s['error']} (dt = {task.dt:g})"} for s in steps if "error" in s),
-                None)  # fmt: skip
-
-
-def chain_step(task: Task) -> dict[str, Any]:
-    """The chain and the island whose separatrices give d_eps (about half a task's cost)."""
-    from eplab.analysis.resonance_domain import fit_chain
-
     t0 = time.perf_counter()
+    resonance = Resonance.parse(task.resonance)
+    model = Model(resonance, task.eps, task.degree, full=task.model == "full")
+    out: dict[str, Any] = {"task": asdict(task), "error": None}
     try:
-        return {"fit": fit_chain(_section_map(task), Resonance.parse(task.resonance), k_max=task.k_max),
-                "wall_s": time.perf_counter() - t0}  # fmt: skip
+        d = resonance_domain(SectionMap(model, get_method(task.method), task.dt, task.E0), resonance, k_max=task.k_max)
     except EplabError as e:
-        return {"error": str(e), "wall_s": time.perf_counter() - t0}
-
-
-def branch_step(task: Task, chain: dict[str, Any], side: str) -> dict[str, Any]:
-    """One separatrix of the island, traced from its saddle to the next."""
-    from eplab.analysis.resonance_domain import trace
-
-    if "error" in chain:
-        return {"error": chain["error"], "wall_s": 0.0}
-    t0 = time.perf_counter()
-    try:
-        return {"separatrix": trace(_section_map(task), chain["fit"], side), "wall_s": time.perf_counter() - t0}
-    except EplabError as e:
-        return {"error": str(e), "wall_s": time.perf_counter() - t0}
-
-
-def domain_step(task: Task, chain: dict[str, Any], outer: dict[str, Any], inner: dict[str, Any]) -> dict[str, Any]:
-    """d_eps at the task's dt from the two separatrices, with everything a reviewer needs to see how."""
-    from eplab.analysis.resonance_domain import measure_domain, resample
-
-    t0 = time.perf_counter()
-    steps = {"chain": chain["wall_s"], "outer": outer["wall_s"], "inner": inner["wall_s"]}
-    out: dict[str, Any] = _failed(task, chain, outer, inner) or {"task": asdict(task), "error": None}
-    if out["error"] is None:
-        try:
-            d = measure_domain(_section_map(task), chain["fit"], outer["separatrix"], inner["separatrix"])
-        except EplabError as e:
-            out["error"] = f"{e} (dt = {task.dt:g})"
-    if out["error"] is not None:
-        return {**out, "wall_s": sum(steps.values()) + time.perf_counter() - t0, "step_wall_s": steps}
-    c = d.chain
+        out.update(error=f"{e} (dt = {task.dt:g})", wall_s=time.perf_counter() - t0)
+        return out
+    chain = d.chain
     out.update(
         d_eps=d.d_eps, d_eps_check=d.d_check, island_widths=d.widths, flags=list(d.flags),
-        k=c.k, libration=c.libration, twist_radius=c.twist.radius, twist_slope=c.twist.slope,
+        k=chain.k, libration=chain.libration, twist_radius=chain.twist.radius, twist_slope=chain.twist.slope,
         periodic_points=[
             {"kind": p.kind, "xy": p.xy.tolist(), "trace": p.trace,
              "eigenvalues": [complex(v).real if abs(complex(v).imag) < 1e-14 else [complex(v).real, complex(v).imag]
                              for v in p.eigenvalues],
              "newton_residuals": list(p.residuals)}
-            for p in c.elliptic + c.hyperbolic
+            for p in chain.elliptic + chain.hyperbolic
         ],
         separatrices=[{"side": s.side, "closure": s.closure, "points": resample(s.points, STRIP_POINTS).tolist()}
                       for s in d.separatrices],
+        wall_s=time.perf_counter() - t0,
     )  # fmt: skip
-    steps["domain"] = time.perf_counter() - t0
-    return {**out, "wall_s": sum(steps.values()), "step_wall_s": steps}
-
-
-def steps(submit, task: Task):
-    """A task on the cluster: the chain, then its two separatrices at once, then d_eps."""
-    chain = submit("chain", chain_step, task)
-    outer = submit("outer", branch_step, task, chain, "outer")
-    inner = submit("inner", branch_step, task, chain, "inner")
-    return submit("domain", domain_step, task, chain, outer, inner)
+    return out
 
 
 def point(measured: dict[str, Any], check: dict[str, Any]) -> dict[str, Any]:
@@ -266,15 +220,13 @@ def run(params, progress=None, stop=None, scheduler: str | None = None) -> Study
     t0 = time.perf_counter()
     compile_tasks(tasks)
     workers = params["workers"] or len(os.sched_getaffinity(0))
-    results, lost = run_tasks(None, tasks, TaskCache(params["cache"]), workers=workers, scheduler=scheduler,
-                              progress=progress, stop=stop, stages=steps)  # fmt: skip
+    results, lost = run_tasks(measure, tasks, TaskCache(params["cache"]), workers=workers, scheduler=scheduler,
+                              progress=progress, stop=stop)  # fmt: skip
     points = {a: point(results[a], results[b]) for a, b in pairs(params) if a in results and b in results}
     report: dict[str, Any] = {"resonances": {}, "E0": params["E0"], "tasks": len(tasks), "finished": len(results),
                               "cached": sum(bool(r.get("cached")) for r in results.values()),
                               "wall_s_tasks": time.perf_counter() - t0}  # fmt: skip
     report["task_wall_s"] = {t.label: round(r["wall_s"], 3) for t, r in results.items() if "wall_s" in r}
-    report["step_wall_s"] = {t.label: {k: round(v, 3) for k, v in r["step_wall_s"].items()}
-                             for t, r in results.items() if "step_wall_s" in r}  # fmt: skip
     if lost is not None:
         report["cluster_lost"] = lost
     for method in params["methods"]:
