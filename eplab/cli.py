@@ -211,12 +211,13 @@ def sweep(
     grids = recipes.parse_grid(grid or [])
     if workers < 0:
         raise EplabError(f"--workers {workers} must be 0 (one per core) or more")
-    r, grids, points = sweeps.plan(recipe, grids, overrides)
+    planned = sweeps.plan(recipe, grids, overrides)
+    r, grids, points = planned
     address = scheduler_address(scheduler)
     outputs.check_writable(out)
     with _stopped_by_signals() as (stop, caught):
         with ProgressReport([p.label for p in points], started=_load_recording, overall="sweep") as progress:
-            result = sweeps.run(recipe, grids, overrides, out, workers=workers, scheduler=address, progress=progress,
+            result = sweeps.run(planned, overrides, out, workers=workers, scheduler=address, progress=progress,
                                 stop=stop)  # fmt: skip
         from eplab import recording
 

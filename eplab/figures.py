@@ -177,10 +177,9 @@ def sweep_figure(recordings: list[Recorded]) -> Figure:
     positive number), a line per method, its fitted power in the legend."""
     (rec,) = recordings
     s = rec.summary
-    metrics = list(s["metrics"]) if "metrics" in s else sorted({k for p in s["points"] for row in p["methods"].values()
-                                                                 for k in row})  # fmt: skip
-    (key, values), = s["grid"].items() if len(s["grid"]) == 1 else ((None, None),)
-    numeric = values is not None and all(isinstance(v, (int, float)) and v > 0 for v in values)
+    metrics = list(s["metrics"])
+    key = s["swept"]  # the one numeric parameter swept, else None: drawn against the points' order
+    numeric = key is not None
     if not metrics:
         raise EplabError(f"{rec.path}: a sweep of {s['swept_study']}, which has no headline metrics to draw")
     fig = Figure(figsize=(COLUMN_IN * len(metrics), 2.4), layout="constrained")
@@ -199,7 +198,7 @@ def sweep_figure(recordings: list[Recorded]) -> Figure:
         if numeric:
             ax.set_xscale("log")
         ax.set_xlabel(_symbol(key) if numeric else "point of the grid")
-        ax.set_ylabel(s["metrics"][metric].split(" over ")[0] if "metrics" in s else metric.replace("_", " "))
+        ax.set_ylabel(s["metrics"][metric].split(" over ")[0])
         ax.legend(frameon=False)
     return fig
 

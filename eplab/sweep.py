@@ -67,7 +67,7 @@ class SweepResult:
 
         return {"recipe": self.recipe, "study": "sweep", "swept_study": self.study,
                 "status": "complete" if self.complete else "partial", "grid": self.grid, "overrides": self.overrides,
-                "metrics": self.metrics, "points": self.points, "powers": self.powers,
+                "metrics": self.metrics, "swept": self.swept, "points": self.points, "powers": self.powers,
                 **({"cluster_lost": self.lost} if self.lost else {}), "versions": provenance()}  # fmt: skip
 
 
@@ -123,11 +123,11 @@ def short(v) -> str:
     return ",".join(map(str, v)) if isinstance(v, list) else f"{v:g}" if isinstance(v, float) else str(v)
 
 
-def run(recipe: str, grid: dict[str, list], overrides: dict[str, Any], out: Path, *, workers: int = 0,
+def run(planned: tuple[recipes.Recipe, dict, list[Point]], overrides: dict[str, Any], out: Path, *, workers: int = 0,
         scheduler: str | None = None, progress=None, stop=None) -> SweepResult:  # fmt: skip
-    """Every point of the grid, each recorded into `out` as it finishes; cached under
-    out/.cache/sweep, so a second call computes only the points that lack a recording."""
-    r, grid, points = plan(recipe, grid, overrides)
+    """Every point of a planned sweep (see plan), each recorded into `out` as it finishes;
+    cached under out/.cache/sweep, so a second call computes only the points that lack a recording."""
+    r, grid, points = planned
 
     def keep(point: Point, result) -> dict[str, Any]:
         try:

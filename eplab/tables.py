@@ -99,7 +99,7 @@ def sweep(summary: dict[str, Any]) -> str:
     """One row per point: the swept values, its status, each method's first headline metric;
     then the fitted powers."""
     metric = next(iter(summary["metrics"]), None)
-    swept = next(iter(summary["grid"])) if summary["powers"] else None
+    swept = summary["swept"]
     methods = list(dict.fromkeys(m for p in summary["points"] for m in p["methods"])) if metric else []
     rows = [(*summary["grid"], "status", *(f"{m} {metric}" for m in methods))]
     for p in summary["points"]:

@@ -27,7 +27,7 @@ import threading
 import uuid
 from collections.abc import Callable
 from contextlib import ExitStack, contextmanager
-from dataclasses import asdict, is_dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -158,7 +158,7 @@ def _run(function, task, topic: str):
 
 
 def _failure(task, message: str) -> dict[str, Any]:
-    return {"task": asdict(task) if is_dataclass(task) else repr(task), "error": message, "crashed": True}
+    return {"task": asdict(task), "error": message, "crashed": True}
 
 
 def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, scheduler: str | None = None,
