@@ -125,7 +125,10 @@ def test_two_cold_processes_at_once_then_a_warm_one(tmp_path):
     module is linked into place whole, and a third process loads everything numba cached."""
     first, second = fresh_run(tmp_path), fresh_run(tmp_path)
     a, b = finish(first), finish(second)
-    assert a["misses"] == 3 and b["misses"] == 3 and a["state"] == b["state"]
+    # the later of the two may find a kernel the other has already written (seen on a busy
+    # host): each compiled or loaded all three, one of them compiled all three, and they agree
+    assert a["misses"] + a["hits"] == b["misses"] + b["hits"] == 3 and max(a["misses"], b["misses"]) == 3
+    assert a["state"] == b["state"]
     root = tmp_path / "kernels"
     assert sorted(p.name.split("_")[1] for p in root.glob("*.py")) == ["model", "rk4"]  # Strang runs on the model
     assert not list(root.glob(".*.tmp"))
