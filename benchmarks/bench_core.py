@@ -1,12 +1,13 @@
 """Speed of the compiled integrators and of the paper's studies, measured in one run.
 
-    python benchmarks/bench_core.py [--repeat 5]
+    python benchmarks/bench_core.py [--repeat 5] [--only tangents ...]
 
 Prints the cold compile time of the model and of each method with the driver it runs (each
 in a fresh process with an empty kernel cache), ns/step per method on the 4:1 degree-5 model
 (pure stepping, and with the energy probe a study uses), each study's CPU seconds per method
 next to the paper's, orbit-steps per second of section ensembles and the 4:1 section
-figure's wall time, and the wall time of `eplab run` end to end with a cold and a warm
+figure's wall time, SI with its tangent vector against the plain ensemble and the default
+chaos map's wall time, and the wall time of `eplab run` end to end with a cold and a warm
 kernel cache (energy-drift, section-4-1, section-3-1).
 Medians over --repeat runs; the machine is named at the top, since absolute numbers mean
 little elsewhere (ratios travel better).
@@ -195,6 +196,42 @@ def sections(repeat: int) -> None:
           f"the paper: {energy_drift_paper_section()} s CPU)")
 
 
+def tangents(repeat: int) -> None:
+    print("\n## Tangent vectors: SI with its tangent map and MEGNO/FLI, beside the plain block ensemble")
+    from eplab.analysis.chaos import TangentRun
+    from eplab.recipes import load, resolve
+    from eplab.studies.base import model_of
+    from eplab.studies.chaos_map import grid_points
+
+    model = Model(Resonance.parse("4:1"), 0.05, 5)
+    for n, steps in ((20, 50_000), (2048, 500)):
+        X0 = np.array([model.in_section(5.0, phi, 0.0, "H") for phi in np.linspace(0.3, 2.9, n)])
+        for threads in (1, numba.config.NUMBA_NUM_THREADS):
+            numba.set_num_threads(threads)
+            try:
+                TangentRun(model, METHODS["si"], X0[:2], 0.05).advance(2)  # compile outside the timing
+                walls, plain = [], []
+                for _ in range(repeat):
+                    run = TangentRun(model, METHODS["si"], X0, 0.05)
+                    t0 = time.perf_counter()
+                    run.advance(steps)
+                    walls.append(time.perf_counter() - t0)
+                    t0 = time.perf_counter()
+                    integrate_ensemble(model, METHODS["si"], X0, steps * 0.05, dt=0.05, probe=Probe("none", bins=1, tail=0.0))
+                    plain.append(time.perf_counter() - t0)
+            finally:
+                numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+            tangent, bare = (statistics.median(w) * threads / (n * steps) * 1e9 for w in (walls, plain))
+            print(f"  si  {n:>5} orbits on {threads} core(s): with tangent {tangent:5.1f}, plain {bare:5.1f} "
+                  f"ns per orbit-step and core (ratio {tangent / bare:.2f}; target with tangent: 30)")
+    params = resolve(load("chaos-map"), {})
+    xy, _ = grid_points(model_of(params), params)
+    t0 = time.perf_counter()
+    load("chaos-map").study.run(params)
+    print(f"  the default chaos map ({len(xy)} points, t = {params['t_end']:g}, with its chain): "
+          f"{time.perf_counter() - t0:.1f} s wall (target 40)")
+
+
 def energy_drift_paper_section() -> str:
     from eplab.studies.poincare_section import PAPER_CPU_S
 
@@ -226,14 +263,14 @@ def end_to_end(repeat: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
+    parts = {"compile": lambda r: compile_times(), "steps": ns_per_step, "studies": studies, "sections": sections,
+             "tangents": tangents, "end-to-end": end_to_end}  # fmt: skip
+    parser.add_argument("--only", choices=list(parts), action="append", help="these parts only (repeatable)")
     args = parser.parse_args()
     print(f"# eplab core benchmark on {machine()}")
     print(f"two busy processes get {parallel_capacity(args.repeat):.2f} cores' worth now (2.00: two free cores)")
-    compile_times()
-    ns_per_step(args.repeat)
-    studies(max(1, args.repeat // 2))
-    sections(max(1, args.repeat // 2))
-    end_to_end(max(1, args.repeat // 2))
+    for name in args.only or parts:
+        parts[name](args.repeat if name == "steps" else max(1, args.repeat // 2))
 
 
 if __name__ == "__main__":

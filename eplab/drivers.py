@@ -7,6 +7,8 @@ A driver takes the compiled functions it calls, its kernels, as its first argume
     block(Z, Phi, P_z, P_phi, h, table, c)   a composition's step on a block of orbits, in place
     energy(Z, Phi, P_z, P_phi, c), field(Z, Phi, P_z, P_phi, c)   the model's H and vector field
     partial, crossing, fixed_orbit, adaptive_orbit, returns_orbit   drivers below, bound out of line
+    tangent_step(s, v, h, c) -> (*state, *tangent)   a Runge-Kutta step on the variational equations
+    tangent_block(Z, ..., dZ, ..., h, table, c)    a step of a block of orbits and tangent vectors
 
 The rest are arrays: `flows`, a composition's rows (part, fraction of the step), none for a
 Runge-Kutta method; the orbits' states X; and what an orbit's run keeps and reports, in
@@ -45,6 +47,9 @@ PROBE = np.dtype([
 COUNTERS = np.dtype([(name, np.int64) for name in ("tail", "samples", "status", "accepted", "rejected", "crossings")])
 # an adaptive orbit's clock: time as a compensated sum, the proposed step, the step range
 CLOCK = np.dtype([(name, np.float64) for name in ("t", "compensation", "h", "h_min", "h_max", "failed_at")])
+PAD = 16  # doubles past a block's working arrays: two cores' blocks never share a cache line
+# a tangent vector's growth, folded in step by step (see tangent_orbits)
+GROWTH = np.dtype([(name, np.float64) for name in ("log_growth", "weighted", "megno_sum", "fli")])
 Control = namedtuple("Control", "rtol atol h_min h_max safety factor_min factor_max exponent")
 
 # what eplab.kernels binds in a generated module: out-of-line kernels (name: driver), in the
@@ -54,7 +59,7 @@ BINDINGS = {"partial": "partial_step", "crossing": "upward_crossing", "fixed_orb
 MODEL_ENTRIES = ("energy_rows", "field_array", "observe_rows")
 # each entry point serially (False) and on every core (True); blocks are for ensembles only
 METHOD_ENTRIES = {"one_step": (False,), "run_fixed": (False, True), "run_blocks": (True,),
-                  "run_adaptive": (False, True), "run_returns": (False, True)}  # fmt: skip
+                  "run_adaptive": (False, True), "run_returns": (False, True), "run_tangents": (True,)}  # fmt: skip
 
 
 @njit(inline="always")
@@ -399,6 +404,58 @@ def returns_orbit(step, crossing, flows, i, X, n_returns, stride, h, c, w, point
     counts[i] = count
 
 
+# ---------------------------------------------------------------- tangent vectors
+
+
+@njit(**INLINE)
+def pointwise_tangent_block(tangent_step, Z, Phi, P_z, P_phi, dZ, dPhi, dP_z, dP_phi, h, table, c):
+    """A one-orbit tangent step (a Runge-Kutta method's) on each orbit of a block, in place."""
+    for i in range(Z.size):
+        y = tangent_step((Z[i], Phi[i], P_z[i], P_phi[i]), (dZ[i], dPhi[i], dP_z[i], dP_phi[i]), h, c)
+        Z[i], Phi[i], P_z[i], P_phi[i], dZ[i], dPhi[i], dP_z[i], dP_phi[i] = y
+
+
+@njit(**INLINE)
+def tangent_orbits(tangent_block, flows, lo, hi, X, V, done, n1, h, c, w, growth):
+    """Orbits lo..hi-1 (rows of X) and their tangent vectors (rows of V, unit length) from step
+    done[lo] to n1, together as structure of arrays. After step k each tangent vector is
+    renormalised to unit length and its growth folded in: L_k = ln |v_k| / |v_0| (log_growth),
+    S_k = sum_j j (L_j - L_(j-1)) (weighted), sum_j Y_j with MEGNO's Y_j = 2 S_j / j
+    (megno_sum), max_j L_j (fli). Renormalising every step costs a square root and a division
+    and needs no branch; a value that is not finite stays so, and Python reads it off.
+    """
+    m = hi - lo
+    table = flow_table(flows, h, w)
+    work = np.empty((12, m + PAD))
+    Z, Phi, P_z, P_phi = work[0, :m], work[1, :m], work[2, :m], work[3, :m]
+    dZ, dPhi, dP_z, dP_phi = work[4, :m], work[5, :m], work[6, :m], work[7, :m]
+    L, S, M, F = work[8, :m], work[9, :m], work[10, :m], work[11, :m]
+    for i in range(m):
+        Z[i], Phi[i], P_z[i], P_phi[i] = X[lo + i, 0], X[lo + i, 1], X[lo + i, 2], X[lo + i, 3]
+        dZ[i], dPhi[i], dP_z[i], dP_phi[i] = V[lo + i, 0], V[lo + i, 1], V[lo + i, 2], V[lo + i, 3]
+        g = growth[lo + i]
+        L[i], S[i], M[i], F[i] = g.log_growth, g.weighted, g.megno_sum, g.fli
+    for n in range(done[lo], n1):
+        tangent_block(Z, Phi, P_z, P_phi, dZ, dPhi, dP_z, dP_phi, h, table, c)
+        k = n + 1.0
+        for i in range(m):
+            n2 = dZ[i] * dZ[i] + dPhi[i] * dPhi[i] + dP_z[i] * dP_z[i] + dP_phi[i] * dP_phi[i]
+            r = 1.0 / math.sqrt(n2)
+            dZ[i], dPhi[i], dP_z[i], dP_phi[i] = dZ[i] * r, dPhi[i] * r, dP_z[i] * r, dP_phi[i] * r
+            step = 0.5 * math.log(n2)
+            L[i] += step
+            S[i] += k * step
+            M[i] += 2.0 * S[i] / k
+            F[i] = max(F[i], L[i])
+    for i in range(m):
+        o = lo + i
+        X[o, 0], X[o, 1], X[o, 2], X[o, 3] = Z[i], Phi[i], P_z[i], P_phi[i]
+        V[o, 0], V[o, 1], V[o, 2], V[o, 3] = dZ[i], dPhi[i], dP_z[i], dP_phi[i]
+        g = growth[o]
+        g.log_growth, g.weighted, g.megno_sum, g.fli = L[i], S[i], M[i], F[i]
+        done[o] = max(done[o], n1)
+
+
 # ---------------------------------------------------------------- the entry points: every orbit of the arrays
 # Each takes its orbit's driver as a kernel: the generated module's copy of it, compiled once
 # and shared by the serial entry point and the one on every core.
@@ -430,6 +487,13 @@ def run_blocks(block, crossing, energy, flows, X, done, n1, h, c, w, probes, env
     for b in prange((X.shape[0] + size - 1) // size):
         block_orbits(block, crossing, energy, flows, b * size, min(X.shape[0], (b + 1) * size), X, done, n1, h, c,
                      w, probes, env, counters, crossings)  # fmt: skip
+
+
+@njit(**INLINE)
+def run_tangents(tangent_block, flows, X, V, done, n1, h, c, w, growth, size):
+    """tangent_orbits over blocks of `size` orbits, one block per core at a time."""
+    for b in prange((X.shape[0] + size - 1) // size):
+        tangent_orbits(tangent_block, flows, b * size, min(X.shape[0], (b + 1) * size), X, V, done, n1, h, c, w, growth)
 
 
 @njit(**INLINE)

@@ -143,3 +143,48 @@ def composition_block(kick, coupling, Z, Phi, P_z, P_phi, h, table, c):
             coupling_block(coupling, table[k, TIME], Z, Phi, P_z, P_phi, c)
         else:
             rotation_block(table, k, Z, Phi, P_z, P_phi)
+
+
+# ---------------------------------------------------------------- tangent maps
+# H^1's and H^2's flows are x + t f(x) with f unchanged along them, so their Jacobians are
+# 1 + t Df(x); the rotations are linear and turn a tangent vector as they turn the state. The
+# state advances as in the blocks above, bit for bit.
+# The tangent map of a composition is the product of these: exact for the discrete map, and
+# symplectic as each factor is.
+
+
+@njit(**INLINE)
+def kick_tangent_block(kick, kick_tangent, t, Z, Phi, P_z, P_phi, dZ, dPhi, dP_z, dP_phi, c):
+    for i in range(Z.size):
+        dz, dphi = kick(Z[i], Phi[i], c)
+        ddz, ddphi = kick_tangent(Z[i], Phi[i], dZ[i], dPhi[i], c)
+        P_z[i] -= t * dz
+        P_phi[i] -= t * dphi
+        dP_z[i] -= t * ddz
+        dP_phi[i] -= t * ddphi
+
+
+@njit(**INLINE)
+def coupling_tangent_block(coupling, coupling_tangent, t, Z, Phi, P_z, P_phi, dZ, dPhi, dP_z, dP_phi, c):
+    for i in range(Z.size):
+        g, dg = coupling(Z[i], c)
+        df_phi, df_z = coupling_tangent(Z[i], P_phi[i], dZ[i], dP_phi[i], c)
+        dPhi[i] += t * df_phi
+        dP_z[i] += t * df_z
+        Phi[i] += 2.0 * t * g * P_phi[i]
+        P_z[i] -= t * dg * P_phi[i] * P_phi[i]
+
+
+@njit(**INLINE)
+def composition_tangent_block(kick, coupling, kick_tangent, coupling_tangent, Z, Phi, P_z, P_phi, dZ, dPhi, dP_z,
+                              dP_phi, h, table, c):  # fmt: skip
+    """One step of a composition on a block of orbits and their tangent vectors, in place."""
+    for k in range(table.shape[0]):
+        part = table[k, PART]
+        if part == KICK:
+            kick_tangent_block(kick, kick_tangent, table[k, TIME], Z, Phi, P_z, P_phi, dZ, dPhi, dP_z, dP_phi, c)
+        elif part == COUPLING:
+            coupling_tangent_block(coupling, coupling_tangent, table[k, TIME], Z, Phi, P_z, P_phi, dZ, dPhi, dP_z, dP_phi, c)
+        else:
+            rotation_block(table, k, Z, Phi, P_z, P_phi)
+            rotation_block(table, k, dZ, dPhi, dP_z, dP_phi)

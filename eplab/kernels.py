@@ -40,7 +40,8 @@ OPTIONS = 'nogil=True, fastmath={"contract"}'
 INLINE = f'{OPTIONS}, inline="always"'  # a method's step: inlined into each driver's loop
 ENTRY_OPTIONS = {False: f"cache=True, {OPTIONS}", True: 'cache=True, parallel=True, fastmath={"contract"}'}
 # the names a driver takes its kernels by (eplab.drivers, eplab.flows); a module binds those it has
-KERNELS = ("step", "pair", "block", "energy", "field", "kick", "coupling", *drivers.BINDINGS)
+KERNELS = ("step", "pair", "block", "energy", "field", "kick", "coupling", "kick_tangent", "coupling_tangent",
+           "field_tangent", "tangent_step", "tangent_block", *drivers.BINDINGS)
 GENERATORS = ("hamiltonian.py", "kernels.py", "flows.py", "drivers.py")
 
 
@@ -157,10 +158,17 @@ class _Slots:
         return "".join(f"float({sp.pycode(a)}), " for a in self.compound)
 
 
-def _function(name: str, args: str, outputs, slots_: _Slots) -> str:
+def _function(name: str, args: str, outputs, slots_: _Slots, linear=()) -> str:
+    """A compiled function returning the outputs, each folded into slots; with `linear` =
+    (variables, directions), their directional derivatives sum_j d(output)/d(x_j) dx_j instead,
+    each partial derivative folded apart (the directions are arguments, not coefficients)."""
     import sympy as sp
 
-    shared, reduced = sp.cse([slots_.fold(e) for e in outputs], symbols=sp.numbered_symbols("t"))
+    if linear:
+        folded = [sp.Add(*(slots_.fold(sp.diff(e, x)) * d for x, d in zip(*linear))) for e in outputs]
+    else:
+        folded = [slots_.fold(e) for e in outputs]
+    shared, reduced = sp.cse(folded, symbols=sp.numbered_symbols("t"))
     body = [f"    {s} = {sp.pycode(e)}" for s, e in shared]
     result = ", ".join(sp.pycode(e) for e in reduced)
     return "\n".join([f"@njit({OPTIONS})", f"def {name}({args}):", *body, f"    return {result}"])
@@ -188,11 +196,24 @@ def model_source(key: int | str) -> str:
         "",
         f"STRUCTURE = {key!r}",
     ]
+    field = [dH[2], dH[3], -dH[0], -dH[1]]  # Hamilton's equations
+    # H^1 and H^2 each have a field that its own flow leaves unchanged (it depends only on the
+    # coordinates that flow keeps), so the flow for time t is x + t f(x), and its Jacobian,
+    # exact for the discrete map, is 1 + t Df(x): the tangent kernels return Df dx. The
+    # state itself advances by `kick` and `coupling`, so that a tangent run follows, bit for
+    # bit, the orbit the method computes without one.
+    d = sp.symbols("dZ dPhi dP_z dP_phi", real=True)
+    kick = [sp.diff(parts.h1, ham.Z), sp.diff(parts.h1, ham.Phi)]  # -f of P_z, P_phi
+    coupling = [parts.g, sp.diff(parts.g, ham.Z)]
     functions = [
         _function("energy", f"{state}, c", [H], slots_),
-        _function("field", f"{state}, c", [dH[2], dH[3], -dH[0], -dH[1]], slots_),  # Hamilton's equations
-        _function("kick", "Z, Phi, c", [sp.diff(parts.h1, ham.Z), sp.diff(parts.h1, ham.Phi)], slots_),
-        _function("coupling", "Z, c", [parts.g, sp.diff(parts.g, ham.Z)], slots_),
+        _function("field", f"{state}, c", field, slots_),
+        _function("kick", "Z, Phi, c", kick, slots_),
+        _function("coupling", "Z, c", coupling, slots_),
+        _function("field_tangent", f"{state}, {', '.join(map(str, d))}, c", field, slots_, (ham.STATE, d)),
+        _function("kick_tangent", "Z, Phi, dZ, dPhi, c", kick, slots_, ((ham.Z, ham.Phi), d[:2])),
+        _function("coupling_tangent", "Z, P_phi, dZ, dP_phi, c", [sp.diff(parts.h2, ham.P_phi), -sp.diff(parts.h2, ham.Z)],
+                  slots_, ((ham.Z, ham.P_phi), (d[0], d[3]))),  # Df dx of Phi, P_z
     ]
     coefficients = "\n".join([
         f"def coefficients({', '.join(map(str, (ham.w_z, ham.w_phi, ham.eps)))}):",
@@ -203,9 +224,10 @@ def model_source(key: int | str) -> str:
     compositions = [
         _entry(flows.composition_step, name="step", options=INLINE),
         _entry(flows.composition_block, name="block", options=INLINE),
+        _entry(flows.composition_tangent_block, name="tangent_block", options=INLINE),
     ]
     entries = [_entry(getattr(drivers, name)) for name in drivers.MODEL_ENTRIES]
-    kernels = {"step", "block", "energy", "field", "kick", "coupling"}
+    kernels = {"step", "block", "tangent_block", "energy", "field", "kick", "coupling"}
     return "\n\n\n".join(["\n".join(header), coefficients, *functions, *compositions, *entries, *_drivers(kernels)]) + "\n"
 
 
@@ -230,19 +252,42 @@ def _advanced(weights, q: int) -> str:
     return " + ".join([f"y{q}", *(f"h * {float(a)!r} * k{j + 1}[{q}]" for j, a in enumerate(weights) if a != 0)])
 
 
+def _stages(method: RungeKutta, tangent: bool = False) -> list[str]:
+    """The stages k_i = f(y + h sum_j a_ij k_j) of a tableau, y = (y0, y1, y2, y3); with the
+    tangent, beside each the stage Df v of the variational equations, v = (y4, ..., y7), as
+    k_i[4..7] (so the state's stages are the step's own, bit for bit)."""
+    lines = []
+    for i, row in enumerate(method.A, start=1):
+        y = ", ".join(_advanced(row, q) for q in range(4))
+        if not tangent:
+            lines.append(f"    k{i} = field({y}, c)")
+            continue
+        v = ", ".join(_advanced(row, q) for q in range(4, 8))
+        lines += [f"    x{i} = ({y})", f"    k{i} = field(*x{i}, c) + field_tangent(*x{i}, {v}, c)"]
+    return lines
+
+
 def _runge_kutta(method: RungeKutta) -> list[str]:
-    """step(s, h, table, c), and for an embedded pair pair(s, h, c) -> (state, h sum (b - b_hat)_i k_i)."""
+    """step(s, h, table, c), and for an embedded pair pair(s, h, c) -> (state, h sum (b - b_hat)_i k_i);
+    tangent_step(s, v, h, c) -> (*state, *tangent), one 8-tuple: the same tableau on the variational
+    equations d/dt (y, v) = (f, Df v), with the weights b (so its tangent map is the derivative of the step with b)."""
     # an embedded pair costs 13 stages a step: called, not inlined, it costs its call alone
     name, signature, options = ("pair", "s, h, c", OPTIONS) if method.adaptive else ("step", "s, h, table, c", INLINE)
-    lines = [f"@njit({options})", f"def {name}({signature}):", "    y0, y1, y2, y3 = s"]
-    for i, row in enumerate(method.A, start=1):
-        lines.append(f"    k{i} = field({', '.join(_advanced(row, q) for q in range(4))}, c)")
+    lines = [f"@njit({options})", f"def {name}({signature}):", "    y0, y1, y2, y3 = s", *_stages(method)]
     new = ", ".join(_advanced(method.b, q) for q in range(4))
+    tangent = "\n".join([
+        f"@njit({INLINE})",
+        "def tangent_step(s, v, h, c):",
+        "    y0, y1, y2, y3 = s",
+        "    y4, y5, y6, y7 = v",
+        *_stages(method, tangent=True),
+        f"    return ({new}, {', '.join(_advanced(method.b, q) for q in range(4, 8))})",
+    ])  # fmt: skip
     if not method.adaptive:
-        return ["\n".join([*lines, f"    return ({new})"])]
+        return ["\n".join([*lines, f"    return ({new})"]), tangent]
     error = ", ".join(f"h * ({_weighted([x - y for x, y in zip(method.b, method.b_hat)], q)})" for q in range(4))
     step = "\n".join([f"@njit({INLINE})", "def step(s, h, table, c):", "    return pair(s, h, c)[0]"])
-    return ["\n".join([*lines, f"    return ({new}), ({error})"]), step]
+    return ["\n".join([*lines, f"    return ({new}), ({error})"]), step, tangent]
 
 
 def runge_kutta_source(key: int | str, method: RungeKutta) -> str:
@@ -256,12 +301,13 @@ def runge_kutta_source(key: int | str, method: RungeKutta) -> str:
         "from numba import njit",
         "",
         "from eplab import drivers",
-        f"from {model} import energy, field",
+        f"from {model} import energy, field, field_tangent",
         "",
         f"METHOD = {method.name!r}",
     ]
-    kernels = {"step", "energy", "field"} | ({"pair"} if method.adaptive else set())
-    return "\n\n\n".join(["\n".join(header), *_runge_kutta(method), *_drivers(kernels)]) + "\n"
+    kernels = {"step", "tangent_step", "tangent_block", "energy", "field"} | ({"pair"} if method.adaptive else set())
+    tangent_block = _entry(drivers.pointwise_tangent_block, name="tangent_block", options=INLINE)
+    return "\n\n\n".join(["\n".join(header), *_runge_kutta(method), tangent_block, *_drivers(kernels)]) + "\n"
 
 
 def method_module(key: int | str, method):

@@ -215,6 +215,17 @@ def _send(rec, result: StudyResult, summary: dict, command: str, png: bytes | No
                                          rr.TimeColumn("t", duration=_seconds(p.t[first]))],
                          columns=rr.Points2D.columns(positions=p.xy, class_ids=p.orbit).partition(
                              np.diff(np.append(first, len(p.t)))))  # fmt: skip
+    for raster in result.rasters:
+        # pixels in the box's coordinates, so that points and strips of the same view fall on them;
+        # a depth image draws 0 as no value: NaN (off the level) goes out as 0, values just above
+        path_ = f"{root(result.study)}/{raster.path}"
+        x0, x1, y0, y1 = raster.box
+        rows, columns = raster.values.shape
+        lo, hi = raster.value_range
+        values = np.clip(raster.values, lo + 1e-6 * (hi - lo), hi).astype(np.float32)
+        rec.log(path_, rr.Transform3D(translation=[x0, y0, 0.0], scale=[(x1 - x0) / columns, (y1 - y0) / rows, 1.0]),
+                rr.DepthImage(np.nan_to_num(values, nan=0.0), colormap="viridis", depth_range=(lo, hi), meter=1.0,
+                              draw_order=-1.0), static=True)  # fmt: skip
     for shape in result.shapes:
         path_ = f"{root(result.study)}/{shape.path}"
         radius = rr.Radius.ui_points(shape.radius)
@@ -231,8 +242,9 @@ def _send(rec, result: StudyResult, summary: dict, command: str, png: bytes | No
         summary_json=json.dumps(summary), **{k: str(v) for k, v in info.items()},
     ))  # fmt: skip
     rec.send_property("parameters", rr.AnyValues(**{k: _property(v) for k, v in result.parameters.items()}))
-    if methods:
-        rec.send_property("cpu_s", rr.AnyValues(**{m: summary["methods"][m]["cpu_s"] for m in methods}))
+    cpu = {m: summary["methods"][m]["cpu_s"] for m in methods if summary["methods"][m].get("cpu_s") is not None}
+    if cpu:
+        rec.send_property("cpu_s", rr.AnyValues(**cpu))
 
 
 def _property(value):

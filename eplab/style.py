@@ -18,6 +18,9 @@ FALLBACK = ((140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23
             (199, 199, 199), (219, 219, 141), (158, 218, 229))  # fmt: skip
 
 
+ELLIPTIC, HYPERBOLIC, GREY = (44, 160, 44), (214, 39, 40), (150, 150, 150)  # periodic points, separatrices
+
+
 def colour(method: str, index: int) -> tuple[int, int, int]:
     return COLOURS.get(method, FALLBACK[index % len(FALLBACK)])
 

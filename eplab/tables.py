@@ -125,10 +125,31 @@ def _short_number(v) -> str:
     return "-" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
-REPORTS = {"deps-fit": deps_fit, "work-precision": work_precision}
+def chaos_map(summary: dict[str, Any]) -> str:
+    """Per method: the share of chaotic points, the median <Y>, and the chain drawn on the map."""
+    chaos = summary["chaos"]
+    rows = [("method", "status", "chaotic", "median <Y>", "escaped", "orbit-steps/s", "chain")]
+    for m, row in summary["methods"].items():
+        chain = chaos["chains"].get(m)
+        drawn = ("-" if chain is None else f"d_eps = {chain['d_eps']:.4g}" + "".join(f"; {f}" for f in chain["flags"])
+                 if chain["found"] else f"not found: {chain['reason']}")  # fmt: skip
+        rows.append((m, row["status"], _percent(row["chaotic_fraction"]), _short_number(row["median_megno"]),
+                     _percent(row["escaped"]), _number(row["orbit_steps_per_s"]), drawn))  # fmt: skip
+    nx, ny = chaos["grid"]
+    settings = (f"chaotic: <Y> > {chaos['threshold']:g} at t = {chaos['t_end']:g} (dt = {chaos['dt']:g}), {nx} x {ny} "
+                f"grid; tangent vectors start along {chaos['direction']} with their component along grad H removed")
+    return "\n".join([columns(rows), "", settings])
+
+
+def _percent(v) -> str:
+    return "-" if v is None else f"{100 * v:.2f}%"
+
+
+REPORTS = {"deps-fit": deps_fit, "work-precision": work_precision, "chaos-map": chaos_map}
 
 
 def report(summary: dict[str, Any]) -> str | None:
-    """The table of a study whose results are not per method (deps-fit, work-precision), else None."""
+    """The table of a study whose results are not per method (deps-fit, work-precision) or not
+    per orbit (chaos-map), else None."""
     table = REPORTS.get(summary["study"])
     return None if table is None else table(summary)

@@ -48,7 +48,7 @@ class Parameter:
                 raise EplabError(f"{name} must be a non-empty list of {what}, got {value!r}")
             return [float(v) if self.item is float else [float(v[0]), float(v[1])] for v in value]
         accepted = (int, float) if self.kind is float else self.kind  # TOML's 1 is a fine float
-        if isinstance(value, bool) or not isinstance(value, accepted):
+        if isinstance(value, bool) != (self.kind is bool) or not isinstance(value, accepted):
             raise EplabError(f"{name} must be {self.kind.__name__}, got {value!r}")
         value = self.kind(value)
         if self.positive and not value > 0:
@@ -89,6 +89,7 @@ class StudyResult:
     points: list[PointSet] = field(default_factory=list)
     report: dict[str, Any] = field(default_factory=dict)  # study-specific results, JSON-ready, in the summary
     shapes: list[Shape] = field(default_factory=list)
+    rasters: list[Raster] = field(default_factory=list)
     interrupted: bool = False  # a study without trajectories says so itself
 
     @property
@@ -132,6 +133,17 @@ class Shape:
     radius: float = 1.5  # in UI points
     labels: list[str] | None = None
     show_labels: bool | None = None  # None: the viewer decides (points: hidden, on hover)
+
+
+@dataclass(frozen=True)
+class Raster:
+    """Values on a grid over the box (x_lo, x_hi, y_lo, y_hi), row 0 at y_lo; NaN where none."""
+
+    path: str  # drawn at /<study>/<path>
+    values: np.ndarray  # (rows, columns)
+    box: tuple[float, float, float, float]
+    label: str
+    value_range: tuple[float, float]  # the colour map's span
 
 
 @dataclass(frozen=True)
@@ -259,6 +271,10 @@ def summary(result: StudyResult) -> dict[str, Any]:
     """The run in plain JSON-ready values: status, parameters, per-method cost and metrics."""
     methods = {}
     for name, orbits in result.trajectories.items():
+        if not orbits:  # a study that computed no trajectory of its own for this method
+            methods[name] = {"status": "interrupted" if result.interrupted else "complete", "orbits": 0,
+                             **{k: _finite_or_none(v) for k, v in result.metrics[name].items()}}  # fmt: skip
+            continue
         failures = [t.failed_at for t in orbits if t.failed_at is not None]
         statuses = [t.status for t in orbits]
         row = {

@@ -32,6 +32,7 @@ from eplab.integration import on_every_core
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
 from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, fit_line, is_full
+from eplab.style import ELLIPTIC, GREY, HYPERBOLIC
 from eplab.tasks import TaskCache, run_tasks
 
 CONVERGENCE = 0.01  # d_eps at dt and at dt/2 agree to this, relative, or the point is flagged
@@ -241,7 +242,6 @@ def run(params, progress=None, stop=None, scheduler: str | None = None) -> Study
 
 # ------------------------------------------------------------------------------ the figure
 
-ELLIPTIC, HYPERBOLIC, GREY = (44, 160, 44), (214, 39, 40), (150, 150, 150)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,165 @@
+"""Tangent maps of a method's own step, and the chaos indicators computed with them.
+
+The tangent vector v of an orbit advances by the method's tangent map: for a composition
+the product of its flows' exact Jacobians (eplab.flows), for a Runge-Kutta method the same
+tableau on the variational equations (eplab.kernels). So the indicators measure the
+discrete map the method computes, not an approximation of it. After n steps of size h
+(t = n h), with L_k = ln |v_k| / |v_0|:
+
+- MEGNO (Cincotta & Simo, Astron. Astrophys. Suppl. 147 (2000) 205), in its discrete form
+  Y_n = (2 / n) sum_k k (L_k - L_(k-1)) and its mean <Y>_n = (1 / n) sum_k Y_k: <Y> -> 2 on
+  an invariant torus (|v| grows linearly), -> 0 at an elliptic periodic orbit (|v| stays
+  bounded), and grows like lambda t / 2 on a chaotic orbit;
+- the fast Lyapunov indicator FLI = max_k L_k (Froeschle, Lega & Gonczi, Celest. Mech. Dyn.
+  Astron. 67 (1997) 41);
+- the largest Lyapunov exponent lambda = L_n / t (v renormalised every step; Benettin et al.,
+  Meccanica 15 (1980) 9).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from eplab import drivers
+from eplab.errors import EplabError
+from eplab.integration import MAX_STEPS, flow_rows
+from eplab.kernels import method_module
+from eplab.methods.base import Composition, RungeKutta
+from eplab.model import Model
+
+DIRECTION = (1.0, 1.0, 1.0, 1.0)  # the default start direction, before it is put on the energy surface
+CHUNK = 1 << 20  # orbit-steps per call: progress and a stop between calls
+# orbits per block: a multiple of the 16 orbits one vectorised loop iteration takes (fewer run
+# scalar: SI's tangent step measured 35 against 12 ns per orbit-step in blocks of 10 and 20),
+# at most BLOCK, beyond which blocks gain nothing (15-17 ns from 16 to 1024 orbits)
+LANES, BLOCK = 16, 256
+
+
+@dataclass(frozen=True)
+class Indicators:
+    """Per orbit, after `steps` steps of size dt: the indicators and where the orbit is."""
+
+    dt: float
+    steps: np.ndarray  # (n,) steps made
+    megno: np.ndarray  # <Y>
+    y: np.ndarray  # Y at the last step
+    fli: np.ndarray
+    lyapunov: np.ndarray  # L_n / t
+    log_growth: np.ndarray  # L_n
+    states: np.ndarray  # (n, 4)
+    tangents: np.ndarray  # (n, 4), unit length
+    finite: np.ndarray  # (n,) whether the orbit and its tangent stayed finite
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.steps * self.dt
+
+
+def tangent_directions(model: Model, X: np.ndarray, direction=DIRECTION, on_surface: bool = True) -> np.ndarray:
+    """Unit tangent vectors at the states X along `direction`, by default with its component
+    along grad H taken out: a vector off the energy surface meets the shear between
+    neighbouring energy levels, and |v| grows linearly even at an elliptic periodic orbit."""
+    d = np.broadcast_to(np.asarray(direction, dtype=float), X.shape).copy()
+    if on_surface:
+        gradient = _gradient(model, X)
+        d -= (np.sum(d * gradient, axis=1) / np.sum(gradient * gradient, axis=1))[:, None] * gradient
+    norm = np.linalg.norm(d, axis=1)
+    if not np.all(norm > 0):
+        raise EplabError(f"tangent direction {tuple(direction)} has no component on the energy surface")
+    return d / norm[:, None]
+
+
+def _gradient(model: Model, X: np.ndarray) -> np.ndarray:
+    """grad H at each row of X, from Hamilton's equations: f = (H_Pz, H_PPhi, -H_Z, -H_Phi)."""
+    kernel = model.kernels
+    f = np.array([kernel.field_array(x, model.coefficients) for x in X]).reshape(-1, 4)
+    return np.column_stack([-f[:, 2], -f[:, 3], f[:, 0], f[:, 1]])
+
+
+def _check(method, dt: float) -> None:
+    if not isinstance(method, (Composition, RungeKutta)):
+        raise EplabError(f"{method.name} has no tangent map: only compositions and Runge-Kutta tableaus have one")
+    if not dt > 0:
+        raise EplabError(f"dt = {dt} must be positive")
+
+
+class TangentRun:
+    """Orbits and their tangent vectors, advanced together by a fixed-step method; continued
+    by each call of advance (never restarted)."""
+
+    def __init__(self, model: Model, method, X0, dt: float, V0=None):
+        _check(method, dt)
+        self.model, self.method, self.dt = model, method, float(dt)
+        self.X = np.array(X0, dtype=float).reshape(-1, 4)
+        self.V = tangent_directions(model, self.X) if V0 is None else np.array(V0, dtype=float).reshape(-1, 4)
+        norm = np.linalg.norm(self.V, axis=1)
+        self.log0 = np.log(norm)  # L is measured from |v_0|
+        self.V /= norm[:, None]
+        self.done = np.zeros(len(self.X), dtype=np.int64)
+        self.growth = np.zeros(len(self.X), dtype=drivers.GROWTH)
+        self.kernel = method_module(model.structure, method)
+        self.flows = flow_rows(method)
+
+    def advance(self, steps: int, progress: Callable[[float], None] | None = None,
+                stop: threading.Event | None = None) -> None:  # fmt: skip
+        """`steps` more steps of every orbit, in chunks."""
+        n = len(self.X)
+        if not 0 < self.done.max(initial=0) + steps <= MAX_STEPS:
+            raise EplabError(f"{steps} steps: the run must make between 1 and 2^53 steps")
+        # on every core even for one orbit: the serial build of the same loop measured 1.5 us a
+        # step, whatever the block's size (why is not known)
+        run = self.kernel.run_tangents_parallel
+        size = min(BLOCK, LANES * -(-n // (LANES * numba.get_num_threads())))
+        start = int(self.done[0]) if n else 0
+        n_end, n1 = start + steps, start
+        while n1 < n_end and not (stop and stop.is_set()):
+            n1 = min(n_end, n1 + max(1, CHUNK // max(n, 1)))
+            run(self.flows, self.X, self.V, self.done, n1, self.dt, self.model.coefficients,
+                self.model.frequencies, self.growth, size)  # fmt: skip
+            if progress:
+                progress((n1 - start) / steps)
+
+    def indicators(self) -> Indicators:
+        g, n = self.growth, np.maximum(self.done, 1)
+        finite = np.all(np.isfinite(self.X), axis=1) & np.all(np.isfinite(self.V), axis=1) & np.isfinite(g["megno_sum"])
+        nan = lambda a: np.where(finite, a, np.nan)
+        return Indicators(
+            dt=self.dt,
+            steps=self.done.copy(),
+            megno=nan(g["megno_sum"] / n),
+            y=nan(2.0 * g["weighted"] / n),
+            fli=nan(g["fli"]),
+            lyapunov=nan(g["log_growth"] / (n * self.dt)),
+            log_growth=nan(g["log_growth"]),
+            states=self.X.copy(),
+            tangents=self.V.copy(),
+            finite=finite,
+        )
+
+
+def indicators(model: Model, method, X0, t_end: float, dt: float, *, direction=DIRECTION,
+               progress: Callable[[float], None] | None = None, stop: threading.Event | None = None) -> Indicators:  # fmt: skip
+    """MEGNO, FLI and the largest Lyapunov exponent of every orbit (row of X0) to t_end."""
+    _check(method, dt)
+    steps = round(t_end / dt)
+    if steps < 1 or abs(steps * dt - t_end) > 1e-9 * t_end:
+        raise EplabError(f"t_end = {t_end:g} is not a whole number of steps of dt = {dt:g}")
+    X0 = np.array(X0, dtype=float).reshape(-1, 4)
+    run = TangentRun(model, method, X0, dt, tangent_directions(model, X0, direction))
+    run.advance(steps, progress, stop)
+    return run.indicators()
+
+
+def tangent_map(model: Model, method, x, dt: float, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The state after `steps` steps from x and the Jacobian of that map, d x_n / d x_0:
+    four tangent vectors, the unit vectors, advanced on four copies of the orbit."""
+    x = np.asarray(x, dtype=float)
+    run = TangentRun(model, method, np.tile(x, (4, 1)), dt, np.eye(4))
+    run.advance(steps)
+    g = run.growth["log_growth"]
+    return run.X[0].copy(), (run.V * np.exp(g)[:, None]).T

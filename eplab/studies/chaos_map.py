@@ -1,0 +1,154 @@
+"""The chaos map of the section Sigma = {Z = 0, P_z > 0} on H = E0: MEGNO <Y> and FLI of every
+point of a grid, computed with the method's own tangent map (eplab.analysis.chaos), with the
+resonance domain's chain, its periodic points and separatrices, and a few orbits' section
+points drawn over it.
+
+A grid point is a start (Phi, P_phi) on Sigma with P_z > 0 solved from H = E0 of the integrated
+model; points off that level are left out (NaN). A point counts as chaotic where <Y> exceeds
+`threshold`: on an invariant torus <Y> tends to 2 from below, at an elliptic periodic orbit
+to 0, and on a chaotic orbit it grows like lambda t / 2.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from eplab.analysis.chaos import indicators
+from eplab.analysis.resonance_domain import resonance_domain
+from eplab.analysis.section_map import SectionMap
+from eplab.errors import EplabError
+from eplab.integration import Probe, integrate_ensemble
+from eplab.methods import get_method
+from eplab.studies.base import COMMON, Panel, Parameter, Raster, Shape, Study, StudyResult, model_of
+from eplab.style import ELLIPTIC, GREY, HYPERBOLIC, orbit_colour
+
+PARAMETERS = {
+    **{k: COMMON[k] for k in ("resonance", "w_z", "w_phi", "model", "degree", "eps", "t_end", "dt", "methods")},
+    "E0": Parameter("the energy level H = E0 of the section", positive=True),
+    "grid": Parameter("[n_phi, n_p_phi]: grid points across the box", list, item=float),
+    "extent": Parameter("half-width of the square box, in units of sqrt(2 E0 / w_phi)", positive=True),
+    "direction": Parameter("start (Z, Phi, P_z, P_phi) of the tangent vectors, put on the energy surface", list,
+                           item=float),
+    "threshold": Parameter("<Y> above which a point counts as chaotic", positive=True),
+    "points": Parameter("start points [[phi, p_phi], ...] of orbits whose section points are drawn", list, item=list),
+    "domain": Parameter("find the chain with the resonance-domain code and draw it (true / false)", bool),
+}
+
+METRICS = {
+    "chaotic_fraction": "share of the grid's points with <Y> above the threshold",
+    "median_megno": "median <Y> over the grid",
+    "escaped": "share of the grid's points whose orbit left finite values",
+    "orbit_steps_per_s": "orbit-steps per wall second of the map (tangent vectors included)",
+}
+GRID_MAX = 2000  # per side
+
+
+def check(params):
+    params["degree"] = model_of(params).degree
+    grid = params["grid"]
+    if len(grid) != 2 or not all(v == int(v) and 2 <= v <= GRID_MAX for v in grid):
+        raise EplabError(f"grid = {grid} must be [n_phi, n_p_phi], whole numbers from 2 to {GRID_MAX}")
+    params["grid"] = [int(v) for v in grid]
+    if len(params["direction"]) != 4:
+        raise EplabError(f"direction = {params['direction']} must have 4 components (Z, Phi, P_z, P_phi)")
+    for name in params["methods"]:
+        method = get_method(name)
+        if method.adaptive:
+            raise EplabError(f"method {name}: the chaos map steps with a fixed dt; {name} is adaptive")
+    n = round(params["t_end"] / params["dt"])
+    if n < 1 or abs(n * params["dt"] - params["t_end"]) > 1e-9 * params["t_end"]:
+        raise EplabError(f"t_end = {params['t_end']:g} is not a whole number of steps of dt = {params['dt']:g}")
+    model_of(params).check_energy(params["E0"])
+    return params
+
+
+def box(model, params) -> tuple[float, float, float, float]:
+    r = params["extent"] * math.sqrt(2.0 * params["E0"] / model.frequencies[1])
+    return (-r, r, -r, r)
+
+
+def grid_points(model, params) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+    """The grid's (Phi, P_phi) at pixel centres, row by row from the lowest P_phi."""
+    x0, x1, y0, y1 = box(model, params)
+    nx, ny = params["grid"]
+    phi = x0 + (np.arange(nx) + 0.5) * (x1 - x0) / nx
+    p_phi = y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny
+    return np.stack(np.meshgrid(phi, p_phi), axis=-1).reshape(-1, 2), (x0, x1, y0, y1)
+
+
+def chain_shapes(view: str, domain) -> list[Shape]:
+    shapes = [Shape(f"{view}/separatrices", "strips", [s.points for s in domain.separatrices], GREY, 0.8)]
+    for kind, colour in (("elliptic", ELLIPTIC), ("hyperbolic", HYPERBOLIC)):
+        mine = getattr(domain.chain, kind)
+        if mine:
+            shapes.append(Shape(f"{view}/{kind}", "points", [np.array([p.xy for p in mine])], colour, 4.0,
+                                [f"{kind} tr {p.trace:.4f}" for p in mine]))  # fmt: skip
+    return shapes
+
+
+def run(params, progress=None, stop=None) -> StudyResult:
+    model = model_of(params)
+    progress = progress or (lambda label, fraction: None)
+    xy, extent = grid_points(model, params)
+    nx, ny = params["grid"]
+    trajectories, metrics, rasters, shapes, chains = {}, {}, [], [], {}
+    interrupted = False
+    for method in map(get_method, params["methods"]):
+        P = SectionMap(model, method, params["dt"], params["E0"])
+        X = P.lift(xy)
+        inside = np.all(np.isfinite(X), axis=1)
+        t0 = time.perf_counter()
+        found = indicators(model, method, X[inside], params["t_end"], params["dt"], direction=params["direction"],
+                           progress=lambda f, m=method.name: progress(m, 0.9 * f), stop=stop)  # fmt: skip
+        wall = time.perf_counter() - t0
+        interrupted |= bool(found.steps.size and found.t.min() < params["t_end"] * (1 - 1e-12))
+        megno, fli = np.full(len(xy), np.nan), np.full(len(xy), np.nan)
+        megno[inside], fli[inside] = found.megno, found.fli
+        accessible = np.count_nonzero(inside)
+        metrics[method.name] = {
+            "chaotic_fraction": float(np.count_nonzero(megno > params["threshold"]) / max(accessible, 1)),
+            "median_megno": float(np.nanmedian(megno)) if np.isfinite(megno).any() else float("nan"),
+            "escaped": float(np.count_nonzero(~found.finite) / max(accessible, 1)),
+            "orbit_steps_per_s": float(found.steps.sum() / wall) if wall > 0 else float("nan"),
+        }
+        view = f"{method.name}/map"
+        rasters += [Raster(f"{view}/megno", megno.reshape(ny, nx), extent, "<Y>", (0.0, 2.0 * params["threshold"])),
+                    Raster(f"{method.name}/fli/fli", fli.reshape(ny, nx), extent, "FLI",
+                           (0.0, float(np.nanmax(fli)) if np.isfinite(fli).any() else 1.0))]  # fmt: skip
+        orbits = []
+        if params["points"] and not interrupted:
+            X0 = P.lift(np.array(params["points"]))
+            if not np.all(np.isfinite(X0)):
+                raise EplabError(f"a start point of `points` is off the level H = {params['E0']}")
+            orbits = integrate_ensemble(model, method, X0, params["t_end"], dt=params["dt"], stop=stop,
+                                        probe=Probe("energy", bins=10, tail=0.0, section=True))  # fmt: skip
+            for k, tr in enumerate(orbits):
+                shapes += [Shape(f"{v}/orbit_{k}", "points", [tr.crossings[:, 1:3]], orbit_colour(k), 1.0)
+                           for v in (view, f"{method.name}/fli")]  # fmt: skip
+        trajectories[method.name] = orbits
+        if params["domain"] and not interrupted:
+            progress(method.name, 0.95)
+            try:
+                domain = resonance_domain(P, model.resonance)
+            except EplabError as e:
+                chains[method.name] = {"found": False, "reason": str(e)}
+            else:
+                chains[method.name] = {"found": True, "d_eps": domain.d_eps, "d_check": domain.d_check,
+                                       "flags": domain.flags, "k": domain.chain.k}  # fmt: skip
+                shapes += chain_shapes(view, domain) + chain_shapes(f"{method.name}/fli", domain)
+        progress(method.name, 1.0)
+    views = tuple(v for m in params["methods"] for v in (f"{m}/map", f"{m}/fli"))
+    figure = [Panel(f"{params['resonance']} at eps = {params['eps']:g}: <Y> and FLI on Sigma, H = {params['E0']:g}",
+                    "map", box=extent, views=views, share=6)]  # fmt: skip
+    report = {"chaos": {"indicator": "MEGNO <Y> (Cincotta & Simo 2000), FLI (Froeschle et al. 1997)",
+                        "threshold": params["threshold"], "direction": params["direction"], "t_end": params["t_end"],
+                        "dt": params["dt"], "grid": params["grid"], "box": list(extent), "chains": chains}}  # fmt: skip
+    return StudyResult("chaos-map", dict(params), trajectories, metrics, figure, shapes=shapes, rasters=rasters,
+                       report=report, interrupted=interrupted)  # fmt: skip
+
+
+STUDY = Study("chaos-map", "Chaos map of the section: MEGNO and FLI with the resonance domain", PARAMETERS, METRICS,
+              run, check=check)  # fmt: skip
