@@ -204,7 +204,7 @@ def tangents(repeat: int) -> None:
     from eplab.studies.chaos_map import grid_points
 
     model = Model(Resonance.parse("4:1"), 0.05, 5)
-    for n, steps in ((20, 50_000), (2048, 500)):
+    for n, steps in ((20, 50_000), (2048, 5_000)):  # long enough that per-run costs do not count
         X0 = np.array([model.in_section(5.0, phi, 0.0, "H") for phi in np.linspace(0.3, 2.9, n)])
         for threads in (1, numba.config.NUMBA_NUM_THREADS):
             numba.set_num_threads(threads)

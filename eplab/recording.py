@@ -99,9 +99,9 @@ def _section_view(study: str, panel: Panel, method: str) -> rrb.Spatial2DView:
     )
 
 
-def _shape_view(study: str, view: str, box) -> rrb.Spatial2DView:
+def _shape_view(study: str, view: str, box, name: str | None = None) -> rrb.Spatial2DView:
     x0, x1, y0, y1 = box
-    return rrb.Spatial2DView(name=view, origin=f"{root(study)}/{view}",
+    return rrb.Spatial2DView(name=name or view, origin=f"{root(study)}/{view}",
                              visual_bounds=rrb.VisualBounds2D(x_range=(x0, x1), y_range=(y0, y1)))  # fmt: skip
 
 
@@ -136,7 +136,9 @@ def blueprint(result: StudyResult, figure: bool = False) -> rrb.Blueprint:
     for panel in result.figure:
         if panel.views:  # drawings of the study: one view each, side by side
             boxes = panel.boxes or [panel.box] * len(panel.views)
-            rows.append(rrb.Horizontal(*(_shape_view(result.study, v, b) for v, b in zip(panel.views, boxes))))
+            names = panel.names or panel.views
+            rows.append(rrb.Horizontal(*(_shape_view(result.study, v, b, n)
+                                         for v, b, n in zip(panel.views, boxes, names))))  # fmt: skip
             continue
         if panel.box is not None:  # section points: the methods side by side, identical bounds
             rows.append(rrb.Horizontal(*(_section_view(result.study, panel, m) for m in result.trajectories)))

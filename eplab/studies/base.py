@@ -158,6 +158,7 @@ class Panel:
     box: tuple[float, float, float, float] | None = None
     views: tuple[str, ...] = ()
     boxes: tuple[tuple[float, float, float, float], ...] = ()  # per view, in place of box
+    names: tuple[str, ...] = ()  # per view, in place of its path
     share: int = 3  # the row's height, relative
 
 

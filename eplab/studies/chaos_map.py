@@ -141,8 +141,10 @@ def run(params, progress=None, stop=None) -> StudyResult:
                 shapes += chain_shapes(view, domain) + chain_shapes(f"{method.name}/fli", domain)
         progress(method.name, 1.0)
     views = tuple(v for m in params["methods"] for v in (f"{m}/map", f"{m}/fli"))
+    names = tuple(n for m in params["methods"] for n in (f"{m}: MEGNO <Y> in (phi, p_phi), colours 0..{2 * params['threshold']:g}",
+                                                         f"{m}: FLI in (phi, p_phi)"))  # fmt: skip
     figure = [Panel(f"{params['resonance']} at eps = {params['eps']:g}: <Y> and FLI on Sigma, H = {params['E0']:g}",
-                    "map", box=extent, views=views, share=6)]  # fmt: skip
+                    "map", box=extent, views=views, names=names, share=6)]  # fmt: skip
     report = {"chaos": {"indicator": "MEGNO <Y> (Cincotta & Simo 2000), FLI (Froeschle et al. 1997)",
                         "threshold": params["threshold"], "direction": params["direction"], "t_end": params["t_end"],
                         "dt": params["dt"], "grid": params["grid"], "box": list(extent), "chains": chains}}  # fmt: skip
