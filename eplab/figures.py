@@ -18,7 +18,7 @@ import eplab
 from eplab import outputs
 from eplab.errors import EplabError
 from eplab.recorded import Recorded
-from eplab.style import colour, orbit_colour
+from eplab.style import ELLIPTIC, GREY, HYPERBOLIC, colour, orbit_colour
 
 COLUMN_IN, PAGE_IN = 3.4, 7.0  # widths: one journal column, a full page
 ROW_IN = 1.35  # height of a row of time panels
@@ -203,13 +203,49 @@ def sweep_figure(recordings: list[Recorded]) -> Figure:
     return fig
 
 
+def chaos_map_figure(recordings: list[Recorded]) -> Figure:
+    """Per method, <Y> and FLI over Sigma in (phi, p_phi), each with its colour bar, and over
+    them the chain (elliptic points green, saddles red, separatrices grey) and the orbits."""
+    (rec,) = recordings
+    methods = _methods(rec)
+    chaos = rec.summary["chaos"]
+    x0, x1, y0, y1 = chaos["box"]
+    fig = Figure(figsize=(PAGE_IN, PAGE_IN / 2 * len(methods) * 0.9), layout="constrained")
+    axes = fig.subplots(len(methods), 2, squeeze=False)
+    for i, m in enumerate(methods):
+        for ax, (view, quantity, label, top) in zip(axes[i], (("map", "megno", r"$\langle Y \rangle$",
+                                                                 2 * chaos["threshold"]), ("fli", "fli", "FLI", None))):  # fmt: skip
+            base = f"{_root(rec.study)}/{m}/{view}"
+            values = rec.images[f"{base}/{quantity}"].astype(float)
+            values[values == 0.0] = np.nan  # off the level H = E0 (a depth image's no value)
+            image = ax.imshow(values, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis", vmin=0.0,
+                              vmax=top if top is not None else np.nanmax(values), interpolation="nearest")  # fmt: skip
+            fig.colorbar(image, ax=ax, label=label, shrink=0.85)
+            for strip in rec.strips.get(f"{base}/separatrices", []):
+                ax.plot(strip[:, 0], strip[:, 1], color=np.array(GREY) / 255, lw=0.5)
+            for key, xy in rec.points.items():
+                if key.startswith(f"{base}/orbit_"):
+                    ax.scatter(*xy[0].T, s=0.1, color=np.array(orbit_colour(int(key.rsplit("_", 1)[1]))) / 255,
+                               linewidths=0, rasterized=True)  # fmt: skip
+            for kind, rgb in (("elliptic", ELLIPTIC), ("hyperbolic", HYPERBOLIC)):
+                if f"{base}/{kind}" in rec.points:
+                    ax.scatter(*rec.points[f"{base}/{kind}"][0].T, s=6, color=np.array(rgb) / 255, zorder=3)
+            ax.set_xlim(x0, x1)
+            ax.set_ylim(y0, y1)
+            ax.set_aspect("equal")
+            ax.set_xlabel(r"$\phi$")
+            ax.set_ylabel(r"$p_\phi$")
+            ax.set_title(f"{m}: {label}, t = {chaos['t_end']:g}")
+    return fig
+
+
 def _symbol(key: str) -> str:
     return {"dt": r"$\Delta t$", "eps": r"$\varepsilon$", "t_end": "$t$", "E0": "$E_0$"}.get(key, key)
 
 
 DRAW = {"energy-drift": lambda recs: time_figure(recs, "energy"), "error-vs-time": lambda recs: time_figure(recs, "error"),
         "poincare-section": section_figure, "deps-fit": deps_fit_figure, "work-precision": work_precision_figure,
-        "sweep": sweep_figure}  # fmt: skip
+        "sweep": sweep_figure, "chaos-map": chaos_map_figure}  # fmt: skip
 
 
 def check_format(target: Path) -> str:

@@ -18,6 +18,8 @@ class Recorded:
     points: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # entity -> (xy, class ids)
     manifest: str = ""  # the markdown the viewer shows: command, parameters, table, provenance
     command: str = ""  # what replays the run
+    strips: dict[str, list[np.ndarray]] = field(default_factory=dict)  # entity -> line strips (n, 2)
+    images: dict[str, np.ndarray] = field(default_factory=dict)  # entity -> a depth image's values (rows, columns)
 
     @property
     def study(self) -> str:

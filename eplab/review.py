@@ -62,6 +62,7 @@ def read(path: str | Path) -> Recorded:
     path = Path(path)
     chunks = list(check_recording(path).stream().to_chunks())
     summary, pieces, points, manifest, command = None, {}, {}, "", ""
+    strips, images = {}, {}
     for ch in chunks:
         batch = ch.to_record_batch()
         if ch.entity_path == "/__properties/manifest":
@@ -79,6 +80,13 @@ def read(path: str | Path) -> Recorded:
             ids = (batch.column(batch.schema.names.index("Points2D:class_ids")).to_pylist()[0]
                    if "Points2D:class_ids" in batch.schema.names else None)  # fmt: skip
             points[ch.entity_path] = (xy.reshape(-1, 2), np.array(ids if ids is not None else [], dtype=int))
+        elif ch.is_static and "LineStrips2D:strips" in batch.schema.names:
+            strips[ch.entity_path] = [np.array(s, dtype=float).reshape(-1, 2)
+                                      for s in batch.column(batch.schema.names.index("LineStrips2D:strips")).to_pylist()[0]]  # fmt: skip
+        elif ch.is_static and "DepthImage:buffer" in batch.schema.names:
+            fmt = batch.column(batch.schema.names.index("DepthImage:format")).to_pylist()[0][0]
+            raw = bytes(batch.column(batch.schema.names.index("DepthImage:buffer")).to_pylist()[0][0])
+            images[ch.entity_path] = np.frombuffer(raw, dtype=np.float32).reshape(fmt["height"], fmt["width"])
     if summary is None:
         raise EplabError(f"{path}: has no eplab manifest (not written by eplab run?)")
     series = {}
@@ -87,7 +95,7 @@ def read(path: str | Path) -> Recorded:
         v = np.concatenate([p[1] for p in parts])
         order = np.argsort(t, kind="stable")
         series[name] = (t[order], v[order])
-    return Recorded(path, summary, series, points, manifest, command)
+    return Recorded(path, summary, series, points, manifest, command, strips, images)
 
 
 def rerun_executable() -> str:

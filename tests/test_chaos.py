@@ -16,6 +16,7 @@ import pytest
 from helpers import eplab
 from rerun.chunk import RrdReader
 
+from eplab import figures, review
 from eplab.analysis.chaos import TangentRun, indicators, tangent_directions, tangent_map
 from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap
@@ -178,6 +179,15 @@ def test_chaos_map_run_its_recording_and_json(tmp_path):
     buffer = image.column("/chaos_map/si/map/megno:DepthImage:buffer")[0].as_py()
     assert len(buffer[0]) == 24 * 20 * 4  # float32 pixels
     assert any("/chaos_map/si/map/elliptic" in str(c) for c in store.schema())
+    # the figure from the recording alone: the map read back is the run's, its axes the paper's
+    fig = figures.draw([review.read(summary["recording"])])
+    megno_axes, fli_axes = fig.axes[:2]  # then their colour bars
+    values = megno_axes.get_images()[0].get_array()
+    assert values.shape == (20, 24) and values.mask.sum() > 0  # the corners are off the level
+    assert np.mean(values.compressed() > 4) == pytest.approx(row["chaotic_fraction"], abs=1e-12)
+    assert (megno_axes.get_xlabel(), megno_axes.get_ylabel()) == (r"$\phi$", r"$p_\phi$")
+    assert megno_axes.get_images()[0].get_clim() == (0.0, 8.0) and "FLI" in fli_axes.get_title()
+    assert len(megno_axes.lines) == 2 * 6  # the separatrices: outer and inner of 3:1's six islands
 
 
 @pytest.mark.parametrize("args, message", [
