@@ -19,6 +19,7 @@ FALLBACK = ((140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23
 
 
 ELLIPTIC, HYPERBOLIC, GREY = (44, 160, 44), (214, 39, 40), (150, 150, 150)  # periodic points, separatrices
+CHAOTIC = (255, 127, 14)  # points whose MEGNO <Y> exceeds the threshold
 
 
 def colour(method: str, index: int) -> tuple[int, int, int]:

@@ -44,16 +44,19 @@ def deps_fit(report: dict[str, Any]) -> str:
                      _fixed(r["stderr"]), f"{r['window'][0]:.2f}..{r['window'][1]:.2f}",
                      _fixed(r["power_law"]["exponent"]), _fixed(r["whole_grid"]["exponent"])))  # fmt: skip
     lines = [columns(rows), ""]
-    detail = [("resonance", "eps", "d_eps", "pendulum", "d at dt/2", "local slope", "k", "s", "flags")]
+    detail = [("resonance", "eps", "d_eps", "pendulum", "d at dt/2", "local slope", "layer/d", "k", "s", "flags")]
     for name, r in report["resonances"].items():
         slopes = [s["slope"] for s in r["local_slopes"]] + [None]
         for p, s in zip(r["points"], slopes):
             detail.append((name, f"{p['eps']:.5g}", f"{p['d_eps']:.6g}", f"{p['d_eps_check']:.6g}",
-                           f"{p['d_eps_half_dt']:.6g}", "" if s is None else f"{s:.3f}", str(p["k"]),
-                           f"{p['wall_s']:.0f}", "; ".join(p["flags"])))  # fmt: skip
+                           f"{p['d_eps_half_dt']:.6g}", "" if s is None else f"{s:.3f}", f"{p['layer']['fraction']:.2g}",
+                           str(p["k"]), f"{p['wall_s']:.0f}", "; ".join(p["flags"])))  # fmt: skip
         for f in r["failures"]:
-            detail.append((name, f"{f['eps']:.5g}", "failed", "", "", "", "", "", f["error"]))
+            detail.append((name, f"{f['eps']:.5g}", "failed", "", "", "", "", "", "", f["error"]))
     lines.append(columns(detail))
+    lines.append(f"layer/d: how far the chaotic points (<Y> > {report['layer']['threshold']:g} at t = "
+                 f"{report['layer']['t']:g}) reach in and out from a saddle on its radial line, in units of d_eps "
+                 "(resolved from 1.5e-4)")  # fmt: skip
     return "\n".join(lines)
 
 

@@ -16,8 +16,8 @@ import pytest
 from helpers import eplab
 from rerun.chunk import RrdReader
 
-from eplab import figures, review
-from eplab.analysis.chaos import TangentRun, indicators, tangent_directions, tangent_map
+from eplab import api, figures, review
+from eplab.analysis.chaos import TangentRun, indicators, layer_across, tangent_directions, tangent_map
 from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap
 from eplab.integration import Probe, integrate, integrate_ensemble, step
@@ -201,3 +201,19 @@ def test_chaos_map_bad_input_is_one_line_and_exit_2(args, message, tmp_path):
     r = eplab("run", "chaos-map", *args, "--out", str(tmp_path))
     assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not list(tmp_path.iterdir())
+
+
+def test_the_chaotic_layer_across_a_saddle():
+    """3:1 at eps = 0.45, where the chaos map shows the chain beside a chaotic region: the layer
+    on the line through a saddle reaches 0.58% (in) and 0.78% (out) of d_eps at t = 1e4; at
+    eps = 0.27 (a point of deps-fit's grid) nothing chaotic within 1.5e-4 d_eps. The samples
+    are 10% apart in distance, so each extent is known to 10%."""
+    widths = {}
+    for eps in (0.45, 0.2725318):
+        d = api.resonance_domain("3:1", eps, dt=0.025)
+        P = SectionMap(api.paper_model("3:1", eps), METHODS["si"], 0.025, 5.0)
+        layer = layer_across(P, d.chain.hyperbolic[0].xy, 1.5 * d.d_eps, 1e4, 4.0)
+        assert layer.s.size == 128 and not np.any(layer.s == 0)
+        widths[eps] = np.array(layer.extent) / d.d_eps
+    assert np.all((widths[0.45] > 0.004) & (widths[0.45] < 0.012))
+    assert not widths[0.2725318].any()

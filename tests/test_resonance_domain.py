@@ -164,6 +164,8 @@ def test_deps_fit_json_has_the_table_and_the_points(short_fit):
         kinds = [q["kind"] for q in p["periodic_points"]]
         assert kinds.count("elliptic") == 4 and kinds.count("hyperbolic") == 4
     assert again["cached"] == 6 and again["resonances"] == summary["resonances"]  # 3 points at dt and dt/2
+    # at eps <= 0.05 no chaotic layer shows on the line through a saddle at t = 1e4
+    assert summary["layer"]["t"] == 1e4 and all(p["layer"]["fraction"] == 0 for p in r["points"])
 
 
 def test_deps_fit_recording_draws_the_fit_and_the_measured_islands(short_fit):
@@ -179,6 +181,8 @@ def test_deps_fit_recording_draws_the_fit_and_the_measured_islands(short_fit):
         assert pts.shape == (4, 2) and np.all(np.abs(pts[:, 1]) < 0.6)  # on the islands' mid-lines
     strips = store.reader(index=None, contents=f"{view}/separatrices").to_arrow_table()
     assert len(strips[f"{view}/separatrices:LineStrips2D:strips"][0].as_py()) >= 8
+    line = store.reader(index=None, contents=f"{view}/layer_regular").to_arrow_table()
+    assert len(line[f"{view}/layer_regular:Points2D:positions"][0].as_py()) == 128  # the layer's line, all regular
 
 
 def test_islands_unroll_to_eyes_of_height_one(d05):

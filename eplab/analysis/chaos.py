@@ -163,3 +163,53 @@ def tangent_map(model: Model, method, x, dt: float, steps: int) -> tuple[np.ndar
     run.advance(steps)
     g = run.growth["log_growth"]
     return run.X[0].copy(), (run.V * np.exp(g)[:, None]).T
+
+
+@dataclass(frozen=True)
+class Layer:
+    """<Y> on a segment of Sigma across a saddle, and the chaotic layer about the saddle on it."""
+
+    s: np.ndarray  # signed distances from the saddle, outward positive, sorted
+    xy: np.ndarray  # (samples, 2)
+    megno: np.ndarray  # NaN off the level
+    threshold: float
+    t_end: float
+
+    @property
+    def chaotic(self) -> np.ndarray:
+        return self.megno > self.threshold
+
+    @property
+    def extent(self) -> tuple[float, float]:
+        """How far inward and outward the chaotic points reach from the saddle without a regular
+        one between: the farthest of the unbroken run of chaotic samples on each side."""
+        reach = []
+        for side in (self.s < 0, self.s > 0):
+            d = np.abs(self.s[side])
+            order = np.argsort(d)
+            run = np.cumprod(self.chaotic[side][order]).astype(bool)
+            reach.append(float(d[order][run].max()) if run.any() else 0.0)
+        return reach[0], reach[1]
+
+    @property
+    def width(self) -> float:
+        return sum(self.extent)
+
+
+def layer_across(P, centre, half_length: float, t_end: float, threshold: float, samples: int = 64,
+                 closest: float = 1e-4) -> Layer:  # fmt: skip
+    """<Y> along the radial segment of Sigma through `centre` (a saddle of a chain), out to
+    half_length on each side, with the section map P's method, step and level. The samples are
+    spaced geometrically from closest * half_length to half_length on either side (`samples`
+    per side): a layer is resolved to about 15% of its width, from 1e-4 of the segment up.
+    The saddle itself is no sample: its <Y> grows like lambda t / 2 however thin its layer."""
+    centre = np.asarray(centre, dtype=float)
+    out = half_length * np.geomspace(closest, 1.0, samples)
+    s = np.concatenate([-out[::-1], out])
+    xy = centre + s[:, None] * centre / np.hypot(*centre)
+    X = P.lift(xy)
+    inside = np.all(np.isfinite(X), axis=1)
+    megno = np.full(len(s), np.nan)
+    if inside.any():
+        megno[inside] = indicators(P.model, P.method, X[inside], t_end, P.dt).megno
+    return Layer(s, xy, megno, threshold, t_end)

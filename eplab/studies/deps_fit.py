@@ -32,11 +32,12 @@ from eplab.integration import on_every_core
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
 from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, fit_line, is_full
-from eplab.style import ELLIPTIC, GREY, HYPERBOLIC
+from eplab.style import CHAOTIC, ELLIPTIC, GREY, HYPERBOLIC
 from eplab.tasks import TaskCache, run_tasks
 
 CONVERGENCE = 0.01  # d_eps at dt and at dt/2 agree to this, relative, or the point is flagged
 STRIP_POINTS = 1500  # points kept per separatrix branch for the recording
+LAYER_SPAN = 1.5  # the chaotic layer is measured on the radial line through a saddle, +-1.5 d_eps
 
 # Tuwankotta & Quispel, Table 1: the numerical log_eps(d_eps) they fitted by hand-tuned orbits
 PAPER_EXPONENT = {"4:1": 0.5091568, "6:1": 1.5079998, "4:3": 1.4478968, "3:1": 2.0898136}
@@ -51,6 +52,8 @@ PARAMETERS = {
     "methods": Parameter("fixed-step methods to measure with", list),
     "fit_points": Parameter("the headline fit uses this many of the smallest eps measured", int, positive=True),
     "k_max": Parameter("largest k of M = P^(k q) a task may need (cost ~ k ~ eps^(-N/2))", int, positive=True),
+    "layer_t": Parameter("time of MEGNO <Y> along the line through a saddle (the chaotic layer)", positive=True),
+    "layer_threshold": Parameter("<Y> above which a point of that line counts as chaotic", positive=True),
     "workers": Parameter("worker processes of the local cluster (0: one per core)", int, at_most=512),
     "cache": Parameter("directory of finished tasks (empty: no cache)", str),
 }
@@ -88,6 +91,8 @@ class Task:
     dt: float
     method: str
     k_max: int
+    layer_t: float
+    layer_threshold: float
 
     @property
     def cost(self) -> float:
@@ -109,8 +114,8 @@ def pairs(params: dict[str, Any]) -> list[tuple[Task, Task]]:
         for r in params["resonances"]:
             for eps in params["eps"]:
                 task = Task(r, eps, params["model"], params["degree"] or Resonance.parse(r).degree, params["E0"],
-                            params["dt"], m, params["k_max"])  # fmt: skip
-                out.append((task, replace(task, dt=task.dt / 2)))
+                            params["dt"], m, params["k_max"], params["layer_t"], params["layer_threshold"])  # fmt: skip
+                out.append((task, replace(task, dt=task.dt / 2, layer_t=0.0)))  # the check: no layer
     return out
 
 
@@ -120,6 +125,7 @@ def labels(params: dict[str, Any]) -> list[str]:
 
 def measure(task: Task, report=None) -> dict[str, Any]:
     """d_eps at the task's dt with everything a reviewer needs to see how."""
+    from eplab.analysis.chaos import layer_across
     from eplab.analysis.resonance_domain import resample, resonance_domain
     from eplab.analysis.section_map import SectionMap
 
@@ -127,12 +133,19 @@ def measure(task: Task, report=None) -> dict[str, Any]:
     resonance = Resonance.parse(task.resonance)
     model = Model(resonance, task.eps, task.degree, full=task.model == "full")
     out: dict[str, Any] = {"task": asdict(task), "error": None}
+    P = SectionMap(model, get_method(task.method), task.dt, task.E0)
     try:
-        d = resonance_domain(SectionMap(model, get_method(task.method), task.dt, task.E0), resonance, k_max=task.k_max)
+        d = resonance_domain(P, resonance, k_max=task.k_max)
     except EplabError as e:
         out.update(error=f"{e} (dt = {task.dt:g})", wall_s=time.perf_counter() - t0)
         return out
     chain = d.chain
+    if task.layer_t > 0:
+        layer = layer_across(P, chain.hyperbolic[0].xy, LAYER_SPAN * d.d_eps, task.layer_t, task.layer_threshold)
+        inward, outward = layer.extent
+        out["layer"] = {"inward": inward / d.d_eps, "outward": outward / d.d_eps, "fraction": layer.width / d.d_eps,
+                        "s": layer.s.tolist(), "xy": layer.xy.tolist(), "megno": layer.megno.tolist(),
+                        "chaotic": layer.chaotic.tolist()}  # fmt: skip
     out.update(
         d_eps=d.d_eps, d_eps_check=d.d_check, island_widths=d.widths, flags=list(d.flags),
         k=chain.k, libration=chain.libration, twist_radius=chain.twist.radius, twist_slope=chain.twist.slope,
@@ -170,7 +183,7 @@ def fit_resonance(resonance: str, rows: list[dict], fit_points: int) -> dict[str
     points = [
         {"eps": r["task"]["eps"], "d_eps": r["d_eps"], "d_eps_check": r["d_eps_check"],
          "d_eps_half_dt": r["d_eps_half_dt"], "flags": r["flags"], "k": r["k"], "wall_s": r["wall_s"],
-         "periodic_points": r["periodic_points"]}
+         "layer": {k: r["layer"][k] for k in ("fraction", "inward", "outward")}, "periodic_points": r["periodic_points"]}
         for r in measured
     ]  # fmt: skip
     out: dict[str, Any] = {
@@ -225,6 +238,9 @@ def run(params, progress=None, stop=None, scheduler: str | None = None) -> Study
                               progress=progress, stop=stop)  # fmt: skip
     points = {a: point(results[a], results[b]) for a, b in pairs(params) if a in results and b in results}
     report: dict[str, Any] = {"resonances": {}, "E0": params["E0"], "tasks": len(tasks), "finished": len(results),
+                              "layer": {"t": params["layer_t"], "threshold": params["layer_threshold"],
+                                        "line": "radial through the chain's first saddle, out to 1.5 d_eps on each side, "
+                                                "64 points a side spaced geometrically from 1.5e-4 d_eps"},
                               "cached": sum(bool(r.get("cached")) for r in results.values()),
                               "wall_s_tasks": time.perf_counter() - t0}  # fmt: skip
     report["task_wall_s"] = {t.label: round(r["wall_s"], 3) for t, r in results.items() if "wall_s" in r}
@@ -321,6 +337,13 @@ def drawing(params, results: dict[Task, dict]) -> tuple[list[Panel], list[Shape]
             # and in the section's own coordinates (Phi, P_phi)
             shapes.append(Shape(f"section/{view}/separatrices", "strips",
                                 [np.asarray(b["points"]) for b in res["separatrices"]], GREY, 0.8))  # fmt: skip
+            # the line through a saddle along which the chaotic layer was measured
+            line, chaotic = np.asarray(res["layer"]["xy"]), np.asarray(res["layer"]["chaotic"], dtype=bool)
+            home = min(chain, key=lambda isl: isl.outside(line[len(line) // 2]))
+            for part, mask, rgb in (("chaotic", chaotic, CHAOTIC), ("regular", ~chaotic, GREY)):
+                if mask.any():
+                    shapes += [Shape(f"{view}/layer_{part}", "points", [unrolled(line[mask], home, res["d_eps"])], rgb),
+                               Shape(f"section/{view}/layer_{part}", "points", [line[mask]], rgb)]  # fmt: skip
             views.append(view)
         if views:
             figure.append(Panel(f"{name}: islands unrolled, theta against (r - mid-line) / d_eps", name,
