@@ -209,12 +209,12 @@ def tangents(repeat: int) -> None:
         for threads in (1, numba.config.NUMBA_NUM_THREADS):
             numba.set_num_threads(threads)
             try:
-                TangentRun(model, METHODS["si"], X0[:2], 0.05).advance(2)  # compile outside the timing
+                TangentRun(model, METHODS["si"], X0[:2], 0.05).advance(0.1)  # compile outside the timing
                 walls, plain = [], []
                 for _ in range(repeat):
                     run = TangentRun(model, METHODS["si"], X0, 0.05)
                     t0 = time.perf_counter()
-                    run.advance(steps)
+                    run.advance(steps * 0.05)
                     walls.append(time.perf_counter() - t0)
                     t0 = time.perf_counter()
                     integrate_ensemble(model, METHODS["si"], X0, steps * 0.05, dt=0.05, probe=Probe("none", bins=1, tail=0.0))

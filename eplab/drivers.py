@@ -8,6 +8,7 @@ A driver takes the compiled functions it calls, its kernels, as its first argume
     energy(Z, Phi, P_z, P_phi, c), field(Z, Phi, P_z, P_phi, c)   the model's H and vector field
     partial, crossing, fixed_orbit, adaptive_orbit, returns_orbit   drivers below, bound out of line
     tangent_step(s, v, h, c) -> (*state, *tangent)   a Runge-Kutta step on the variational equations
+    tangent_pair(s, v, h, c) -> ((*state, *tangent), error)   an embedded pair's, the state's error
     tangent_block(Z, ..., dZ, ..., h, table, c)    a step of a block of orbits and tangent vectors
 
 The rest are arrays: `flows`, a composition's rows (part, fraction of the step), none for a
@@ -55,11 +56,13 @@ Control = namedtuple("Control", "rtol atol h_min h_max safety factor_min factor_
 # what eplab.kernels binds in a generated module: out-of-line kernels (name: driver), in the
 # order they build on each other, and the entry points that Python calls
 BINDINGS = {"partial": "partial_step", "crossing": "upward_crossing", "fixed_orbit": "fixed_orbit",
-            "adaptive_orbit": "adaptive_orbit", "returns_orbit": "returns_orbit"}  # fmt: skip
+            "adaptive_orbit": "adaptive_orbit", "returns_orbit": "returns_orbit",
+            "adaptive_tangent_orbit": "adaptive_tangent_orbit"}  # fmt: skip
 MODEL_ENTRIES = ("energy_rows", "field_array", "observe_rows")
 # each entry point serially (False) and on every core (True); blocks are for ensembles only
 METHOD_ENTRIES = {"one_step": (False,), "run_fixed": (False, True), "run_blocks": (True,),
-                  "run_adaptive": (False, True), "run_returns": (False, True), "run_tangents": (True,)}  # fmt: skip
+                  "run_adaptive": (False, True), "run_returns": (False, True), "run_tangents": (True,),
+                  "run_adaptive_tangents": (True,)}  # fmt: skip
 
 
 @njit(inline="always")
@@ -262,6 +265,53 @@ def fixed_orbit(step, partial, crossing, energy, flows, i, X, done, n1, h, c, w,
     done[i] = last
 
 
+@njit(inline="always")
+def error_norm(control, s, new, err):
+    """The largest error component over its tolerance atol + rtol |y|."""
+    norm = 0.0
+    for q in range(4):
+        e = abs(err[q]) / (control.atol + control.rtol * max(abs(s[q]), abs(new[q])))
+        if not e <= norm:  # a NaN too: max() would drop it and call the step exact
+            norm = e
+    return norm
+
+
+@njit(inline="always")
+def rejected(control, norm, new, h_try, t, count, clock):
+    """The next step after a rejected one (status set when it falls below h_min)."""
+    count.rejected += 1
+    factor = control.factor_min  # a step that left finite values shrinks the most
+    if math.isfinite(norm) and finite(new):
+        factor = max(factor, control.safety * norm ** (-control.exponent))
+    h = h_try * factor
+    if h < control.h_min:
+        count.status = STEP_UNDERFLOW if finite(new) else NONFINITE
+        clock.failed_at = t
+    return h
+
+
+@njit(inline="always")
+def accepted(t, comp, h_try, target, landing, count, clock):
+    """Time after an accepted step: a compensated sum, or the target it landed on."""
+    if landing:
+        t, comp = target, 0.0
+    else:
+        y = h_try - comp
+        tn = t + y
+        comp = (tn - t) - y
+        t = tn
+        if count.accepted > 0:  # the first step is the starting guess, not the controller's
+            clock.h_min = min(clock.h_min, h_try)
+            clock.h_max = max(clock.h_max, h_try)
+    count.accepted += 1
+    return t, comp
+
+
+@njit(inline="always")
+def grown(control, norm):
+    return control.factor_max if norm == 0.0 else min(control.factor_max, control.safety * norm ** (-control.exponent))
+
+
 @njit(**INLINE)
 def adaptive_orbit(pair, crossing, energy, i, X, clocks, t_stop, t_end, control, c, w, probes, env, tail, samples,
                    sampled, counters, crossings):  # fmt: skip
@@ -284,44 +334,23 @@ def adaptive_orbit(pair, crossing, energy, i, X, clocks, t_stop, t_end, control,
         if landing:
             h_try = target - t
         new, err = pair(s, h_try, c)
-        norm = 0.0
-        for q in range(4):
-            e = abs(err[q]) / (control.atol + control.rtol * max(abs(s[q]), abs(new[q])))
-            if not e <= norm:  # a NaN too: max() would drop it and call the step exact
-                norm = e
+        norm = error_norm(control, s, new, err)
         if not (norm <= 1.0 and finite(new)):
-            count.rejected += 1
-            factor = control.factor_min  # a step that left finite values shrinks the most
-            if math.isfinite(norm) and finite(new):
-                factor = max(factor, control.safety * norm ** (-control.exponent))
-            h = h_try * factor
-            if h < control.h_min:
-                count.status = STEP_UNDERFLOW if finite(new) else NONFINITE
-                clock.failed_at = t
+            h = rejected(control, norm, new, h_try, t, count, clock)
+            if count.status != RUNNING:
                 break
             continue
         if probe.section:
             cross(crossing, energy, no_flows, t, s, new, h_try, scratch, w, c, probe, crossings_i, count)
-        if landing:
-            t, comp = target, 0.0
-        else:
-            y = h_try - comp
-            tn = t + y
-            comp = (tn - t) - y
-            t = tn
-            if count.accepted > 0:  # the first step is the starting guess, not the controller's
-                clock.h_min = min(clock.h_min, h_try)
-                clock.h_max = max(clock.h_max, h_try)
-        count.accepted += 1
+        t, comp = accepted(t, comp, h_try, target, landing, count, clock)
         s = new
         k = count.samples
         if landing and k < samples.size and t == samples[k]:
             sampled[i, k, 0], sampled[i, k, 1], sampled[i, k, 2], sampled[i, k, 3] = s
             count.samples = k + 1
         observe(energy, t, s, probe, env_i, tail_i, count, c, w)
-        factor = control.factor_max if norm == 0.0 else min(control.factor_max, control.safety * norm ** (-control.exponent))
         if not landing:  # a shortened step says nothing about the step the solution allows
-            h = h_try * factor
+            h = h_try * grown(control, norm)
         if t >= t_end:
             break
     X[i, 0], X[i, 1], X[i, 2], X[i, 3] = s
@@ -415,14 +444,25 @@ def pointwise_tangent_block(tangent_step, Z, Phi, P_z, P_phi, dZ, dPhi, dP_z, dP
         Z[i], Phi[i], P_z[i], P_phi[i], dZ[i], dPhi[i], dP_z[i], dP_phi[i] = y
 
 
+@njit(inline="always")
+def folded(L, S, M, F, n2, t, h):
+    """A tangent vector's growth after a step of h to time t, over which |v|^2 grew by n2:
+    L = ln |v| / |v_0| (log_growth), S = sum_k t_k (L_k - L_(k-1)) (weighted), the integral of
+    MEGNO's Y = 2 S / t over the steps (megno_sum), max_k L_k (fli)."""
+    step = 0.5 * math.log(n2)
+    L += step
+    S += t * step
+    M += 2.0 * S / t * h
+    return L, S, M, max(F, L)
+
+
 @njit(**INLINE)
 def tangent_orbits(tangent_block, flows, lo, hi, X, V, done, n1, h, c, w, growth):
     """Orbits lo..hi-1 (rows of X) and their tangent vectors (rows of V, unit length) from step
-    done[lo] to n1, together as structure of arrays. After step k each tangent vector is
-    renormalised to unit length and its growth folded in: L_k = ln |v_k| / |v_0| (log_growth),
-    S_k = sum_j j (L_j - L_(j-1)) (weighted), sum_j Y_j with MEGNO's Y_j = 2 S_j / j
-    (megno_sum), max_j L_j (fli). Renormalising every step costs a square root and a division
-    and needs no branch; a value that is not finite stays so, and Python reads it off.
+    done[lo] to n1, together as structure of arrays. After each step the tangent vectors are
+    renormalised to unit length and their growth folded in. Renormalising every step costs a
+    square root and a division and needs no branch; a value that is not finite stays so, and
+    Python reads it off.
     """
     m = hi - lo
     table = flow_table(flows, h, w)
@@ -437,16 +477,12 @@ def tangent_orbits(tangent_block, flows, lo, hi, X, V, done, n1, h, c, w, growth
         L[i], S[i], M[i], F[i] = g.log_growth, g.weighted, g.megno_sum, g.fli
     for n in range(done[lo], n1):
         tangent_block(Z, Phi, P_z, P_phi, dZ, dPhi, dP_z, dP_phi, h, table, c)
-        k = n + 1.0
+        t = (n + 1) * h
         for i in range(m):
             n2 = dZ[i] * dZ[i] + dPhi[i] * dPhi[i] + dP_z[i] * dP_z[i] + dP_phi[i] * dP_phi[i]
             r = 1.0 / math.sqrt(n2)
             dZ[i], dPhi[i], dP_z[i], dP_phi[i] = dZ[i] * r, dPhi[i] * r, dP_z[i] * r, dP_phi[i] * r
-            step = 0.5 * math.log(n2)
-            L[i] += step
-            S[i] += k * step
-            M[i] += 2.0 * S[i] / k
-            F[i] = max(F[i], L[i])
+            L[i], S[i], M[i], F[i] = folded(L[i], S[i], M[i], F[i], n2, t, h)
     for i in range(m):
         o = lo + i
         X[o, 0], X[o, 1], X[o, 2], X[o, 3] = Z[i], Phi[i], P_z[i], P_phi[i]
@@ -454,6 +490,44 @@ def tangent_orbits(tangent_block, flows, lo, hi, X, V, done, n1, h, c, w, growth
         g = growth[o]
         g.log_growth, g.weighted, g.megno_sum, g.fli = L[i], S[i], M[i], F[i]
         done[o] = max(done[o], n1)
+
+
+@njit(**INLINE)
+def adaptive_tangent_orbit(tangent_pair, i, X, V, clocks, t_stop, t_end, control, c, growth, counters):
+    """Orbit i and its tangent vector (rows of X and V) with an embedded pair's steps until
+    t_stop, landing on t_end: the error of the state alone controls the step, and the tangent
+    vector takes the same steps. Its growth is folded in as tangent_orbits does."""
+    count, clock, g = counters[i], clocks[i], growth[i]
+    s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3])
+    v = (V[i, 0], V[i, 1], V[i, 2], V[i, 3])
+    t, comp, h = clock.t, clock.compensation, clock.h
+    L, S, M, F = g.log_growth, g.weighted, g.megno_sum, g.fli
+    while t < t_stop:
+        h_try = min(h, control.h_max)
+        landing = t + h_try >= t_end - 1e-12 * abs(t_end)
+        if landing:
+            h_try = t_end - t
+        y, err = tangent_pair(s, v, h_try, c)
+        new = (y[0], y[1], y[2], y[3])
+        norm = error_norm(control, s, new, err)
+        if not (norm <= 1.0 and finite(new)):
+            h = rejected(control, norm, new, h_try, t, count, clock)
+            if count.status != RUNNING:
+                break
+            continue
+        t, comp = accepted(t, comp, h_try, t_end, landing, count, clock)
+        n2 = y[4] * y[4] + y[5] * y[5] + y[6] * y[6] + y[7] * y[7]
+        r = 1.0 / math.sqrt(n2)
+        s, v = new, (y[4] * r, y[5] * r, y[6] * r, y[7] * r)
+        L, S, M, F = folded(L, S, M, F, n2, t, h_try)
+        if not landing:
+            h = h_try * grown(control, norm)
+        if t >= t_end:
+            break
+    X[i, 0], X[i, 1], X[i, 2], X[i, 3] = s
+    V[i, 0], V[i, 1], V[i, 2], V[i, 3] = v
+    clock.t, clock.compensation, clock.h = t, comp, h
+    g.log_growth, g.weighted, g.megno_sum, g.fli = L, S, M, F
 
 
 # ---------------------------------------------------------------- the entry points: every orbit of the arrays
@@ -494,6 +568,14 @@ def run_tangents(tangent_block, flows, X, V, done, n1, h, c, w, growth, size):
     """tangent_orbits over blocks of `size` orbits, one block per core at a time."""
     for b in prange((X.shape[0] + size - 1) // size):
         tangent_orbits(tangent_block, flows, b * size, min(X.shape[0], (b + 1) * size), X, V, done, n1, h, c, w, growth)
+
+
+@njit(**INLINE)
+def run_adaptive_tangents(adaptive_tangent_orbit, X, V, clocks, t_stop, t_end, control, c, growth, counters):
+    """adaptive_tangent_orbit for every running orbit until t_stop."""
+    for i in prange(X.shape[0]):
+        if counters[i].status == RUNNING:
+            adaptive_tangent_orbit(i, X, V, clocks, t_stop, t_end, control, c, growth, counters)
 
 
 @njit(**INLINE)

@@ -41,7 +41,7 @@ INLINE = f'{OPTIONS}, inline="always"'  # a method's step: inlined into each dri
 ENTRY_OPTIONS = {False: f"cache=True, {OPTIONS}", True: 'cache=True, parallel=True, fastmath={"contract"}'}
 # the names a driver takes its kernels by (eplab.drivers, eplab.flows); a module binds those it has
 KERNELS = ("step", "pair", "block", "energy", "field", "kick", "coupling", "kick_tangent", "coupling_tangent",
-           "field_tangent", "tangent_step", "tangent_block", *drivers.BINDINGS)
+           "field_tangent", "tangent_step", "tangent_pair", "tangent_block", *drivers.BINDINGS)
 GENERATORS = ("hamiltonian.py", "kernels.py", "flows.py", "drivers.py")
 
 
@@ -269,25 +269,29 @@ def _stages(method: RungeKutta, tangent: bool = False) -> list[str]:
 
 def _runge_kutta(method: RungeKutta) -> list[str]:
     """step(s, h, table, c), and for an embedded pair pair(s, h, c) -> (state, h sum (b - b_hat)_i k_i);
-    tangent_step(s, v, h, c) -> (*state, *tangent), one 8-tuple: the same tableau on the variational
-    equations d/dt (y, v) = (f, Df v), with the weights b (so its tangent map is the derivative of the step with b)."""
+    beside them the same tableau on the variational equations d/dt (y, v) = (f, Df v), whose
+    tangent map is the derivative of the step: tangent_step(s, v, h, c) -> (*state, *tangent),
+    one 8-tuple, and for a pair tangent_pair(s, v, h, c) -> ((*state, *tangent), the state's error)."""
     # an embedded pair costs 13 stages a step: called, not inlined, it costs its call alone
     name, signature, options = ("pair", "s, h, c", OPTIONS) if method.adaptive else ("step", "s, h, table, c", INLINE)
     lines = [f"@njit({options})", f"def {name}({signature}):", "    y0, y1, y2, y3 = s", *_stages(method)]
     new = ", ".join(_advanced(method.b, q) for q in range(4))
+    error = ", ".join(f"h * ({_weighted([x - y for x, y in zip(method.b, method.b_hat)], q)})" for q in range(4)
+                      ) if method.adaptive else ""  # fmt: skip
     tangent = "\n".join([
-        f"@njit({INLINE})",
-        "def tangent_step(s, v, h, c):",
+        f"@njit({OPTIONS if method.adaptive else INLINE})",
+        f"def {'tangent_pair' if method.adaptive else 'tangent_step'}(s, v, h, c):",
         "    y0, y1, y2, y3 = s",
         "    y4, y5, y6, y7 = v",
         *_stages(method, tangent=True),
-        f"    return ({new}, {', '.join(_advanced(method.b, q) for q in range(4, 8))})",
+        f"    return ({new}, {', '.join(_advanced(method.b, q) for q in range(4, 8))})" + (f", ({error})" * bool(error)),
     ])  # fmt: skip
     if not method.adaptive:
         return ["\n".join([*lines, f"    return ({new})"]), tangent]
-    error = ", ".join(f"h * ({_weighted([x - y for x, y in zip(method.b, method.b_hat)], q)})" for q in range(4))
     step = "\n".join([f"@njit({INLINE})", "def step(s, h, table, c):", "    return pair(s, h, c)[0]"])
-    return ["\n".join([*lines, f"    return ({new}), ({error})"]), step, tangent]
+    tangent_step = "\n".join([f"@njit({INLINE})", "def tangent_step(s, v, h, c):",
+                              "    return tangent_pair(s, v, h, c)[0]"])  # fmt: skip
+    return ["\n".join([*lines, f"    return ({new}), ({error})"]), step, tangent, tangent_step]
 
 
 def runge_kutta_source(key: int | str, method: RungeKutta) -> str:
@@ -305,7 +309,8 @@ def runge_kutta_source(key: int | str, method: RungeKutta) -> str:
         "",
         f"METHOD = {method.name!r}",
     ]
-    kernels = {"step", "tangent_step", "tangent_block", "energy", "field"} | ({"pair"} if method.adaptive else set())
+    kernels = {"step", "tangent_step", "tangent_block", "energy", "field"} | ({"pair", "tangent_pair"} if method.adaptive
+                                                                              else set())  # fmt: skip
     tangent_block = _entry(drivers.pointwise_tangent_block, name="tangent_block", options=INLINE)
     return "\n\n\n".join(["\n".join(header), *_runge_kutta(method), tangent_block, *_drivers(kernels)]) + "\n"
 

@@ -55,6 +55,21 @@ def test_the_tangent_map_is_the_derivative_of_the_methods_own_step(model41, meth
     np.testing.assert_allclose(x_n, steps(x), rtol=0, atol=1e-13)
 
 
+def test_an_embedded_pairs_tangent_takes_the_states_steps(model41):
+    """RK78 under error control: its tangent vectors take the steps the state's error sets, so
+    the state is the plain adaptive run's, bit for bit, and the Jacobian is the exact flow's to
+    the pair's accuracy (2.4e-11 from the fixed-step RK78's at dt = 0.01, measured)."""
+    x = model41.in_section(5.0, 1.0, 0.2, "H")
+    run = TangentRun(model41, METHODS["rk78"], np.tile(x, (4, 1)), None, np.eye(4), rtol=1e-13, atol=1e-13)
+    run.advance(10.0)
+    J = (run.V * np.exp(run.growth["log_growth"])[:, None]).T
+    plain = integrate(model41, METHODS["rk78"], x, 10.0, rtol=1e-13, atol=1e-13, probe=Probe("none", bins=1, tail=0.0))
+    np.testing.assert_array_equal(run.X[0], plain.state)
+    assert run.counters["accepted"][0] == plain.steps
+    _, fixed = tangent_map(model41, METHODS["rk78"], x, 0.01, 1000)
+    assert np.max(np.abs(J - fixed)) < 1e-9 * np.max(np.abs(J))
+
+
 @pytest.mark.parametrize("name", ["si", "strang", "yoshida8"])
 def test_the_splittings_tangent_maps_are_symplectic(model41, name):
     x = model41.in_section(5.0, 1.0, 0.0, "H")  # an invariant circle inside the 4:1 chain
@@ -85,7 +100,7 @@ def test_the_normal_modes_tangent_map_in_closed_form(model41):
 def test_a_tangent_run_follows_the_methods_own_orbit_bit_for_bit(model31, name):
     X0 = np.array([model31.in_section(5.0, phi, 0.0, "H") for phi in np.linspace(0.5, 3.0, 20)])
     run = TangentRun(model31, METHODS[name], X0, 0.05)
-    run.advance(2000)
+    run.advance(100.0)
     plain = integrate_ensemble(model31, METHODS[name], X0, 100.0, dt=0.05, probe=Probe("none", bins=1, tail=0.0))
     np.testing.assert_array_equal(run.X, [t.state for t in plain])
     alone = integrate(model31, METHODS[name], X0[7], 100.0, dt=0.05, probe=Probe("none", bins=1, tail=0.0))
@@ -146,8 +161,8 @@ def test_megno_grows_like_lambda_t_over_2_on_a_chaotic_orbit():
     model = Model(Resonance.parse("3:1"), 0.55, 8)
     run = TangentRun(model, METHODS["si"], model.in_section(5.0, 0.82068966, 1.05517241, "H")[None], 0.05)
     t, megno = [], []
-    for _ in range(100):
-        run.advance(200_000)
+    for k in range(1, 101):
+        run.advance(1e4 * k)
         found = run.indicators()
         t.append(found.t[0])
         megno.append(found.megno[0])
@@ -168,10 +183,14 @@ def test_the_classification_barely_moves_from_dt_to_dt_over_2(model31):
 
 
 def test_chaos_map_run_its_recording_and_json(tmp_path):
-    r = eplab("run", "chaos-map", "--set", "grid=[24,20]", "--t-end", "500", "--out", str(tmp_path), "--json")
+    r = eplab("run", "chaos-map", "--set", "grid=[24,20]", "--t-end", "500", "--methods", "si,rk78", "--out",
+              str(tmp_path), "--json")  # fmt: skip
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     row, chaos = summary["methods"]["si"], summary["chaos"]
+    # RK78 under error control sees the same chaos (its orbits differ by its error, not its map's)
+    assert abs(summary["methods"]["rk78"]["chaotic_fraction"] - row["chaotic_fraction"]) < 0.02
+    assert "needs a fixed-step method" in chaos["chains"]["rk78"]["reason"]
     assert 0 < row["chaotic_fraction"] < 0.5 and row["escaped"] == 0
     assert chaos["threshold"] == 4 and chaos["grid"] == [24, 20] and chaos["chains"]["si"]["found"]
     store = RrdReader(summary["recording"]).store().stream().collect()
@@ -192,7 +211,7 @@ def test_chaos_map_run_its_recording_and_json(tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["--set", "grid=[1,20]"], "grid = [1.0, 20.0] must be [n_phi, n_p_phi]"),
-    (["--set", "methods=rk78"], "the chaos map steps with a fixed dt"),
+    (["--set", "methods=dop853"], "method dop853 has no tangent map"),
     (["--set", "direction=[1,0]"], "direction = [1.0, 0.0] must have 4 components"),
     (["--set", "domain=3"], "domain must be bool"),
     (["--t-end", "100.01"], "is not a whole number of steps"),

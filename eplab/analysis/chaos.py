@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
@@ -33,7 +33,9 @@ from eplab.methods.base import Composition, RungeKutta
 from eplab.model import Model
 
 DIRECTION = (1.0, 1.0, 1.0, 1.0)  # the default start direction, before it is put on the energy surface
-CHUNK = 1 << 20  # orbit-steps per call: progress and a stop between calls
+CHUNK = 1 << 20  # orbit-steps per call, about: progress and a stop between calls
+MAX_CHUNKS = 1000
+ADAPTIVE_STEP = 0.01  # an embedded pair's step, for the size of its chunks
 # orbits per block: a multiple of the 16 orbits one vectorised loop iteration takes (fewer run
 # scalar: SI's tangent step measured 35 against 12 ns per orbit-step in blocks of 10 and 20),
 # at most BLOCK, beyond which blocks gain nothing (15-17 ns from 16 to 1024 orbits)
@@ -42,22 +44,18 @@ LANES, BLOCK = 16, 256
 
 @dataclass(frozen=True)
 class Indicators:
-    """Per orbit, after `steps` steps of size dt: the indicators and where the orbit is."""
+    """Per orbit, at the time t it reached: the indicators and where the orbit is."""
 
-    dt: float
-    steps: np.ndarray  # (n,) steps made
+    t: np.ndarray  # (n,)
+    steps: np.ndarray  # (n,) steps made (accepted, for an embedded pair)
     megno: np.ndarray  # <Y>
     y: np.ndarray  # Y at the last step
     fli: np.ndarray
-    lyapunov: np.ndarray  # L_n / t
-    log_growth: np.ndarray  # L_n
+    lyapunov: np.ndarray  # L / t
+    log_growth: np.ndarray  # L
     states: np.ndarray  # (n, 4)
     tangents: np.ndarray  # (n, 4), unit length
     finite: np.ndarray  # (n,) whether the orbit and its tangent stayed finite
-
-    @property
-    def t(self) -> np.ndarray:
-        return self.steps * self.dt
 
 
 def tangent_directions(model: Model, X: np.ndarray, direction=DIRECTION, on_surface: bool = True) -> np.ndarray:
@@ -81,60 +79,84 @@ def _gradient(model: Model, X: np.ndarray) -> np.ndarray:
     return np.column_stack([-f[:, 2], -f[:, 3], f[:, 0], f[:, 1]])
 
 
-def _check(method, dt: float) -> None:
-    if not isinstance(method, (Composition, RungeKutta)):
-        raise EplabError(f"{method.name} has no tangent map: only compositions and Runge-Kutta tableaus have one")
-    if not dt > 0:
-        raise EplabError(f"dt = {dt} must be positive")
+def steps_of(t_end: float, dt: float) -> int:
+    steps = round(t_end / dt)
+    if steps < 1 or abs(steps * dt - t_end) > 1e-9 * t_end or steps > MAX_STEPS:
+        raise EplabError(f"t_end = {t_end:g} is not a whole number (1 to 2^53) of steps of dt = {dt:g}")
+    return steps
 
 
 class TangentRun:
-    """Orbits and their tangent vectors, advanced together by a fixed-step method; continued
-    by each call of advance (never restarted)."""
+    """Orbits and their tangent vectors, advanced together by a method: a composition or a
+    tableau at the fixed step dt, an embedded pair under error control (rtol, atol: the
+    state's error sets the step; the tangent vector takes the same steps). Each call of
+    advance continues them (never restarted)."""
 
-    def __init__(self, model: Model, method, X0, dt: float, V0=None):
-        _check(method, dt)
-        self.model, self.method, self.dt = model, method, float(dt)
+    def __init__(self, model: Model, method, X0, dt: float | None = None, V0=None, *, rtol: float = 1e-12,
+                 atol: float = 1e-12, h0: float = 0.01):  # fmt: skip
+        if not isinstance(method, (Composition, RungeKutta)):
+            raise EplabError(f"{method.name} has no tangent map: only compositions and Runge-Kutta tableaus have one")
+        if not method.adaptive and not (dt is not None and dt > 0):
+            raise EplabError(f"dt = {dt} must be positive")
+        self.model, self.method, self.dt = model, method, dt
         self.X = np.array(X0, dtype=float).reshape(-1, 4)
         self.V = tangent_directions(model, self.X) if V0 is None else np.array(V0, dtype=float).reshape(-1, 4)
-        norm = np.linalg.norm(self.V, axis=1)
-        self.log0 = np.log(norm)  # L is measured from |v_0|
-        self.V /= norm[:, None]
-        self.done = np.zeros(len(self.X), dtype=np.int64)
-        self.growth = np.zeros(len(self.X), dtype=drivers.GROWTH)
+        self.V /= np.linalg.norm(self.V, axis=1)[:, None]  # L is measured from |v_0|
+        n = len(self.X)
+        self.growth = np.zeros(n, dtype=drivers.GROWTH)
         self.kernel = method_module(model.structure, method)
         self.flows = flow_rows(method)
+        self.done = np.zeros(n, dtype=np.int64)  # fixed steps
+        self.clocks = np.zeros(n, dtype=drivers.CLOCK)  # an embedded pair's time and step
+        self.clocks["h"], self.clocks["h_min"], self.clocks["failed_at"] = h0, np.inf, np.nan
+        self.counters = np.zeros(n, dtype=drivers.COUNTERS)
+        self.control = drivers.Control(rtol=float(rtol), atol=float(atol), h_min=0.0, h_max=np.inf, safety=0.9,
+                                       factor_min=0.2, factor_max=5.0, exponent=1.0 / (method.order + 1))  # fmt: skip
 
-    def advance(self, steps: int, progress: Callable[[float], None] | None = None,
+    @property
+    def t(self) -> np.ndarray:
+        return self.clocks["t"].copy() if self.method.adaptive else self.done * self.dt
+
+    def advance(self, t_end: float, progress: Callable[[float], None] | None = None,
                 stop: threading.Event | None = None) -> None:  # fmt: skip
-        """`steps` more steps of every orbit, in chunks."""
-        n = len(self.X)
-        if not 0 < self.done.max(initial=0) + steps <= MAX_STEPS:
-            raise EplabError(f"{steps} steps: the run must make between 1 and 2^53 steps")
+        """Every orbit on to time t_end, in chunks (a progress call and a stop check between)."""
+        t0 = float(self.t.min(initial=0.0))
+        if not t_end > t0:
+            raise EplabError(f"t_end = {t_end:g} must lie beyond the time the orbits reached, {t0:g}")
+        n_end = None if self.method.adaptive else steps_of(t_end, self.dt)
+        c, w = self.model.coefficients, self.model.frequencies
+        work = len(self.X) * (t_end - t0) / (self.dt or ADAPTIVE_STEP)  # orbit-steps, about
+        chunks = int(np.clip(np.ceil(work / CHUNK), 1, MAX_CHUNKS))
+        control = self.control._replace(h_min=1e-12 * t_end)
         # on every core even for one orbit: the serial build of the same loop measured 1.5 us a
         # step, whatever the block's size (why is not known)
-        run = self.kernel.run_tangents_parallel
-        size = min(BLOCK, LANES * -(-n // (LANES * numba.get_num_threads())))
-        start = int(self.done[0]) if n else 0
-        n_end, n1 = start + steps, start
-        while n1 < n_end and not (stop and stop.is_set()):
-            n1 = min(n_end, n1 + max(1, CHUNK // max(n, 1)))
-            run(self.flows, self.X, self.V, self.done, n1, self.dt, self.model.coefficients,
-                self.model.frequencies, self.growth, size)  # fmt: skip
+        for k in range(1, chunks + 1):
+            if stop and stop.is_set():
+                break
+            t_stop = t_end if k == chunks else t0 + (t_end - t0) * k / chunks
+            if self.method.adaptive:
+                self.kernel.run_adaptive_tangents_parallel(self.X, self.V, self.clocks, t_stop, t_end, control, c,
+                                                           self.growth, self.counters)  # fmt: skip
+            else:
+                n1 = n_end if k == chunks else round(t_stop / self.dt)
+                self.kernel.run_tangents_parallel(self.flows, self.X, self.V, self.done, n1, self.dt, c, w,
+                                                  self.growth, block_size(len(self.X)))  # fmt: skip
             if progress:
-                progress((n1 - start) / steps)
+                progress((float(self.t.min()) - t0) / (t_end - t0))
 
     def indicators(self) -> Indicators:
-        g, n = self.growth, np.maximum(self.done, 1)
-        finite = np.all(np.isfinite(self.X), axis=1) & np.all(np.isfinite(self.V), axis=1) & np.isfinite(g["megno_sum"])
+        g, t = self.growth, self.t
+        finite = (np.all(np.isfinite(self.X), axis=1) & np.all(np.isfinite(self.V), axis=1)
+                  & np.isfinite(g["megno_sum"]) & (self.counters["status"] == drivers.RUNNING))  # fmt: skip
+        at = np.where(t > 0, t, np.nan)
         nan = lambda a: np.where(finite, a, np.nan)
         return Indicators(
-            dt=self.dt,
-            steps=self.done.copy(),
-            megno=nan(g["megno_sum"] / n),
-            y=nan(2.0 * g["weighted"] / n),
+            t=t,
+            steps=self.counters["accepted"].copy() if self.method.adaptive else self.done.copy(),
+            megno=nan(g["megno_sum"] / at),
+            y=nan(2.0 * g["weighted"] / at),
             fli=nan(g["fli"]),
-            lyapunov=nan(g["log_growth"] / (n * self.dt)),
+            lyapunov=nan(g["log_growth"] / at),
             log_growth=nan(g["log_growth"]),
             states=self.X.copy(),
             tangents=self.V.copy(),
@@ -142,25 +164,33 @@ class TangentRun:
         )
 
 
-def indicators(model: Model, method, X0, t_end: float, dt: float, *, direction=DIRECTION,
-               progress: Callable[[float], None] | None = None, stop: threading.Event | None = None) -> Indicators:  # fmt: skip
-    """MEGNO, FLI and the largest Lyapunov exponent of every orbit (row of X0) to t_end."""
-    _check(method, dt)
-    steps = round(t_end / dt)
-    if steps < 1 or abs(steps * dt - t_end) > 1e-9 * t_end:
-        raise EplabError(f"t_end = {t_end:g} is not a whole number of steps of dt = {dt:g}")
+def block_size(n: int) -> int:
+    """Orbits per block for n orbits on the cores numba uses now."""
+    return min(BLOCK, LANES * -(-n // (LANES * numba.get_num_threads())))
+
+
+def indicators(model: Model, method, X0, t_end: float, dt: float | None = None, *, direction=DIRECTION,
+               rtol: float = 1e-12, atol: float = 1e-12, progress: Callable[[float], None] | None = None,
+               stop: threading.Event | None = None) -> Indicators:  # fmt: skip
+    """MEGNO, FLI and the largest Lyapunov exponent of every orbit (row of X0) to t_end: at the
+    fixed step dt, or for an embedded pair under error control (rtol, atol)."""
+    if not method.adaptive:
+        steps_of(t_end, dt)
     X0 = np.array(X0, dtype=float).reshape(-1, 4)
-    run = TangentRun(model, method, X0, dt, tangent_directions(model, X0, direction))
-    run.advance(steps, progress, stop)
+    run = TangentRun(model, method, X0, dt, tangent_directions(model, X0, direction), rtol=rtol, atol=atol)
+    run.advance(t_end, progress, stop)
     return run.indicators()
 
 
 def tangent_map(model: Model, method, x, dt: float, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """The state after `steps` steps from x and the Jacobian of that map, d x_n / d x_0:
-    four tangent vectors, the unit vectors, advanced on four copies of the orbit."""
+    """The state after `steps` fixed steps of dt from x and the Jacobian of that map, d x_n / d x_0:
+    four tangent vectors, the unit vectors, advanced on four copies of the orbit. An embedded
+    pair steps with its weights b at the fixed dt, as eplab.integration.step does."""
+    if method.adaptive:
+        method = replace(method, b_hat=None)
     x = np.asarray(x, dtype=float)
     run = TangentRun(model, method, np.tile(x, (4, 1)), dt, np.eye(4))
-    run.advance(steps)
+    run.advance(steps * dt)
     g = run.growth["log_growth"]
     return run.X[0].copy(), (run.V * np.exp(g)[:, None]).T
 

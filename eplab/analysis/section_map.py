@@ -20,6 +20,17 @@ from eplab.kernels import method_module
 from eplab.model import Model
 
 
+def lift(model: Model, energy: float, xy) -> np.ndarray:
+    """States (Z = 0, Phi, P_z > 0, P_phi) above points of Sigma on H = energy; NaN rows off the level."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    flat = np.column_stack([np.zeros(len(xy)), xy[:, 0], np.zeros(len(xy)), xy[:, 1]])
+    pz2 = 2.0 * (energy - model.energy(flat)) / model.frequencies[0]
+    states = flat.copy()
+    states[:, 2] = np.sqrt(np.where(pz2 > 0.0, pz2, np.nan))
+    states[~(pz2 > 0.0)] = np.nan
+    return states
+
+
 @dataclass(frozen=True)
 class SectionMap:
     model: Model
@@ -35,14 +46,7 @@ class SectionMap:
         self.model.check_energy(self.energy)
 
     def lift(self, xy) -> np.ndarray:
-        """States (Z = 0, Phi, P_z > 0, P_phi) above points of Sigma; NaN rows off the level."""
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        flat = np.column_stack([np.zeros(len(xy)), xy[:, 0], np.zeros(len(xy)), xy[:, 1]])
-        pz2 = 2.0 * (self.energy - self.model.energy(flat)) / self.model.frequencies[0]
-        states = flat.copy()
-        states[:, 2] = np.sqrt(np.where(pz2 > 0.0, pz2, np.nan))
-        states[~(pz2 > 0.0)] = np.nan
-        return states
+        return lift(self.model, self.energy, xy)
 
     def advance(self, states: np.ndarray, returns: int, stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Continue the trajectories `states` (updated in place) by `returns` returns.

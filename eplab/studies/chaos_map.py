@@ -18,15 +18,17 @@ import numpy as np
 
 from eplab.analysis.chaos import indicators
 from eplab.analysis.resonance_domain import resonance_domain
-from eplab.analysis.section_map import SectionMap
+from eplab.analysis.section_map import SectionMap, lift
 from eplab.errors import EplabError
 from eplab.integration import Probe, integrate_ensemble
 from eplab.methods import get_method
+from eplab.methods.base import Composition, RungeKutta
 from eplab.studies.base import COMMON, Panel, Parameter, Raster, Shape, Study, StudyResult, model_of
 from eplab.style import ELLIPTIC, GREY, HYPERBOLIC, orbit_colour
 
+COMMON_KEYS = ("resonance", "w_z", "w_phi", "model", "degree", "eps", "t_end", "dt", "methods", "rtol", "atol")
 PARAMETERS = {
-    **{k: COMMON[k] for k in ("resonance", "w_z", "w_phi", "model", "degree", "eps", "t_end", "dt", "methods")},
+    **{k: COMMON[k] for k in COMMON_KEYS},
     "E0": Parameter("the energy level H = E0 of the section", positive=True),
     "grid": Parameter("[n_phi, n_p_phi]: grid points across the box", list, item=float),
     "extent": Parameter("half-width of the square box, in units of sqrt(2 E0 / w_phi)", positive=True),
@@ -55,9 +57,8 @@ def check(params):
     if len(params["direction"]) != 4:
         raise EplabError(f"direction = {params['direction']} must have 4 components (Z, Phi, P_z, P_phi)")
     for name in params["methods"]:
-        method = get_method(name)
-        if method.adaptive:
-            raise EplabError(f"method {name}: the chaos map steps with a fixed dt; {name} is adaptive")
+        if not isinstance(get_method(name), (Composition, RungeKutta)):
+            raise EplabError(f"method {name} has no tangent map (only compositions and Runge-Kutta tableaus have one)")
     n = round(params["t_end"] / params["dt"])
     if n < 1 or abs(n * params["dt"] - params["t_end"]) > 1e-9 * params["t_end"]:
         raise EplabError(f"t_end = {params['t_end']:g} is not a whole number of steps of dt = {params['dt']:g}")
@@ -97,11 +98,11 @@ def run(params, progress=None, stop=None) -> StudyResult:
     trajectories, metrics, rasters, shapes, chains = {}, {}, [], [], {}
     interrupted = False
     for method in map(get_method, params["methods"]):
-        P = SectionMap(model, method, params["dt"], params["E0"])
-        X = P.lift(xy)
+        X = lift(model, params["E0"], xy)
         inside = np.all(np.isfinite(X), axis=1)
         t0 = time.perf_counter()
         found = indicators(model, method, X[inside], params["t_end"], params["dt"], direction=params["direction"],
+                           rtol=params["rtol"], atol=params["atol"],
                            progress=lambda f, m=method.name: progress(m, 0.9 * f), stop=stop)  # fmt: skip
         wall = time.perf_counter() - t0
         interrupted |= bool(found.steps.size and found.t.min() < params["t_end"] * (1 - 1e-12))
@@ -120,19 +121,22 @@ def run(params, progress=None, stop=None) -> StudyResult:
                            (0.0, float(np.nanmax(fli)) if np.isfinite(fli).any() else 1.0))]  # fmt: skip
         orbits = []
         if params["points"] and not interrupted:
-            X0 = P.lift(np.array(params["points"]))
+            X0 = lift(model, params["E0"], np.array(params["points"]))
             if not np.all(np.isfinite(X0)):
                 raise EplabError(f"a start point of `points` is off the level H = {params['E0']}")
-            orbits = integrate_ensemble(model, method, X0, params["t_end"], dt=params["dt"], stop=stop,
+            orbits = integrate_ensemble(model, method, X0, params["t_end"], dt=params["dt"], rtol=params["rtol"],
+                                        atol=params["atol"], stop=stop,
                                         probe=Probe("energy", bins=10, tail=0.0, section=True))  # fmt: skip
             for k, tr in enumerate(orbits):
                 shapes += [Shape(f"{v}/orbit_{k}", "points", [tr.crossings[:, 1:3]], orbit_colour(k), 1.0)
                            for v in (view, f"{method.name}/fli")]  # fmt: skip
         trajectories[method.name] = orbits
-        if params["domain"] and not interrupted:
+        if params["domain"] and method.adaptive:
+            chains[method.name] = {"found": False, "reason": "the resonance-domain code needs a fixed-step method"}
+        elif params["domain"] and not interrupted:
             progress(method.name, 0.95)
             try:
-                domain = resonance_domain(P, model.resonance)
+                domain = resonance_domain(SectionMap(model, method, params["dt"], params["E0"]), model.resonance)
             except EplabError as e:
                 chains[method.name] = {"found": False, "reason": str(e)}
             else:
