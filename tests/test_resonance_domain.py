@@ -231,3 +231,16 @@ def test_an_interrupted_fit_keeps_its_finished_tasks_and_resumes(tmp_path):
 def test_show_prints_the_fit_parameters():
     p = eplab("show", "deps-fit")
     assert p.returncode == 0 and "eps        = 0.0497871,0.082085" in p.stdout and "k_max" in p.stdout, p.stderr
+
+
+@pytest.mark.parametrize("full", [False, True], ids=["truncated", "full"])
+def test_only_eps_squared_E0_enters_the_dynamics(full):
+    """H_eps(s Y) = s^2 H_(eps s)(Y) for either model, and SI's flows commute with the scaling:
+    d_eps at (eps, s^2 E0) is s d_eps at (eps s, E0), to rounding (the measurement's every
+    length scales with the level's radius). Here s = 2: (0.05, 20) against (0.1, 5)."""
+    r = Resonance.parse("4:1")
+    d = {}
+    for eps, E0 in ((0.05, 20.0), (0.1, 5.0)):
+        P = SectionMap(Model(r, eps, 5, full=full), get_method("si"), 0.05, E0)
+        d[E0] = resonance_domain(P, r).d_eps
+    assert d[20.0] == pytest.approx(2 * d[5.0], rel=1e-6)
