@@ -54,6 +54,17 @@ def deps_fit(report: dict[str, Any]) -> str:
         for f in r["failures"]:
             detail.append((name, f"{f['eps']:.5g}", "failed", "", "", "", "", "", "", f["error"]))
     lines.append(columns(detail))
+    if "truncation" in report:
+        title = "truncated against full: d_eps, (full - truncated) / truncated, and the power q of eps it grows with"
+        lines += ["", title]
+        rows = [("resonance", "eps", "truncated", "full", "relative")]
+        powers = [("resonance", "p truncated", "p full", "|relative| ~ eps^q: q", "+-")]
+        for name, r in report["truncation"].items():
+            rows += [(name, f"{p['eps']:.5g}", f"{p['truncated']:.6g}", f"{p['full']:.6g}", f"{p['relative']:+.3e}")
+                     for p in r["points"]]  # fmt: skip
+            powers.append((name, _fixed(r["exponents"]["truncated"]), _fixed(r["exponents"]["full"]),
+                           _fixed(r["power"]), _fixed(r["stderr"])))  # fmt: skip
+        lines += [columns(rows), "", columns(powers), ""]
     lines.append(f"layer/d: how far the chaotic points (<Y> > {report['layer']['threshold']:g} at t = "
                  f"{report['layer']['t']:g}) reach in and out from a saddle on its radial line, in units of d_eps "
                  "(resolved from 1.5e-4)")  # fmt: skip

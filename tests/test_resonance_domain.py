@@ -244,3 +244,21 @@ def test_only_eps_squared_E0_enters_the_dynamics(full):
         P = SectionMap(Model(r, eps, 5, full=full), get_method("si"), 0.05, E0)
         d[E0] = resonance_domain(P, r).d_eps
     assert d[20.0] == pytest.approx(2 * d[5.0], rel=1e-6)
+
+
+def test_deps_fit_puts_the_full_model_beside_the_truncated_one(tmp_path):
+    args = ["run", "deps-fit", "--set", "resonances=4:1", "--set", "eps=[0.05, 0.082085, 0.1224564]", "--set",
+            "fit_points=3", "--set", "model=both", "--set", f"cache={tmp_path / 'cache'}", "--out", str(tmp_path)]
+    p = eplab(*args, "--json")
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout)
+    assert set(summary["resonances"]) == {"4:1 truncated", "4:1 full"}
+    t = summary["truncation"]["4:1"]
+    assert [q["eps"] for q in t["points"]] == [0.05, 0.082085, 0.1224564]
+    for q in t["points"]:
+        # the terms the truncation drops are O(eps) below the resonant one: a difference of a few
+        # percent at most here, growing with eps
+        assert q["full"] == pytest.approx(q["truncated"], rel=0.05) and q["relative"] != 0
+    assert t["power"] > 0.5 and abs(t["exponents"]["full"] - 0.5) < 0.05
+    table = eplab(*args).stdout  # from the cache
+    assert "truncated against full" in table and "|relative| ~ eps^q" in table

@@ -45,7 +45,8 @@ PAPER_EXPONENT = {"4:1": 0.5091568, "6:1": 1.5079998, "4:3": 1.4478968, "3:1": 2
 PARAMETERS = {
     "resonances": Parameter("resonances m:n to measure", list),
     "eps": Parameter("the eps grid, every value in (0, 1)", list, item=float),
-    "model": Parameter("truncated: the expansion to `degree` (the paper); full: the untruncated H", str),
+    "model": Parameter("truncated: the expansion to `degree` (the paper); full: the untruncated H; both: each, "
+                       "side by side", str),
     "degree": Parameter("truncation degree; 0 means each resonance's order N", int, at_most=24),
     "E0": Parameter("the energy level H = E0 of the section map", positive=True),
     "dt": Parameter("step of the section map's method (the check reruns at dt/2)", positive=True),
@@ -62,11 +63,14 @@ METRICS: dict[str, str] = {}
 
 
 def check(params: dict[str, Any]) -> dict[str, Any]:
+    if params["model"] not in ("truncated", "full", "both"):
+        raise EplabError(f"model = {params['model']!r} must be truncated, full or both")
     resonances = [Resonance.parse(r) for r in params["resonances"]]
     for eps in params["eps"]:
         for r in resonances:
-            model = Model(r, eps, params["degree"] or r.degree, full=is_full(params["model"]))  # checks eps, degree
-            model.check_energy(params["E0"])
+            for m in models(params):
+                model = Model(r, eps, params["degree"] or r.degree, full=is_full(m))  # checks eps, degree
+                model.check_energy(params["E0"])
     for name in params["methods"]:
         if get_method(name).adaptive:
             raise EplabError(f"method {name}: the section map needs a fixed-step method")
@@ -107,16 +111,27 @@ class Task:
         return json.dumps([asdict(self), repr(get_method(self.method))], sort_keys=True)
 
 
+def models(params: dict[str, Any]) -> list[str]:
+    return ["truncated", "full"] if params["model"] == "both" else [params["model"]]
+
+
 def pairs(params: dict[str, Any]) -> list[tuple[Task, Task]]:
-    """Per (method, resonance, eps): its task at dt and its check at dt/2."""
+    """Per (model, method, resonance, eps): its task at dt and its check at dt/2."""
     out = []
-    for m in params["methods"]:
-        for r in params["resonances"]:
-            for eps in params["eps"]:
-                task = Task(r, eps, params["model"], params["degree"] or Resonance.parse(r).degree, params["E0"],
-                            params["dt"], m, params["k_max"], params["layer_t"], params["layer_threshold"])  # fmt: skip
-                out.append((task, replace(task, dt=task.dt / 2, layer_t=0.0)))  # the check: no layer
+    for model in models(params):
+        for m in params["methods"]:
+            for r in params["resonances"]:
+                for eps in params["eps"]:
+                    task = Task(r, eps, model, params["degree"] or Resonance.parse(r).degree, params["E0"],
+                                params["dt"], m, params["k_max"], params["layer_t"], params["layer_threshold"])  # fmt: skip
+                    out.append((task, replace(task, dt=task.dt / 2, layer_t=0.0)))  # the check: no layer
     return out
+
+
+def fit_key(name: str, method: str, params: dict[str, Any], model: str | None = None) -> str:
+    """A fit's name in the report: the resonance, and its method and model where there are several."""
+    return " ".join([name, *([method] if len(params["methods"]) > 1 else []),
+                     *([model] if model and params["model"] == "both" else [])])  # fmt: skip
 
 
 def labels(params: dict[str, Any]) -> list[str]:
@@ -215,6 +230,22 @@ def fit_resonance(resonance: str, rows: list[dict], fit_points: int) -> dict[str
     return out
 
 
+def truncation(truncated: dict[str, Any], full: dict[str, Any]) -> dict[str, Any]:
+    """d_eps of the full model against the truncated one per eps where both were measured, their
+    relative difference, the power of eps it scales with (least squares of ln |difference|
+    against ln eps), and the two fitted exponents side by side."""
+    by_eps = {p["eps"]: p["d_eps"] for p in full["points"]}
+    rows = [{"eps": p["eps"], "truncated": p["d_eps"], "full": by_eps[p["eps"]],
+             "relative": by_eps[p["eps"]] / p["d_eps"] - 1} for p in truncated["points"] if p["eps"] in by_eps]  # fmt: skip
+    nonzero = [r for r in rows if r["relative"] != 0]
+    power = stderr = None
+    if len(nonzero) >= 3:
+        coef, err = fit_line(np.log([r["eps"] for r in nonzero]), np.log([abs(r["relative"]) for r in nonzero]))
+        power, stderr = float(coef[1]), float(err[1])
+    return {"points": rows, "power": power, "stderr": stderr, "exponents": {"truncated": truncated["exponent"],
+                                                                             "full": full["exponent"]}}  # fmt: skip
+
+
 def compile_tasks(tasks: list[Task]) -> None:
     """Compile every model and method the tasks run, one per core, before the workers start:
     then none of them compiles (a cluster on other machines compiles once per machine)."""
@@ -246,11 +277,17 @@ def run(params, progress=None, stop=None, scheduler: str | None = None) -> Study
     report["task_wall_s"] = {t.label: round(r["wall_s"], 3) for t, r in results.items() if "wall_s" in r}
     if lost is not None:
         report["cluster_lost"] = lost
-    for method in params["methods"]:
-        for name in params["resonances"]:
-            rows = [row for t, row in points.items() if t.resonance == name and t.method == method]
-            key = name if len(params["methods"]) == 1 else f"{name} {method}"
-            report["resonances"][key] = fit_resonance(name, rows, params["fit_points"])
+    for model in models(params):
+        for method in params["methods"]:
+            for name in params["resonances"]:
+                rows = [row for t, row in points.items() if (t.resonance, t.method, t.model) == (name, method, model)]
+                report["resonances"][fit_key(name, method, params, model)] = fit_resonance(name, rows,
+                                                                                          params["fit_points"])  # fmt: skip
+    if params["model"] == "both":
+        fits = report["resonances"]
+        report["truncation"] = {fit_key(name, method, params): truncation(fits[fit_key(name, method, params, "truncated")],
+                                                                          fits[fit_key(name, method, params, "full")])
+                                for method in params["methods"] for name in params["resonances"]}  # fmt: skip
     figure, shapes = drawing(params, points)
     return StudyResult("deps-fit", dict(params), {}, {}, figure, report=report, shapes=shapes,
                        interrupted=len(results) < len(tasks))  # fmt: skip
@@ -320,7 +357,7 @@ def drawing(params, results: dict[Task, dict]) -> tuple[list[Panel], list[Shape]
         for t, res in results.items():
             if t.resonance != name or res.get("error") is not None:
                 continue
-            view = f"{t.method}/{_slug(name)}/eps_{t.eps:.4g}"
+            view = f"{t.method}/{_slug(name)}{'_full' if t.model == 'full' else ''}/eps_{t.eps:.4g}"
             chain = islands(res["separatrices"])
             curves = [unrolled(np.asarray(b["points"]), chain[j // 2], res["d_eps"])
                       for j, b in enumerate(res["separatrices"])]  # fmt: skip
