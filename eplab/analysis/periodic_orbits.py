@@ -223,7 +223,9 @@ def zero_angle_curve(P: SectionMap, theta: np.ndarray, returns: int, lo: float, 
     fa, fb = turn(a), turn(b)
     ok = np.isfinite(fa) & np.isfinite(fb) & (fa * fb < 0)
     for _ in range(iterations):
-        c = np.where(ok, (a * fb - b * fa) / np.where(ok, fb - fa, 1.0), np.nan)
+        # an angle whose ends hold equal values has converged: it stays at b (no 0 / 0)
+        secant = ok & (fb != fa)
+        c = np.where(secant, (a * fb - b * fa) / np.where(secant, fb - fa, 1.0), np.where(ok, b, np.nan))
         fc = turn(c)
         ok &= np.isfinite(fc)
         swap = fc * fb < 0  # the root lies between c and b: b becomes the other end

@@ -104,7 +104,8 @@ class Task:
 
     @property
     def label(self) -> str:
-        return f"{self.method} {self.resonance} eps={self.eps:.4g} dt={self.dt:g}"
+        full = " full" if self.model == "full" else ""
+        return f"{self.method} {self.resonance}{full} eps={self.eps:.4g} dt={self.dt:g}"
 
     def key(self) -> str:
         # the method's data, not only its name: a user's own method may reuse a name
