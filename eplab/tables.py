@@ -142,16 +142,18 @@ def _short_number(v) -> str:
 def chaos_map(summary: dict[str, Any]) -> str:
     """Per method: the share of chaotic points, the median <Y>, and the chain drawn on the map."""
     chaos = summary["chaos"]
-    rows = [("method", "status", "chaotic", "median <Y>", "escaped", "orbit-steps/s", "chain")]
+    rows = [("method", "status", "t", "chaotic", "median <Y>", "escaped", "orbit-steps/s", "chain")]
     for m, row in summary["methods"].items():
         chain = chaos["chains"].get(m)
         drawn = ("-" if chain is None else f"d_eps = {chain['d_eps']:.4g}" + "".join(f"; {f}" for f in chain["flags"])
                  if chain["found"] else f"not found: {chain['reason']}")  # fmt: skip
-        rows.append((m, row["status"], _percent(row["chaotic_fraction"]), _short_number(row["median_megno"]),
+        rows.append((m, row["status"], f"{row['t_reached']:g}", _percent(row["chaotic_fraction"]),
+                     _short_number(row["median_megno"]),
                      _percent(row["escaped"]), _number(row["orbit_steps_per_s"]), drawn))  # fmt: skip
     nx, ny = chaos["grid"]
-    settings = (f"chaotic: <Y> > {chaos['threshold']:g} at t = {chaos['t_end']:g} (dt = {chaos['dt']:g}), {nx} x {ny} "
-                f"grid; tangent vectors start along {chaos['direction']} with their component along grad H removed")
+    settings = (f"chaotic: <Y> > {chaos['threshold']:g} at t (of t_end = {chaos['t_end']:g}, dt = {chaos['dt']:g}), "
+                f"{nx} x {ny} grid; tangent vectors start along {chaos['direction']} with their component along "
+                "grad H removed")
     return "\n".join([columns(rows), "", settings])
 
 

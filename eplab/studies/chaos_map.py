@@ -44,6 +44,7 @@ METRICS = {
     "median_megno": "median <Y> over the grid",
     "escaped": "share of the grid's points whose orbit left finite values",
     "orbit_steps_per_s": "orbit-steps per wall second of the map (tangent vectors included)",
+    "t_reached": "the time every point of the map reached (t_end unless interrupted)",
 }
 GRID_MAX = 2000  # per side
 
@@ -114,6 +115,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
             "median_megno": float(np.nanmedian(megno)) if np.isfinite(megno).any() else float("nan"),
             "escaped": float(np.count_nonzero(~found.finite) / max(accessible, 1)),
             "orbit_steps_per_s": float(found.steps.sum() / wall) if wall > 0 else float("nan"),
+            "t_reached": float(found.t.min()) if found.t.size else 0.0,
         }
         view = f"{method.name}/map"
         rasters += [Raster(f"{view}/megno", megno.reshape(ny, nx), extent, "<Y>", (0.0, 2.0 * params["threshold"])),
@@ -143,7 +145,8 @@ def run(params, progress=None, stop=None) -> StudyResult:
                 chains[method.name] = {"found": True, "d_eps": domain.d_eps, "d_check": domain.d_check,
                                        "flags": domain.flags, "k": domain.chain.k}  # fmt: skip
                 shapes += chain_shapes(view, domain) + chain_shapes(f"{method.name}/fli", domain)
-        progress(method.name, 1.0)
+        if not interrupted:
+            progress(method.name, 1.0)
     views = tuple(v for m in params["methods"] for v in (f"{m}/map", f"{m}/fli"))
     names = tuple(n for m in params["methods"] for n in (f"{m}: MEGNO <Y> in (phi, p_phi), colours 0..{2 * params['threshold']:g}",
                                                          f"{m}: FLI in (phi, p_phi)"))  # fmt: skip
