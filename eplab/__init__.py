@@ -6,12 +6,13 @@ The public API (eplab.api), loaded on first use so that `import eplab` stays che
     integrate(method, x0, t_end, ...)         one orbit or an ensemble
     section(method, points, returns, ...)     the section map's returns
     resonance_domain(resonance, eps, ...)     d_eps of one resonance at one eps
+    chaos(method, points, t_end, ...)         MEGNO, FLI, Lyapunov exponent of section points
     paper_model(resonance, eps, degree)       a truncated Model
     EplabError                                what bad input raises, with a one-line message
 """
 
 __version__ = "0.1.0"
-__all__ = ["EplabError", "Orbit", "Result", "integrate", "paper_model", "resonance_domain", "run", "section"]
+__all__ = ["EplabError", "Orbit", "Result", "chaos", "integrate", "paper_model", "resonance_domain", "run", "section"]
 
 
 def __getattr__(name: str):

@@ -233,6 +233,31 @@ def section(method, points, returns: int, *, dt: float = 0.05, E0: float = 5.0, 
     return P.advance(states, returns)[0]
 
 
+def chaos(method, points, t_end: float, *, dt: float | None = 0.05, E0: float = 5.0, model: Model | None = None,
+          direction=(1.0, 1.0, 1.0, 1.0), rtol: float = 1e-12, atol: float = 1e-12):  # fmt: skip
+    """MEGNO <Y>, FLI and the largest Lyapunov exponent of the orbits from the points (phi,
+    p_phi) of Sigma on H = E0, with the method's own tangent map (eplab.analysis.chaos.
+    Indicators). An embedded pair steps under rtol and atol. model: default the paper's 4:1
+    model at eps = 0.05.
+
+    >>> found = chaos("si", [[1.0, 0.0]], 1000.0)
+    >>> bool(0 < found.megno[0] < 2)
+    True
+    """
+    from eplab.analysis.chaos import indicators
+    from eplab.analysis.section_map import lift
+
+    model = model or paper_model()
+    method = method_of(method)
+    X = lift(model, E0, points)
+    off = np.flatnonzero(~np.all(np.isfinite(X), axis=1))
+    if off.size:
+        raise EplabError(f"point {off[0]} {np.asarray(points, dtype=float).reshape(-1, 2)[off[0]].tolist()} is off "
+                         f"the level H = {E0:g}")  # fmt: skip
+    return indicators(model, method, X, t_end, None if method.adaptive else dt, direction=direction, rtol=rtol,
+                      atol=atol)  # fmt: skip
+
+
 def resonance_domain(resonance: str, eps: float, *, E0: float = 5.0, dt: float = 0.025, method="si",
                      degree: int = 0, k_max: int = 10_000):  # fmt: skip
     """Measure the width d_eps of the resonance domain of m:n at eps on H = E0, as deps-fit
