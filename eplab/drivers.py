@@ -266,6 +266,15 @@ def fixed_orbit(step, partial, crossing, energy, flows, i, X, done, n1, h, c, w,
 
 
 @njit(inline="always")
+def trial(control, h, t, target):
+    """The step to try from t: the controller's, or the one that lands on target if it would
+    reach it; and whether it lands."""
+    h_try = min(h, control.h_max)
+    landing = t + h_try >= target - 1e-12 * abs(target)
+    return (target - t if landing else h_try), landing
+
+
+@njit(inline="always")
 def error_norm(control, s, new, err):
     """The largest error component over its tolerance atol + rtol |y|."""
     norm = 0.0
@@ -329,10 +338,7 @@ def adaptive_orbit(pair, crossing, energy, i, X, clocks, t_stop, t_end, control,
         target = t_end
         if count.samples < samples.size:
             target = min(target, samples[count.samples])
-        h_try = min(h, control.h_max)
-        landing = t + h_try >= target - 1e-12 * abs(target)
-        if landing:
-            h_try = target - t
+        h_try, landing = trial(control, h, t, target)
         new, err = pair(s, h_try, c)
         norm = error_norm(control, s, new, err)
         if not (norm <= 1.0 and finite(new)):
@@ -503,10 +509,7 @@ def adaptive_tangent_orbit(tangent_pair, i, X, V, clocks, t_stop, t_end, control
     t, comp, h = clock.t, clock.compensation, clock.h
     L, S, M, F = g.log_growth, g.weighted, g.megno_sum, g.fli
     while t < t_stop:
-        h_try = min(h, control.h_max)
-        landing = t + h_try >= t_end - 1e-12 * abs(t_end)
-        if landing:
-            h_try = t_end - t
+        h_try, landing = trial(control, h, t, t_end)
         y, err = tangent_pair(s, v, h_try, c)
         new = (y[0], y[1], y[2], y[3])
         norm = error_norm(control, s, new, err)
