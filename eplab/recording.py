@@ -218,15 +218,12 @@ def _send(rec, result: StudyResult, summary: dict, command: str, png: bytes | No
                          columns=rr.Points2D.columns(positions=p.xy, class_ids=p.orbit).partition(
                              np.diff(np.append(first, len(p.t)))))  # fmt: skip
     for raster in result.rasters:
-        # pixels in the box's coordinates, so that points and strips of the same view fall on them;
-        # a depth image draws 0 as no value: NaN (off the level) goes out as 0, values just above
-        path_ = f"{root(result.study)}/{raster.path}"
+        # pixels in the box's coordinates, so that points and strips of the same view fall on them
         x0, x1, y0, y1 = raster.box
         rows, columns = raster.values.shape
-        lo, hi = raster.value_range
-        values = np.clip(raster.values, lo + 1e-6 * (hi - lo), hi).astype(np.float32)
-        rec.log(path_, rr.Transform3D(translation=[x0, y0, 0.0], scale=[(x1 - x0) / columns, (y1 - y0) / rows, 1.0]),
-                rr.DepthImage(np.nan_to_num(values, nan=0.0), colormap="viridis", depth_range=(lo, hi), meter=1.0,
+        rec.log(f"{root(result.study)}/{raster.path}",
+                rr.Transform3D(translation=[x0, y0, 0.0], scale=[(x1 - x0) / columns, (y1 - y0) / rows, 1.0]),
+                rr.DepthImage(depth_values(raster), colormap="viridis", depth_range=raster.value_range, meter=1.0,
                               draw_order=-1.0), static=True)  # fmt: skip
     for shape in result.shapes:
         path_ = f"{root(result.study)}/{shape.path}"
@@ -247,6 +244,13 @@ def _send(rec, result: StudyResult, summary: dict, command: str, png: bytes | No
     cpu = {m: summary["methods"][m]["cpu_s"] for m in methods if summary["methods"][m].get("cpu_s") is not None}
     if cpu:
         rec.send_property("cpu_s", rr.AnyValues(**cpu))
+
+
+def depth_values(raster) -> np.ndarray:
+    """A raster as its depth image holds it: float32 within its value range, and 0 (a depth
+    image's no value) where it has none, values just above."""
+    lo, hi = raster.value_range
+    return np.nan_to_num(np.clip(raster.values, lo + 1e-6 * (hi - lo), hi).astype(np.float32), nan=0.0)
 
 
 def _property(value):

@@ -25,7 +25,7 @@ from rerun.error_utils import RerunWarning
 from eplab.errors import EplabError
 from eplab.provenance import provenance
 from eplab.recorded import Recorded
-from eplab.recording import APPLICATION_ID, BLOCK, entity, save, time_series_view
+from eplab.recording import APPLICATION_ID, BLOCK, depth_values, entity, root, save, time_series_view
 from eplab.studies import STUDIES
 
 RUN_COLOURS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75))
@@ -323,6 +323,12 @@ def replay(file: Path, progress=None) -> ReplayReport:
             differences.append((name, d, at))
     missing = set(fresh) - set(recorded.series)
     differences += [(name, float("nan"), float("nan")) for name in sorted(missing)]
+    for raster in result.rasters:  # a map's pixels, as its recording holds them
+        name = f"{root(result.study)}/{raster.path}"
+        old, new = recorded.images.get(name), depth_values(raster)
+        if old is None or not np.array_equal(old, new):
+            d = float(np.max(np.abs(old - new))) if old is not None and old.shape == new.shape else float("nan")
+            differences.append((name, d, float("nan")))
     # a study's own results (deps-fit's table) must agree too, all but the clocks
     fresh_report, recorded_report = _untimed(json.loads(json.dumps(result.report))), _untimed(summary)
     for key, value in fresh_report.items():
@@ -330,4 +336,5 @@ def replay(file: Path, progress=None) -> ReplayReport:
             differences.append((key, float("nan"), float("nan")))
     then, now = summary.get("versions", {}), provenance()
     versions = {k: (then[k], now[k]) for k in then if k in now and then[k] != now[k] and k != "git_commit"}
-    return ReplayReport(not differences, versions, differences, len(recorded.series) + len(result.report))
+    compared = len(recorded.series) + len(result.report) + len(result.rasters)
+    return ReplayReport(not differences, versions, differences, compared)

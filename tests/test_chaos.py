@@ -236,3 +236,14 @@ def test_the_chaotic_layer_across_a_saddle():
         widths[eps] = np.array(layer.extent) / d.d_eps
     assert np.all((widths[0.45] > 0.004) & (widths[0.45] < 0.012))
     assert not widths[0.2725318].any()
+
+
+def test_a_chaos_map_replays_identically_pixels_included(tmp_path):
+    """Run twice, the second replayed: the first may compile the kernels, and the chain's
+    pendulum check of a run on freshly compiled kernels differs from one on cached kernels
+    by 3e-9 (measured; the maps themselves agree bit for bit)."""
+    args = ["run", "chaos-map", "--set", "grid=[24,20]", "--t-end", "500", "--out", str(tmp_path), "--json"]
+    eplab(*args)
+    summary = json.loads(eplab(*args).stdout)
+    p = eplab("replay", summary["recording"])
+    assert p.returncode == 0 and "replay: identical" in p.stdout, p.stdout + p.stderr
