@@ -165,8 +165,8 @@ class Model:
 
     def on_h2_surface(self, energy: float, Z0: float, Phi0: float, P_phi0: float) -> np.ndarray:
         """State (Z0, Phi0, P_z, P_phi0) with P_z > 0 solved from H2 = energy (the paper's choice)."""
-        wz, wp = self.frequencies
-        pz2 = (2.0 * energy - wz * Z0**2 - wp * (Phi0**2 + P_phi0**2)) / wz
+        wz, wp = map(float, self.frequencies)  # Python floats, and no **: a huge start gives inf, not an exception
+        pz2 = (2.0 * energy - wz * Z0 * Z0 - wp * (Phi0 * Phi0 + P_phi0 * P_phi0)) / wz
         if not pz2 > 0.0:
             raise EplabError(
                 f"start point (z={Z0}, phi={Phi0}, p_phi={P_phi0}) is off the energy surface "

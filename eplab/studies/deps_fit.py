@@ -182,7 +182,7 @@ def measure(task: Task, report=None) -> dict[str, Any]:
 def point(measured: dict[str, Any], check: dict[str, Any]) -> dict[str, Any]:
     """One (resonance, eps): the measurement at dt with its check at dt/2 (flagged where they
     differ by more than CONVERGENCE); a failure of either is the point's."""
-    wall = measured["wall_s"] + check["wall_s"]
+    wall = measured.get("wall_s", 0.0) + check.get("wall_s", 0.0)  # a task lost with its worker has no clock
     failed = measured if measured["error"] is not None else check
     if failed["error"] is not None:
         return {"task": measured["task"], "error": failed["error"], "wall_s": wall}
