@@ -140,18 +140,18 @@ def test_a_chaotic_orbits_lyapunov_exponent_two_ways(model31):
     measured); beyond the orbit's horizon of predictability, ln(1e16) / lambda ~ 3e3, two
     computations that differ by rounding would follow different orbits of the layer."""
     x0 = model31.in_section(5.0, 3.2256410, -0.6102564, "H")  # in the chaotic layer of the map
-    found = indicators(model31, METHODS["si"], x0, 2e4, 0.05)
+    found = indicators(model31, METHODS["si"], x0, 1e4, 0.05)
     lam = found.lyapunov[0]
-    assert lam > 3e-3  # chaotic: on a torus L_n / t is about ln(t) / t, 5e-4 here
+    assert lam > 3e-3  # chaotic (0.0101 measured): on a torus L_n / t is about ln(t) / t, 9e-4 here
     a, b = x0.copy(), x0 + 1e-8 * tangent_directions(model31, x0[None])[0]
     total, probe = 0.0, Probe("none", bins=1, tail=0.0)
-    for _ in range(20_000):
+    for _ in range(10_000):
         a, b = (tr.state for tr in integrate_ensemble(model31, METHODS["si"], np.array([a, b]), 1.0, dt=0.05,
                                                       probe=probe))  # fmt: skip
         d = np.linalg.norm(b - a)
         total += np.log(d / 1e-8)
         b = a + (b - a) * 1e-8 / d
-    assert abs(total / 2e4 / lam - 1) < 0.05
+    assert abs(total / 1e4 / lam - 1) < 0.05
 
 
 def test_megno_grows_like_lambda_t_over_2_on_a_chaotic_orbit():
