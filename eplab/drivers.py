@@ -48,7 +48,6 @@ PROBE = np.dtype([
 COUNTERS = np.dtype([(name, np.int64) for name in ("tail", "samples", "status", "accepted", "rejected", "crossings")])
 # an adaptive orbit's clock: time as a compensated sum, the proposed step, the step range
 CLOCK = np.dtype([(name, np.float64) for name in ("t", "compensation", "h", "h_min", "h_max", "failed_at")])
-PAD = 16  # doubles past a block's working arrays: two cores' blocks never share a cache line
 # a tangent vector's growth, folded in step by step (see tangent_orbits)
 GROWTH = np.dtype([(name, np.float64) for name in ("log_growth", "weighted", "megno_sum", "fli")])
 Control = namedtuple("Control", "rtol atol h_min h_max safety factor_min factor_max exponent")
@@ -472,10 +471,9 @@ def tangent_orbits(tangent_block, flows, lo, hi, X, V, done, n1, h, c, w, growth
     """
     m = hi - lo
     table = flow_table(flows, h, w)
-    work = np.empty((12, m + PAD))
-    Z, Phi, P_z, P_phi = work[0, :m], work[1, :m], work[2, :m], work[3, :m]
-    dZ, dPhi, dP_z, dP_phi = work[4, :m], work[5, :m], work[6, :m], work[7, :m]
-    L, S, M, F = work[8, :m], work[9, :m], work[10, :m], work[11, :m]
+    work = np.empty((12, m))
+    Z, Phi, P_z, P_phi, dZ, dPhi, dP_z, dP_phi = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
+    L, S, M, F = work[8], work[9], work[10], work[11]
     for i in range(m):
         Z[i], Phi[i], P_z[i], P_phi[i] = X[lo + i, 0], X[lo + i, 1], X[lo + i, 2], X[lo + i, 3]
         dZ[i], dPhi[i], dP_z[i], dP_phi[i] = V[lo + i, 0], V[lo + i, 1], V[lo + i, 2], V[lo + i, 3]
