@@ -271,7 +271,8 @@ def _runge_kutta(method: RungeKutta) -> list[str]:
     """step(s, h, table, c), and for an embedded pair pair(s, h, c) -> (state, h sum (b - b_hat)_i k_i);
     beside them the same tableau on the variational equations d/dt (y, v) = (f, Df v), whose
     tangent map is the derivative of the step: tangent_step(s, v, h, c) -> (*state, *tangent),
-    one 8-tuple, and for a pair tangent_pair(s, v, h, c) -> ((*state, *tangent), the state's error)."""
+    one 8-tuple, or for a pair tangent_pair(s, v, h, c) -> ((*state, *tangent), the state's error),
+    which only the adaptive driver takes (a pair at fixed steps is its tableau without b_hat)."""
     # an embedded pair costs 13 stages a step: called, not inlined, it costs its call alone
     name, signature, options = ("pair", "s, h, c", OPTIONS) if method.adaptive else ("step", "s, h, table, c", INLINE)
     lines = [f"@njit({options})", f"def {name}({signature}):", "    y0, y1, y2, y3 = s", *_stages(method)]
@@ -289,9 +290,7 @@ def _runge_kutta(method: RungeKutta) -> list[str]:
     if not method.adaptive:
         return ["\n".join([*lines, f"    return ({new})"]), tangent]
     step = "\n".join([f"@njit({INLINE})", "def step(s, h, table, c):", "    return pair(s, h, c)[0]"])
-    tangent_step = "\n".join([f"@njit({INLINE})", "def tangent_step(s, v, h, c):",
-                              "    return tangent_pair(s, v, h, c)[0]"])  # fmt: skip
-    return ["\n".join([*lines, f"    return ({new}), ({error})"]), step, tangent, tangent_step]
+    return ["\n".join([*lines, f"    return ({new}), ({error})"]), step, tangent]
 
 
 def runge_kutta_source(key: int | str, method: RungeKutta) -> str:
@@ -309,10 +308,10 @@ def runge_kutta_source(key: int | str, method: RungeKutta) -> str:
         "",
         f"METHOD = {method.name!r}",
     ]
-    kernels = {"step", "tangent_step", "tangent_block", "energy", "field"} | ({"pair", "tangent_pair"} if method.adaptive
-                                                                              else set())  # fmt: skip
-    tangent_block = _entry(drivers.pointwise_tangent_block, name="tangent_block", options=INLINE)
-    return "\n\n\n".join(["\n".join(header), *_runge_kutta(method), tangent_block, *_drivers(kernels)]) + "\n"
+    kernels = {"step", "energy", "field"} | ({"pair", "tangent_pair"} if method.adaptive else {"tangent_step", "tangent_block"})
+    tangent_block = [] if method.adaptive else [_entry(drivers.pointwise_tangent_block, name="tangent_block",
+                                                       options=INLINE)]  # fmt: skip
+    return "\n\n\n".join(["\n".join(header), *_runge_kutta(method), *tangent_block, *_drivers(kernels)]) + "\n"
 
 
 def method_module(key: int | str, method):

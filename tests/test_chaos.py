@@ -226,7 +226,7 @@ def test_the_chaotic_layer_across_a_saddle():
     """3:1 at eps = 0.45, where the chaos map shows the chain beside a chaotic region: the layer
     on the line through a saddle reaches 0.58% (in) and 0.78% (out) of d_eps at t = 1e4; at
     eps = 0.27 (a point of deps-fit's grid) nothing chaotic within 1.5e-4 d_eps. The samples
-    are 10% apart in distance, so each extent is known to 10%."""
+    are a factor 1.16 apart in distance, so each extent is known to 16%."""
     widths = {}
     for eps in (0.45, 0.2725318):
         d = api.resonance_domain("3:1", eps, dt=0.025)

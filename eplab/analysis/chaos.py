@@ -58,14 +58,13 @@ class Indicators:
     finite: np.ndarray  # (n,) whether the orbit and its tangent stayed finite
 
 
-def tangent_directions(model: Model, X: np.ndarray, direction=DIRECTION, on_surface: bool = True) -> np.ndarray:
-    """Unit tangent vectors at the states X along `direction`, by default with its component
-    along grad H taken out: a vector off the energy surface meets the shear between
-    neighbouring energy levels, and |v| grows linearly even at an elliptic periodic orbit."""
+def tangent_directions(model: Model, X: np.ndarray, direction=DIRECTION) -> np.ndarray:
+    """Unit tangent vectors at the states X along `direction` with its component along grad H
+    taken out: a vector off the energy surface meets the shear between neighbouring energy
+    levels, and |v| grows linearly even at an elliptic periodic orbit."""
     d = np.broadcast_to(np.asarray(direction, dtype=float), X.shape).copy()
-    if on_surface:
-        gradient = _gradient(model, X)
-        d -= (np.sum(d * gradient, axis=1) / np.sum(gradient * gradient, axis=1))[:, None] * gradient
+    gradient = _gradient(model, X)
+    d -= (np.sum(d * gradient, axis=1) / np.sum(gradient * gradient, axis=1))[:, None] * gradient
     norm = np.linalg.norm(d, axis=1)
     if not np.all(norm > 0):
         raise EplabError(f"tangent direction {tuple(direction)} has no component on the energy surface")
@@ -82,7 +81,7 @@ def _gradient(model: Model, X: np.ndarray) -> np.ndarray:
 def steps_of(t_end: float, dt: float) -> int:
     steps = round(t_end / dt)
     if steps < 1 or abs(steps * dt - t_end) > 1e-9 * t_end or steps > MAX_STEPS:
-        raise EplabError(f"t_end = {t_end:g} is not a whole number (1 to 2^53) of steps of dt = {dt:g}")
+        raise EplabError(f"t_end = {t_end:g} is not a whole number of steps of dt = {dt:g} (1 to 2^53 of them)")
     return steps
 
 
@@ -231,7 +230,7 @@ def layer_across(P, centre, half_length: float, t_end: float, threshold: float, 
     """<Y> along the radial segment of Sigma through `centre` (a saddle of a chain), out to
     half_length on each side, with the section map P's method, step and level. The samples are
     spaced geometrically from closest * half_length to half_length on either side (`samples`
-    per side): a layer is resolved to about 15% of its width, from 1e-4 of the segment up.
+    per side, a factor 1.16 apart): a layer's reach is resolved to 16%, from 1e-4 of the segment up.
     The saddle itself is no sample: its <Y> grows like lambda t / 2 however thin its layer."""
     centre = np.asarray(centre, dtype=float)
     out = half_length * np.geomspace(closest, 1.0, samples)

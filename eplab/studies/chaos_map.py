@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from eplab.analysis.chaos import indicators
+from eplab.analysis.chaos import indicators, steps_of
 from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap, lift
 from eplab.errors import EplabError
@@ -60,9 +60,7 @@ def check(params):
     for name in params["methods"]:
         if not isinstance(get_method(name), (Composition, RungeKutta)):
             raise EplabError(f"method {name} has no tangent map (only compositions and Runge-Kutta tableaus have one)")
-    n = round(params["t_end"] / params["dt"])
-    if n < 1 or abs(n * params["dt"] - params["t_end"]) > 1e-9 * params["t_end"]:
-        raise EplabError(f"t_end = {params['t_end']:g} is not a whole number of steps of dt = {params['dt']:g}")
+    steps_of(params["t_end"], params["dt"])
     model_of(params).check_energy(params["E0"])
     return params
 
