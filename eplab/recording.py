@@ -11,6 +11,7 @@ at all); rerun's file writer says why it failed in log lines, which eplab says i
 from __future__ import annotations
 
 import json
+import math
 import os
 import uuid
 from collections.abc import Callable
@@ -58,36 +59,79 @@ def group_by_scale(scales: dict[str, float]) -> list[list[str]]:
     return [sorted(g, key=order.index) for g in groups]
 
 
+# Two timelines carry the paper's t. rerun's viewer draws a duration timeline as days, hours and
+# minutes (t = 99990 as "+1d 3h 46m 30s"), so the one it opens on is a sequence timeline of t in
+# whole units (ticks read #10 000, #20 000, ...), or in the power of ten below the finest
+# spacing of a recording's samples, named "t/0.01" then. A plot's ticks count from its first row,
+# so each plot holds a hidden series with one row where its range starts. The duration
+# timeline EXACT keeps t to the nanosecond; eplab reads recordings back from it.
+EXACT = "t_exact"
+
+
+def time_unit(times: list[np.ndarray]) -> float:
+    """1, or the power of ten at or below the finest typical (median) spacing of the sample times."""
+    spacings = [float(np.median(np.diff(t))) for t in times if len(t) > 1] + [1.0]
+    finest = min(g for g in spacings if g > 0)
+    return min(1.0, 10.0 ** math.floor(math.log10(finest) + 1e-9))
+
+
+def timeline(unit: float) -> str:
+    return "t" if unit == 1.0 else f"t/{unit:g}"
+
+
+def time_columns(t: np.ndarray, unit: float) -> list[rr.TimeColumn]:
+    return [rr.TimeColumn(timeline(unit), sequence=np.round(np.asarray(t) / unit).astype(np.int64)),
+            rr.TimeColumn(EXACT, duration=_seconds(t))]  # fmt: skip
+
+
+def anchor_path(parent: str, t0: float) -> str:
+    return f"{parent}/axis/t_{round(t0)}"
+
+
+def is_anchor(path: str) -> bool:
+    return "/axis/t_" in path
+
+
+def send_anchor(rec, parent: str, t0: float, unit: float) -> None:
+    """The hidden one-row series that starts a plot's ticks at t0 (#0, #10 000, ... not #517, ...)."""
+    path_ = anchor_path(parent, t0)
+    rec.log(path_, rr.SeriesLines(colors=[(128, 128, 128)], names=[f"t from {t0:g}"], visible_series=[False]),
+            static=True)  # fmt: skip
+    rec.send_columns(path_, indexes=time_columns(np.array([t0]), unit), columns=rr.Scalars.columns(scalars=[0.0]))
+
+
+def time_panel(unit: float) -> rrb.TimePanel:
+    return rrb.TimePanel(state="collapsed", timeline=timeline(unit), play_state="paused")
+
+
 def time_series_view(name: str, contents: list[str], t_range: tuple[float, float], values: list[np.ndarray],
-                     overrides: dict | None = None) -> rrb.TimeSeriesView:  # fmt: skip
+                     unit: float, parent: str, overrides: dict | None = None) -> rrb.TimeSeriesView:  # fmt: skip
     """A plot over t_range with a y range fitted to the values (set, since the viewer's own
-    fit misdrew plots in multi-view layouts), every point of the `t` timeline queried."""
+    fit misdrew plots in multi-view layouts), every point of both timelines queried, its ticks
+    from t_range's start (the anchor under parent)."""
     v = np.concatenate(values) if values else np.zeros(1)
     lo, hi = (float(v.min()), float(v.max())) if v.size else (0.0, 0.0)
     pad = 0.05 * (hi - lo) or 0.05 * max(abs(hi), 1e-300)
-    t0, t1 = t_range
+    t0, t1 = (round(t / unit) for t in t_range)
+    everything = {"start": rrb.TimeRangeBoundary.infinite(), "end": rrb.TimeRangeBoundary.infinite()}
     return rrb.TimeSeriesView(
-        name=name,
+        name=name if unit == 1.0 else f"{name} (axis: {timeline(unit)})",
         origin="/",
-        contents=contents,
+        contents=[*contents, anchor_path(parent, t_range[0])],
         overrides=overrides,
         axis_x=rrb.TimeAxis(
-            view_range=rr.TimeRange(
-                start=rrb.TimeRangeBoundary.absolute(seconds=t0), end=rrb.TimeRangeBoundary.absolute(seconds=t1)
-            )
+            view_range=rr.TimeRange(start=rrb.TimeRangeBoundary.absolute(seq=t0), end=rrb.TimeRangeBoundary.absolute(seq=t1))
         ),
         axis_y=rrb.ScalarAxis(range=(lo - pad, hi + pad), zoom_lock=False),
         plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
-        time_ranges=[
-            rrb.VisibleTimeRange("t", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
-        ],
+        time_ranges=[rrb.VisibleTimeRange(tl, **everything) for tl in (timeline(unit), EXACT)],
     )
 
 
-def _view(study: str, panel: Panel, methods: list[str], series: list[Series]) -> rrb.TimeSeriesView:
+def _view(study: str, panel: Panel, methods: list[str], series: list[Series], unit: float) -> rrb.TimeSeriesView:
     mine = [s for s in series if s.quantity.startswith(panel.quantity) and s.method in methods]
     return time_series_view(f"{panel.title}: {', '.join(methods)}", [entity(study, s) for s in mine], panel.t_range,
-                            [s.values for s in mine])  # fmt: skip
+                            [s.values for s in mine], unit, root(study))  # fmt: skip
 
 
 def _section_view(study: str, panel: Panel, method: str) -> rrb.Spatial2DView:
@@ -128,7 +172,12 @@ def figure_png(summary: dict) -> bytes | None:
     return buffer.getvalue()
 
 
+def result_unit(result: StudyResult) -> float:
+    return time_unit([s.t for s in result.series])  # section points in time are shown 256 crossings a row
+
+
 def blueprint(result: StudyResult, figure: bool = False) -> rrb.Blueprint:
+    unit = result_unit(result)
     rows = []
     if figure:
         rows.append(rrb.Spatial2DView(name=f"{result.study}: the figure (eplab figure draws it as a file)",
@@ -147,11 +196,11 @@ def blueprint(result: StudyResult, figure: bool = False) -> rrb.Blueprint:
         scales = {m: max((float(np.max(np.abs(s.values))) for s in mine if s.method == m and s.values.size),
                          default=0.0) for m in result.trajectories}  # fmt: skip
         groups = sorted(group_by_scale(scales), key=lambda g: list(scales).index(g[0]))  # in the methods' order
-        rows.append(rrb.Horizontal(*(_view(result.study, panel, g, mine) for g in groups)))
+        rows.append(rrb.Horizontal(*(_view(result.study, panel, g, mine, unit) for g in groups)))
     rows.append(rrb.TextDocumentView(name="Manifest", origin="/manifest"))
     return rrb.Blueprint(
         rrb.Vertical(*rows, row_shares=[8] * figure + [p.share for p in result.figure] + [2]),
-        rrb.TimePanel(state="collapsed", play_state="paused"),
+        time_panel(unit),
         collapse_panels=True,
     )
 
@@ -192,13 +241,15 @@ def _send(rec, result: StudyResult, summary: dict, command: str, png: bytes | No
     if png is not None:
         rec.log(f"{root(result.study)}/figure", rr.EncodedImage(contents=png, media_type="image/png"), static=True)
     methods = list(result.trajectories)
+    unit = result_unit(result)
+    for t0 in {p.t_range[0] for p in result.figure if p.box is None and not p.views}:
+        send_anchor(rec, root(result.study), t0, unit)
     for s in result.series:
         path_ = entity(result.study, s)
         rgb = colour(s.method, methods.index(s.method)) if s.orbit is None else orbit_colour(s.orbit)
         rec.log(path_, rr.SeriesLines(colors=[rgb], names=[s.label], widths=[1.5]), static=True)
-        t = _seconds(s.t)
-        for a in range(0, len(t), BLOCK):
-            rec.send_columns(path_, indexes=[rr.TimeColumn("t", duration=t[a : a + BLOCK])],
+        for a in range(0, len(s.t), BLOCK):
+            rec.send_columns(path_, indexes=time_columns(s.t[a : a + BLOCK], unit),
                              columns=rr.Scalars.columns(scalars=s.values[a : a + BLOCK]))  # fmt: skip
     if result.points:
         orbits = 1 + max((int(p.orbit.max()) for p in result.points if p.orbit.size), default=-1)
@@ -213,8 +264,7 @@ def _send(rec, result: StudyResult, summary: dict, command: str, png: bytes | No
         timed = f"{entity(result.study, p)}_in_time"
         first = np.arange(0, len(p.t), POINTS_PER_ROW)
         rec.log(timed, rr.Points2D.from_fields(radii=[rr.Radius.ui_points(1.5)]), static=True)
-        rec.send_columns(timed, indexes=[rr.TimeColumn("crossing", sequence=first),
-                                         rr.TimeColumn("t", duration=_seconds(p.t[first]))],
+        rec.send_columns(timed, indexes=[rr.TimeColumn("crossing", sequence=first), *time_columns(p.t[first], unit)],
                          columns=rr.Points2D.columns(positions=p.xy, class_ids=p.orbit).partition(
                              np.diff(np.append(first, len(p.t)))))  # fmt: skip
     for raster in result.rasters:

@@ -25,7 +25,21 @@ from rerun.error_utils import RerunWarning
 from eplab.errors import EplabError
 from eplab.provenance import provenance
 from eplab.recorded import Recorded
-from eplab.recording import APPLICATION_ID, BLOCK, depth_values, entity, root, save, time_series_view
+from eplab.recording import (
+    APPLICATION_ID,
+    BLOCK,
+    EXACT,
+    depth_values,
+    entity,
+    is_anchor,
+    root,
+    save,
+    send_anchor,
+    time_columns,
+    time_panel,
+    time_series_view,
+    time_unit,
+)
 from eplab.studies import STUDIES
 
 RUN_COLOURS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75))
@@ -71,8 +85,9 @@ def read(path: str | Path) -> Recorded:
                 command = batch.column(batch.schema.names.index("command")).to_pylist()[0][0]
         elif ch.entity_path == "/manifest" and "TextDocument:text" in batch.schema.names:
             manifest = batch.column(batch.schema.names.index("TextDocument:text")).to_pylist()[0][0]
-        elif not ch.is_static and "Scalars:scalars" in batch.schema.names and "t" in batch.schema.names:
-            t = batch.column(batch.schema.names.index("t")).cast("int64").to_numpy()
+        elif not ch.is_static and "Scalars:scalars" in batch.schema.names and EXACT in batch.schema.names \
+                and not is_anchor(ch.entity_path):
+            t = batch.column(batch.schema.names.index(EXACT)).cast("int64").to_numpy()
             v = batch.column(batch.schema.names.index("Scalars:scalars")).flatten().to_numpy()
             pieces.setdefault(ch.entity_path, []).append((t, v))
         elif ch.is_static and "Points2D:positions" in batch.schema.names:
@@ -220,30 +235,35 @@ def compare(files: list[Path], out: Path) -> tuple[Path, list[Difference], dict[
     ]
     differ = differing_parameters(runs)
 
+    unit = time_unit([t / 1e9 for r in runs for t, _ in r.series.values()])
+    views, starts = _compare_views(common, labels, runs, unit)
+
     def send(rec):
         rec.send_recording_name(f"compare {runs[0].summary['recipe']}: {' vs '.join(labels)}")
+        for t0 in starts:
+            send_anchor(rec, "", t0, unit)
         for label, r in zip(labels, runs):
             for name, (t, v) in r.series.items():
                 path = f"/{_slug(label)}{name}"
-                ns = t.astype("timedelta64[ns]")
                 for a in range(0, len(t), BLOCK):
-                    rec.send_columns(path, indexes=[rr.TimeColumn("t", duration=ns[a : a + BLOCK])],
+                    rec.send_columns(path, indexes=time_columns(t[a : a + BLOCK] / 1e9, unit),
                                      columns=rr.Scalars.columns(scalars=v[a : a + BLOCK]))  # fmt: skip
         rec.log("/manifest", rr.TextDocument(_compare_markdown(runs, labels, differ, differences),
                                              media_type=rr.MediaType.MARKDOWN), static=True)  # fmt: skip
         rec.send_property("compare", rr.AnyValues(runs=[str(f) for f in files], labels=labels,
                                                   differing_json=json.dumps(differ)))  # fmt: skip
 
-    out = save(out, f"compare:{out.stem}", _compare_blueprint(common, labels, runs), send, unique=False)
+    out = save(out, f"compare:{out.stem}", _compare_blueprint(views, unit), send, unique=False)
     return out, differences, differ
 
 
-def _compare_blueprint(common: list[str], labels: list[str], runs: list[Recorded]) -> rrb.Blueprint:
-    """One overlay view per series family (a method's quantity; envelope edges together)."""
+def _compare_views(common: list[str], labels: list[str], runs: list[Recorded], unit: float):
+    """One overlay view per series family (a method's quantity; envelope edges together), and
+    the times the views start at: 0 for a series over the run, its first time for a window."""
     families: dict[str, list[str]] = {}
     for name in common:
         families.setdefault(name.rsplit("/", 1)[0] if name.endswith(("/min", "/max")) else name, []).append(name)
-    views = []
+    views, starts = [], set()
     for family, names in families.items():
         contents, overrides = [], {}
         for i, label in enumerate(labels):
@@ -253,13 +273,19 @@ def _compare_blueprint(common: list[str], labels: list[str], runs: list[Recorded
                 overrides[path] = rr.SeriesLines(colors=[RUN_COLOURS[i % len(RUN_COLOURS)]],
                                                  names=[f"{label} {name.rsplit('/', 1)[-1]}"], widths=[1.5])  # fmt: skip
         times = np.concatenate([r.series[n][0] for r in runs for n in names]) / 1e9
-        views.append(time_series_view(family.strip("/").replace("/", " "), contents,
-                                      (float(times.min()), float(times.max())),
-                                      [r.series[n][1] for r in runs for n in names], overrides))  # fmt: skip
+        t0, t1 = float(times.min()), float(times.max())
+        t0 = 0.0 if t0 <= 0.5 * t1 else t0
+        starts.add(t0)
+        views.append(time_series_view(family.strip("/").replace("/", " "), contents, (t0, t1),
+                                      [r.series[n][1] for r in runs for n in names], unit, "", overrides))  # fmt: skip
+    return views, starts
+
+
+def _compare_blueprint(views: list, unit: float) -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Vertical(rrb.Grid(*views, grid_columns=2), rrb.TextDocumentView(name="Runs", origin="/manifest"),
                      row_shares=[4, 1]),
-        rrb.TimePanel(state="collapsed", play_state="paused"),
+        time_panel(unit),
         collapse_panels=True,
     )
 

@@ -28,9 +28,9 @@ def short_run(tmp_path_factory):
     return result, path
 
 
-def read_series(store, path):
-    tb = store.reader(index="t", contents=path).select("t", f"{path}:Scalars:scalars").to_arrow_table()
-    t = tb["t"].combine_chunks().cast(pa.int64()).to_numpy()
+def read_series(store, path, timeline=recording.EXACT):
+    tb = store.reader(index=timeline, contents=path).select(timeline, f"{path}:Scalars:scalars").to_arrow_table()
+    t = tb[timeline].combine_chunks().cast(pa.int64()).to_numpy()
     return t, tb[f"{path}:Scalars:scalars"].combine_chunks().flatten().to_numpy()
 
 
@@ -42,6 +42,30 @@ def test_every_series_reads_back_bit_exact(short_run):
         t, v = read_series(store, recording.entity(result.study, s))
         np.testing.assert_array_equal(v, s.values)
         np.testing.assert_array_equal(t, np.round(s.t * 1e9).astype(np.int64))
+
+
+def test_the_viewer_opens_on_a_sequence_timeline_of_t(short_run):
+    """Not a duration ("+1d 3h 46m 30s" for t = 99990): t in the power of ten that resolves
+    the samples, here the tail's steps of dt = 0.05, so t/0.01; each plot's ticks from its start."""
+    result, path = short_run
+    store = RrdReader(path).store().stream().collect()
+    assert recording.result_unit(result) == 0.01
+    for s in result.series:
+        n, v = read_series(store, recording.entity(result.study, s), "t/0.01")
+        np.testing.assert_array_equal(n, np.round(s.t / 0.01).astype(np.int64))
+        np.testing.assert_array_equal(v, s.values)
+    starts = {p.t_range[0] for p in result.figure}
+    for t0 in starts:
+        n, _ = read_series(store, recording.anchor_path(recording.root(result.study), t0), "t/0.01")
+        assert n.tolist() == [round(t0 / 0.01)]
+    assert len(starts) == 2  # the run's (0) and the tail's
+
+
+def test_the_display_unit_resolves_the_samples():
+    assert recording.time_unit([np.arange(0.0, 5e3, 1.57)]) == 1.0  # section crossings
+    assert recording.time_unit([np.arange(0.0, 10.0, 0.05), np.arange(0.0, 1e5, 500.0)]) == 0.01
+    assert recording.time_unit([np.arange(0.0, 1.0, 0.01)]) == 0.01  # 0.01 in floating point is not below it
+    assert recording.time_unit([np.array([3.0])]) == 1.0
 
 
 def test_recording_has_the_app_id_a_blueprint_and_a_manifest(short_run):
