@@ -85,19 +85,36 @@ def time_figure(recordings: list[Recorded], observable: str) -> Figure:
 
 
 def section_figure(recordings: list[Recorded]) -> Figure:
-    """Fig. 4 and 5: a column per method; the section in (phi, p_phi), then the zoom."""
+    """Fig. 4 and 5: a column per method; the section in (phi, p_phi), the zoom, and the zoom
+    unrolled about the chain's mid-line (where the study could fit one)."""
     (rec,) = recordings
     methods = _methods(rec)
     zoom = rec.summary["parameters"]["zoom"]
-    fig = Figure(figsize=(PAGE_IN, PAGE_IN / len(methods) * 2 + 0.4), layout="constrained")
-    axes = fig.subplots(2, len(methods), squeeze=False)
+    unrolled = rec.summary.get("unrolled", {})
+    rows = 3 if "half" in unrolled else 2
+    fig = Figure(figsize=(PAGE_IN, PAGE_IN / len(methods) * rows + 0.4), layout="constrained")
+    axes = fig.subplots(rows, len(methods), squeeze=False)
     for j, m in enumerate(methods):
-        xy, orbit = rec.points[f"{_root(rec.study)}/{m}/section"]
-        colours = np.array([orbit_colour(k) for k in orbit]) / 255
-        for ax, box in ((axes[0, j], None), (axes[1, j], zoom)):
-            ax.scatter(xy[:, 0], xy[:, 1], s=0.15, c=colours, linewidths=0, rasterized=True)
-            ax.set_xlabel(r"$\phi$")
-            ax.set_ylabel(r"$p_\phi$")
+        panels = [("section", axes[0, j], None), ("section", axes[1, j], zoom)]
+        if rows == 3:
+            c, w = unrolled["centre"], unrolled["half"]
+            panels.append(("unrolled", axes[2, j], (-math.pi, math.pi, c - w, c + w)))
+        for quantity, ax, box in panels:
+            xy, orbit = rec.points[f"{_root(rec.study)}/{m}/{quantity}"]
+            if quantity == "unrolled":  # recorded as (h - centre) / half
+                xy = np.column_stack([xy[:, 0], c + w * xy[:, 1]])
+            if box is not None:  # what the panel shows: a zoom holds a small part of a million points
+                inside = (xy[:, 0] >= box[0]) & (xy[:, 0] <= box[1]) & (xy[:, 1] >= box[2]) & (xy[:, 1] <= box[3])
+                xy, orbit = xy[inside], orbit[inside]
+            for k in np.unique(orbit):  # markers of one Line2D per orbit: ten times faster than a scatter
+                ax.plot(*xy[orbit == k].T, linestyle="none", marker=".", markersize=0.4, markeredgewidth=0,
+                        color=np.array(orbit_colour(int(k))) / 255, rasterized=True)  # fmt: skip
+            if quantity == "unrolled":
+                ax.set_xlabel(r"$\theta = \arg(\phi + i p_\phi)$")
+                ax.set_ylabel(r"$h$ (about the mid-line)")
+            else:
+                ax.set_xlabel(r"$\phi$")
+                ax.set_ylabel(r"$p_\phi$")
             if box is not None:
                 ax.set_xlim(box[0], box[1])
                 ax.set_ylim(box[2], box[3])

@@ -54,17 +54,39 @@ def test_error_vs_time_gives_fig_2(tmp_path):
     assert np.abs(drawn[:, 1]).max() == pytest.approx(s["methods"]["si"]["max_abs_error"])
 
 
+def _rows(xy):
+    return xy[np.lexsort(xy.T[::-1])]
+
+
 def test_a_section_gives_fig_4_with_its_zoom(tmp_path):
     s = run(tmp_path, "section-4-1", "--set", "t_end=200.0", "--methods", "si,rk4")
     rec = review.read(s["recording"])
+    assert "reason" in s["unrolled"]  # 200 s: no orbit has visited every angle, so no mid-line
     fig = figures.draw([rec])
     axes = np.array(fig.axes).reshape(2, 2)
     for j, m in enumerate(("si", "rk4")):
         xy, _ = rec.points[f"/poincare_section/{m}/section"]
         assert len(xy) == s["methods"][m]["crossings"]
-        np.testing.assert_array_equal(axes[0, j].collections[0].get_offsets(), xy)
+        np.testing.assert_array_equal(_rows(np.concatenate(list(lines(axes[0, j]).values()))), _rows(xy))
         assert (axes[0, j].get_xlabel(), axes[0, j].get_ylabel()) == (r"$\phi$", r"$p_\phi$")
         assert axes[1, j].get_xlim() == (1.25, 1.95) and axes[1, j].get_ylim() == (-0.5, 0.5)
+
+
+def test_a_thin_chain_is_drawn_unrolled(tmp_path):
+    """3:1: the zoom unrolled about the mid-line fitted to SI's regular orbits, in h itself."""
+    s = run(tmp_path, "section-3-1", "--set", "t_end=4e4", "--methods", "si,rk4")
+    rec = review.read(s["recording"])
+    u = s["unrolled"]
+    assert u["reference"] == "si" and len(u["regular"]) >= 2
+    axes = np.array(figures.draw([rec]).axes).reshape(3, 2)
+    for j, m in enumerate(("si", "rk4")):
+        ax = axes[2, j]
+        assert (ax.get_xlabel(), ax.get_ylabel()) == (r"$\theta = \arg(\phi + i p_\phi)$", "$h$ (about the mid-line)")
+        assert ax.get_ylim() == pytest.approx((u["centre"] - u["half"], u["centre"] + u["half"]))
+        drawn = np.concatenate(list(lines(ax).values()))
+        xy, _ = rec.points[f"/poincare_section/{m}/unrolled"]
+        inside = np.abs(xy[:, 1]) <= 1.0
+        np.testing.assert_allclose(_rows(drawn), _rows(np.column_stack([xy[inside, 0], u["centre"] + u["half"] * xy[inside, 1]])))
 
 
 def test_deps_fit_gives_fig_6(tmp_path):

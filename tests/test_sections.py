@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from eplab.errors import EplabError
 from eplab.integration import Probe, integrate, integrate_ensemble
 from eplab.methods import METHODS
 from eplab.model import Model, Resonance
@@ -144,3 +145,45 @@ def test_long_energy_series_become_min_max_envelopes():
     assert np.all(lo.values <= hi.values)
     (short,) = energy_series("si", 0, c[:100], 1000.0)
     np.testing.assert_array_equal(short.values, c[:100, 3])
+
+
+def test_the_mid_line_straightens_the_invariant_curves():
+    """Curves r = r0 + H0(theta) + h_k with one bend H0 for all: the fit recovers every level
+    to round-off and leaves out an island's orbit, which visits a third of the angles."""
+    from eplab.analysis.mid_line import harmonics, mid_line
+
+    rng = np.random.default_rng(3)
+    shape = np.zeros(12)
+    shape[[2, 6]] = 0.068, 0.0011  # cos 2 theta and cos 4 theta, as in 3:1's bend
+    xy, orbit = [], []
+    for k, (h, span) in enumerate([(-0.02, np.pi), (-0.01, np.pi), (0.003, np.pi / 3), (0.01, np.pi), (0.02, np.pi)]):
+        theta = rng.uniform(-span, span, 2000)
+        r = 1.7 + harmonics(theta) @ shape + h + (0.001 * np.cos(3 * theta) if span < np.pi else 0.0)
+        xy.append(np.column_stack([r * np.cos(theta), r * np.sin(theta)]))
+        orbit.append(np.full(2000, k))
+    xy, orbit = np.concatenate(xy), np.concatenate(orbit)
+    line = mid_line(xy, orbit)
+    assert line.orbits == (0, 1, 3, 4)
+    for k, h in [(0, -0.02), (1, -0.01), (3, 0.01), (4, 0.02)]:
+        np.testing.assert_allclose(line.level(xy[orbit == k]), h, atol=1e-12)
+    one = (orbit == 0) | (orbit == 2)
+    with pytest.raises(EplabError, match="1 regular orbit"):
+        mid_line(xy[one], orbit[one])
+
+
+def test_sis_section_unrolls_to_straight_lines_and_rk4s_smears():
+    """3:1 at eps = 0.05: each regular orbit of SI is a level h to 1e-3 of its 0.14 swing in r
+    (measured 1.5e-4, the fit's residual); RK4's energy drift smears its orbits across levels
+    (measured 180 times SI's spread; bound 30)."""
+    import eplab
+
+    r = eplab.run("section-3-1", t_end=4e4, methods=["si", "rk4"])
+    u = r.computed.report["unrolled"]
+    points = {p.method: p for p in r.computed.points if p.quantity == "section"}
+    sets = {p.method: p for p in r.computed.points if p.quantity == "unrolled"}
+    for k in u["regular"]:
+        swing = np.ptp(np.hypot(*points["si"].xy[points["si"].orbit == k].T))
+        assert swing > 0.13
+        si = np.ptp(sets["si"].xy[sets["si"].orbit == k, 1]) * u["half"]
+        assert si < 1e-3 * swing
+        assert np.ptp(sets["rk4"].xy[sets["rk4"].orbit == k, 1]) * u["half"] > 30 * si

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from eplab.analysis.mid_line import mid_line
 from eplab.errors import EplabError
 from eplab.integration import Probe, integrate_ensemble, prepare
 from eplab.studies.base import (
@@ -93,6 +94,41 @@ def energy_series(method: str, k: int, c: np.ndarray, t_end: float) -> list[Seri
     ]
 
 
+def unroll(zoom, metrics: dict, points: list[PointSet]) -> tuple[list[PointSet], list[Panel], dict]:
+    """The zoom unrolled: the orbits through the zoom box in (theta, h) about the chain's
+    mid-line, fitted to the regular ones among them of the method that keeps the energy best;
+    every method's points of those orbits drawn on that one line, so a drift shows as a smear.
+    The view spans the chain's orbits and the invariant curve next to them on either side; h
+    is drawn as (h - centre) / half, the view's middle and half its height."""
+    error = lambda m: metrics[m]["max_abs_energy_error"] if math.isfinite(metrics[m]["max_abs_energy_error"]) else math.inf
+    reference = min(points, key=lambda p: error(p.method))
+    x0, x1, y0, y1 = zoom
+    x, y = reference.xy[:, 0], reference.xy[:, 1]
+    near = np.unique(reference.orbit[(x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)])
+    mine = np.isin(reference.orbit, near)
+    try:
+        line = mid_line(reference.xy[mine], reference.orbit[mine])
+    except EplabError as e:
+        return [], [], {"reference": reference.method, "reason": str(e)}
+    h, which = line.level(reference.xy[mine]), reference.orbit[mine]
+    chain = ~np.isin(which, line.orbits)  # the orbits in the islands (or chaotic), if any
+    lo, hi = (h[chain].min(), h[chain].max()) if chain.any() else (h.min(), h.max())
+    if chain.any():  # framed by the nearest invariant curve on either side
+        levels = np.array([np.median(h[which == k]) for k in line.orbits])
+        lo, hi = max(levels[levels < lo], default=lo), min(levels[levels > hi], default=hi)
+    centre, half = 0.5 * (lo + hi), 0.6 * (hi - lo)  # a tenth of the span free at either edge
+    unrolled = []
+    for p in points:  # (theta, (h - centre) / half): a view in rerun keeps x and y at one scale
+        keep = np.isin(p.orbit, near) & np.all(np.isfinite(p.xy), axis=1)
+        theta_h = line.unrolled(p.xy[keep])
+        theta_h[:, 1] = (theta_h[:, 1] - centre) / half
+        unrolled.append(PointSet(p.method, "unrolled", theta_h, p.orbit[keep], p.t[keep]))
+    panel = Panel(f"unrolled: theta, (h - {centre:.3g}) / {half:.2g}", "unrolled", box=(-math.pi, math.pi, -1.0, 1.0))
+    report = {"reference": reference.method, "orbits": near.tolist(), "regular": list(line.orbits), "r0": line.r0,
+              "centre": float(centre), "half": float(half)}  # fmt: skip
+    return unrolled, [panel], report
+
+
 def run(params, progress=None, stop=None) -> StudyResult:
     model = model_of(params)
     methods = check_methods(params)
@@ -121,12 +157,15 @@ def run(params, progress=None, stop=None) -> StudyResult:
         points.append(PointSet(method.name, "section", every[order, 1:3], orbit[order], every[order, 0]))
         series += [s for k, c in enumerate(crossings) for s in energy_series(method.name, k, c, params["t_end"])]
     radius = 1.05 * math.sqrt(2.0 * params["E0"] / model.frequencies[1])
+    unrolled, unrolled_panel, report = unroll(params["zoom"], metrics, points)
     figure = [
         Panel("zoom", "section", box=tuple(params["zoom"])),
+        *unrolled_panel,
         Panel("section (phi, p_phi)", "section", box=(-radius, radius, -radius, radius)),
         Panel("H - H(0) at the crossings", "energy", t_range=(0.0, params["t_end"])),
     ]
-    return StudyResult("poincare-section", dict(params), trajectories, metrics, figure, series, points)
+    return StudyResult("poincare-section", dict(params), trajectories, metrics, figure, series, points + unrolled,
+                       report={"unrolled": report})  # fmt: skip
 
 
 STUDY = Study("poincare-section", "Poincare section z = 0, p_z > 0 (paper Fig. 4)", PARAMETERS, METRICS, run)
