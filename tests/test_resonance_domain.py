@@ -1,4 +1,4 @@
-"""The automatic d_eps measurement on the 4:1 chain: periodic points, Newton, separatrices, the
+"""The automatic d_eps measurement on the 4:1 chain: periodic points, shooting, separatrices, the
 independent pendulum estimate, the local exponent, and the deps-fit study end to end."""
 
 import json
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from eplab.analysis.periodic_orbits import newton, pendulum_width
+from eplab.analysis.periodic_orbits import pendulum_width
 from eplab.analysis.resonance_domain import CLOSURE, resonance_domain
 from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
@@ -50,25 +50,25 @@ def test_the_4_1_chain_has_four_elliptic_and_four_hyperbolic_points_of_p4(d05):
     assert all(a != b for a, b in zip(kinds, kinds[1:] + kinds[:1]))
 
 
-def test_newton_converges_quadratically(d05):
+def test_the_chains_orbits_start_on_a_fixed_set_and_return_to_it(d05):
+    """Each symmetric orbit starts on Fix(R1) or Fix(R2) on H = E0 and is back on the same set
+    half a period later, to the shooting's tolerance; R1 and R2 find the same two orbits of 4:1
+    (even m), 4e-7 apart (the returns are located on partial steps)."""
+    from eplab.analysis.symmetric_orbits import FAMILIES, TOLERANCE, sampled, symmetric_orbits
+
     P, d = d05
-    chain = d.chain
-    width = d.d_check
-    caps = (0.25 * width, 0.05 * 2 * np.pi * chain.twist.radius / 4)
-    for p in (chain.elliptic[0], chain.hyperbolic[0]):
-        star, *_ = newton(P, p.xy[None], chain.returns, caps, 1e-6, 1e-14)  # polished to the floor
-        x = p.xy[None] + 0.02 * width * np.array([0.6, 0.8])
-        errors = [np.hypot(*(x[0] - star[0]))]
-        for _ in range(4):  # one Newton step at a time, measuring the distance to the fixed point
-            x, *_ = newton(P, x, chain.returns, caps, 1e-6, 1e-14, iterations=1)
-            errors.append(np.hypot(*(x[0] - star[0])))
-        e = np.array(errors)
-        assert e[3] < 1e-10, errors  # from 0.02 island widths to the jitter floor (~1e-12) in three steps
-        above = e[1:] > 1e-10  # the steps that land above the floor
-        assert above.sum() >= 2
-        # quadratic: e_(n+1) <= C e_n^2, C measured 1..31 here; at the first step's rate a linear
-        # iteration would leave 1e-6 (elliptic) and 7e-5 (hyperbolic) after the second, not 3e-7
-        assert np.all(e[1:][above] <= 50.0 * e[:-1][above] ** 2), errors
+    orbits = [o for o in symmetric_orbits(P, R41) if abs(np.hypot(*o.points[0]) - d.chain.twist.radius) < d.d_eps]
+    assert sorted(o.family for o in orbits) == ["R1", "R1", "R2", "R2"]
+    for o in orbits:
+        slots, other = FAMILIES[o.family]
+        assert np.all(np.delete(o.start, list(slots)) == 0.0)
+        assert abs(P.model.energy(o.start[None])[0] - P.energy) < 1e-12
+        back = sampled(P, o.start[None], np.array([o.half_period]))[0, 0]
+        assert abs(back[2]) < 1e3 * TOLERANCE and abs(back[other]) < 1e3 * TOLERANCE
+    r1 = [o.points for o in orbits if o.family == "R1"]
+    for o in (o for o in orbits if o.family == "R2"):
+        gap = min(np.min(np.hypot(*(p[:, None] - o.points[None]).transpose(2, 0, 1))) for p in r1)
+        assert gap < 1e-3 * d.d_eps, gap  # the same orbit: measured 2e-6 of a width apart
 
 
 def test_the_separatrices_close_on_the_neighbouring_saddles(d05):

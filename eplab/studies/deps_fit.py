@@ -169,7 +169,7 @@ def measure(task: Task, report=None) -> dict[str, Any]:
             {"kind": p.kind, "xy": p.xy.tolist(), "trace": p.trace,
              "eigenvalues": [complex(v).real if abs(complex(v).imag) < 1e-14 else [complex(v).real, complex(v).imag]
                              for v in p.eigenvalues],
-             "newton_residuals": list(p.residuals)}
+             "residuals": list(p.residuals)}
             for p in chain.elliptic + chain.hyperbolic
         ],
         separatrices=[{"side": s.side, "closure": s.closure, "points": resample(s.points, STRIP_POINTS).tolist()}
