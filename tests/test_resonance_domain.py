@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from eplab.analysis.periodic_orbits import pendulum_width
-from eplab.analysis.resonance_domain import CLOSURE, resonance_domain
+from eplab.analysis.periodic_orbits import jacobian, pendulum_width
+from eplab.analysis.resonance_domain import CLOSURE, chain_frame, island_length, resonance_domain
 from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
 from eplab.methods import get_method
@@ -42,12 +42,30 @@ def test_the_4_1_chain_has_four_elliptic_and_four_hyperbolic_points_of_p4(d05):
     for p in chain.elliptic + chain.hyperbolic:
         # P is area-preserving: det DM = 1 to the finite-difference accuracy
         assert abs(np.prod(p.eigenvalues).real - 1.0) < 1e-5
-        # and each is a fixed point of M = P^(k q), on the chain's radius
-        assert np.hypot(*(P(p.xy, chain.returns)[0] - p.xy)) < 1e-8
+        # and each is a fixed point of M = P^(k q), on the chain's radius: to round-off where it
+        # was polished, to the partial-step error of its return where it is an image (2e-7)
+        polished = len(p.residuals) == 3
+        assert np.hypot(*(P(p.xy, chain.returns)[0] - p.xy)) < (1e-8 if polished else 1e-6)
         assert abs(np.hypot(*p.xy) - chain.twist.radius) < d.d_eps
+    # DM at a point is conjugated from its orbit's polished point; M's own differences agree
+    for p in chain.elliptic + chain.hyperbolic:
+        J = jacobian(P, p.xy, chain.returns, 1e-6)[0]
+        assert abs(np.trace(J) - p.trace) < 1e-3 * abs(p.trace - 2.0), (np.trace(J), p.trace)
+    # one point of each orbit, and the first island's two saddles, were polished
+    assert sum(len(p.residuals) == 3 for p in chain.elliptic + chain.hyperbolic) in (3, 4)
     # elliptic and hyperbolic points alternate around the chain
     kinds = [p.kind for p in sorted(chain.elliptic + chain.hyperbolic, key=lambda p: p.angle)]
     assert all(a != b for a, b in zip(kinds, kinds[1:] + kinds[:1]))
+
+
+def test_a_wide_chain_far_from_a_circle_is_found():
+    """4:3 at eps = e^-0.5: the chain's points lie at r = 0.75 to 1.33 about the twist's radius
+    0.85 on the ray, and all of them are found."""
+    _, d = domain(0.6065307, dt=0.025, resonance=Resonance.parse("4:3"))
+    radii = [np.hypot(*p.xy) for p in d.chain.elliptic + d.chain.hyperbolic]
+    assert (len(d.chain.elliptic), len(d.chain.hyperbolic)) == (4, 4)
+    assert np.ptp(radii) > 0.4 and abs(d.chain.twist.radius - 0.85) < 0.01
+    assert abs(d.d_check / d.d_eps - 1.0) < 0.05  # the pendulum width: -3.7%
 
 
 def test_the_chains_orbits_start_on_a_fixed_set_and_return_to_it(d05):
@@ -76,10 +94,13 @@ def test_the_separatrices_close_on_the_neighbouring_saddles(d05):
     assert len(d.separatrices) == 2 * 4  # outer and inner of every island
     for s in d.separatrices:
         assert s.closure <= CLOSURE
-    saddles = np.array([h.xy for h in d.chain.hyperbolic])
-    for s in d.separatrices[:2]:  # the traced pair: each runs from one saddle to the next
-        ends = [np.min(np.hypot(*(saddles - s.points[i]).T)) for i in (0, -1)]
-        assert max(ends) < 0.1 * d.d_eps
+    # the traced pair runs from one saddle to the next: each end within CLOSURE of a saddle in
+    # the island's scales (widths across the chain, lengths along it), the last kept image being
+    # the one before the image that came within it (measured 1.0003 CLOSURE)
+    scales = [chain_frame(h) / [[island_length(d.chain)], [d.d_eps]] for h in d.chain.hyperbolic]
+    for s in d.separatrices[:2]:
+        for end in (s.points[0], s.points[-1]):
+            assert min(np.hypot(*(F @ (end - h.xy))) for F, h in zip(scales, d.chain.hyperbolic)) < 1.05 * CLOSURE
     assert d.flags == []
 
 

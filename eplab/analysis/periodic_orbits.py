@@ -22,7 +22,8 @@ from eplab.model import Resonance
 
 TARGET_LIBRATION = 0.1  # k omega_0: libration angle per evaluation of M
 MEASURABLE = 1e-2  # |tr DM - 2| at which k stops doubling: (k omega_0)^2, far above the jitter
-CHAIN_REACH = 0.25  # a symmetric orbit belongs to the chain within this fraction of r_max of its radius
+POLISH_STEPS = 4  # Newton steps on M at most
+CHAIN_REACH = 0.25  # a symmetric orbit belongs to the chain when its mean radius is this close (in r_max)
 
 
 def polar(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -108,7 +109,7 @@ class PeriodicPoint:
     trace: float
     eigenvalues: np.ndarray
     eigenvectors: np.ndarray  # columns
-    residuals: tuple[float, float]  # |G| of the orbit's shooting; |M(x) - x| before the polishing step
+    residuals: tuple  # |G| of its orbit's shooting; where it was polished, |M(x) - x| before and after
 
     @property
     def angle(self) -> float:
@@ -125,17 +126,49 @@ def jacobian(P: SectionMap, xy: np.ndarray, returns: int, h: float, centre: bool
     return (J, images[:, 4]) if centre else J
 
 
-def classify(P: SectionMap, xy: np.ndarray, returns: int, h: float, residual: float) -> PeriodicPoint:
-    """The periodic point near xy polished by one Newton step on M = P^returns (the shooting's
-    orbit is periodic to the partial-step error of its returns, 1e-5 widths for 4:1 at
-    dt = 0.05; the step squares that), and its kind from DM there."""
-    J, image = jacobian(P, xy, returns, h, centre=True)
-    J, miss = J[0], image[0] - np.asarray(xy, dtype=float)
-    x = np.asarray(xy, dtype=float) - np.linalg.solve(J - np.eye(2), miss)
+def periodic_point(x: np.ndarray, J: np.ndarray, residuals: tuple) -> PeriodicPoint:
+    """The periodic point x of M with DM = J: its kind from the trace, its eigen-decomposition."""
     values, vectors = np.linalg.eig(J)
     trace = float(np.trace(J))
-    return PeriodicPoint(x, "elliptic" if abs(trace) < 2.0 else "hyperbolic", trace, values, vectors,
-                         (residual, float(np.hypot(*miss))))  # fmt: skip
+    return PeriodicPoint(x, "elliptic" if abs(trace) < 2.0 else "hyperbolic", trace, values, vectors, residuals)
+
+
+def polish(P: SectionMap, xy: np.ndarray, returns: int, h: float):
+    """Newton on M = P^returns from the points xy (n, 2): the points, DM there, and the largest
+    miss |M(x) - x| before and after. The shooting's orbit is periodic to the partial-step
+    error of its returns (1e-5 widths for 4:1 at dt = 0.05), which M's libration stretches
+    along a thin chain: 0.16 widths for 6:1 at e^-3, where DM taken there gave the traces of
+    one orbit's points from 1.985 to 1.994. Steps go on while they halve the largest miss, at
+    most POLISH_STEPS."""
+    x = np.asarray(xy, dtype=float).reshape(-1, 2)
+    J, image = jacobian(P, x, returns, h, centre=True)
+    first = last = np.hypot(*(image - x).T)
+    for _ in range(POLISH_STEPS):
+        step = np.linalg.solve(J - np.eye(2), (image - x)[..., None])[..., 0]
+        J_new, image_new = jacobian(P, x - step, returns, h, centre=True)
+        miss = np.hypot(*(image_new - x + step).T)
+        if not miss.max() < 0.5 * last.max():
+            break
+        x, J, image, last = x - step, J_new, image_new, miss
+    return x, J, first, last
+
+
+def orbit_of(P: SectionMap, x: np.ndarray, q: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """The q points P^j x, j < q, and DP^j at x (central differences): DM at P^j x is then
+    DP^j DM DP^-j, with no evaluation of M."""
+    offsets = np.array([[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h], [0.0, 0.0]])
+    images = P.advance(P.lift(x[None] + offsets), q - 1)[0]  # (5, q - 1, 2)
+    D = np.stack([(images[0] - images[1]) / (2 * h), (images[2] - images[3]) / (2 * h)], axis=-1)
+    return np.concatenate([x[None], images[4]]), np.concatenate([np.eye(2)[None], D])
+
+
+def distinct_orbits(orbits: list, separation: float) -> list:
+    """One of each orbit: for even m, R1 and R2 find the same orbits (4e-7 apart)."""
+    out = []
+    for o in orbits:
+        if all(np.min(np.hypot(*(p.points - o.points[0]).T)) > separation for p in out):
+            out.append(o)
+    return out
 
 
 @dataclass(frozen=True)
@@ -184,14 +217,27 @@ def distinct(points: np.ndarray, separation: float, index: bool = False):
     return keep if index else points[keep]
 
 
+def island_saddles(e: PeriodicPoint, hyperbolic: list[PeriodicPoint]) -> tuple:
+    """The saddles on either side of the elliptic point e, by angle (before, after); or () when
+    the saddles do not alternate with the elliptic points."""
+    offset = lambda h: wrap(h.angle - e.angle)
+    below = [h for h in hyperbolic if offset(h) < 0]
+    above = [h for h in hyperbolic if offset(h) > 0]
+    if not below or not above:
+        return ()
+    return max(below, key=offset), min(above, key=offset)
+
+
 def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: float, fd_step: float = 1e-6,
                k_max: int = 1 << 16) -> Chain:  # fmt: skip
-    """The chain's elliptic and hyperbolic points: the symmetric orbits within CHAIN_REACH of the
-    twist's radius (and their images under the point reflection for odd m), classified at the
+    """The chain's elliptic and hyperbolic points: the symmetric orbits whose mean radius is
+    within CHAIN_REACH of the twist's (a wide chain is no circle: 4:3 at e^-0.5 spans r = 0.75
+    to 1.33 about 0.85), with their images under the point reflection for odd m, classified at the
     k where k omega_0 is TARGET_LIBRATION. omega_0 comes from tr DM at the first k of 1, 2, 4,
     ... where some |tr DM - 2| reaches MEASURABLE."""
     orbits = [o for o in symmetric_orbits(P, resonance)
-              if np.all(np.abs(np.hypot(*o.points.T) - twist.radius) < CHAIN_REACH * radius_max)]  # fmt: skip
+              if abs(np.mean(np.hypot(*o.points.T)) - twist.radius) < CHAIN_REACH * radius_max]  # fmt: skip
+    orbits = distinct_orbits(orbits, 1e-4 * radius_max)
     if not orbits:
         raise EplabError(f"{resonance}: no symmetric periodic orbit of period {resonance.period} near the chain")
     q = resonance.period
@@ -212,11 +258,20 @@ def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: fl
             f"{resonance}: the chain needs M = P^(k q) with k = {target} > k_max = {k_max} (libration "
             f"{omega:.3g} per P^{q}; the cost grows like eps^(-N/2)): raise k_max to measure it"
         )
-    every = [(x, o.residual) for o in orbits for x in o.points]
-    if resonance.islands > q:  # odd m: the chain is two P-orbits, point reflections of each other
-        every += [(-x, r) for x, r in every]
-    keep = distinct(np.array([x for x, _ in every]), 1e-4 * radius_max, index=True)  # one orbit found on both sets
-    chain = [classify(P, every[i][0], target * q, fd_step, every[i][1]) for i in keep]
+    # one point of each orbit polished on M; the others are its images under P, and under the
+    # point reflection for odd m (whose chain is two P-orbits), with DM conjugated there. An
+    # image is M's fixed point only to the partial-step error of its return (2e-7 for 4:1 at
+    # dt = 0.05): the two saddles of the first island, where its separatrices start, are polished too
+    x, J, first, last = polish(P, np.array([o.points[0] for o in orbits]), target * q, fd_step)
+    chain = []
+    for o, x0, J0, before, after in zip(orbits, x, J, first, last):
+        for j, (xj, D) in enumerate(zip(*orbit_of(P, x0, q, fd_step))):
+            Jj = D @ J0 @ np.linalg.inv(D)
+            residuals = (o.residual, float(before), float(after)) if j == 0 else (o.residual,)
+            chain += [periodic_point(xj, Jj, residuals)]
+            if resonance.islands > q:
+                chain += [periodic_point(-xj, Jj, (o.residual,))]
+    chain = [chain[i] for i in distinct(np.array([p.xy for p in chain]), 1e-4 * radius_max, index=True)]
     elliptic = [p for p in chain if p.kind == "elliptic"]
     hyperbolic = [p for p in chain if p.kind == "hyperbolic"]
     n = resonance.islands
@@ -225,4 +280,10 @@ def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: fl
             f"{resonance}: found {len(elliptic)} elliptic and {len(hyperbolic)} hyperbolic points of P^{q}, "
             f"expected {n} of each (a secondary chain of the same period, or a chaotic layer)"
         )
+    island = [i for i, h in enumerate(hyperbolic)
+              if len(h.residuals) == 1 and any(h is s for s in island_saddles(elliptic[0], hyperbolic))]  # fmt: skip
+    if island:
+        x, J, first, last = polish(P, np.array([hyperbolic[i].xy for i in island]), target * q, fd_step)
+        for i, xi, Ji, before, after in zip(island, x, J, first, last):
+            hyperbolic[i] = periodic_point(xi, Ji, (hyperbolic[i].residuals[0], float(before), float(after)))
     return Chain(resonance, target, twist, elliptic, hyperbolic)

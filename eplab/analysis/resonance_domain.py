@@ -23,6 +23,7 @@ from eplab.analysis.periodic_orbits import (
     PeriodicPoint,
     find_chain,
     images,
+    island_saddles,
     locate_resonance,
     pendulum_width,
     polar,
@@ -32,15 +33,22 @@ from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
 from eplab.model import Resonance
 
-# The first seed's distance from the saddle: the smaller of SEED_DISTANCE island lengths and
-# SEED_WIDTHS widths. Seeds half a width out leave the linear regime (3:1 missed the next saddle
-# by a third of a width); seeds 0.02 widths out sit within the crossings' jitter of the saddle
-# (at dt = 0.05 a continuous orbit from 4:3's Newton saddle at eps = 0.12 is 1e-5 off it after two M).
+# The first seed's distance from the saddle: the smaller of SEED_DISTANCE island lengths and the
+# distance at which its offset across the chain is SEED_WIDTHS widths. Seeds half a width out leave the
+# linear regime (3:1 missed the next saddle by a third of a width); seeds 0.02 widths out sit
+# within the crossings' jitter of the saddle (at dt = 0.05 a continuous orbit from 4:3's saddle
+# at eps = 0.12 is 1e-5 off it after two M). A thin island's unstable direction is nearly
+# tangent to the chain: 0.15 widths along it (not across) put 6:1's seed at e^-3 within the
+# saddle's own error, where it crept for 1000 M without leaving.
 SEED_DISTANCE = 1e-3
 SEED_WIDTHS = 0.15
 SEED_SPACING = 1.03  # growth factor between neighbouring seeds (and P^q images) along a branch
 CHECK_TOLERANCE = 0.05  # pendulum width against d_eps, relative
-CLOSURE = 0.05  # a branch stops within this fraction of d_eps of the next saddle (flagged beyond twice that)
+# a branch stops this close to the next saddle in the island's scales (widths across the chain,
+# lengths along it; flagged beyond 0.1): the last 2% of an island's length, where its width
+# falls to zero, took a third of a thin island's trace when it ran to 0.05 widths
+CLOSURE = 0.02
+FLAGGED_CLOSURE = 0.1
 RESAMPLE = 20_000  # points per branch, evenly in arc length, for the islands' widths
 
 
@@ -50,7 +58,7 @@ class Separatrix:
 
     side: str  # outer | inner
     points: np.ndarray  # (n, 2)
-    closure: float  # closest approach to the neighbouring saddle, in units of the island width
+    closure: float  # closest approach to the neighbouring saddle: widths across the chain, island lengths along
 
 
 @dataclass(frozen=True)
@@ -74,6 +82,21 @@ def unstable(point: PeriodicPoint, k: int) -> tuple[np.ndarray, float]:
     return v / np.hypot(*v), float(np.abs(point.eigenvalues[i]) ** (1.0 / k))
 
 
+def chain_frame(point: PeriodicPoint) -> np.ndarray:
+    """Unit vectors along and across the chain at a saddle (rows): along is the bisector of its
+    unstable and stable directions, which for a thin island are nearly parallel."""
+    i = int(np.argmax(np.abs(point.eigenvalues)))
+    u, w = (np.real(point.eigenvectors[:, j]) for j in (i, 1 - i))
+    u, w = u / np.hypot(*u), w / np.hypot(*w)
+    along = u + np.sign(np.dot(u, w)) * w
+    along /= np.hypot(*along)
+    return np.array([along, [-along[1], along[0]]])
+
+
+def island_length(chain: Chain) -> float:
+    return 2 * np.pi * chain.twist.radius / chain.resonance.islands
+
+
 def seed_branch(chain: Chain, start: PeriodicPoint, target: PeriodicPoint, width: float) -> np.ndarray:
     """Seeds on one fundamental segment of start's unstable branch that leaves towards target.
 
@@ -82,9 +105,9 @@ def seed_branch(chain: Chain, start: PeriodicPoint, target: PeriodicPoint, width
     v, lam = unstable(start, chain.k)
     a0 = start.angle
     sign = np.sign(wrap(target.angle - a0)) * np.sign(np.dot(v, [-np.sin(a0), np.cos(a0)]))
-    length = 2 * np.pi * chain.twist.radius / chain.resonance.islands
+    length = island_length(chain)
     n = int(np.clip(np.ceil(np.log(lam) / np.log(SEED_SPACING)), 1, 64))  # one when P^q barely stretches
-    s = min(SEED_DISTANCE * length, SEED_WIDTHS * width) * lam ** (np.arange(n) / n)
+    s = min(SEED_DISTANCE * length, SEED_WIDTHS * width / max(abs(chain_frame(start)[1] @ v), 1e-12)) * lam ** (np.arange(n) / n)
     return start.xy + sign * s[:, None] * v
 
 
@@ -92,13 +115,16 @@ def trace_branches(P: SectionMap, chain: Chain, pairs, sides, width: float, max_
     """The unstable branch of each start saddle towards its target saddle, all in one ensemble.
 
     Every seed's continuous trajectory is followed by P^q until it passes the target's angle,
-    comes within CLOSURE widths of it, or has passed its closest approach (beyond that the
+    comes within CLOSURE of it in the island's scales, or has passed its closest approach (beyond that the
     orbit returns along the target's other branch)."""
     q, k = chain.resonance.period, chain.k
     seeds = [seed_branch(chain, a, b, width) for a, b in pairs]
     owner = np.concatenate([np.full(len(x), i) for i, x in enumerate(seeds)])
     start = np.array([pairs[i][0].angle for i in owner])
     target = np.array([pairs[i][1].xy for i in owner])
+    # the miss in the island's own scales: a thin island's branch turns back 1e-3 lengths short of
+    # the saddle (inside the separatrix by the seed's error), two widths away along the chain
+    scale = np.array([chain_frame(pairs[i][1]) / [[island_length(chain)], [width]] for i in owner])
     span = wrap(np.array([pairs[i][1].angle for i in owner]) - start)
     states = P.lift(np.concatenate(seeds))
     kept = [np.concatenate(seeds)[None]]
@@ -113,9 +139,10 @@ def trace_branches(P: SectionMap, chain: Chain, pairs, sides, width: float, max_
         points, ok = P.advance(sub, k * q, stride=q)  # (live, k, 2): every P^q image
         states[live] = sub
         dist = np.hypot(*(points - target[live, None]).transpose(2, 0, 1))
+        miss = np.hypot(*np.einsum("oij,okj->iok", scale[live], points - target[live, None]))
         receding = np.diff(np.concatenate([previous[live, None], dist], axis=1), axis=1) > 0
         progress = np.sign(span[live, None]) * wrap(polar(points)[1] - start[live, None])
-        past = (progress >= np.abs(span[live, None])) | (dist < CLOSURE * width) | ~np.isfinite(dist)
+        past = (progress >= np.abs(span[live, None])) | (miss < CLOSURE) | ~np.isfinite(dist)
         past |= receding & (dist < 0.1 * np.abs(span[live, None]) * chain.twist.radius)
         first = np.where(past.any(axis=1), past.argmax(axis=1), k)
         block = np.full((k, len(owner), 2), np.nan)
@@ -123,7 +150,7 @@ def trace_branches(P: SectionMap, chain: Chain, pairs, sides, width: float, max_
             block[: first[j], i] = points[j, : first[j]]
         kept.append(block)
         previous[live] = dist[:, -1]
-        np.minimum.at(closest, owner[live], np.nanmin(dist, axis=1, initial=np.inf))
+        np.minimum.at(closest, owner[live], np.nanmin(miss, axis=1, initial=np.inf))
         alive[live[(first < k) | ~ok]] = False
     else:
         raise EplabError(
@@ -134,13 +161,14 @@ def trace_branches(P: SectionMap, chain: Chain, pairs, sides, width: float, max_
     for i, side in enumerate(sides):
         pts = branches[:, owner == i].reshape(-1, 2)
         pts = pts[np.isfinite(pts).all(axis=1)]
-        out.append(Separatrix(side, pts, float(closest[i] / width)))
+        out.append(Separatrix(side, pts, float(closest[i])))
     return out
 
 
-def radial_width(outer: np.ndarray, inner: np.ndarray, centre: float, grid: int = 512) -> tuple[float, bool]:
-    """max over theta of r_o - r_i on the angles both branches cover; and whether each branch
-    is single-valued in theta (monotone along the branch), as r(theta) must be."""
+def radial_width(outer: np.ndarray, inner: np.ndarray, centre: float) -> tuple[float, bool]:
+    """max over theta of r_o - r_i on the angles both branches cover, at every angle either
+    branch has a point; and whether each branch is single-valued in theta (monotone along the
+    branch), as r(theta) must be."""
     curves = []
     monotone = True
     for pts in (outer, inner):
@@ -155,7 +183,8 @@ def radial_width(outer: np.ndarray, inner: np.ndarray, centre: float, grid: int 
     hi = min(curves[0][0][-1], curves[1][0][-1])
     if not hi > lo:
         return float("nan"), False
-    theta = np.linspace(lo, hi, grid)
+    theta = np.concatenate([c[0] for c in curves])
+    theta = theta[(theta >= lo) & (theta <= hi)]
     d = np.interp(theta, *curves[0]) - np.interp(theta, *curves[1])
     return float(d.max()), monotone
 
@@ -184,13 +213,10 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
             chain = find_chain(P, resonance, twist, r_max, k_max=k_max)
             d_check = pendulum_width(resonance, chain.libration, twist.slope)
     # the island of the first elliptic point, between its two neighbouring saddles
-    e = chain.elliptic[0]
-    offset = lambda h: wrap(h.angle - e.angle)
-    below = [h for h in chain.hyperbolic if offset(h) < 0]
-    above = [h for h in chain.hyperbolic if offset(h) > 0]
-    if not below or not above:
+    saddles = island_saddles(chain.elliptic[0], chain.hyperbolic)
+    if not saddles:
         raise EplabError(f"{resonance}: the saddles do not alternate with the elliptic points")
-    before, after = max(below, key=offset), min(above, key=offset)
+    before, after = saddles
     a, b = (before, after) if twist.slope > 0 else (after, before)
     outer, inner = trace_branches(P, chain, [(a, b), (b, a)], ["outer", "inner"], d_check)
     widths = []
@@ -206,8 +232,8 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
             flags.append("r(theta) not single-valued")
     d_eps = float(np.nanmax(widths))
     for s in (outer, inner):
-        if s.closure > 2 * CLOSURE:
-            flags.append(f"{s.side} separatrix misses the next saddle by {s.closure:.2g} widths")
+        if s.closure > FLAGGED_CLOSURE:
+            flags.append(f"{s.side} separatrix misses the next saddle by {s.closure:.2g} (widths across, lengths along)")
     if abs(d_check - d_eps) > CHECK_TOLERANCE * d_eps:
         flags.append(f"pendulum width differs by {100 * (d_check / d_eps - 1):+.1f}%")
     return ResonanceDomain(resonance, P.model.eps, P.energy, P.dt, chain, separatrices, widths, d_eps, d_check, flags)
