@@ -13,7 +13,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
 import numba
@@ -153,23 +153,32 @@ _CORES = numba.config.NUMBA_NUM_THREADS
 def on_every_core(function, jobs: list) -> None:
     """function(job) for every job in spawned processes, one per core: for compiling, which
     numba does one function at a time in a process. In this process if one core or job, or
-    in a daemon process (a dask worker), which may have no children."""
+    in a daemon process (a dask worker), which may have no children. A job whose function
+    returns a name is said in the log as it finishes, so a first run's wait shows progress."""
+    start = time.perf_counter()
+
+    def finished(name) -> None:
+        if name:
+            log.info("compiled %s (%.1f s)", name, time.perf_counter() - start)
+
     if len(jobs) < 2 or _CORES < 2 or multiprocessing.current_process().daemon:
         for job in jobs:
-            function(job)
+            finished(function(job))
         return
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(min(_CORES, len(jobs)), mp_context=context, initializer=_quiet) as pool:
-        list(pool.map(function, jobs))
+        for future in as_completed([pool.submit(function, job) for job in jobs]):
+            finished(future.result())
 
 
 def _quiet() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt stops
 
 
-def _compile(job) -> None:
+def _compile(job) -> str:
     model, method, X, t_end, dt, probe = job
     _warm_up(model, method, X, t_end, dt, probe, np.asarray(probe.samples, dtype=float))
+    return method.name
 
 
 def integrate(model: Model, method, x0, t_end: float, **options) -> Trajectory:

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import logging
 import os
 import subprocess
 import sys
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 
 from eplab import kernels
-from eplab.integration import Probe, integrate
+from eplab.integration import Probe, integrate, on_every_core
 from eplab.methods import METHODS
 from eplab.methods.base import Composition, RungeKutta, compose, tableau_rows
 from eplab.model import Model, Resonance
@@ -143,3 +144,12 @@ def test_numba_cache_dir_holds_the_machine_code_when_set(tmp_path):
     assert list((tmp_path / "numba").rglob("eplab_model_d5_*.run_fixed-*.nbi"))
     warm = finish(fresh_run(tmp_path / "eplab", tmp_path / "numba"))
     assert (warm["hits"], warm["misses"]) == (3, 0)
+
+
+def test_a_first_run_says_each_compile_as_it_finishes(caplog):
+    """The wait before a first run's progress shows: each job that returns a name is logged as
+    it finishes, from the spawned processes that compile one method per core."""
+    with caplog.at_level(logging.INFO, logger="eplab.integration"):
+        on_every_core(os.path.basename, ["/kernels/si", "/kernels/rk4"])
+    said = sorted(r.getMessage().split(" (")[0] for r in caplog.records)
+    assert said == ["compiled rk4", "compiled si"]
