@@ -68,6 +68,13 @@ def test_a_wide_chain_far_from_a_circle_is_found():
     assert abs(d.d_check / d.d_eps - 1.0) < 0.05  # the pendulum width: -3.7%
 
 
+def test_separatrices_that_bound_no_island_are_a_failure_not_a_width():
+    """2:3 at e^-1.7 (N = 5): the traced outer branch runs inside the inner one. That is one
+    line saying so, not a negative d_eps."""
+    with pytest.raises(EplabError, match="bound no island"):
+        domain(0.1826835, dt=0.025, resonance=Resonance.parse("2:3"))
+
+
 def test_the_chains_orbits_start_on_a_fixed_set_and_return_to_it(d05):
     """Each symmetric orbit starts on Fix(R1) or Fix(R2) on H = E0 and is back on the same set
     half a period later, to the shooting's tolerance; R1 and R2 find the same two orbits of 4:1

@@ -231,6 +231,11 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
         if not monotone and "r(theta) not single-valued" not in flags:
             flags.append("r(theta) not single-valued")
     d_eps = float(np.nanmax(widths))
+    if not d_eps > 0:  # 2:3 and 2:7 at e^-1.7 gave -0.021 and -1.6e-4
+        raise EplabError(
+            f"{resonance}: the traced separatrices bound no island (max r_o - r_i = {d_eps:.3g}): "
+            "the outer branch runs inside the inner one"
+        )
     for s in (outer, inner):
         if s.closure > FLAGGED_CLOSURE:
             flags.append(f"{s.side} separatrix misses the next saddle by {s.closure:.2g} (widths across, lengths along)")
