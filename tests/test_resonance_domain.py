@@ -172,7 +172,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
 def short_fit(tmp_path_factory):
     out = tmp_path_factory.mktemp("fit")
     args = ["run", "deps-fit", "--set", "resonances=4:1", "--set", "eps=[0.03, 0.04, 0.05]", "--set", "fit_points=3",
-            "--set", f"cache={out / 'cache'}",
+            "--dt", "0.05", "--set", f"cache={out / 'cache'}",
             "--out", str(out), "--json"]  # fmt: skip
     p = eplab(*args)
     assert p.returncode == 0, p.stderr
@@ -276,7 +276,8 @@ def test_only_eps_squared_E0_enters_the_dynamics(full):
 
 def test_deps_fit_puts_the_full_model_beside_the_truncated_one(tmp_path):
     args = ["run", "deps-fit", "--set", "resonances=4:1", "--set", "eps=[0.05, 0.082085, 0.1224564]", "--set",
-            "fit_points=3", "--set", "model=both", "--set", f"cache={tmp_path / 'cache'}", "--out", str(tmp_path)]
+            "fit_points=3", "--set", "model=both", "--dt", "0.05", "--set", f"cache={tmp_path / 'cache'}",
+            "--out", str(tmp_path)]  # fmt: skip
     p = eplab(*args, "--json")
     assert p.returncode == 0, p.stderr
     summary = json.loads(p.stdout)
