@@ -34,10 +34,10 @@ from eplab.errors import EplabError
 from eplab.model import Resonance
 
 # The first seed's distance from the saddle: the smaller of SEED_DISTANCE island lengths and the
-# distance at which its offset across the chain is SEED_WIDTHS widths. Seeds half a width out leave the
-# linear regime (3:1 missed the next saddle by a third of a width); seeds 0.02 widths out sit
-# within the crossings' jitter of the saddle (at dt = 0.05 a continuous orbit from 4:3's saddle
-# at eps = 0.12 is 1e-5 off it after two M). A thin island's unstable direction is nearly
+# distance at which its offset across the chain is SEED_WIDTHS widths. Seeds half a width out
+# leave the linear regime (3:1 missed the next saddle by a third of a width); seeds 0.02 widths
+# out sit within the crossings' jitter of the saddle (at dt = 0.05 a continuous orbit from 4:3's
+# saddle at eps = 0.12 is 1e-5 off it after two M). A thin island's unstable direction is nearly
 # tangent to the chain: 0.15 widths along it (not across) put 6:1's seed at e^-3 within the
 # saddle's own error, where it crept for 1000 M without leaving.
 SEED_DISTANCE = 1e-3
@@ -58,7 +58,7 @@ class Separatrix:
 
     side: str  # outer | inner
     points: np.ndarray  # (n, 2)
-    closure: float  # closest approach to the neighbouring saddle: widths across the chain, island lengths along
+    closure: float  # closest approach to the next saddle: in widths across the chain, lengths along it
 
 
 @dataclass(frozen=True)
@@ -107,7 +107,8 @@ def seed_branch(chain: Chain, start: PeriodicPoint, target: PeriodicPoint, width
     sign = np.sign(wrap(target.angle - a0)) * np.sign(np.dot(v, [-np.sin(a0), np.cos(a0)]))
     length = island_length(chain)
     n = int(np.clip(np.ceil(np.log(lam) / np.log(SEED_SPACING)), 1, 64))  # one when P^q barely stretches
-    s = min(SEED_DISTANCE * length, SEED_WIDTHS * width / max(abs(chain_frame(start)[1] @ v), 1e-12)) * lam ** (np.arange(n) / n)
+    across = max(abs(chain_frame(start)[1] @ v), 1e-12)
+    s = min(SEED_DISTANCE * length, SEED_WIDTHS * width / across) * lam ** (np.arange(n) / n)
     return start.xy + sign * s[:, None] * v
 
 
@@ -115,8 +116,8 @@ def trace_branches(P: SectionMap, chain: Chain, pairs, sides, width: float, max_
     """The unstable branch of each start saddle towards its target saddle, all in one ensemble.
 
     Every seed's continuous trajectory is followed by P^q until it passes the target's angle,
-    comes within CLOSURE of it in the island's scales, or has passed its closest approach (beyond that the
-    orbit returns along the target's other branch)."""
+    comes within CLOSURE of it in the island's scales, or has passed its closest approach
+    (beyond that the orbit returns along the target's other branch)."""
     q, k = chain.resonance.period, chain.k
     seeds = [seed_branch(chain, a, b, width) for a, b in pairs]
     owner = np.concatenate([np.full(len(x), i) for i, x in enumerate(seeds)])
