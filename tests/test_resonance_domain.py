@@ -44,15 +44,14 @@ def test_the_4_1_chain_has_four_elliptic_and_four_hyperbolic_points_of_p4(d05):
         assert abs(np.prod(p.eigenvalues).real - 1.0) < 1e-5
         # and each is a fixed point of M = P^(k q), on the chain's radius: to round-off where it
         # was polished, to the partial-step error of its return where it is an image (2e-7)
-        polished = len(p.residuals) == 3
-        assert np.hypot(*(P(p.xy, chain.returns)[0] - p.xy)) < (1e-8 if polished else 1e-6)
+        assert np.hypot(*(P(p.xy, chain.returns)[0] - p.xy)) < (1e-8 if p.polished else 1e-6)
         assert abs(np.hypot(*p.xy) - chain.twist.radius) < d.d_eps
     # DM at a point is conjugated from its orbit's polished point; M's own differences agree
     for p in chain.elliptic + chain.hyperbolic:
         J = jacobian(P, p.xy, chain.returns, 1e-6)[0]
         assert abs(np.trace(J) - p.trace) < 1e-3 * abs(p.trace - 2.0), (np.trace(J), p.trace)
     # one point of each orbit, and the first island's two saddles, were polished
-    assert sum(len(p.residuals) == 3 for p in chain.elliptic + chain.hyperbolic) in (3, 4)
+    assert sum(p.polished for p in chain.elliptic + chain.hyperbolic) in (3, 4)
     # elliptic and hyperbolic points alternate around the chain
     kinds = [p.kind for p in sorted(chain.elliptic + chain.hyperbolic, key=lambda p: p.angle)]
     assert all(a != b for a, b in zip(kinds, kinds[1:] + kinds[:1]))

@@ -115,6 +115,10 @@ class PeriodicPoint:
     def angle(self) -> float:
         return float(np.arctan2(self.xy[1], self.xy[0]))
 
+    @property
+    def polished(self) -> bool:
+        return len(self.residuals) == 3
+
 
 def jacobian(P: SectionMap, xy: np.ndarray, returns: int, h: float, centre: bool = False):
     """Central-difference DP^returns at each point: one ensemble of 4 orbits per point (5 with
@@ -281,7 +285,7 @@ def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: fl
             f"expected {n} of each (a secondary chain of the same period, or a chaotic layer)"
         )
     island = [i for i, h in enumerate(hyperbolic)
-              if len(h.residuals) == 1 and any(h is s for s in island_saddles(elliptic[0], hyperbolic))]  # fmt: skip
+              if not h.polished and any(h is s for s in island_saddles(elliptic[0], hyperbolic))]  # fmt: skip
     if island:
         x, J, first, last = polish(P, np.array([hyperbolic[i].xy for i in island]), target * q, fd_step)
         for i, xi, Ji, before, after in zip(island, x, J, first, last):

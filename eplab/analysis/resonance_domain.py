@@ -75,19 +75,23 @@ class ResonanceDomain:
     flags: list[str] = field(default_factory=list)
 
 
+def eigendirections(point: PeriodicPoint) -> tuple[np.ndarray, np.ndarray, float]:
+    """A saddle's unit unstable and stable vectors, and its unstable eigenvalue's modulus (per M)."""
+    i = int(np.argmax(np.abs(point.eigenvalues)))
+    u, w = (np.real(point.eigenvectors[:, j]) for j in (i, 1 - i))
+    return u / np.hypot(*u), w / np.hypot(*w), float(np.abs(point.eigenvalues[i]))
+
+
 def unstable(point: PeriodicPoint, k: int) -> tuple[np.ndarray, float]:
     """Unit unstable eigenvector and the eigenvalue per P^q (the k-th root of DM's)."""
-    i = int(np.argmax(np.abs(point.eigenvalues)))
-    v = np.real(point.eigenvectors[:, i])
-    return v / np.hypot(*v), float(np.abs(point.eigenvalues[i]) ** (1.0 / k))
+    u, _, lam = eigendirections(point)
+    return u, lam ** (1.0 / k)
 
 
 def chain_frame(point: PeriodicPoint) -> np.ndarray:
     """Unit vectors along and across the chain at a saddle (rows): along is the bisector of its
     unstable and stable directions, which for a thin island are nearly parallel."""
-    i = int(np.argmax(np.abs(point.eigenvalues)))
-    u, w = (np.real(point.eigenvectors[:, j]) for j in (i, 1 - i))
-    u, w = u / np.hypot(*u), w / np.hypot(*w)
+    u, w, _ = eigendirections(point)
     along = u + np.sign(np.dot(u, w)) * w
     along /= np.hypot(*along)
     return np.array([along, [-along[1], along[0]]])
