@@ -268,6 +268,7 @@ def report(
     files: Annotated[list[Path], typer.Argument(help=".rrd recordings")],
     output: Annotated[Path, typer.Option("-o", "--output", help="the bundle's folder (new, or empty)")],
     replay_: Annotated[bool, typer.Option("--replay", help="replay each run and say whether it is identical")] = False,
+    snapshot_size: Annotated[str, typer.Option(help="the viewer's window for the snapshots, WIDTHxHEIGHT")] = "1600x900",
 ) -> None:
     """Write a review bundle: README.md, figures, recordings, snapshots, comparison.
 
@@ -276,7 +277,7 @@ def report(
     the machine can render one."""
     from eplab import report as reports
 
-    path = reports.make(files, output, replay=replay_, progress=lambda line: typer.echo(f"eplab: {line}", err=True))
+    path = reports.make(files, output, replay=replay_, snapshot_size=snapshot_size, progress=lambda line: typer.echo(f"eplab: {line}", err=True))
     typer.echo(f"bundle: {path}/README.md")
 
 
@@ -295,11 +296,12 @@ def view(
 def snapshot(
     file: Annotated[Path, typer.Argument(help="an .rrd recording")],
     output: Annotated[Path, typer.Option("-o", "--output", help="the PNG to write")],
+    size: Annotated[str, typer.Option(help="the viewer's window, WIDTHxHEIGHT; the PNG is twice that")] = "1600x900",
 ) -> None:
     """Render the recording's blueprint in the real viewer, headless, to a PNG."""
     from eplab import review
 
-    typer.echo(f"snapshot: {review.snapshot(file, output)}")
+    typer.echo(f"snapshot: {review.snapshot(file, output, size)}")
 
 
 @app.command()

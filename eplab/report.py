@@ -40,10 +40,13 @@ def _groups(recordings: list[review.Recorded]) -> list[list[review.Recorded]]:
     return list(groups.values())
 
 
-def make(files: list[Path], target: Path, replay: bool = False, progress=None, snapshots: bool = True) -> Path:
-    """The bundle at target, which must not exist yet (or be an empty folder). progress(line)
-    says what is being made."""
+def make(files: list[Path], target: Path, replay: bool = False, progress=None,
+         snapshot_size: str | None = review.SNAPSHOT_SIZE) -> Path:
+    """The bundle at target, which must not exist yet (or be an empty folder), with snapshots
+    of the viewer's window at snapshot_size (None: none). progress(line) says what is made."""
     progress = progress or (lambda line: None)
+    if snapshot_size is not None:
+        review.window_size(snapshot_size)  # a bad size is refused before anything is made
     recordings = [review.read(f) for f in files]  # each checked: an eplab recording, whole
     stems = [f.stem for f in files]
     if len(set(stems)) < len(stems):
@@ -57,7 +60,7 @@ def make(files: list[Path], target: Path, replay: bool = False, progress=None, s
     except OSError as e:
         raise EplabError(f"{target}: cannot write there ({e.strerror})") from None
     try:
-        text = _bundle(recordings, files, tmp, replay, progress, snapshots)
+        text = _bundle(recordings, files, tmp, replay, progress, snapshot_size)
         (tmp / "README.md").write_text(text, encoding="utf-8")
         if target.exists():
             target.rmdir()  # empty, checked above
@@ -68,7 +71,7 @@ def make(files: list[Path], target: Path, replay: bool = False, progress=None, s
     return target
 
 
-def _bundle(recordings, files, folder: Path, replay: bool, progress, snapshots: bool) -> str:
+def _bundle(recordings, files, folder: Path, replay: bool, progress, snapshot_size: str | None) -> str:
     for sub in ("recordings", "figures", "snapshots"):
         (folder / sub).mkdir()
     info = provenance()
@@ -96,10 +99,10 @@ def _bundle(recordings, files, folder: Path, replay: bool, progress, snapshots: 
         lines += [f"## {file.stem}", "", (f"Recording: [recordings/{file.name}](recordings/{file.name}). "
                                           f"It replays with `eplab replay recordings/{file.name}`; it was made by"), "",
                   f"    {rec.command or '(no command recorded)'}", "", figure_of[rec.path], ""]  # fmt: skip
-        if snapshots:
+        if snapshot_size is not None:
             progress(f"snapshot {file.stem}")
             try:
-                review.snapshot(file, folder / "snapshots" / f"{file.stem}.png")
+                review.snapshot(file, folder / "snapshots" / f"{file.stem}.png", snapshot_size)
                 lines += [f"The viewer, as the recording opens: ![snapshot](snapshots/{file.stem}.png)", ""]
             except EplabError as e:
                 lines += [f"No snapshot from the viewer on this machine: {e}.", ""]

@@ -132,14 +132,27 @@ def view(files: list[Path], port: str = "9876") -> int:
     return subprocess.call([rerun_executable(), "--bind", "127.0.0.1", "--port", port, *map(str, files)])
 
 
-def snapshot(file: Path, out: Path, size: str = "1600x900", timeout: float = 180.0) -> Path:
-    """Render the recording's blueprint in the real viewer under a virtual X server, to a PNG."""
+SNAPSHOT_SIZE = "1600x900"
+
+
+def window_size(size: str) -> tuple[int, int]:
+    """WIDTHxHEIGHT of the viewer's window, in pixels."""
+    match = re.fullmatch(r"([1-9][0-9]{1,4})x([1-9][0-9]{1,4})", size)
+    if match is None:
+        raise EplabError(f"size {size!r}: expected WIDTHxHEIGHT in pixels, e.g. {SNAPSHOT_SIZE}")
+    return int(match[1]), int(match[2])
+
+
+def snapshot(file: Path, out: Path, size: str = SNAPSHOT_SIZE, timeout: float = 180.0) -> Path:
+    """Render the recording's blueprint in the real viewer under a virtual X server, to a PNG
+    of twice the window's size. Software rendering: its time grows with the pixels (20 s at
+    1600x900, 5 s at 640x360 on 2 cores)."""
+    w, h = window_size(size)
     _check_files([file])
     if shutil.which("xvfb-run") is None:
         raise EplabError(f"snapshot needs a virtual X server and Mesa: apt-get install {SNAPSHOT_PACKAGES}")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.stem}.{os.getpid()}.png")
-    w, h = (int(v) for v in size.split("x"))
     # X puts the pointer at the screen's centre; the viewer draws at twice the window's size
     # (3200x1800 for 1600x900), from the top left corner: a screen 5 times the window's size
     # has its centre off the window, so no hover tooltip lands in the picture

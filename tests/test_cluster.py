@@ -16,7 +16,9 @@ from helpers import eplab, start
 from rerun.chunk import RrdReader
 
 DASK = str(Path(sys.executable).parent / "dask")
-FIT = ["run", "deps-fit", "--set", "resonances=4:1", "--set", "fit_points=3", "--json"]
+# tasks of 2-4 s each: the paper's dt (dt/2 = 0.025 for the check), a short layer
+FIT = ["run", "deps-fit", "--set", "resonances=4:1", "--set", "fit_points=3", "--dt", "0.05", "--set", "layer_t=100",
+       "--json"]  # fmt: skip
 
 
 def free_port() -> int:

@@ -91,7 +91,7 @@ def test_a_thin_chain_is_drawn_unrolled(tmp_path):
 
 def test_deps_fit_gives_fig_6(tmp_path):
     s = run(tmp_path, "deps-fit", "--set", "resonances=4:1", "--set", "eps=[0.05,0.082085,0.1224564]",
-            "--set", "fit_points=3", "--set", "cache=")  # fmt: skip
+            "--set", "fit_points=3", "--dt", "0.05", "--set", "layer_t=100", "--set", "cache=")  # fmt: skip
     fig = figures.draw([review.read(s["recording"])])
     (ax,) = [a for a in fig.axes if a.get_visible()]
     assert (ax.get_xlabel(), ax.get_ylabel()) == (r"$\ln \varepsilon$", r"$\ln d_\varepsilon$")

@@ -106,12 +106,24 @@ PROBE_RUN = textwrap.dedent("""
 """)
 
 
-def fresh_run(cache, numba_cache=None):
+# a fresh process that compiles only the model's energy (quicker still), with the same report
+PROBE_ENERGY = textwrap.dedent("""
+    import json
+    from eplab.model import Model, Resonance
+    model = Model(Resonance.parse("4:1"), 0.05, 5)
+    energy = model.energy(model.on_h2_surface(5.0, 0.0, 1.55, 0.0))
+    entry = model.kernels.energy_rows
+    print(json.dumps({"state": energy.ravel().tolist(), "hits": sum(entry.stats.cache_hits.values()),
+                      "misses": sum(entry.stats.cache_misses.values())}))
+""")
+
+
+def fresh_run(cache, numba_cache=None, script=PROBE_RUN):
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     env["EPLAB_CACHE_DIR"] = str(cache)
     if numba_cache is not None:
         env["NUMBA_CACHE_DIR"] = str(numba_cache)
-    return subprocess.Popen([sys.executable, "-c", PROBE_RUN], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)  # fmt: skip
 
 
@@ -139,11 +151,11 @@ def test_two_cold_processes_at_once_then_a_warm_one(tmp_path):
 
 
 def test_numba_cache_dir_holds_the_machine_code_when_set(tmp_path):
-    finish(fresh_run(tmp_path / "eplab", tmp_path / "numba"))
+    cold = finish(fresh_run(tmp_path / "eplab", tmp_path / "numba", PROBE_ENERGY))
     assert not (tmp_path / "eplab" / "kernels" / "__pycache__").exists()
-    assert list((tmp_path / "numba").rglob("eplab_model_d5_*.run_fixed-*.nbi"))
-    warm = finish(fresh_run(tmp_path / "eplab", tmp_path / "numba"))
-    assert (warm["hits"], warm["misses"]) == (3, 0)
+    assert list((tmp_path / "numba").rglob("eplab_model_d5_*.energy_rows-*.nbi"))
+    warm = finish(fresh_run(tmp_path / "eplab", tmp_path / "numba", PROBE_ENERGY))
+    assert (cold["misses"], warm["hits"], warm["misses"], warm["state"]) == (1, 1, 0, cold["state"])
 
 
 def test_a_first_run_says_each_compile_as_it_finishes(caplog):

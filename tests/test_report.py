@@ -26,7 +26,7 @@ def runs(tmp_path_factory):
 @pytest.fixture(scope="module")
 def bundle(runs, tmp_path_factory):
     folder = tmp_path_factory.mktemp("b") / "bundle"
-    p = eplab("report", *map(str, runs), "-o", str(folder), "--replay", timeout=600)
+    p = eplab("report", *map(str, runs), "-o", str(folder), "--replay", "--snapshot-size", "640x360", timeout=600)
     assert p.returncode == 0, p.stderr
     return folder, (folder / "README.md").read_text()
 
@@ -66,6 +66,8 @@ def test_a_bundle_is_never_written_over_or_left_half_made(runs, tmp_path):
     broken.write_bytes(runs[0].read_bytes()[:2000])
     p = eplab("report", str(runs[0]), str(broken), "-o", str(tmp_path / "new"))
     assert p.returncode == 2 and "truncated recording" in p.stderr and not (tmp_path / "new").exists()
+    p = eplab("report", str(runs[0]), "-o", str(tmp_path / "new"), "--snapshot-size", "1600")
+    assert p.returncode == 2 and "expected WIDTHxHEIGHT" in p.stderr and not (tmp_path / "new").exists()
     assert [f.name for f in tmp_path.iterdir() if f.name.startswith(".")] == []
 
     def fail(*args):
@@ -74,7 +76,7 @@ def test_a_bundle_is_never_written_over_or_left_half_made(runs, tmp_path):
     original, report.figures.draw = report.figures.draw, fail
     try:
         with pytest.raises(KeyboardInterrupt):
-            report.make([runs[0]], tmp_path / "stopped", snapshots=False)
+            report.make([runs[0]], tmp_path / "stopped", snapshot_size=None)
     finally:
         report.figures.draw = original
     assert not (tmp_path / "stopped").exists() and not any(f.name.startswith(".stopped") for f in tmp_path.iterdir())

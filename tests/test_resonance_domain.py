@@ -232,7 +232,8 @@ def test_an_interrupted_fit_keeps_its_finished_tasks_and_resumes(tmp_path):
     cache = tmp_path / "cache"
     # 4:1 at 0.05 takes seconds, 3:1 at 0.05 a minute, and 3:1 goes first (the costliest): with
     # three workers 4:1's two tasks finish beside it; interrupt then
-    common = ["--set", "eps=[0.05]", "--set", "fit_points=3", "--set", f"cache={cache}", "--out", str(tmp_path), "--json"]
+    common = ["--set", "eps=[0.05]", "--set", "fit_points=3", "--set", "layer_t=100", "--set", f"cache={cache}",
+              "--out", str(tmp_path), "--json"]  # fmt: skip
     p = helpers.start("run", "deps-fit", "--set", "resonances=4:1,3:1", "--set", "workers=3", *common)
     waiting = {"si 4:1 eps=0.05 dt=0.025: 100%", "si 4:1 eps=0.05 dt=0.0125: 100%"}
     deadline = time.monotonic() + 300
@@ -275,7 +276,8 @@ def test_only_eps_squared_E0_enters_the_dynamics(full):
 
 def test_deps_fit_puts_the_full_model_beside_the_truncated_one(tmp_path):
     args = ["run", "deps-fit", "--set", "resonances=4:1", "--set", "eps=[0.05, 0.082085, 0.1224564]", "--set",
-            "fit_points=3", "--set", "model=both", "--dt", "0.05", "--set", f"cache={tmp_path / 'cache'}",
+            "fit_points=3", "--set", "model=both", "--dt", "0.05", "--set", "layer_t=100", "--set",
+            f"cache={tmp_path / 'cache'}",
             "--out", str(tmp_path)]  # fmt: skip
     p = eplab(*args, "--json")
     assert p.returncode == 0, p.stderr

@@ -94,14 +94,23 @@ def test_compare_refuses_runs_of_different_recipes(runs, tmp_path):
 def test_snapshot_shows_the_series_in_their_colours(runs, tmp_path):
     _, paths = runs
     png = tmp_path / "shot.png"
-    r = eplab("snapshot", paths[0], "-o", str(png))
+    r = eplab("snapshot", paths[0], "-o", str(png), "--size", "800x450")
     assert r.returncode == 0, r.stderr
     image = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    assert image.shape == (900, 1600, 3)  # twice the window
     assert image.std() > 10  # not blank
     for method in ("si", "rk4", "rk78"):
         colour = np.array(COLOURS[method])
         close = (np.abs(image - colour).sum(axis=2) < 40).sum()
         assert close > 500, f"{method}: only {close} pixels in its colour"
+
+
+def test_a_snapshot_size_that_is_not_one_is_refused(runs, tmp_path):
+    _, paths = runs
+    for size in ("1600", "0x900"):
+        r = eplab("snapshot", paths[0], "-o", str(tmp_path / "x.png"), "--size", size)
+        assert r.returncode == 2 and "expected WIDTHxHEIGHT" in r.stderr and "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []
 
 
 @needs_display

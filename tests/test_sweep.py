@@ -96,8 +96,8 @@ def test_a_product_of_grids_and_the_recipes_own_sweep(tmp_path):
 
 
 def test_an_interrupted_sweep_keeps_its_points_and_resumes(tmp_path):
-    # costliest first on two workers: dt = 1e-4 (1e8 steps, seconds), 2e-4, then 0.1
-    args = ["sweep", "energy-drift", "--grid", "dt=0.1,0.0002,0.0001", "--methods", "si", "--set", "t_end=1e4",
+    # costliest first on two workers: dt = 1e-4 (3e7 steps, seconds), 2e-4, then 0.1
+    args = ["sweep", "energy-drift", "--grid", "dt=0.1,0.0002,0.0001", "--methods", "si", "--set", "t_end=3e3",
             "--set", "tail=0.01", "--workers", "2", "--json", "--out", str(tmp_path)]  # fmt: skip
     p = start(*args)
     deadline = time.monotonic() + 180

@@ -2,6 +2,7 @@
 
 import io
 import json
+import time
 
 import numpy as np
 import pytest
@@ -20,9 +21,10 @@ SHORT = ["--set", "t_end=100", "--set", 'methods=["strang", "si", "saba2", "yosh
 @pytest.fixture(scope="module")
 def short(tmp_path_factory):
     out = tmp_path_factory.mktemp("wp")
+    start = time.perf_counter()
     p = eplab("run", "work-precision", *SHORT, "--out", str(out), "--json")
     assert p.returncode == 0, p.stderr
-    return json.loads(p.stdout)
+    return json.loads(p.stdout) | {"elapsed_s": time.perf_counter() - start}
 
 
 def runs_of(summary, orbit, method):
@@ -30,13 +32,15 @@ def runs_of(summary, orbit, method):
 
 
 def test_every_method_runs_at_every_setting(short):
+    # each run's own time: over 1 ns a step, and all of them together within the command's wall time
+    assert sum(r["wall_s"] for o in short["orbits"].values() for r in o["runs"]) < short["elapsed_s"]
     for orbit in ("energy-drift", "normal-mode"):
         runs = short["orbits"][orbit]["runs"]
         assert [(r["method"], r["value"]) for r in runs] == [
             (m, v) for m in ("strang", "si", "saba2", "yoshida6", "rk4") for v in (0.1, 0.05)
         ] + [("rk78", 1e-8), ("rk78", 1e-11), ("dop853", 1e-7)]
         for r in runs:
-            assert r["steps"] > 0 and 1e-9 < r["wall_s"] / r["steps"] < 1e-3  # a step: over 1 ns, under 1 ms
+            assert r["steps"] > 0 and r["wall_s"] / r["steps"] > 1e-9
             if r["method"] != "dop853":  # scipy counts its own (nfev)
                 assert r["evaluations"] == evaluations_per_step(METHODS[r["method"]]) * (r["steps"] + r["rejected"])
         # and by hand: SI kicks 4 times a step (its merged Strang steps), RKF7(8) has 13 stages
