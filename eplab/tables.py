@@ -157,11 +157,30 @@ def chaos_map(summary: dict[str, Any]) -> str:
     return "\n".join([columns(rows), "", settings])
 
 
+def continuation(summary: dict[str, Any]) -> str:
+    """Per resonance: each branch, where and why it ends; then every bifurcation."""
+    branches = [("resonance", "branch", "starts", "orbits", "E0 from", "to", "end")]
+    found = [("resonance", "bifurcation", "E0", "bracket", "tr before", "tr after", "multipliers after")]
+    for name, r in summary["continuation"].items():
+        if "error" in r:
+            branches.append((name, "-", "-", "-", "-", "-", r["error"]))
+            continue
+        for i, b in enumerate(r["branches"]):
+            branches.append((name, f"{i} ({b['family']})", b["starts"], str(len(b["points"])), f"{b['E0'][0]:.6g}",
+                             f"{b['E0'][1]:.7g}", b["end"]))  # fmt: skip
+        for f in r["bifurcations"]:
+            mult = ", ".join(f"{re:.6f}{im:+.2g}i" if im else f"{re:.6f}" for re, im in f["after"]["multipliers"])
+            found.append((name, f"{f['type']} (branch {f['branch']})", f"{f['E0']:.7g}",
+                          f"{f['bracket'][1] - f['bracket'][0]:.1e}", f"{f['before']['trace']:.7f}",
+                          f"{f['after']['trace']:.7f}", mult))  # fmt: skip
+    return "\n".join([columns(branches), "", columns(found) if len(found) > 1 else "no bifurcation found"])
+
+
 def _percent(v) -> str:
     return "-" if v is None else f"{100 * v:.2f}%"
 
 
-REPORTS = {"deps-fit": deps_fit, "work-precision": work_precision, "chaos-map": chaos_map}
+REPORTS = {"deps-fit": deps_fit, "work-precision": work_precision, "chaos-map": chaos_map, "continuation": continuation}
 
 
 def report(summary: dict[str, Any]) -> str | None:

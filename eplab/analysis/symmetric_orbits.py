@@ -119,6 +119,8 @@ def shoot(P: SectionMap, family: str, a: float, tau: float) -> tuple[float, floa
             return a, tau, np.inf
         da, dtau = np.linalg.solve(J, -G)
         a, tau = a + da, tau + dtau
+        if not tau > TIME_STEP:  # Newton ran off to a time before the start
+            return a, tau, np.inf
     return a, tau, residual
 
 

@@ -1,0 +1,194 @@
+"""The resonance manifold followed as the energy grows (the paper's closing question).
+
+From E0 on up, every symmetric periodic orbit of the chain (eplab.analysis.symmetric_orbits)
+is followed in E0 at fixed eps (eplab.analysis.continuation): its position on Sigma, tr DP^q
+and the multipliers, the libration (or escape) rate, the spring's shortest length. Where a
+trace crosses 2 or -2 the crossing is located by bisection and classified:
+
+- period doubling: tr = -2;
+- exchange of stability: two branches cross tr = 2 in opposite senses at the same E0 (within
+  EXCHANGE, relative): the chain's elliptic and hyperbolic orbits swap roles, as where the
+  resonant term of the normal form passes through zero and the islands shift by half a width;
+- tr = 2: one branch alone (a pitchfork, or another chain of the same period touching it);
+- saddle-node: two branches end together, traces near 2, where they meet and vanish.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from eplab.analysis.continuation import Branch, Continuer, OrbitPoint
+from eplab.analysis.periodic_orbits import distinct_orbits
+from eplab.analysis.section_map import SectionMap
+from eplab.analysis.symmetric_orbits import FAMILIES, symmetric_orbits
+from eplab.errors import EplabError
+from eplab.methods import get_method
+from eplab.model import Model, Resonance
+from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, is_full
+from eplab.style import CHAOTIC, ELLIPTIC, HYPERBOLIC
+
+EXCHANGE = 0.05  # two crossings of tr = 2 this close in E0 (relative) are one exchange of stability
+MEET = 1e-3  # two branch ends this close in E0 (relative), with |tr - 2| < MEET_TRACE: a saddle-node
+MEET_TRACE = 0.1
+TRACE_VIEW = (-4.0, 6.0)  # the trace panel's vertical range: the bifurcations at 2 and -2 in view
+
+PARAMETERS = {
+    "resonances": Parameter("resonances m:n whose chains are followed", list),
+    "eps": Parameter("the small parameter, in (0, 1), fixed along the branches"),
+    "model": Parameter("full: the untruncated H; truncated: the expansion to `degree`", str),
+    "degree": Parameter("truncation degree; 0 means each resonance's order N", int, at_most=24),
+    "E0": Parameter("the energy the branches start from", positive=True),
+    "E0_max": Parameter("the energy they stop at, unless something ends them sooner", positive=True),
+    "dt": Parameter("step of the section map's method", positive=True),
+    "method": Parameter("the fixed-step method of the section map", str),
+    "max_points": Parameter("most orbits per branch", int, positive=True, at_most=100000),
+}
+
+METRICS: dict[str, str] = {}
+
+
+def check(params: dict[str, Any]) -> dict[str, Any]:
+    for name in params["resonances"]:
+        r = Resonance.parse(name)
+        Model(r, params["eps"], params["degree"] or r.degree, full=is_full(params["model"])).check_energy(params["E0"])
+    if not params["E0_max"] > params["E0"]:
+        raise EplabError(f"E0_max = {params['E0_max']:g} must exceed E0 = {params['E0']:g}")
+    if get_method(params["method"]).adaptive:
+        raise EplabError(f"method {params['method']}: the section map needs a fixed-step method")
+    return params
+
+
+def labels(params: dict[str, Any]) -> list[str]:
+    return list(params["resonances"])
+
+
+def start_angle(orbit) -> float:
+    slots, _ = FAMILIES[orbit.family]
+    return float(np.arctan2(orbit.start[slots[1]], orbit.start[slots[0]]))
+
+
+def follow_chain(params: dict[str, Any], name: str, progress, stop) -> tuple[list[Branch], list[dict]]:
+    """Every branch of the chain of one resonance, and its bifurcations."""
+    r = Resonance.parse(name)
+    model = Model(r, params["eps"], params["degree"] or r.degree, full=is_full(params["model"]))
+    method = get_method(params["method"])
+    orbits = distinct_orbits(symmetric_orbits(SectionMap(model, method, params["dt"], params["E0"]), r), 1e-4)
+    if not orbits:
+        raise EplabError(f"{name}: no symmetric periodic orbit of period {r.period} at E0 = {params['E0']:g}")
+    continuer = Continuer(model, method, params["dt"])
+    branches = []
+    for i, o in enumerate(orbits):
+        if stop is not None and stop.is_set():
+            break
+        branches.append(continuer.follow(o.family, params["E0"], start_angle(o), o.half_period, params["E0_max"],
+                                         params["max_points"], stop))  # fmt: skip
+        progress(name, (i + 1) / len(orbits))
+    return branches, bifurcations(branches)
+
+
+def bifurcations(branches: list[Branch]) -> list[dict]:
+    """The crossings of every branch, classified, and the saddle-nodes where two branches end."""
+    found = []
+    twos = [(i, c) for i, b in enumerate(branches) for c in b.crossings if c.kind == "tr = 2"]
+    for i, b in enumerate(branches):
+        for c in b.crossings:
+            kind = c.kind
+            if kind == "tr = 2":
+                sense = np.sign(c.after.trace - c.before.trace)
+                partner = [j for j, d in twos if j != i and abs(d.E0 / c.E0 - 1) < EXCHANGE
+                           and np.sign(d.after.trace - d.before.trace) != sense]  # fmt: skip
+                kind = "exchange of stability" if partner else "tr = 2"
+            found.append({"type": kind, "E0": c.E0, "bracket": [c.before.E0, c.after.E0], "branch": i,
+                          **({"partner": partner[0]} if kind == "exchange of stability" else {}),
+                          "before": orbit_json(c.before), "after": orbit_json(c.after)})  # fmt: skip
+    ends = [(i, b.points[-1]) for i, b in enumerate(branches) if b.end.startswith("ends")]
+    for n, (i, p) in enumerate(ends):
+        for j, q in ends[n + 1:]:
+            if abs(q.E0 / p.E0 - 1) < MEET and max(abs(p.trace - 2), abs(q.trace - 2)) < MEET_TRACE:
+                found.append({"type": "saddle-node", "E0": 0.5 * (p.E0 + q.E0), "bracket": sorted([p.E0, q.E0]),
+                              "branch": i, "partner": j, "before": orbit_json(p), "after": orbit_json(q)})  # fmt: skip
+    return sorted(found, key=lambda f: f["E0"])
+
+
+def orbit_json(p: OrbitPoint) -> dict[str, Any]:
+    return {"E0": p.E0, "kind": p.kind, "trace": p.trace, "k": p.k,
+            "multipliers": [[float(np.real(v)), float(np.imag(v))] for v in p.multipliers],
+            "points": p.points.tolist(), "radius": radius(p), "half_period": p.half_period,
+            "libration": p.libration, "spring": p.spring, "closure": p.closure, "residual": p.residual}  # fmt: skip
+
+
+def radius(p: OrbitPoint) -> float:
+    """The orbit's position on Sigma: the mean distance of its returns from the origin."""
+    return float(np.mean(np.hypot(*p.points.T)))
+
+
+def branch_json(b: Branch) -> dict[str, Any]:
+    first = b.points[0]
+    return {"family": b.family, "starts": first.kind, "end": b.end, "E0": [first.E0, b.points[-1].E0],
+            "points": [orbit_json(p) for p in b.points]}  # fmt: skip
+
+
+def stability_strips(x: np.ndarray, y: np.ndarray, stable: np.ndarray) -> dict[bool, list[np.ndarray]]:
+    """The curve (x, y) cut where its stability changes, each piece under its kind."""
+    out: dict[bool, list[np.ndarray]] = {True: [], False: []}
+    cuts = np.flatnonzero(stable[1:] != stable[:-1]) + 1
+    for lo, hi in zip([0, *cuts], [*cuts, len(x)]):
+        piece = np.column_stack([x[max(lo - 1, 0):hi], y[max(lo - 1, 0):hi]])  # joined to the previous piece
+        if len(piece) > 1:
+            out[bool(stable[lo])].append(piece)
+    return out
+
+
+def drawing(name: str, branches: list[Branch], found: list[dict]) -> tuple[Panel, list[Shape]]:
+    """Position and trace against ln E0, elliptic and hyperbolic stretches in their colours."""
+    slug = name.replace(":", "_")
+    shapes = []
+    for quantity, value in (("radius", radius), ("trace", lambda p: p.trace)):
+        for i, b in enumerate(branches):
+            x = np.log([p.E0 for p in b.points])
+            y = np.array([value(p) for p in b.points])
+            stable = np.array([p.kind == "elliptic" for p in b.points])
+            for kind, pieces in stability_strips(x, y, stable).items():
+                if pieces:
+                    shapes.append(Shape(f"{slug}/{quantity}/branch_{i}_{'elliptic' if kind else 'hyperbolic'}",
+                                        "strips", pieces, ELLIPTIC if kind else HYPERBOLIC, 1.2))  # fmt: skip
+        if found:
+            xy = np.array([[np.log(f["E0"]), f["before"][quantity]] for f in found])
+            shapes.append(Shape(f"{slug}/{quantity}/bifurcations", "points", [xy], CHAOTIC, 5.0,
+                                [f"{f['type']} at E0 = {f['E0']:.7g}" for f in found], True))  # fmt: skip
+    E = np.log([p.E0 for b in branches for p in b.points])
+    radii = [radius(p) for b in branches for p in b.points]
+    box_x = (float(E.min()), float(E.max()))
+    boxes = ((*box_x, 0.0, 1.05 * max(radii)), (*box_x, *TRACE_VIEW))
+    panel = Panel(f"{name}: the chain's orbits against ln E0 (green elliptic, red hyperbolic)", name,
+                  views=(f"{slug}/radius", f"{slug}/trace"), boxes=boxes,
+                  names=(f"{name}: mean radius on Sigma", f"{name}: tr DP^q"))  # fmt: skip
+    return panel, shapes
+
+
+def run(params, progress=None, stop=None) -> StudyResult:
+    progress = progress or (lambda label, fraction: None)
+    report: dict[str, Any] = {}
+    figure, shapes, interrupted = [], [], False
+    for name in params["resonances"]:
+        try:
+            branches, found = follow_chain(params, name, progress, stop)
+        except EplabError as e:
+            report[name] = {"error": str(e)}
+            continue
+        interrupted |= any(b.end == "interrupted" for b in branches)
+        report[name] = {"branches": [branch_json(b) for b in branches], "bifurcations": found}
+        panel, drawn = drawing(name, branches, found)
+        figure.append(panel)
+        shapes += drawn
+        if stop is not None and stop.is_set():
+            interrupted = True
+            break
+    return StudyResult("continuation", dict(params), {}, {}, figure, shapes=shapes,
+                       report={"continuation": report}, interrupted=interrupted)  # fmt: skip
+
+
+STUDY = Study("continuation", "The chain's periodic orbits followed in E0, and their bifurcations", PARAMETERS,
+              METRICS, run, check=check, progress_labels=labels)  # fmt: skip

@@ -1,0 +1,74 @@
+"""The chain's orbits followed in E0: the scaling law, located bifurcations, the recipe."""
+
+import json
+
+import numpy as np
+import pytest
+from helpers import eplab
+
+from eplab.analysis.continuation import BISECTION_TOLERANCE, Continuer
+from eplab.analysis.section_map import SectionMap
+from eplab.analysis.symmetric_orbits import symmetric_orbits
+from eplab.methods import get_method
+from eplab.model import Model, Resonance
+from eplab.studies.continuation import start_angle
+
+
+@pytest.mark.parametrize("full", [False, True], ids=["truncated", "full"])
+def test_an_orbit_at_4_E0_is_twice_the_orbit_at_twice_eps(full):
+    """H_eps(s Y) = s^2 H_(eps s)(Y), time unscaled: the orbit at (eps, s^2 E0) is s times the one
+    at (eps s, E0), with the same half period and trace (s = 2; to the shooting's tolerance)."""
+    r = Resonance.parse("4:1")
+    orbits = {}
+    for eps, E0 in ((0.05, 20.0), (0.1, 5.0)):
+        model = Model(r, eps, 5, full=full)
+        (o, *_) = symmetric_orbits(SectionMap(model, get_method("si"), 0.05, E0), r)
+        orbits[E0] = Continuer(model, get_method("si"), 0.05).orbit(o.family, E0, start_angle(o), o.half_period)
+    big, small = orbits[20.0], orbits[5.0]
+    np.testing.assert_allclose(big.points, 2 * small.points, atol=1e-9)
+    assert big.half_period == pytest.approx(small.half_period, rel=1e-10)
+    assert big.trace == pytest.approx(small.trace, abs=1e-7) and big.k == small.k
+
+
+@pytest.fixture(scope="module")
+def chain43(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cont")
+    p = eplab("run", "continuation", "--set", "resonances=4:3", "--set", "model=truncated", "--set", "E0_max=20",
+              "--out", str(out), "--json")  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout)
+
+
+def test_the_4_3_chains_orbits_swap_stability_through_a_window_where_both_are_elliptic(chain43):
+    """Each symmetric orbit of 4:3 crosses tr = 2 once below E0 = 20, in opposite senses; between
+    the crossings both are elliptic. At E0 = 5 that window is eps = 0.05 sqrt(E0 / 5) = 0.075
+    to 0.080, where deps-fit finds 8 elliptic points and no saddle."""
+    r = chain43["continuation"]["4:3"]
+    assert sorted(b["starts"] for b in r["branches"]) == ["elliptic", "hyperbolic"]
+    crossings = sorted(r["bifurcations"], key=lambda f: f["E0"])
+    assert [f["type"] for f in crossings] == ["tr = 2", "tr = 2"] and {f["branch"] for f in crossings} == {0, 1}
+    lo, hi = (f["E0"] for f in crossings)
+    assert 10 < lo < hi < 14
+    for f in crossings:
+        (a, b) = f["bracket"]
+        assert np.log(b / a) <= BISECTION_TOLERANCE and (f["before"]["trace"] - 2) * (f["after"]["trace"] - 2) < 0
+        assert f["before"]["kind"] != f["after"]["kind"]
+    inside = [p["kind"] for b in r["branches"] for p in b["points"] if lo < p["E0"] < hi]
+    assert inside and set(inside) == {"elliptic"}
+    for b in r["branches"]:
+        assert b["end"] == "reached E0 = 20"
+        for p in b["points"]:  # multipliers lambda, 1 / lambda of an area-preserving map
+            (l1, l2) = (complex(*m) for m in p["multipliers"])
+            assert abs(l1 * l2 - 1) < 1e-6 and (l1 + l2).real == pytest.approx(p["trace"], abs=1e-6)
+
+
+def test_the_recording_and_the_table_show_the_branches(chain43, tmp_path):
+    from rerun.chunk import RrdReader
+
+    store = RrdReader(chain43["recording"]).store().stream().collect()
+    table = store.reader(index=None, contents="/continuation/4_3/trace/bifurcations").to_arrow_table()
+    xy = np.array(table["/continuation/4_3/trace/bifurcations:Points2D:positions"][0].as_py())
+    np.testing.assert_allclose(np.sort(xy[:, 0]), np.sort(np.log([f["E0"] for f in chain43["continuation"]["4:3"]["bifurcations"]])))
+    p = eplab("run", "continuation", "--set", "resonances=4:3", "--set", "E0_max=4", "--out", str(tmp_path))
+    assert p.returncode == 2 and "E0_max = 4 must exceed E0 = 5" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert not list(tmp_path.glob("*.rrd"))
