@@ -256,13 +256,53 @@ def chaos_map_figure(recordings: list[Recorded]) -> Figure:
     return fig
 
 
+def continuation_figure(recordings: list[Recorded]) -> Figure:
+    """Per resonance, against E0 (log): each branch's mean radius on Sigma and tr DP^q, green
+    where elliptic and red where hyperbolic, the bifurcations marked; d_eps (log) with the
+    energies where a chaotic layer shows."""
+    (rec,) = recordings
+    chains = {name: r for name, r in rec.summary["continuation"].items() if "branches" in r}
+    if not chains:
+        raise EplabError(f"{rec.path}: no branch was followed: there is nothing to draw")
+    fig = Figure(figsize=(PAGE_IN, 1.9 * len(chains) + 0.3), layout="constrained")
+    axes = fig.subplots(len(chains), 3, squeeze=False)
+    for row, (name, r) in zip(axes, chains.items()):
+        for ax, key in zip(row[:2], ("radius", "trace")):
+            for b in r["branches"]:
+                E0 = np.array([p["E0"] for p in b["points"]])
+                y = np.array([p[key] for p in b["points"]])
+                stable = np.array([p["kind"] == "elliptic" for p in b["points"]])
+                for kind, rgb in ((True, ELLIPTIC), (False, HYPERBOLIC)):
+                    ax.plot(E0, np.where(stable == kind, y, np.nan), "-", color=np.array(rgb) / 255)
+            for f in r["bifurcations"]:
+                ax.plot(f["E0"], f["before"][key], "o", ms=3.5, mfc="none", color="k")
+            ax.set_xscale("log")
+            ax.set_xlabel("$E_0$")
+        row[0].set_ylabel(r"mean radius on $\Sigma$")
+        row[1].set_ylabel("tr $DP^q$")
+        row[1].set_ylim(-4.0, 6.0)
+        row[1].set_title(rf"{name}, $\varepsilon = {rec.summary['parameters']['eps']:g}$")
+        measured = [p for p in r["domain"]["points"] if p["error"] is None]
+        if measured:
+            E0, d = np.array([[p["E0"], p["d_eps"]] for p in measured]).T
+            chaotic = np.array([p["layer"] > 0 for p in measured])
+            row[2].loglog(E0, d, "-", color=np.array(GREY) / 255)
+            row[2].loglog(E0[~chaotic], d[~chaotic], "o", ms=3.5, color=np.array(GREY) / 255, label="regular")
+            if chaotic.any():
+                row[2].loglog(E0[chaotic], d[chaotic], "o", ms=3.5, color="tab:orange", label="chaotic layer")
+            row[2].legend(loc="upper left", frameon=False)
+        row[2].set_xlabel("$E_0$")
+        row[2].set_ylabel(r"$d_\varepsilon$")
+    return fig
+
+
 def _symbol(key: str) -> str:
     return {"dt": r"$\Delta t$", "eps": r"$\varepsilon$", "t_end": "$t$", "E0": "$E_0$"}.get(key, key)
 
 
 DRAW = {"energy-drift": lambda recs: time_figure(recs, "energy"), "error-vs-time": lambda recs: time_figure(recs, "error"),
         "poincare-section": section_figure, "deps-fit": deps_fit_figure, "work-precision": work_precision_figure,
-        "sweep": sweep_figure, "chaos-map": chaos_map_figure}  # fmt: skip
+        "sweep": sweep_figure, "chaos-map": chaos_map_figure, "continuation": continuation_figure}  # fmt: skip
 
 
 def check_format(target: Path) -> str:

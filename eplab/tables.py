@@ -173,7 +173,18 @@ def continuation(summary: dict[str, Any]) -> str:
             found.append((name, f"{f['type']} (branch {f['branch']})", f"{f['E0']:.7g}",
                           f"{f['bracket'][1] - f['bracket'][0]:.1e}", f"{f['before']['trace']:.7f}",
                           f"{f['after']['trace']:.7f}", mult))  # fmt: skip
-    return "\n".join([columns(branches), "", columns(found) if len(found) > 1 else "no bifurcation found"])
+    domain = [("resonance", "E0", "d_eps", "chaotic layer", "flags or why not measured")]
+    onsets = []
+    for name, r in summary["continuation"].items():
+        for p in r.get("domain", {}).get("points", []):
+            domain.append((name, f"{p['E0']:.6g}", *(("-", "-", p["error"]) if p["error"] else (
+                f"{p['d_eps']:.5g}", _percent(p["layer"]), "; ".join(p["flags"]) or "-"))))  # fmt: skip
+        onset = r.get("domain", {}).get("chaotic_onset")
+        if onset:
+            onsets.append(f"{name}: a chaotic layer first at E0 = {onset['E0']:.6g}"
+                          + (f", none at {onset['after']:.6g}" if onset["after"] else ""))  # fmt: skip
+    return "\n".join([columns(branches), "", columns(found) if len(found) > 1 else "no bifurcation found",
+                      *(["", columns(domain), *onsets] if len(domain) > 1 else [])])  # fmt: skip
 
 
 def _percent(v) -> str:

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 from helpers import eplab
 
+from eplab import figures, review
 from eplab.analysis.continuation import BISECTION_TOLERANCE, Continuer
+from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap
 from eplab.analysis.symmetric_orbits import symmetric_orbits
 from eplab.methods import get_method
@@ -34,7 +36,7 @@ def test_an_orbit_at_4_E0_is_twice_the_orbit_at_twice_eps(full):
 def chain43(tmp_path_factory):
     out = tmp_path_factory.mktemp("cont")
     p = eplab("run", "continuation", "--set", "resonances=4:3", "--set", "model=truncated", "--set", "E0_max=20",
-              "--out", str(out), "--json")  # fmt: skip
+              "--set", "domain_points=0", "--out", str(out), "--json")  # fmt: skip
     assert p.returncode == 0, p.stderr
     return json.loads(p.stdout)
 
@@ -68,7 +70,26 @@ def test_the_recording_and_the_table_show_the_branches(chain43, tmp_path):
     store = RrdReader(chain43["recording"]).store().stream().collect()
     table = store.reader(index=None, contents="/continuation/4_3/trace/bifurcations").to_arrow_table()
     xy = np.array(table["/continuation/4_3/trace/bifurcations:Points2D:positions"][0].as_py())
-    np.testing.assert_allclose(np.sort(xy[:, 0]), np.sort(np.log([f["E0"] for f in chain43["continuation"]["4:3"]["bifurcations"]])))
+    found = chain43["continuation"]["4:3"]["bifurcations"]
+    np.testing.assert_allclose(np.sort(xy[:, 0]), np.sort(np.log([f["E0"] for f in found])))
+    fig = figures.draw([review.read(chain43["recording"])])
+    _, trace, d_eps = fig.axes
+    assert (trace.get_xscale(), trace.get_ylabel()) == ("log", "tr $DP^q$") and not d_eps.lines  # no domain measured
+    marked = sorted(line.get_xdata()[0] for line in trace.lines if line.get_marker() == "o")
+    np.testing.assert_allclose(marked, sorted(f["E0"] for f in found))
     p = eplab("run", "continuation", "--set", "resonances=4:3", "--set", "E0_max=4", "--out", str(tmp_path))
     assert p.returncode == 2 and "E0_max = 4 must exceed E0 = 5" in p.stderr and len(p.stderr.strip().splitlines()) == 1
     assert not list(tmp_path.glob("*.rrd"))
+
+
+def test_d_eps_along_the_branches_follows_the_scaling_law(tmp_path):
+    """The domain measured at E0 = 20 on eps = 0.05 is twice the one at E0 = 5 on eps = 0.1."""
+    p = eplab("run", "continuation", "--set", "resonances=4:1", "--set", "E0_max=20", "--set", "domain_points=2",
+              "--set", "layer_t=100", "--out", str(tmp_path), "--json")  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    domain = json.loads(p.stdout)["continuation"]["4:1"]["domain"]
+    assert [q["E0"] for q in domain["points"]] == pytest.approx([5.0, 20.0])
+    r = Resonance.parse("4:1")
+    d = resonance_domain(SectionMap(Model(r, 0.1, 5, full=True), get_method("si"), 0.05, 5.0), r).d_eps
+    assert domain["points"][1]["d_eps"] == pytest.approx(2 * d, rel=1e-6)
+    assert domain["chaotic_onset"] is None and all(q["layer"] == 0 for q in domain["points"])

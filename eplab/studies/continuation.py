@@ -27,7 +27,8 @@ from eplab.errors import EplabError
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
 from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, is_full
-from eplab.style import CHAOTIC, ELLIPTIC, HYPERBOLIC
+from eplab.studies.deps_fit import Task, measure
+from eplab.style import CHAOTIC, ELLIPTIC, GREY, HYPERBOLIC
 
 EXCHANGE = 0.05  # two crossings of tr = 2 this close in E0 (relative) are one exchange of stability
 MEET = 1e-3  # two branch ends this close in E0 (relative), with |tr - 2| < MEET_TRACE: a saddle-node
@@ -44,6 +45,11 @@ PARAMETERS = {
     "dt": Parameter("step of the section map's method", positive=True),
     "method": Parameter("the fixed-step method of the section map", str),
     "max_points": Parameter("most orbits per branch", int, positive=True, at_most=100000),
+    "domain_points": Parameter("energies, geometric from E0 to the branches' end, where d_eps and the chaotic "
+                               "layer are measured (as deps-fit does; 0: none)", int, at_most=1000),
+    "k_max": Parameter("largest k of M = P^(k q) a d_eps measurement may need", int, positive=True),
+    "layer_t": Parameter("time of MEGNO <Y> along the line through a saddle (the chaotic layer)", positive=True),
+    "layer_threshold": Parameter("<Y> above which a point of that line counts as chaotic", positive=True),
 }
 
 METRICS: dict[str, str] = {}
@@ -55,6 +61,8 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
         Model(r, params["eps"], params["degree"] or r.degree, full=is_full(params["model"])).check_energy(params["E0"])
     if not params["E0_max"] > params["E0"]:
         raise EplabError(f"E0_max = {params['E0_max']:g} must exceed E0 = {params['E0']:g}")
+    if params["domain_points"] < 0:
+        raise EplabError(f"domain_points = {params['domain_points']} must be 0 or more")
     if get_method(params["method"]).adaptive:
         raise EplabError(f"method {params['method']}: the section map needs a fixed-step method")
     return params
@@ -86,6 +94,30 @@ def follow_chain(params: dict[str, Any], name: str, progress, stop) -> tuple[lis
                                          params["max_points"], stop))  # fmt: skip
         progress(name, (i + 1) / len(orbits))
     return branches, bifurcations(branches)
+
+
+def domains(params: dict[str, Any], name: str, branches: list[Branch], progress, stop) -> dict[str, Any]:
+    """d_eps and the chaotic layer through a saddle (deps-fit's measurement) at domain_points
+    energies from E0 to where the first branch ends, and the chaotic onset: the first of them
+    where the layer shows."""
+    r = Resonance.parse(name)
+    top = min(b.points[-1].E0 for b in branches)
+    energies = np.geomspace(params["E0"], top, params["domain_points"]) if params["domain_points"] else []
+    points, onset = [], None
+    for i, E0 in enumerate(energies):
+        if stop is not None and stop.is_set():
+            break
+        task = Task(name, params["eps"], params["model"], params["degree"] or r.degree, float(E0), params["dt"],
+                    params["method"], params["k_max"], params["layer_t"], params["layer_threshold"])  # fmt: skip
+        got = measure(task)
+        row = {"E0": float(E0), "error": got["error"]}
+        if got["error"] is None:
+            row.update(d_eps=got["d_eps"], flags=got["flags"], layer=got["layer"]["fraction"], k=got["k"])
+            if onset is None and row["layer"] > 0:
+                onset = {"E0": float(E0), "after": points[-1]["E0"] if points else None}
+        points.append(row)
+        progress(name, (i + 1) / len(energies))
+    return {"points": points, "chaotic_onset": onset, "layer_t": params["layer_t"]}
 
 
 def bifurcations(branches: list[Branch]) -> list[dict]:
@@ -141,8 +173,9 @@ def stability_strips(x: np.ndarray, y: np.ndarray, stable: np.ndarray) -> dict[b
     return out
 
 
-def drawing(name: str, branches: list[Branch], found: list[dict]) -> tuple[Panel, list[Shape]]:
-    """Position and trace against ln E0, elliptic and hyperbolic stretches in their colours."""
+def drawing(name: str, branches: list[Branch], found: list[dict], domain: dict) -> tuple[Panel, list[Shape]]:
+    """Position and trace against ln E0, elliptic and hyperbolic stretches in their colours;
+    ln d_eps against ln E0, the chaotic onset marked."""
     slug = name.replace(":", "_")
     shapes = []
     for quantity, value in (("radius", radius), ("trace", lambda p: p.trace)):
@@ -161,10 +194,22 @@ def drawing(name: str, branches: list[Branch], found: list[dict]) -> tuple[Panel
     E = np.log([p.E0 for b in branches for p in b.points])
     radii = [radius(p) for b in branches for p in b.points]
     box_x = (float(E.min()), float(E.max()))
-    boxes = ((*box_x, 0.0, 1.05 * max(radii)), (*box_x, *TRACE_VIEW))
+    views = [f"{slug}/radius", f"{slug}/trace"]
+    boxes = [(*box_x, 0.0, 1.05 * max(radii)), (*box_x, *TRACE_VIEW)]
+    names = [f"{name}: mean radius on Sigma", f"{name}: tr DP^q"]
+    measured = [p for p in domain["points"] if p["error"] is None]
+    if measured:
+        xy = np.log([[p["E0"], p["d_eps"]] for p in measured])
+        chaotic = np.array([p["layer"] > 0 for p in measured])
+        for part, mask, rgb in (("regular", ~chaotic, GREY), ("chaotic", chaotic, CHAOTIC)):
+            if mask.any():
+                shapes.append(Shape(f"{slug}/d_eps/{part}", "points", [xy[mask]], rgb, 4.0,
+                                    [f"E0 = {p['E0']:.5g}: d_eps = {p['d_eps']:.4g}" for p, c in zip(measured, mask) if c]))  # fmt: skip
+        views.append(f"{slug}/d_eps")
+        boxes.append((*box_x, float(xy[:, 1].min()) - 0.5, float(xy[:, 1].max()) + 0.5))
+        names.append(f"{name}: ln d_eps (orange: a chaotic layer at t = {domain['layer_t']:g})")
     panel = Panel(f"{name}: the chain's orbits against ln E0 (green elliptic, red hyperbolic)", name,
-                  views=(f"{slug}/radius", f"{slug}/trace"), boxes=boxes,
-                  names=(f"{name}: mean radius on Sigma", f"{name}: tr DP^q"))  # fmt: skip
+                  views=tuple(views), boxes=tuple(boxes), names=tuple(names))  # fmt: skip
     return panel, shapes
 
 
@@ -178,9 +223,10 @@ def run(params, progress=None, stop=None) -> StudyResult:
         except EplabError as e:
             report[name] = {"error": str(e)}
             continue
+        domain = domains(params, name, branches, progress, stop)
         interrupted |= any(b.end == "interrupted" for b in branches)
-        report[name] = {"branches": [branch_json(b) for b in branches], "bifurcations": found}
-        panel, drawn = drawing(name, branches, found)
+        report[name] = {"branches": [branch_json(b) for b in branches], "bifurcations": found, "domain": domain}
+        panel, drawn = drawing(name, branches, found, domain)
         figure.append(panel)
         shapes += drawn
         if stop is not None and stop.is_set():
