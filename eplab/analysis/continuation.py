@@ -121,6 +121,16 @@ def floquet(P: SectionMap, x: np.ndarray, q: int) -> tuple[float, np.ndarray, in
     return float(2.0 * np.cosh(growth)), np.exp([growth, -growth]), k
 
 
+def rejected(last: OrbitPoint, nxt: OrbitPoint, a_guess: float) -> str | None:
+    """Why a corrected orbit is not the branch's next point: it jumped (to another branch), or
+    its trace moved so far that a stability change could hide in the step; None if it is."""
+    if abs(nxt.a - a_guess) > MAX_JUMP:
+        return f"the corrector jumps {abs(nxt.a - a_guess):.2g} rad along Fix(R)"
+    if abs(nxt.trace - last.trace) > MAX_TRACE_STEP * max(1.0, abs(last.trace) / 2):
+        return f"the trace moves by {nxt.trace - last.trace:+.3g} in a step"
+    return None
+
+
 @dataclass(frozen=True)
 class Continuer:
     """The model of one resonance at one eps, and the fixed-step method of its section maps."""
@@ -184,10 +194,7 @@ class Continuer:
             E0 = min(float(last.E0 * np.exp(step)), E0_max)
             a_guess, tau_guess = self.predict(points, np.log(E0))
             nxt = self.orbit(family, E0, a_guess, tau_guess)
-            failed = (nxt if isinstance(nxt, str)
-                      else f"the corrector jumps {abs(nxt.a - a_guess):.2g} rad on Fix(R)" if abs(nxt.a - a_guess) > MAX_JUMP
-                      else "the trace jumps" if abs(nxt.trace - last.trace) > MAX_TRACE_STEP * max(1.0, abs(last.trace) / 2)
-                      else None)  # fmt: skip
+            failed = nxt if isinstance(nxt, str) else rejected(last, nxt, a_guess)
             if failed:
                 step /= 2
                 if step < MIN_STEP:
@@ -222,4 +229,3 @@ class Continuer:
                 break
             lo, hi = (mid, hi) if (mid.trace - level) * (lo.trace - level) > 0 else (lo, mid)
         return Crossing(kind, lo, hi)
-

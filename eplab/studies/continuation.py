@@ -6,11 +6,13 @@ and the multipliers, the libration (or escape) rate, the spring's shortest lengt
 trace crosses 2 or -2 the crossing is located by bisection and classified:
 
 - period doubling: tr = -2;
-- exchange of stability: two branches cross tr = 2 in opposite senses at the same E0 (within
-  EXCHANGE, relative): the chain's elliptic and hyperbolic orbits swap roles, as where the
-  resonant term of the normal form passes through zero and the islands shift by half a width;
+- exchange of stability: two branches cross tr = 2 in opposite senses at nearly the same E0
+  (within EXCHANGE, relative): the chain's elliptic and hyperbolic orbits swap roles;
 - tr = 2: one branch alone (a pitchfork, or another chain of the same period touching it);
 - saddle-node: two branches end together, traces near 2, where they meet and vanish.
+
+At domain_points energies along the way, d_eps and the chaotic layer through a saddle are
+measured as deps-fit measures them; the first energy where the layer shows is the onset.
 """
 
 from __future__ import annotations
