@@ -35,33 +35,34 @@ def test_an_orbit_at_4_E0_is_twice_the_orbit_at_twice_eps(full):
 @pytest.fixture(scope="module")
 def chain43(tmp_path_factory):
     out = tmp_path_factory.mktemp("cont")
-    p = eplab("run", "continuation", "--set", "resonances=4:3", "--set", "model=truncated", "--set", "E0_max=20",
+    p = eplab("run", "continuation", "--set", "resonances=4:3", "--set", "model=truncated", "--set", "E0_max=300",
               "--set", "domain_points=0", "--out", str(out), "--json")  # fmt: skip
     assert p.returncode == 0, p.stderr
     return json.loads(p.stdout)
 
 
-def test_the_4_3_chains_orbits_swap_stability_through_a_window_where_both_are_elliptic(chain43):
-    """Each symmetric orbit of 4:3 crosses tr = 2 once below E0 = 20, in opposite senses; between
-    the crossings both are elliptic. At E0 = 5 that window is eps = 0.05 sqrt(E0 / 5) = 0.075
-    to 0.080, where deps-fit finds 8 elliptic points and no saddle."""
+def test_the_truncated_4_3_chains_orbits_exchange_stability(chain43):
+    """The truncated 4:3 chain's two symmetric orbits cross tr = 2 in opposite senses near
+    E0 = 229 at eps = 0.05 (eps = 0.338 at E0 = 5; dt = 0.025: 229.12 and 229.63, at 0.0125:
+    228.92 and 229.19), and keep their kinds elsewhere up to E0 = 300."""
     r = chain43["continuation"]["4:3"]
     assert sorted(b["starts"] for b in r["branches"]) == ["elliptic", "hyperbolic"]
     crossings = sorted(r["bifurcations"], key=lambda f: f["E0"])
-    assert [f["type"] for f in crossings] == ["tr = 2", "tr = 2"] and {f["branch"] for f in crossings} == {0, 1}
+    assert [f["type"] for f in crossings] == ["exchange of stability"] * 2 and {f["branch"] for f in crossings} == {0, 1}
     lo, hi = (f["E0"] for f in crossings)
-    assert 10 < lo < hi < 14
+    assert 227 < lo < hi < 231
     for f in crossings:
         (a, b) = f["bracket"]
         assert np.log(b / a) <= BISECTION_TOLERANCE and (f["before"]["trace"] - 2) * (f["after"]["trace"] - 2) < 0
-        assert f["before"]["kind"] != f["after"]["kind"]
-    inside = [p["kind"] for b in r["branches"] for p in b["points"] if lo < p["E0"] < hi]
-    assert inside and set(inside) == {"elliptic"}
+        assert f["before"]["kind"] != f["after"]["kind"] and f["partner"] != f["branch"]
     for b in r["branches"]:
-        assert b["end"] == "reached E0 = 20"
-        for p in b["points"]:  # multipliers lambda, 1 / lambda of an area-preserving map
+        assert b["end"] == "reached E0 = 300" and b["points"][-1]["kind"] != b["starts"]
+        assert {p["kind"] for p in b["points"] if p["E0"] < lo} == {b["starts"]}
+        # multipliers lambda, 1 / lambda of an area-preserving map, to the central differences'
+        # error at h = 1e-6 (det DP^q - 1 up to 1.1e-6 measured at E0 = 300)
+        for p in b["points"]:
             (l1, l2) = (complex(*m) for m in p["multipliers"])
-            assert abs(l1 * l2 - 1) < 1e-6 and (l1 + l2).real == pytest.approx(p["trace"], abs=1e-6)
+            assert abs(l1 * l2 - 1) < 1e-5 and (l1 + l2).real == pytest.approx(p["trace"], abs=1e-6)
 
 
 def test_the_recording_and_the_table_show_the_branches(chain43, tmp_path):
@@ -90,6 +91,6 @@ def test_d_eps_along_the_branches_follows_the_scaling_law(tmp_path):
     domain = json.loads(p.stdout)["continuation"]["4:1"]["domain"]
     assert [q["E0"] for q in domain["points"]] == pytest.approx([5.0, 20.0])
     r = Resonance.parse("4:1")
-    d = resonance_domain(SectionMap(Model(r, 0.1, 5, full=True), get_method("si"), 0.05, 5.0), r).d_eps
+    d = resonance_domain(SectionMap(Model(r, 0.1, 5, full=True), get_method("si"), 0.025, 5.0), r).d_eps
     assert domain["points"][1]["d_eps"] == pytest.approx(2 * d, rel=1e-6)
     assert domain["chaotic_onset"] is None and all(q["layer"] == 0 for q in domain["points"])
