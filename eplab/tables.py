@@ -160,7 +160,8 @@ def chaos_map(summary: dict[str, Any]) -> str:
 def continuation(summary: dict[str, Any]) -> str:
     """Per resonance: each branch, where and why it ends; then every bifurcation."""
     branches = [("resonance", "branch", "starts", "orbits", "E0 from", "to", "end")]
-    found = [("resonance", "bifurcation", "E0", "bracket", "tr before", "tr after", "multipliers after")]
+    found = [("resonance", "bifurcation", "E0", "bracket", "E0 at dt/2", "tr before", "tr after", "multipliers after",
+              "flags")]  # fmt: skip
     for name, r in summary["continuation"].items():
         if "error" in r:
             branches.append((name, "-", "-", "-", "-", "-", r["error"]))
@@ -170,9 +171,10 @@ def continuation(summary: dict[str, Any]) -> str:
                              f"{b['E0'][1]:.7g}", b["end"]))  # fmt: skip
         for f in r["bifurcations"]:
             mult = ", ".join(f"{re:.6f}{im:+.2g}i" if im else f"{re:.6f}" for re, im in f["after"]["multipliers"])
+            half = "-" if f["E0_half_dt"] is None else f"{f['E0_half_dt']:.7g}"
             found.append((name, f"{f['type']} (branch {f['branch']})", f"{f['E0']:.7g}",
-                          f"{f['bracket'][1] - f['bracket'][0]:.1e}", f"{f['before']['trace']:.7f}",
-                          f"{f['after']['trace']:.7f}", mult))  # fmt: skip
+                          f"{f['bracket'][1] - f['bracket'][0]:.1e}", half, f"{f['before']['trace']:.7f}",
+                          f"{f['after']['trace']:.7f}", mult, "; ".join(f["flags"]) or "-"))  # fmt: skip
     domain = [("resonance", "E0", "d_eps", "chaotic layer", "flags or why not measured")]
     onsets = []
     for name, r in summary["continuation"].items():

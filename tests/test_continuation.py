@@ -55,6 +55,7 @@ def test_the_truncated_4_3_chains_orbits_exchange_stability(chain43):
         (a, b) = f["bracket"]
         assert np.log(b / a) <= BISECTION_TOLERANCE and (f["before"]["trace"] - 2) * (f["after"]["trace"] - 2) < 0
         assert f["before"]["kind"] != f["after"]["kind"] and f["partner"] != f["branch"]
+        assert f["flags"] == [] and abs(f["E0_half_dt"] / f["E0"] - 1) < 0.005  # measured: 228.92, 229.19 at dt/2
     for b in r["branches"]:
         assert b["end"] == "reached E0 = 300" and b["points"][-1]["kind"] != b["starts"]
         assert {p["kind"] for p in b["points"] if p["E0"] < lo} == {b["starts"]}
@@ -63,6 +64,17 @@ def test_the_truncated_4_3_chains_orbits_exchange_stability(chain43):
         for p in b["points"]:
             (l1, l2) = (complex(*m) for m in p["multipliers"])
             assert abs(l1 * l2 - 1) < 1e-5 and (l1 + l2).real == pytest.approx(p["trace"], abs=1e-6)
+
+
+def test_crossings_that_are_the_steps_own_are_flagged(tmp_path):
+    """At dt = 0.05 the 4:3 chain's orbits swap stability near E0 = 12, and not at dt/2: there
+    tr - 2 is about 1e-8 and the step's error decides it. The check at dt/2 says so."""
+    p = eplab("run", "continuation", "--set", "resonances=4:3", "--set", "model=truncated", "--set", "E0_max=20",
+              "--set", "domain_points=0", "--dt", "0.05", "--out", str(tmp_path), "--json")  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    found = json.loads(p.stdout)["continuation"]["4:3"]["bifurcations"]
+    assert len(found) == 2 and all(10 < f["E0"] < 14 and f["E0_half_dt"] is None for f in found)
+    assert all(f["flags"] == ["at dt/2: no crossing within 5% of E0"] for f in found)
 
 
 def test_the_recording_and_the_table_show_the_branches(chain43, tmp_path):

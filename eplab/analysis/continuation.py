@@ -40,6 +40,7 @@ ACCEPT = 1e3 * TOLERANCE  # |G| of an accepted orbit
 MAX_TRACE_STEP = 0.25  # largest change of tr DP^q per step (of tr / 2 where |tr| > 2)
 MAX_JUMP = 0.05  # largest correction of the angle on Fix(R) from the secant's prediction, rad
 BISECTION_TOLERANCE = 1e-7  # in ln E0: E0 of a bifurcation to 1e-7 relative
+RELOCATE_WINDOW = 0.05  # a crossing is looked for again this far either side (relative E0)
 FD_STEP = 1e-6
 RESOLVED = 1e-4  # |tr - 2| of DP^(k q) at which k stops doubling
 K_MAX = 4096
@@ -83,6 +84,7 @@ class Crossing:
     """tr DP^q through 2 or -2 between two orbits of a branch, located by bisection."""
 
     kind: str  # "tr = 2" | "period doubling" (tr = -2)
+    level: float  # 2 or -2
     before: OrbitPoint
     after: OrbitPoint
 
@@ -228,4 +230,19 @@ class Continuer:
             if isinstance(mid, str):
                 break
             lo, hi = (mid, hi) if (mid.trace - level) * (lo.trace - level) > 0 else (lo, mid)
-        return Crossing(kind, lo, hi)
+        return Crossing(kind, level, lo, hi)
+
+    def relocate(self, family: str, crossing: Crossing, window: float = RELOCATE_WINDOW) -> Crossing | str:
+        """A crossing found with another step, located again with this one (the check at dt/2):
+        bisected between this step's orbits `window` below and above it in E0 (relative), or
+        why not."""
+        ends = []
+        for p, factor in ((crossing.before, 1 - window), (crossing.after, 1 + window)):
+            o = self.orbit(family, p.E0 * factor, p.a, p.half_period)
+            if isinstance(o, str):
+                return o
+            ends.append(o)
+        lo, hi = ends
+        if (lo.trace - crossing.level) * (hi.trace - crossing.level) >= 0:
+            return f"no crossing within {window:.0%} of E0"
+        return self.bisect(family, lo, hi, crossing.level, crossing.kind)

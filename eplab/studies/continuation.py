@@ -32,6 +32,7 @@ from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, is_f
 from eplab.studies.deps_fit import Task, measure
 from eplab.style import CHAOTIC, ELLIPTIC, GREY, HYPERBOLIC
 
+CONVERGENCE = 0.01  # a bifurcation's E0 at dt and at dt/2 agree to this, relative, or it is flagged
 EXCHANGE = 0.05  # two crossings of tr = 2 this close in E0 (relative) are one exchange of stability
 MEET = 1e-3  # two branch ends this close in E0 (relative), with |tr - 2| < MEET_TRACE: a saddle-node
 MEET_TRACE = 0.1
@@ -87,7 +88,7 @@ def follow_chain(params: dict[str, Any], name: str, progress, stop) -> tuple[lis
     orbits = distinct_orbits(symmetric_orbits(SectionMap(model, method, params["dt"], params["E0"]), r), 1e-4)
     if not orbits:
         raise EplabError(f"{name}: no symmetric periodic orbit of period {r.period} at E0 = {params['E0']:g}")
-    continuer = Continuer(model, method, params["dt"])
+    continuer, half = Continuer(model, method, params["dt"]), Continuer(model, method, params["dt"] / 2)
     branches = []
     for i, o in enumerate(orbits):
         if stop is not None and stop.is_set():
@@ -95,7 +96,7 @@ def follow_chain(params: dict[str, Any], name: str, progress, stop) -> tuple[lis
         branches.append(continuer.follow(o.family, params["E0"], start_angle(o), o.half_period, params["E0_max"],
                                          params["max_points"], stop))  # fmt: skip
         progress(name, (i + 1) / len(orbits))
-    return branches, bifurcations(branches)
+    return branches, bifurcations(branches, half)
 
 
 def domains(params: dict[str, Any], name: str, branches: list[Branch], progress, stop) -> dict[str, Any]:
@@ -122,8 +123,9 @@ def domains(params: dict[str, Any], name: str, branches: list[Branch], progress,
     return {"points": points, "chaotic_onset": onset, "layer_t": params["layer_t"]}
 
 
-def bifurcations(branches: list[Branch]) -> list[dict]:
-    """The crossings of every branch, classified, and the saddle-nodes where two branches end."""
+def bifurcations(branches: list[Branch], half: Continuer) -> list[dict]:
+    """The crossings of every branch, classified and located again at dt/2 (flagged where the
+    two differ by more than CONVERGENCE), and the saddle-nodes where two branches end."""
     found = []
     twos = [(i, c) for i, b in enumerate(branches) for c in b.crossings if c.kind == "tr = 2"]
     for i, b in enumerate(branches):
@@ -134,15 +136,21 @@ def bifurcations(branches: list[Branch]) -> list[dict]:
                 partner = [j for j, d in twos if j != i and abs(d.E0 / c.E0 - 1) < EXCHANGE
                            and np.sign(d.after.trace - d.before.trace) != sense]  # fmt: skip
                 kind = "exchange of stability" if partner else "tr = 2"
+            check = half.relocate(b.family, c)
+            moved = None if isinstance(check, str) else check.E0 / c.E0 - 1
+            flags = ([f"at dt/2: {check}"] if moved is None else
+                     [f"E0 at dt/2 differs by {100 * moved:+.2f}%"] if abs(moved) > CONVERGENCE else [])  # fmt: skip
             found.append({"type": kind, "E0": c.E0, "bracket": [c.before.E0, c.after.E0], "branch": i,
                           **({"partner": partner[0]} if kind == "exchange of stability" else {}),
+                          "E0_half_dt": None if moved is None else check.E0, "flags": flags,
                           "before": orbit_json(c.before), "after": orbit_json(c.after)})  # fmt: skip
     ends = [(i, b.points[-1]) for i, b in enumerate(branches) if b.end.startswith("ends")]
     for n, (i, p) in enumerate(ends):
         for j, q in ends[n + 1:]:
             if abs(q.E0 / p.E0 - 1) < MEET and max(abs(p.trace - 2), abs(q.trace - 2)) < MEET_TRACE:
                 found.append({"type": "saddle-node", "E0": 0.5 * (p.E0 + q.E0), "bracket": sorted([p.E0, q.E0]),
-                              "branch": i, "partner": j, "before": orbit_json(p), "after": orbit_json(q)})  # fmt: skip
+                              "branch": i, "partner": j, "E0_half_dt": None, "flags": ["not checked at dt/2"],
+                              "before": orbit_json(p), "after": orbit_json(q)})  # fmt: skip
     return sorted(found, key=lambda f: f["E0"])
 
 
