@@ -277,7 +277,8 @@ def report(
     the machine can render one."""
     from eplab import report as reports
 
-    path = reports.make(files, output, replay=replay_, snapshot_size=snapshot_size, progress=lambda line: typer.echo(f"eplab: {line}", err=True))
+    path = reports.make(files, output, replay=replay_, snapshot_size=snapshot_size,
+                        progress=lambda line: typer.echo(f"eplab: {line}", err=True))  # fmt: skip
     typer.echo(f"bundle: {path}/README.md")
 
 

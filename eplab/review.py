@@ -145,8 +145,7 @@ def window_size(size: str) -> tuple[int, int]:
 
 def snapshot(file: Path, out: Path, size: str = SNAPSHOT_SIZE, timeout: float = 180.0) -> Path:
     """Render the recording's blueprint in the real viewer under a virtual X server, to a PNG
-    of twice the window's size. Software rendering: its time grows with the pixels (20 s at
-    1600x900, 5 s at 640x360 on 2 cores)."""
+    of twice the window's size (software rendering: its time grows with the pixels)."""
     w, h = window_size(size)
     _check_files([file])
     if shutil.which("xvfb-run") is None:
