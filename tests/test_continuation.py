@@ -60,7 +60,7 @@ def test_the_truncated_4_3_chains_orbits_exchange_stability(chain43):
         assert b["end"] == "reached E0 = 300" and b["points"][-1]["kind"] != b["starts"]
         assert {p["kind"] for p in b["points"] if p["E0"] < lo} == {b["starts"]}
         # multipliers lambda, 1 / lambda of an area-preserving map, to the central differences'
-        # error at h = 1e-6 (det DP^q - 1 up to 1.1e-6 measured at E0 = 300)
+        # error at h = 1e-6 (det DP^q - 1 up to 1.1e-6 measured on these branches)
         for p in b["points"]:
             (l1, l2) = (complex(*m) for m in p["multipliers"])
             assert abs(l1 * l2 - 1) < 1e-5 and (l1 + l2).real == pytest.approx(p["trace"], abs=1e-6)

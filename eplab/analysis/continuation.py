@@ -28,7 +28,7 @@ import numpy as np
 
 from eplab.analysis.periodic_orbits import jacobian
 from eplab.analysis.section_map import SectionMap
-from eplab.analysis.symmetric_orbits import TOLERANCE, on_fixed_set, sampled, shoot
+from eplab.analysis.symmetric_orbits import TOLERANCE, on_fixed_set, returns, sampled, shoot
 from eplab.errors import EplabError
 from eplab.model import Model, Resonance
 
@@ -160,20 +160,18 @@ class Continuer:
             return "Newton on the shooting condition does not converge"
         q = self.resonance.period
         start = on_fixed_set(P, family, np.array([a]))
-        points, ok = P.advance(start.copy(), q + 1)
-        if not ok[0]:
+        found = returns(P, start[0], q)
+        if found is None:
             return "the orbit leaves the level"
-        points = points[0]
-        scale = np.hypot(*points[0])
-        closure = np.hypot(*(points[q] - points[0])) / scale
+        points, closure, nearest = found
         if not closure < CLOSURE:
             return f"P^q closes only to {closure:.2g} of the radius (the method's error at dt = {self.dt:g})"
-        if not all(np.hypot(*(points[j] - points[0])) > LEAST * scale for j in range(1, q)):
+        if not nearest > LEAST:
             return f"the orbit closes before q = {q} returns"
         trace, multipliers, k = floquet(P, points[0], q)
         Z = sampled(P, start, np.linspace(0.0, 2.0 * tau, 256))[0, :, 0]
         spring = 1.0 + P.model.eps * float(np.nanmin(Z)) / np.sqrt(P.model.frequencies[0])
-        return OrbitPoint(E0, a, tau, residual, float(closure), points[:q], trace, multipliers, k, spring)
+        return OrbitPoint(E0, a, tau, residual, closure, points, trace, multipliers, k, spring)
 
     def follow(self, family: str, E0: float, a: float, tau: float, E0_max: float, max_points: int = 400,
                stop=None) -> Branch:  # fmt: skip

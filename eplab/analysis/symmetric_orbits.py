@@ -124,6 +124,18 @@ def shoot(P: SectionMap, family: str, a: float, tau: float) -> tuple[float, floa
     return a, tau, residual
 
 
+def returns(P: SectionMap, start: np.ndarray, q: int) -> tuple[np.ndarray, float, float] | None:
+    """The orbit's first q returns to Sigma from start, how far P^q misses the first and how
+    near the nearest P^j, 0 < j < q, comes (both relative to its radius); None if it leaves."""
+    points, ok = P.advance(start[None].copy(), q + 1)
+    if not ok[0]:
+        return None
+    points = points[0]
+    scale = np.hypot(*points[0])
+    nearest = min((np.hypot(*(points[j] - points[0])) for j in range(1, q)), default=np.inf)
+    return points[:q], float(np.hypot(*(points[q] - points[0])) / scale), float(nearest / scale)
+
+
 def symmetric_orbits(P: SectionMap, resonance: Resonance) -> list[SymmetricOrbit]:
     """Every orbit symmetric under R1 or R2 that returns to its fixed set after about half the
     resonance's period T = 2 pi m / w_z and crosses Sigma q times a period, q its least period
@@ -138,13 +150,7 @@ def symmetric_orbits(P: SectionMap, resonance: Resonance) -> list[SymmetricOrbit
             if not residual < 1e3 * TOLERANCE or not 0.3 * period < tau < 0.7 * period:
                 continue
             start = on_fixed_set(P, family, np.array([a]))[0]
-            points, ok = P.advance(start[None].copy(), q + 1)
-            points = points[0]
-            if not ok[0]:
-                continue
-            scale = np.hypot(*points[0])
-            closes = np.hypot(*(points[q] - points[0])) < 1e-5 * scale
-            least = all(np.hypot(*(points[j] - points[0])) > 1e-3 * scale for j in range(1, q))
-            if closes and least:
-                out.append(SymmetricOrbit(family, start, tau, residual, points[:q]))
+            found = returns(P, start, q)
+            if found is not None and found[1] < 1e-5 and found[2] > 1e-3:  # closes, least period q
+                out.append(SymmetricOrbit(family, start, tau, residual, found[0]))
     return out
