@@ -134,12 +134,17 @@ class Model:
         choice) or, with surface "H", on the energy surface of the integrated Hamiltonian."""
         return self.on_surface(energy, 0.0, Phi0, P_phi0, surface)
 
+    @property
+    def energy_reach(self) -> float:
+        """The energy at which the spring's amplitude on H2 = E, eps sqrt(2 E) / w_z, reaches 1."""
+        return float(0.5 * (self.frequencies[0] / self.eps) ** 2)
+
     def check_energy(self, energy: float) -> None:
         """Refuse an energy at which the spring could pass through the pivot: on H2 = E the
         spring's amplitude is |z| <= eps sqrt(2 E) / w_z (z = eps Z / sqrt(w_z)), and r = l0 (1 + z)
         needs z > -1, where the expansion of H means anything."""
         reach = self.eps * math.sqrt(2.0 * abs(energy)) / self.frequencies[0]
-        if not reach < 1.0:
+        if not abs(energy) < self.energy_reach:
             raise EplabError(f"energy {energy:g} is too high for eps = {self.eps}: the spring's amplitude "
                              f"eps sqrt(2 E) / w_z = {reach:.3g} must stay below 1")  # fmt: skip
 

@@ -39,6 +39,7 @@ GROWTH = 1.5
 ACCEPT = 1e3 * TOLERANCE  # |G| of an accepted orbit
 MAX_TRACE_STEP = 0.25  # largest change of tr DP^q per step (of tr / 2 where |tr| > 2)
 MAX_JUMP = 0.05  # largest correction of the angle on Fix(R) from the secant's prediction, rad
+LEVELS = {"tr = 2": 2.0, "period doubling": -2.0}  # the traces at which a branch bifurcates
 BISECTION_TOLERANCE = 1e-7  # in ln E0: E0 of a bifurcation to 1e-7 relative
 RELOCATE_WINDOW = 0.05  # a crossing is looked for again this far either side (relative E0)
 FD_STEP = 1e-6
@@ -84,9 +85,12 @@ class Crossing:
     """tr DP^q through 2 or -2 between two orbits of a branch, located by bisection."""
 
     kind: str  # "tr = 2" | "period doubling" (tr = -2)
-    level: float  # 2 or -2
     before: OrbitPoint
     after: OrbitPoint
+
+    @property
+    def level(self) -> float:
+        return LEVELS[self.kind]
 
     @property
     def E0(self) -> float:
@@ -145,10 +149,6 @@ class Continuer:
     def resonance(self) -> Resonance:
         return self.model.resonance
 
-    def energy_max(self) -> float:
-        """The level's reach: above it the spring's amplitude could pass the pivot."""
-        return float(0.5 * (self.model.frequencies[0] / self.model.eps) ** 2)
-
     def orbit(self, family: str, E0: float, a: float, tau: float) -> OrbitPoint | str:
         """The symmetric orbit near (a, tau) at E0, or why there is none of least period q."""
         try:
@@ -179,7 +179,7 @@ class Continuer:
         first = self.orbit(family, E0, a, tau)
         if isinstance(first, str):
             raise EplabError(f"{self.resonance}: the orbit at a = {a:.6g}, E0 = {E0:g}: {first}")
-        reach = self.energy_max()
+        reach = self.model.energy_reach
         end = f"reached E0 = {E0_max:g}" if E0_max < reach else f"reached the level's reach, E0 = {reach:.7g}"
         E0_max = min(E0_max, reach * (1 - 1e-9))
         points, crossings, step = [first], [], FIRST_STEP
@@ -204,9 +204,9 @@ class Continuer:
             if nxt.spring <= 0.0:
                 end = f"leaves the physical domain after E0 = {last.E0:.7g}: the spring passes through the pivot"
                 break
-            for level, kind in ((2.0, "tr = 2"), (-2.0, "period doubling")):
+            for kind, level in LEVELS.items():
                 if (last.trace - level) * (nxt.trace - level) < 0:
-                    crossings.append(self.bisect(family, last, nxt, level, kind))
+                    crossings.append(self.bisect(family, last, nxt, kind))
             points.append(nxt)
             step = min(step * GROWTH, MAX_STEP)
         return Branch(family, points, crossings, end)
@@ -220,15 +220,16 @@ class Continuer:
         w = (u - np.log(q.E0)) / (np.log(q.E0) - np.log(p.E0))
         return q.a + w * (q.a - p.a), q.half_period + w * (q.half_period - p.half_period)
 
-    def bisect(self, family: str, lo: OrbitPoint, hi: OrbitPoint, level: float, kind: str) -> Crossing:
-        """The crossing of tr DP^q through `level` between two orbits of the branch."""
+    def bisect(self, family: str, lo: OrbitPoint, hi: OrbitPoint, kind: str) -> Crossing:
+        """The crossing of tr DP^q through its kind's level between two orbits of the branch."""
+        level = LEVELS[kind]
         while np.log(hi.E0) - np.log(lo.E0) > BISECTION_TOLERANCE:
             u = 0.5 * (np.log(lo.E0) + np.log(hi.E0))
             mid = self.orbit(family, float(np.exp(u)), *self.predict([lo, hi], u))
             if isinstance(mid, str):
                 break
             lo, hi = (mid, hi) if (mid.trace - level) * (lo.trace - level) > 0 else (lo, mid)
-        return Crossing(kind, level, lo, hi)
+        return Crossing(kind, lo, hi)
 
     def relocate(self, family: str, crossing: Crossing, window: float = RELOCATE_WINDOW) -> Crossing | str:
         """A crossing found with another step, located again with this one (the check at dt/2):
@@ -243,4 +244,4 @@ class Continuer:
         lo, hi = ends
         if (lo.trace - crossing.level) * (hi.trace - crossing.level) >= 0:
             return f"no crossing within {window:.0%} of E0"
-        return self.bisect(family, lo, hi, crossing.level, crossing.kind)
+        return self.bisect(family, lo, hi, crossing.kind)
