@@ -67,11 +67,31 @@ def test_a_wide_chain_far_from_a_circle_is_found():
     assert abs(d.d_check / d.d_eps - 1.0) < 0.05  # the pendulum width: -3.7%
 
 
-def test_separatrices_that_bound_no_island_are_a_failure_not_a_width():
-    """2:3 at e^-1.7 (N = 5): the traced outer branch runs inside the inner one. That is one
-    line saying so, not a negative d_eps."""
+@pytest.mark.parametrize("name, pendulum", [("2:3", 0.02), ("1:3", 0.02)])
+def test_a_chain_of_two_islands_is_traced_around_its_own_island(name, pendulum):
+    """2:3 and 1:3 at e^-2.5 (N = 5 and 8): two islands, so the saddles lie half a turn apart
+    and the shorter way from one to the other is no guide. Each branch goes round the island
+    of the first elliptic point: the outer one passes outside it, the inner one inside, and
+    d_eps agrees with the pendulum width (measured -1.0% and -0.4%). Taking the shorter way
+    had traced them swapped (a negative width)."""
+    _, d = domain(0.0820850, dt=0.025, resonance=Resonance.parse(name))
+    e = d.chain.elliptic[0]
+    for s, sign in zip(d.separatrices[:2], (1, -1)):
+        r, theta = np.hypot(*s.points.T), np.arctan2(s.points[:, 1], s.points[:, 0])
+        near = np.abs(np.angle(np.exp(1j * (theta - e.angle)))) < 0.05
+        assert near.any() and np.all(sign * (r[near] - np.hypot(*e.xy)) > 0), s.side
+    assert abs(d.d_check / d.d_eps - 1) < pendulum, (d.d_check, d.d_eps)
+
+
+def test_separatrices_that_bound_no_island_are_a_failure_not_a_width(monkeypatch):
+    """Branches started from the wrong saddles (here: the pair swapped) run the wrong way round,
+    the outer one inside the inner: one line saying so, not a negative d_eps."""
+    import eplab.analysis.resonance_domain as rd
+
+    swapped = rd.island_saddles
+    monkeypatch.setattr(rd, "island_saddles", lambda e, h: swapped(e, h)[::-1])
     with pytest.raises(EplabError, match="bound no island"):
-        domain(0.1826835, dt=0.025, resonance=Resonance.parse("2:3"))
+        domain(0.05)
 
 
 def test_the_chains_orbits_start_on_a_fixed_set_and_return_to_it(d05):

@@ -101,14 +101,22 @@ def island_length(chain: Chain) -> float:
     return 2 * np.pi * chain.twist.radius / chain.resonance.islands
 
 
-def seed_branch(chain: Chain, start: PeriodicPoint, target: PeriodicPoint, width: float) -> np.ndarray:
-    """Seeds on one fundamental segment of start's unstable branch that leaves towards target.
+def arc(start: PeriodicPoint, centre: PeriodicPoint, target: PeriodicPoint) -> float:
+    """The signed angle from start to target the way that passes the island's centre: the two
+    saddles of a chain of two islands lie half a turn apart, where the shorter way is no guide."""
+    return float(wrap(centre.angle - start.angle) + wrap(target.angle - centre.angle))
+
+
+def seed_branch(chain: Chain, start: PeriodicPoint, centre: PeriodicPoint, target: PeriodicPoint,
+                width: float) -> np.ndarray:  # fmt: skip
+    """Seeds on one fundamental segment of start's unstable branch that leaves towards target
+    around the island of centre.
 
     The chain's curve is no circle, so the branch is told by its angular direction, not by
     the sign of its radial component."""
     v, lam = unstable(start, chain.k)
     a0 = start.angle
-    sign = np.sign(wrap(target.angle - a0)) * np.sign(np.dot(v, [-np.sin(a0), np.cos(a0)]))
+    sign = np.sign(arc(start, centre, target)) * np.sign(np.dot(v, [-np.sin(a0), np.cos(a0)]))
     length = island_length(chain)
     n = int(np.clip(np.ceil(np.log(lam) / np.log(SEED_SPACING)), 1, 64))  # one when P^q barely stretches
     across = max(abs(chain_frame(start)[1] @ v), 1e-12)
@@ -116,21 +124,24 @@ def seed_branch(chain: Chain, start: PeriodicPoint, target: PeriodicPoint, width
     return start.xy + sign * s[:, None] * v
 
 
-def trace_branches(P: SectionMap, chain: Chain, pairs, sides, width: float, max_iterations: int = 1000):
-    """The unstable branch of each start saddle towards its target saddle, all in one ensemble.
+def trace_branches(P: SectionMap, chain: Chain, centre: PeriodicPoint, pairs, sides, width: float,
+                   max_iterations: int = 1000):  # fmt: skip
+    """The unstable branch of each start saddle towards its target saddle around the island of
+    centre, all in one ensemble.
 
     Every seed's continuous trajectory is followed by P^q until it passes the target's angle,
     comes within CLOSURE of it in the island's scales, or has passed its closest approach
     (beyond that the orbit returns along the target's other branch)."""
     q, k = chain.resonance.period, chain.k
-    seeds = [seed_branch(chain, a, b, width) for a, b in pairs]
+    seeds = [seed_branch(chain, a, centre, b, width) for a, b in pairs]
     owner = np.concatenate([np.full(len(x), i) for i, x in enumerate(seeds)])
-    start = np.array([pairs[i][0].angle for i in owner])
     target = np.array([pairs[i][1].xy for i in owner])
     # the miss in the island's own scales: a thin island's branch turns back 1e-3 lengths short of
     # the saddle (inside the separatrix by the seed's error), two widths away along the chain
     scale = np.array([chain_frame(pairs[i][1]) / [[island_length(chain)], [width]] for i in owner])
-    span = wrap(np.array([pairs[i][1].angle for i in owner]) - start)
+    span = np.array([arc(pairs[i][0], centre, pairs[i][1]) for i in owner])
+    angle = polar(np.concatenate(seeds))[1]  # each seed's last angle, and how far from its saddle's
+    turned = wrap(angle - np.array([pairs[i][0].angle for i in owner]))
     states = P.lift(np.concatenate(seeds))
     kept = [np.concatenate(seeds)[None]]
     previous = np.hypot(*(np.concatenate(seeds) - target).T)
@@ -146,7 +157,9 @@ def trace_branches(P: SectionMap, chain: Chain, pairs, sides, width: float, max_
         dist = np.hypot(*(points - target[live, None]).transpose(2, 0, 1))
         miss = np.hypot(*np.einsum("oij,okj->iok", scale[live], points - target[live, None]))
         receding = np.diff(np.concatenate([previous[live, None], dist], axis=1), axis=1) > 0
-        progress = np.sign(span[live, None]) * wrap(polar(points)[1] - start[live, None])
+        theta = polar(points)[1]
+        steps = wrap(np.diff(np.concatenate([angle[live, None], theta], axis=1), axis=1))
+        progress = np.sign(span[live, None]) * (turned[live, None] + np.cumsum(steps, axis=1))
         past = (progress >= np.abs(span[live, None])) | (miss < CLOSURE) | ~np.isfinite(dist)
         past |= receding & (dist < 0.1 * np.abs(span[live, None]) * chain.twist.radius)
         first = np.where(past.any(axis=1), past.argmax(axis=1), k)
@@ -155,6 +168,7 @@ def trace_branches(P: SectionMap, chain: Chain, pairs, sides, width: float, max_
             block[: first[j], i] = points[j, : first[j]]
         kept.append(block)
         previous[live] = dist[:, -1]
+        angle[live], turned[live] = theta[:, -1], turned[live] + steps.sum(axis=1)
         np.minimum.at(closest, owner[live], np.nanmin(miss, axis=1, initial=np.inf))
         alive[live[(first < k) | ~ok]] = False
     else:
@@ -223,7 +237,7 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
         raise EplabError(f"{resonance}: the saddles do not alternate with the elliptic points")
     before, after = saddles
     a, b = (before, after) if twist.slope > 0 else (after, before)
-    outer, inner = trace_branches(P, chain, [(a, b), (b, a)], ["outer", "inner"], d_check)
+    outer, inner = trace_branches(P, chain, chain.elliptic[0], [(a, b), (b, a)], ["outer", "inner"], d_check)
     widths = []
     separatrices = []
     branches = [resample(s.points, RESAMPLE) for s in (outer, inner)]  # mapping every P^q image costs seconds
