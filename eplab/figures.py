@@ -132,7 +132,7 @@ def deps_fit_figure(recordings: list[Recorded]) -> Figure:
     fits = {name: r for name, r in rec.summary["resonances"].items() if r["points"]}
     if not fits:
         raise EplabError(f"{rec.path}: the fit measured no point: there is nothing to draw")
-    cols = min(2, len(fits))
+    cols = min(2 if len(fits) <= 4 else 3, len(fits))
     rows = math.ceil(len(fits) / cols)
     fig = Figure(figsize=(COLUMN_IN * cols, 2.3 * rows), layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False)

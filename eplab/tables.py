@@ -34,16 +34,20 @@ def methods(summary: dict[str, Any], metrics: list[str]) -> str:
 
 def deps_fit(report: dict[str, Any]) -> str:
     """Table 1 of the paper beside eplab's fit, then d_eps per eps."""
-    head = ("resonance", "part", "analytic", "paper", "eplab", "+-", "window ln eps", "power law there", "whole grid")
+    head = ("resonance", "part", "analytic", "paper", "eplab", "+-", "eplab - analytic", "window ln eps",
+            "power law there", "whole grid")  # fmt: skip
     rows = [head]
+    reasons = []
     for name, r in report["resonances"].items():
         if r["exponent"] is None:
-            rows.append((name, r["resonant_part"], f"{r['analytic']:g}", _fixed(r["paper"]), *["-"] * 5))
+            rows.append((name, r["resonant_part"], f"{r['analytic']:g}", _fixed(r["paper"]), *["-"] * 6))
+            reasons.append(f"{name}: not fitted: {r['reason']}")
             continue
         rows.append((name, r["resonant_part"], f"{r['analytic']:g}", _fixed(r["paper"]), _fixed(r["exponent"]),
-                     _fixed(r["stderr"]), f"{r['window'][0]:.2f}..{r['window'][1]:.2f}",
-                     _fixed(r["power_law"]["exponent"]), _fixed(r["whole_grid"]["exponent"])))  # fmt: skip
-    lines = [columns(rows), ""]
+                     _fixed(r["stderr"]), f"{r['exponent'] - r['analytic']:+.4f}",
+                     f"{r['window'][0]:.2f}..{r['window'][1]:.2f}", _fixed(r["power_law"]["exponent"]),
+                     _fixed(r["whole_grid"]["exponent"])))  # fmt: skip
+    lines = [columns(rows), *reasons, ""]
     detail = [("resonance", "eps", "d_eps", "pendulum", "d at dt/2", "local slope", "layer/d", "k", "s", "flags")]
     for name, r in report["resonances"].items():
         slopes = [s["slope"] for s in r["local_slopes"]] + [None]

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from eplab.analysis.periodic_orbits import jacobian, pendulum_width
+from eplab import tables
+from eplab.analysis.periodic_orbits import find_chain, jacobian, locate_resonance, pendulum_width
 from eplab.analysis.resonance_domain import CLOSURE, chain_frame, island_length, resonance_domain
 from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
@@ -312,3 +313,35 @@ def test_deps_fit_puts_the_full_model_beside_the_truncated_one(tmp_path):
     assert t["power"] > 0.5 and abs(t["exponents"]["full"] - 0.5) < 0.05
     table = eplab(*args).stdout  # from the cache
     assert "truncated against full" in table and "|relative| ~ eps^q" in table
+
+
+def test_deps_law_fits_what_it_measures_and_says_why_it_cannot(tmp_path):
+    """deps-law's recipe cut to two resonances and three eps: 2:3 (N = 5, two islands) measured
+    at each, within 1% at dt/2, and fitted; 8:1 (N = 9) with
+    k_max = 1000, which its libration foretells at the first measurable k to need far more (3260
+    at e^-1.7): a one-line reason in the table instead of an exponent."""
+    p = eplab("run", "deps-law", "--set", 'resonances=["2:3", "8:1"]', "--set", "eps=[0.082085, 0.1224564, 0.1826835]",
+              "--set", "fit_points=3", "--set", "k_max=1000", "--set", "layer_t=100", "--set", "cache=",
+              "--out", str(tmp_path), "--json")  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout)
+    two, eight = summary["resonances"]["2:3"], summary["resonances"]["8:1"]
+    assert len(two["points"]) == 3 and two["exponent"] is not None and not two["failures"]
+    for q in two["points"]:  # the pendulum width: -1.0% and -1.4%, then +17.5% where the chain is wide
+        assert abs(q["d_eps_half_dt"] / q["d_eps"] - 1) < 0.01
+        assert abs(q["d_eps_check"] / q["d_eps"] - 1) < (0.02 if q["eps"] < 0.15 else 0.2)
+    assert eight["exponent"] is None and len(eight["failures"]) == 3
+    assert eight["reason"].startswith(f"measured at 0 of 3 eps, 3 needed; at eps = {0.082085:.4g}:") and "k_max = 1000" in eight["reason"]
+    table = tables.deps_fit(summary)
+    assert f"8:1: not fitted: {eight['reason']}" in table and f"{two['exponent'] - 0.5:+.4f}" in table
+
+
+def test_k_is_chosen_again_where_polishing_moves_the_libration():
+    """2:7 at e^-2.5: the shooting's points lie 0.24 widths off M's fixed points, where tr DM
+    foretold k = 166; at the polished points M turns the elliptic points by k omega_0 close to
+    0.1 only with k chosen again (825)."""
+    P = SectionMap(Model(Resonance.parse("2:7"), 0.082085, 9), get_method("si"), 0.025, 5.0)
+    r_max = float(np.sqrt(2 * P.energy / P.model.frequencies[1]))
+    twist = locate_resonance(P, P.model.resonance, r_max, 1000, exclude=0.1 * r_max)
+    chain = find_chain(P, P.model.resonance, twist, r_max)
+    assert 0.05 < chain.k * chain.libration < 0.2, (chain.k, chain.libration)

@@ -22,6 +22,9 @@ from eplab.model import Resonance
 
 TARGET_LIBRATION = 0.1  # k omega_0: libration angle per evaluation of M
 MEASURABLE = 1e-2  # |tr DM - 2| at which k stops doubling: (k omega_0)^2, far above the jitter
+# from |tr DM - 2| = FORESEEN (1e3 times the jitter) on, tr DM = 2 cos(k omega_0) foretells the k
+# M needs to 1e-3; beyond twice k_max the chain fails then, not after doubling k up to k_max
+FORESEEN = 1e-6
 POLISH_STEPS = 4  # Newton steps on M at most
 CHAIN_REACH = 0.25  # a symmetric orbit belongs to the chain when its mean radius is this close (in r_max)
 
@@ -232,13 +235,32 @@ def island_saddles(e: PeriodicPoint, hyperbolic: list[PeriodicPoint]) -> tuple:
     return max(below, key=offset), min(above, key=offset)
 
 
+def libration(resonance: Resonance, trace: np.ndarray, k: int) -> tuple[int, float]:
+    """The k at which M = P^(k q) turns the elliptic points by TARGET_LIBRATION, and omega_0 per
+    P^q, from the orbits' tr DP^(k q)."""
+    inside = trace[np.abs(trace) < 2.0]
+    if inside.size == 0:
+        raise EplabError(f"{resonance}: no elliptic orbit among the {len(trace)} symmetric ones at k = {k}")
+    omega = float(np.mean(np.arccos(inside / 2.0))) / k
+    return max(1, round(TARGET_LIBRATION / omega)), omega
+
+
+def within_k_max(resonance: Resonance, target: int, omega: float, k_max: int) -> int:
+    if target > k_max:
+        raise EplabError(
+            f"{resonance}: the chain needs M = P^(k q) with k = {target} > k_max = {k_max} (libration "
+            f"{omega:.3g} per P^{resonance.period}; the cost grows like eps^(-N/2)): raise k_max to measure it"
+        )
+    return target
+
+
 def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: float, fd_step: float = 1e-6,
                k_max: int = 1 << 16) -> Chain:  # fmt: skip
     """The chain's elliptic and hyperbolic points: the symmetric orbits whose mean radius is
     within CHAIN_REACH of the twist's (a wide chain is no circle: 4:3 at e^-0.5 spans r = 0.75
     to 1.33 about 0.85), with their images under the point reflection for odd m, classified at the
     k where k omega_0 is TARGET_LIBRATION. omega_0 comes from tr DM at the first k of 1, 2, 4,
-    ... where some |tr DM - 2| reaches MEASURABLE."""
+    ... where some |tr DM - 2| reaches MEASURABLE (or where it foretells a k beyond twice k_max)."""
     orbits = [o for o in symmetric_orbits(P, resonance)
               if abs(np.mean(np.hypot(*o.points.T)) - twist.radius) < CHAIN_REACH * radius_max]  # fmt: skip
     orbits = distinct_orbits(orbits, 1e-4 * radius_max)
@@ -249,24 +271,24 @@ def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: fl
     while True:
         J = jacobian(P, np.array([o.points[0] for o in orbits]), k * q, fd_step)
         trace = np.trace(J, axis1=1, axis2=2)
-        if np.nanmax(np.abs(trace - 2.0)) >= MEASURABLE or 2 * k > k_max:
+        spread = np.nanmax(np.abs(trace - 2.0))
+        if spread >= MEASURABLE or 2 * k > k_max:
+            break
+        if spread >= FORESEEN and libration(resonance, trace, k)[0] > 2 * k_max:
             break
         k *= 2
-    inside = trace[np.abs(trace) < 2.0]
-    if inside.size == 0:
-        raise EplabError(f"{resonance}: no elliptic orbit among the {len(orbits)} symmetric ones at k = {k}")
-    omega = float(np.mean(np.arccos(inside / 2.0))) / k
-    target = max(1, round(TARGET_LIBRATION / omega))
-    if target > k_max:
-        raise EplabError(
-            f"{resonance}: the chain needs M = P^(k q) with k = {target} > k_max = {k_max} (libration "
-            f"{omega:.3g} per P^{q}; the cost grows like eps^(-N/2)): raise k_max to measure it"
-        )
+    target = within_k_max(resonance, *libration(resonance, trace, k), k_max)
     # one point of each orbit polished on M; the others are its images under P, and under the
     # point reflection for odd m (whose chain is two P-orbits), with DM conjugated there. An
     # image is M's fixed point only to the partial-step error of its return (2e-7 for 4:1 at
     # dt = 0.05): the two saddles of the first island, where its separatrices start, are polished too
     x, J, first, last = polish(P, np.array([o.points[0] for o in orbits]), target * q, fd_step)
+    # a thin chain's shooting points can lie off M's fixed points by much of a width (2:7 at
+    # e^-2.5: 0.24), where tr DM foretold 5 times the libration: then k again from the polished ones
+    again = libration(resonance, np.trace(J, axis1=1, axis2=2), target)
+    if not 0.5 < again[0] / target < 2:
+        target = within_k_max(resonance, *again, k_max)
+        x, J, _, last = polish(P, x, target * q, fd_step)
     chain = []
     for o, x0, J0, before, after in zip(orbits, x, J, first, last):
         for j, (xj, D) in enumerate(zip(*orbit_of(P, x0, q, fd_step))):

@@ -178,6 +178,11 @@ def trace_branches(P: SectionMap, chain: Chain, centre: PeriodicPoint, pairs, si
     branches = np.concatenate(kept)  # (iteration, seed, 2): along each branch by iteration, then by seed
     out = []
     for i, side in enumerate(sides):
+        if np.nanmax(np.sign(span) * turned, where=owner == i, initial=-np.inf) < 0:
+            raise EplabError(
+                f"{chain.resonance}: the {side} separatrix went round the wrong island: its seeds lie within "
+                "the saddle's error across a thin chain"
+            )
         pts = branches[:, owner == i].reshape(-1, 2)
         pts = pts[np.isfinite(pts).all(axis=1)]
         out.append(Separatrix(side, pts, float(closest[i])))

@@ -217,7 +217,10 @@ def fit_resonance(resonance: str, rows: list[dict], fit_points: int) -> dict[str
     ]
     n = min(fit_points, len(x))
     if n < 3:
-        out.update(exponent=None, stderr=None, window=None, coefficients=None, power_law=None, whole_grid=None)
+        why = f"measured at {len(x)} of {len(rows)} eps, 3 needed"
+        failed = sorted(out["failures"], key=lambda f: f["eps"])
+        out.update(exponent=None, stderr=None, window=None, coefficients=None, power_law=None, whole_grid=None,
+                   reason=why + (f"; at eps = {failed[0]['eps']:.4g}: {failed[0]['error']}" if failed else ""))  # fmt: skip
         return out
     coef, err = fit_line(x[:n], y[:n], eps[:n] ** 2)
     plain, plain_err = fit_line(x[:n], y[:n])
