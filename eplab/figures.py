@@ -127,19 +127,26 @@ def section_figure(recordings: list[Recorded]) -> Figure:
 
 def deps_fit_figure(recordings: list[Recorded]) -> Figure:
     """Fig. 6: per resonance ln d_eps against ln eps, the fitted curve over its window, the
-    analytic slope through its small-eps end, flagged points open."""
+    analytic slope through its small-eps end, flagged points open; then every local slope
+    against ln eps beside (N - 4)/2."""
     (rec,) = recordings
     fits = {name: r for name, r in rec.summary["resonances"].items() if r["points"]}
     if not fits:
         raise EplabError(f"{rec.path}: the fit measured no point: there is nothing to draw")
-    cols = min(2 if len(fits) <= 4 else 3, len(fits))
-    rows = math.ceil(len(fits) / cols)
+    cols = min(2 if len(fits) < 4 else 3, len(fits) + 1)
+    rows = math.ceil((len(fits) + 1) / cols)
     fig = Figure(figsize=(COLUMN_IN * cols, 2.3 * rows), layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False)
-    for ax in axes.flat[len(fits):]:
+    for ax in axes.flat[len(fits) + 1:]:
         ax.set_visible(False)
+    slopes = axes.flat[len(fits)]
     for k, (ax, (name, r)) in enumerate(zip(axes.flat, fits.items())):
         c = np.array(PALETTE[k % len(PALETTE)]) / 255
+        if r["local_slopes"]:  # each between neighbouring eps, drawn at their midpoint
+            mid = [np.mean(s["log_eps"]) for s in r["local_slopes"]]
+            slopes.plot(mid, [s["slope"] for s in r["local_slopes"]], "-", marker="os^vD<>ph*X"[k % 11], ms=3.5,
+                        color=c, label=name)  # fmt: skip
+            slopes.axhline(r["analytic"], ls="--", lw=0.8, color=c)
         x = np.log([p["eps"] for p in r["points"]])
         y = np.log([p["d_eps"] for p in r["points"]])
         flagged = np.array([bool(p["flags"]) for p in r["points"]])
@@ -159,6 +166,10 @@ def deps_fit_figure(recordings: list[Recorded]) -> Figure:
         ax.set_xlabel(r"$\ln \varepsilon$")
         ax.set_ylabel(r"$\ln d_\varepsilon$")
         ax.legend(loc="upper left", frameon=False)
+    slopes.set_title(r"local slopes; dashed: $(N - 4)/2$")
+    slopes.set_xlabel(r"$\ln \varepsilon$")
+    slopes.set_ylabel(r"$\Delta \ln d_\varepsilon / \Delta \ln \varepsilon$")
+    slopes.legend(loc="best", frameon=False, fontsize="x-small", ncol=2)
     return fig
 
 

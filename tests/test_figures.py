@@ -93,7 +93,7 @@ def test_deps_fit_gives_fig_6(tmp_path):
     s = run(tmp_path, "deps-fit", "--set", "resonances=4:1", "--set", "eps=[0.05,0.082085,0.1224564]",
             "--set", "fit_points=3", "--dt", "0.05", "--set", "layer_t=100", "--set", "cache=")  # fmt: skip
     fig = figures.draw([review.read(s["recording"])])
-    (ax,) = [a for a in fig.axes if a.get_visible()]
+    ax, slopes = [a for a in fig.axes if a.get_visible()]
     assert (ax.get_xlabel(), ax.get_ylabel()) == (r"$\ln \varepsilon$", r"$\ln d_\varepsilon$")
     drawn = lines(ax)
     r = s["resonances"]["4:1"]
@@ -103,6 +103,11 @@ def test_deps_fit_gives_fig_6(tmp_path):
     assert fit[0, 0] == pytest.approx(np.log(0.05)) and f"{r['exponent']:.3f}" in next(k for k in drawn if k.startswith("fit"))
     analytic = drawn["analytic 0.5"]
     assert (analytic[1, 1] - analytic[0, 1]) / (analytic[1, 0] - analytic[0, 0]) == pytest.approx(0.5)
+    # the local slopes at their midpoints in ln eps, beside (N - 4)/2
+    local = lines(slopes)["4:1"]
+    np.testing.assert_allclose(local[:, 1], [q["slope"] for q in r["local_slopes"]])
+    np.testing.assert_allclose(local[:, 0], [np.mean(q["log_eps"]) for q in r["local_slopes"]])
+    assert any(np.allclose(line.get_ydata(), 0.5) for line in slopes.get_lines())
 
 
 def test_work_precision_has_a_legend_beside_its_panels(tmp_path):
