@@ -317,23 +317,24 @@ def test_deps_fit_puts_the_full_model_beside_the_truncated_one(tmp_path):
 
 def test_deps_law_fits_what_it_measures_and_says_why_it_cannot(tmp_path):
     """deps-law's recipe cut to two resonances and three eps: 2:3 (N = 5, two islands) measured
-    at each, within 1% at dt/2, and fitted; 8:1 (N = 9) with
-    k_max = 1000, which its libration foretells at the first measurable k to need far more (3260
-    at e^-1.7): a one-line reason in the table instead of an exponent."""
-    p = eplab("run", "deps-law", "--set", 'resonances=["2:3", "8:1"]', "--set", "eps=[0.082085, 0.1224564, 0.1826835]",
-              "--set", "fit_points=3", "--set", "k_max=1000", "--set", "layer_t=100", "--set", "cache=",
+    at each, within 1% at dt/2, and fitted; 4:3 with k_max = 100, measured at e^-1.7 alone (it
+    needs k = 434 and 110 at e^-2.5 and e^-2.1): a one-line reason in the table instead of an
+    exponent."""
+    p = eplab("run", "deps-law", "--set", 'resonances=["2:3", "4:3"]', "--set", "eps=[0.082085, 0.1224564, 0.1826835]",
+              "--set", "fit_points=3", "--set", "k_max=100", "--set", "layer_t=100", "--set", "cache=",
               "--out", str(tmp_path), "--json")  # fmt: skip
     assert p.returncode == 0, p.stderr
     summary = json.loads(p.stdout)
-    two, eight = summary["resonances"]["2:3"], summary["resonances"]["8:1"]
+    two, four = summary["resonances"]["2:3"], summary["resonances"]["4:3"]
     assert len(two["points"]) == 3 and two["exponent"] is not None and not two["failures"]
     for q in two["points"]:  # the pendulum width: -1.0% and -1.4%, then +17.5% where the chain is wide
         assert abs(q["d_eps_half_dt"] / q["d_eps"] - 1) < 0.01
         assert abs(q["d_eps_check"] / q["d_eps"] - 1) < (0.02 if q["eps"] < 0.15 else 0.2)
-    assert eight["exponent"] is None and len(eight["failures"]) == 3
-    assert eight["reason"].startswith(f"measured at 0 of 3 eps, 3 needed; at eps = {0.082085:.4g}:") and "k_max = 1000" in eight["reason"]
+    assert four["exponent"] is None and [q["eps"] for q in four["points"]] == [0.1826835]
+    assert four["reason"].startswith(f"measured at 1 of 3 eps, 3 needed; at eps = {0.082085:.4g}:")
+    assert all("> k_max = 100 " in f["error"] for f in four["failures"])
     table = tables.deps_fit(summary)
-    assert f"8:1: not fitted: {eight['reason']}" in table and f"{two['exponent'] - 0.5:+.4f}" in table
+    assert f"4:3: not fitted: {four['reason']}" in table and f"{two['exponent'] - 0.5:+.4f}" in table
 
 
 def test_k_is_chosen_again_where_polishing_moves_the_libration():
