@@ -356,3 +356,22 @@ def test_2_5_falls_one_power_of_eps_faster_than_the_law():
     slope = np.log(d[0.1224564].d_eps / d[0.082085].d_eps) / 0.4
     assert abs(slope - 2.5) < 0.05, slope
     assert all(abs(x.d_check / x.d_eps - 1) < 0.02 for x in d.values())
+
+
+def test_2_3s_coupling_changes_sign_between_e_minus_3_5_and_e_minus_2_5():
+    """2:3's third instability interval is open (eplab.analysis.normal_mode): a weak coupling of the
+    law's order eps^(N - 2) beside the stronger eps^N one of the closed intervals. They cancel
+    between e^-3 and e^-2.5: the chain's elliptic points at e^-3.5 stand where its saddles stood
+    at e^-2.5, and the other way round (measured 0.036 and 0.032 rad apart, where a half-island is
+    pi / 2)."""
+    chains = {}
+    for eps in (0.082085, 0.0301974):
+        P = SectionMap(Model(Resonance.parse("2:3"), eps, 5), get_method("si"), 0.025, 5.0)
+        r_max = float(np.sqrt(2 * P.energy / P.model.frequencies[1]))
+        twist = locate_resonance(P, P.model.resonance, r_max, 1000, exclude=0.1 * r_max)
+        chains[eps] = find_chain(P, P.model.resonance, twist, r_max)
+    wide, deep = chains[0.082085], chains[0.0301974]
+    for e in deep.elliptic:
+        assert min(abs(np.angle(np.exp(1j * (e.angle - h.angle)))) for h in wide.hyperbolic) < 0.1
+    for e in wide.elliptic:
+        assert min(abs(np.angle(np.exp(1j * (e.angle - h.angle)))) for h in deep.hyperbolic) < 0.1
