@@ -284,11 +284,12 @@ def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: fl
     # dt = 0.05): the two saddles of the first island, where its separatrices start, are polished too
     x, J, first, last = polish(P, np.array([o.points[0] for o in orbits]), target * q, fd_step)
     # a thin chain's shooting points can lie off M's fixed points by much of a width (2:7 at
-    # e^-2.5: 0.24), where tr DM foretold 5 times the libration: then k again from the polished ones
+    # e^-2.5: 0.24), where tr DM foretold 5 times the libration: then k again from the polished
+    # points, which are polished once more on that M (their residuals: before and after this)
     again = libration(resonance, np.trace(J, axis1=1, axis2=2), target)
     if not 0.5 < again[0] / target < 2:
         target = within_k_max(resonance, *again, k_max)
-        x, J, _, last = polish(P, x, target * q, fd_step)
+        x, J, first, last = polish(P, x, target * q, fd_step)
     chain = []
     for o, x0, J0, before, after in zip(orbits, x, J, first, last):
         for j, (xj, D) in enumerate(zip(*orbit_of(P, x0, q, fd_step))):
