@@ -349,9 +349,10 @@ def test_k_is_chosen_again_where_polishing_moves_the_libration():
 
 
 def test_2_5_falls_one_power_of_eps_faster_than_the_law():
-    """2:5 (N = 7, w_z < w_phi): between e^-2.5 and e^-2.1 d_eps grows like eps^2.51, not like
-    eps^((N - 4)/2) = eps^1.5, with the pendulum width within 1.2% at both (a measurement of
-    deps-law: the five resonances with w_z < w_phi it fits all lie one power above the law)."""
+    """2:5 (N = 7, resonant monomial Z^5 Phi^2): between e^-2.5 and e^-2.1 d_eps grows like
+    eps^2.51, not like eps^((N - 4)/2) = eps^1.5, with the pendulum width within 1.2% at both.
+    deps-law measures the same for every Phi^2 resonance whose instability interval of the swing
+    about the normal mode is closed (eplab.analysis.normal_mode)."""
     d = {eps: domain(eps, dt=0.025, resonance=Resonance.parse("2:5"))[1] for eps in (0.082085, 0.1224564)}
     slope = np.log(d[0.1224564].d_eps / d[0.082085].d_eps) / 0.4
     assert abs(slope - 2.5) < 0.05, slope
