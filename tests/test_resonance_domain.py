@@ -12,7 +12,7 @@ from rerun.chunk import RrdReader
 
 from eplab import tables
 from eplab.analysis.periodic_orbits import find_chain, jacobian, locate_resonance, pendulum_width
-from eplab.analysis.resonance_domain import CLOSURE, chain_frame, island_length, resonance_domain
+from eplab.analysis.resonance_domain import FLAGGED_JOIN, SEED_DISTANCE, island_length, resonance_domain
 from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
 from eplab.methods import get_method
@@ -72,11 +72,11 @@ def test_a_wide_chain_far_from_a_circle_is_found():
 def test_a_chain_of_two_islands_is_traced_around_its_own_island(name, pendulum):
     """2:3 and 1:3 at e^-2.5 (N = 5 and 8): two islands, so the saddles lie half a turn apart
     and the shorter way from one to the other is no guide. Each branch goes round the island
-    of the first elliptic point: the outer one passes outside it, the inner one inside, and
+    of its elliptic point: the outer one passes outside it, the inner one inside, and
     d_eps agrees with the pendulum width (measured -1.0% and -0.4%). Taking the shorter way
     had traced them swapped (a negative width)."""
     _, d = domain(0.0820850, dt=0.025, resonance=Resonance.parse(name))
-    e = d.chain.elliptic[0]
+    e = d.centre
     for s, sign in zip(d.separatrices[:2], (1, -1)):
         r, theta = np.hypot(*s.points.T), np.arctan2(s.points[:, 1], s.points[:, 0])
         near = np.abs(np.angle(np.exp(1j * (theta - e.angle)))) < 0.05
@@ -116,19 +116,54 @@ def test_the_chains_orbits_start_on_a_fixed_set_and_return_to_it(d05):
         assert gap < 1e-3 * d.d_eps, gap  # the same orbit: measured 2e-6 of a width apart
 
 
-def test_the_separatrices_close_on_the_neighbouring_saddles(d05):
+def test_the_separatrices_run_from_saddle_to_saddle(d05):
     _, d = d05
     assert len(d.separatrices) == 2 * 4  # outer and inner of every island
     for s in d.separatrices:
-        assert s.closure <= CLOSURE
-    # the traced pair runs from one saddle to the next: each end within CLOSURE of a saddle in
-    # the island's scales (widths across the chain, lengths along it), the last kept image being
-    # the one before the image that came within it (measured 1.0003 CLOSURE)
-    scales = [chain_frame(h) / [[island_length(d.chain)], [d.d_eps]] for h in d.chain.hyperbolic]
+        assert s.join <= FLAGGED_JOIN
+    # the traced half starts at a seed SEED_DISTANCE island lengths from its saddle, and the
+    # reversor puts the end of the reflected half as near the next saddle (measured 0.98-1.01 of it)
+    saddles = np.array([h.xy for h in d.chain.hyperbolic])
     for s in d.separatrices[:2]:
-        for end in (s.points[0], s.points[-1]):
-            assert min(np.hypot(*(F @ (end - h.xy))) for F, h in zip(scales, d.chain.hyperbolic)) < 1.05 * CLOSURE
+        near = [np.min(np.hypot(*(saddles - end).T)) / island_length(d.chain) for end in (s.points[0], s.points[-1])]
+        assert all(0.9 * SEED_DISTANCE < x < 1.1 * SEED_DISTANCE for x in near), near
+        assert np.hypot(*(s.points[0] - s.points[-1])) > 0.5 * island_length(d.chain)  # two saddles, not one
     assert d.flags == []
+
+
+def test_the_second_half_of_a_branch_traced_on_lies_on_the_reflection_of_the_first(d05):
+    """The reversor K fixes the island's elliptic point and swaps its saddles; traced on to 0.85
+    of the way to the next saddle, the branch's second half runs along K of its first half:
+    the reflection is the branch, not a guess at it."""
+    import eplab.analysis.resonance_domain as rd
+
+    P, d = d05
+    centre, family, shift = rd.island_reversor(P, d.chain)
+    assert centre is d.centre
+    before, after = rd.island_saddles(centre, d.chain.hyperbolic)
+    a, b = (before, after) if d.chain.twist.slope > 0 else (after, before)
+    # K swaps the island's saddles, to the partial-step error of its return (R1's and R2's orbits
+    # lie 4e-7 apart at dt = 0.025, so 3e-5 widths at dt = 0.05; measured 4e-6)
+    for x, y in ((a, b), (b, a)):
+        assert np.hypot(*(rd.reflect(P, family, x.xy[None], shift)[0] - y.xy)) < 1e-4 * d.d_eps
+    for (start, target), side, joined in zip(((a, b), (b, a)), ("outer", "inner"), d.separatrices[:2]):
+        # in place of K: a point at 0.85 of the way, which a branch stays ahead of until it passes it
+        rest = rd.wrap(target.angle - centre.angle)
+        mark = np.hypot(*target.xy) * np.array([np.cos(centre.angle + 0.85 * rest), np.sin(centre.angle + 0.85 * rest)])
+        towards = lambda xy, mark=mark: np.broadcast_to(mark, xy.shape)
+        (traced,) = rd.trace_branches(P, d.chain, centre, [(start, target)], [side], d.d_check, towards)
+        # the traced points well past the middle, where the joined branch is K of its first half
+        share = rd.wrap(rd.polar(traced)[1] - centre.angle) / rest
+        ahead = traced[(share > 0.3) & (np.hypot(*(traced - target.xy).T) > 0.1 * island_length(d.chain))]
+        assert len(ahead) > 100
+        off = [distance_to_polyline(x, joined.points) for x in ahead[:: max(1, len(ahead) // 1000)]]
+        assert max(off) < 1e-4 * d.d_eps, max(off) / d.d_eps  # measured 8.5e-7 and 5.9e-7
+
+
+def distance_to_polyline(x: np.ndarray, curve: np.ndarray) -> float:
+    a, b = curve[:-1], curve[1:]
+    u = np.clip(np.einsum("ij,ij->i", x - a, b - a) / np.einsum("ij,ij->i", b - a, b - a), 0.0, 1.0)
+    return float(np.min(np.hypot(*(a + u[:, None] * (b - a) - x).T)))
 
 
 def test_d_eps_agrees_with_the_pendulum_estimate_and_converges_in_dt(d05):

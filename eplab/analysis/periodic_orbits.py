@@ -6,7 +6,8 @@ and moves it radially by the small resonant term. The chain's periodic orbits ar
 and are found by shooting along the reversors' fixed sets (eplab.analysis.symmetric_orbits),
 half a period per evaluation. They are classified by DM for M = P^(k q), k chosen so that the
 libration angle k omega_0 per M is about 0.1: there tr DM - 2 stands far above the jitter of
-the finite differences, and the separatrices are traced by M.
+the finite differences, and the separatrices are traced by M. That k is read off tr DM at a k
+a hundred times smaller, where tr DM - 2 = -(k omega_0)^2 is already 1e3 times the jitter.
 """
 
 from __future__ import annotations
@@ -21,10 +22,11 @@ from eplab.errors import EplabError
 from eplab.model import Resonance
 
 TARGET_LIBRATION = 0.1  # k omega_0: libration angle per evaluation of M
-MEASURABLE = 1e-2  # |tr DM - 2| at which k stops doubling: (k omega_0)^2, far above the jitter
 # from |tr DM - 2| = FORESEEN (1e3 times the jitter) on, tr DM = 2 cos(k omega_0) foretells the k
-# M needs to 1e-3; beyond twice k_max the chain fails then, not after doubling k up to k_max
+# M needs to 1e-3, and k stops doubling; only where that k lies between k_max and twice k_max does
+# k double on, up to MEASURABLE, to decide from a reading closer to it
 FORESEEN = 1e-6
+MEASURABLE = 1e-2
 POLISH_STEPS = 4  # Newton steps on M at most
 CHAIN_REACH = 0.25  # a symmetric orbit belongs to the chain when its mean radius is this close (in r_max)
 
@@ -260,7 +262,7 @@ def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: fl
     within CHAIN_REACH of the twist's (a wide chain is no circle: 4:3 at e^-0.5 spans r = 0.75
     to 1.33 about 0.85), with their images under the point reflection for odd m, classified at the
     k where k omega_0 is TARGET_LIBRATION. omega_0 comes from tr DM at the first k of 1, 2, 4,
-    ... where some |tr DM - 2| reaches MEASURABLE (or where it foretells a k beyond twice k_max)."""
+    ... where some |tr DM - 2| reaches FORESEEN (MEASURABLE where it foretells a k just beyond k_max)."""
     orbits = [o for o in symmetric_orbits(P, resonance)
               if abs(np.mean(np.hypot(*o.points.T)) - twist.radius) < CHAIN_REACH * radius_max]  # fmt: skip
     orbits = distinct_orbits(orbits, 1e-4 * radius_max)
@@ -274,7 +276,7 @@ def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: fl
         spread = np.nanmax(np.abs(trace - 2.0))
         if spread >= MEASURABLE or 2 * k > k_max:
             break
-        if spread >= FORESEEN and libration(resonance, trace, k)[0] > 2 * k_max:
+        if spread >= FORESEEN and not k_max < libration(resonance, trace, k)[0] <= 2 * k_max:
             break
         k *= 2
     target = within_k_max(resonance, *libration(resonance, trace, k), k_max)

@@ -4,16 +4,20 @@ d_eps = max over theta of r_o(theta) - r_i(theta): the outer and inner separatri
 chain in polar coordinates about the section's origin. Both are traced as unstable manifolds
 of the chain's hyperbolic points, the paper's proposed automatic route: seeds fill one
 fundamental segment along the unstable eigenvector; their continuous trajectories are
-followed by P^q until they reach the neighbouring saddle. The island between saddles a and b
-is bounded outside by a's outer branch and inside by b's inner branch (the twist carries
-outer points one way round, inner points the other). The other islands are their images
-under P (and under the point reflection for odd m). Beside d_eps stands the pendulum-model
+followed by P^q across the island's middle. The island between saddles a and b is bounded
+outside by a's outer branch and inside by b's inner branch (the twist carries outer points
+one way round, inner points the other). Its elliptic point lies on the fixed set of a
+reversor K of the section map, which swaps a and b: the second half of each boundary is K of
+the first, so each branch is traced only half way (the approach to the next saddle took 40%
+of a trace). The other islands are their images under P (and under the point reflection for
+odd m). Beside d_eps stands the pendulum-model
 width 4 omega_0 / (n nu) from the elliptic points' libration and the twist: an independent
 estimate from different data.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,6 +34,7 @@ from eplab.analysis.periodic_orbits import (
     wrap,
 )
 from eplab.analysis.section_map import SectionMap
+from eplab.analysis.symmetric_orbits import FAMILIES, reflect
 from eplab.errors import EplabError
 from eplab.model import Resonance
 
@@ -44,11 +49,7 @@ SEED_DISTANCE = 1e-3
 SEED_WIDTHS = 0.15
 SEED_SPACING = 1.03  # growth factor between neighbouring seeds (and P^q images) along a branch
 CHECK_TOLERANCE = 0.05  # pendulum width against d_eps, relative
-# a branch stops this close to the next saddle in the island's scales (widths across the chain,
-# lengths along it; flagged beyond 0.1): the last 2% of an island's length, where its width
-# falls to zero, took a third of a thin island's trace when it ran to 0.05 widths
-CLOSURE = 0.02
-FLAGGED_CLOSURE = 0.1
+FLAGGED_JOIN = 1e-2  # widths: a gap this large between a traced half and its reflection is flagged
 RESAMPLE = 20_000  # points per branch, evenly in arc length, for the islands' widths
 
 
@@ -58,7 +59,7 @@ class Separatrix:
 
     side: str  # outer | inner
     points: np.ndarray  # (n, 2)
-    closure: float  # closest approach to the next saddle: in widths across the chain, lengths along it
+    join: float  # the gap across the branch where its traced half meets K of it, in widths
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,7 @@ class ResonanceDomain:
     energy: float
     dt: float
     chain: Chain
+    centre: PeriodicPoint  # the elliptic point of the traced island (the first two separatrices)
     separatrices: list[Separatrix]  # outer and inner boundary of every island
     widths: list[float]  # max radial width of each island
     d_eps: float
@@ -125,28 +127,23 @@ def seed_branch(chain: Chain, start: PeriodicPoint, centre: PeriodicPoint, targe
 
 
 def trace_branches(P: SectionMap, chain: Chain, centre: PeriodicPoint, pairs, sides, width: float,
-                   max_iterations: int = 1000):  # fmt: skip
+                   mirror: Callable[[np.ndarray], np.ndarray], max_iterations: int = 1000):  # fmt: skip
     """The unstable branch of each start saddle towards its target saddle around the island of
-    centre, all in one ensemble.
+    centre, all in one ensemble, up to just past the fixed line of the reversor `mirror` (K).
 
-    Every seed's continuous trajectory is followed by P^q until it passes the target's angle,
-    comes within CLOSURE of it in the island's scales, or has passed its closest approach
-    (beyond that the orbit returns along the target's other branch)."""
+    Every seed's continuous trajectory is followed by M, P^q image by P^q image, until K of its
+    last image x no longer lies ahead of x round the island (lead): at most one M past the
+    island's middle, from where symmetric_half reflects the branch."""
     q, k = chain.resonance.period, chain.k
     seeds = [seed_branch(chain, a, centre, b, width) for a, b in pairs]
     owner = np.concatenate([np.full(len(x), i) for i, x in enumerate(seeds)])
-    target = np.array([pairs[i][1].xy for i in owner])
-    # the miss in the island's own scales: a thin island's branch turns back 1e-3 lengths short of
-    # the saddle (inside the separatrix by the seed's error), two widths away along the chain
-    scale = np.array([chain_frame(pairs[i][1]) / [[island_length(chain)], [width]] for i in owner])
+    start = np.concatenate(seeds)
     span = np.array([arc(pairs[i][0], centre, pairs[i][1]) for i in owner])
-    angle = polar(np.concatenate(seeds))[1]  # each seed's last angle, and how far from its saddle's
+    angle = polar(start)[1]  # each seed's last angle, and how far from its saddle's
     turned = wrap(angle - np.array([pairs[i][0].angle for i in owner]))
-    states = P.lift(np.concatenate(seeds))
-    kept = [np.concatenate(seeds)[None]]
-    previous = np.hypot(*(np.concatenate(seeds) - target).T)
+    states = P.lift(start)
+    kept = [start[None]]
     alive = np.ones(len(owner), dtype=bool)
-    closest = np.full(len(pairs), np.inf)
     for _ in range(max_iterations):
         live = np.flatnonzero(alive)
         if live.size == 0:
@@ -154,26 +151,18 @@ def trace_branches(P: SectionMap, chain: Chain, centre: PeriodicPoint, pairs, si
         sub = states[live]
         points, ok = P.advance(sub, k * q, stride=q)  # (live, k, 2): every P^q image
         states[live] = sub
-        dist = np.hypot(*(points - target[live, None]).transpose(2, 0, 1))
-        miss = np.hypot(*np.einsum("oij,okj->iok", scale[live], points - target[live, None]))
-        receding = np.diff(np.concatenate([previous[live, None], dist], axis=1), axis=1) > 0
+        last = points[:, -1]
+        crossed = ~(lead(last, mirror(last), centre, span[live]) > 0)  # and an orbit that left the level
         theta = polar(points)[1]
         steps = wrap(np.diff(np.concatenate([angle[live, None], theta], axis=1), axis=1))
-        progress = np.sign(span[live, None]) * (turned[live, None] + np.cumsum(steps, axis=1))
-        past = (progress >= np.abs(span[live, None])) | (miss < CLOSURE) | ~np.isfinite(dist)
-        past |= receding & (dist < 0.1 * np.abs(span[live, None]) * chain.twist.radius)
-        first = np.where(past.any(axis=1), past.argmax(axis=1), k)
-        block = np.full((k, len(owner), 2), np.nan)
-        for j, i in enumerate(live):
-            block[: first[j], i] = points[j, : first[j]]
-        kept.append(block)
-        previous[live] = dist[:, -1]
         angle[live], turned[live] = theta[:, -1], turned[live] + steps.sum(axis=1)
-        np.minimum.at(closest, owner[live], np.nanmin(miss, axis=1, initial=np.inf))
-        alive[live[(first < k) | ~ok]] = False
+        block = np.full((k, len(owner), 2), np.nan)
+        block[:, live] = points.transpose(1, 0, 2)
+        kept.append(block)
+        alive[live[crossed | ~ok]] = False
     else:
         raise EplabError(
-            f"{chain.resonance}: a separatrix did not reach the neighbouring saddle in {max_iterations} periods of M"
+            f"{chain.resonance}: a separatrix did not reach the island's middle in {max_iterations} periods of M"
         )
     branches = np.concatenate(kept)  # (iteration, seed, 2): along each branch by iteration, then by seed
     out = []
@@ -184,9 +173,47 @@ def trace_branches(P: SectionMap, chain: Chain, centre: PeriodicPoint, pairs, si
                 "the saddle's error across a thin chain"
             )
         pts = branches[:, owner == i].reshape(-1, 2)
-        pts = pts[np.isfinite(pts).all(axis=1)]
-        out.append(Separatrix(side, pts, float(closest[i])))
+        out.append(pts[np.isfinite(pts).all(axis=1)])
     return out
+
+
+def island_reversor(P: SectionMap, chain: Chain) -> tuple[PeriodicPoint, str, int]:
+    """An elliptic point of the chain and the reversor K = P^shift J (J of R1 or R2) that fixes
+    it: its island is symmetric under K, which swaps the island's saddles."""
+    xy = np.array([e.xy for e in chain.elliptic])
+    best = (np.inf, None, "", 0)
+    for family in FAMILIES:
+        for shift in (0, 1):
+            gap = np.hypot(*(reflect(P, family, xy, shift) - xy).T)
+            i = int(np.argmin(np.where(np.isfinite(gap), gap, np.inf)))
+            if gap[i] < best[0]:
+                best = (gap[i], chain.elliptic[i], family, shift)
+    return best[1:]
+
+
+def lead(xy: np.ndarray, mirrored: np.ndarray, centre: PeriodicPoint, way) -> np.ndarray:
+    """How far K(x) lies ahead of x round the island, the way the branch runs: in angle about the
+    origin, each measured from the island's centre (an island spans at most half a turn, so
+    no wrap between them). The island's span at the start saddle, zero on Fix(K), negative
+    beyond."""
+    return np.sign(way) * (wrap(polar(mirrored)[1] - centre.angle) - wrap(polar(xy)[1] - centre.angle))
+
+
+def symmetric_half(P: SectionMap, family: str, shift: int, centre: PeriodicPoint, side: str, half: np.ndarray,
+                   width: float) -> Separatrix:  # fmt: skip
+    """The whole branch from its first half: up to where it crosses Fix(K), then K of that part
+    in reverse order (K maps the start saddle's unstable branch onto the target's stable one,
+    which the unstable branch follows to within the separatrices' splitting)."""
+    half = resample(half, RESAMPLE)
+    mirrored = reflect(P, family, half, shift)
+    way = wrap(polar(half[-1])[1] - centre.angle) - wrap(polar(half[0])[1] - centre.angle)
+    behind = np.flatnonzero(~(lead(half, mirrored, centre, way) > 0))
+    if behind.size == 0 or behind[0] == 0:
+        raise EplabError(f"the traced {side} separatrix does not cross the reversor's fixed line")
+    c = int(behind[0])
+    t, gap = half[min(c + 1, len(half) - 1)] - half[c - 1], mirrored[c] - half[c]
+    join = abs(t[0] * gap[1] - t[1] * gap[0]) / np.hypot(*t) / width  # across the branch
+    return Separatrix(side, np.concatenate([half[:c], mirrored[:c][::-1]]), float(join))  # each side of Fix(K)
 
 
 def radial_width(outer: np.ndarray, inner: np.ndarray, centre: float) -> tuple[float, bool]:
@@ -236,22 +263,25 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
         else:
             chain = find_chain(P, resonance, twist, r_max, k_max=k_max)
             d_check = pendulum_width(resonance, chain.libration, twist.slope)
-    # the island of the first elliptic point, between its two neighbouring saddles
-    saddles = island_saddles(chain.elliptic[0], chain.hyperbolic)
+    # the island of an elliptic point on a reversor's fixed set, between its two neighbouring saddles
+    centre, family, shift = island_reversor(P, chain)
+    saddles = island_saddles(centre, chain.hyperbolic)
     if not saddles:
         raise EplabError(f"{resonance}: the saddles do not alternate with the elliptic points")
     before, after = saddles
     a, b = (before, after) if twist.slope > 0 else (after, before)
-    outer, inner = trace_branches(P, chain, chain.elliptic[0], [(a, b), (b, a)], ["outer", "inner"], d_check)
+    halves = trace_branches(P, chain, centre, [(a, b), (b, a)], ["outer", "inner"], d_check,
+                            lambda xy: reflect(P, family, xy, shift))  # fmt: skip
+    outer, inner = (symmetric_half(P, family, shift, centre, side, h, d_check) for side, h in zip(["outer", "inner"], halves))
     widths = []
     separatrices = []
     branches = [resample(s.points, RESAMPLE) for s in (outer, inner)]  # mapping every P^q image costs seconds
     for o, i in zip(images(P, resonance, branches[0]), images(P, resonance, branches[1])):
         o, i = o[np.isfinite(o).all(axis=1)], i[np.isfinite(i).all(axis=1)]
-        centre = float(polar(np.mean(np.concatenate([o, i]), axis=0))[1])
-        d, monotone = radial_width(o, i, centre)
+        middle = float(polar(np.mean(np.concatenate([o, i]), axis=0))[1])
+        d, monotone = radial_width(o, i, middle)
         widths.append(d)
-        separatrices += [Separatrix("outer", o, outer.closure), Separatrix("inner", i, inner.closure)]
+        separatrices += [Separatrix("outer", o, outer.join), Separatrix("inner", i, inner.join)]
         if not monotone and "r(theta) not single-valued" not in flags:
             flags.append("r(theta) not single-valued")
     d_eps = float(np.nanmax(widths))
@@ -261,8 +291,8 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
             "the outer branch runs inside the inner one"
         )
     for s in (outer, inner):
-        if s.closure > FLAGGED_CLOSURE:
-            flags.append(f"{s.side} separatrix misses the next saddle by {s.closure:.2g} (widths across, lengths along)")
+        if s.join > FLAGGED_JOIN:
+            flags.append(f"{s.side} separatrix meets its reflection {s.join:.2g} widths off")
     if abs(d_check - d_eps) > CHECK_TOLERANCE * d_eps:
         flags.append(f"pendulum width differs by {100 * (d_check / d_eps - 1):+.1f}%")
-    return ResonanceDomain(resonance, P.model.eps, P.energy, P.dt, chain, separatrices, widths, d_eps, d_check, flags)
+    return ResonanceDomain(resonance, P.model.eps, P.energy, P.dt, chain, centre, separatrices, widths, d_eps, d_check, flags)

@@ -11,6 +11,10 @@ whatever the resonance's libration, so no P^(k q) enters. Conditioning comes fro
 not from the small resonant term: along Fix(R) the return misses by the twist times the
 distance from the chain, and symmetry makes the other condition hold by itself.
 
+On Sigma the reversors act as the involutions J = U R of the section map: R, then the flow
+to the next upward crossing of Z = 0 (R maps Sigma's P_z > 0 to P_z < 0). J P J = P^-1, and so
+is every P^j J; the fixed sets of J and P J hold one point of each symmetric orbit.
+
 SI is a symmetric composition of flows that R1 and R2 each reverse, so it keeps both reversors
 and its symmetric orbits are exactly periodic; the returns are located on partial steps, which
 puts the same orbit found on Fix(R1) and on Fix(R2) about 4e-7 apart at dt = 0.025.
@@ -28,6 +32,7 @@ from eplab.model import Resonance
 
 # each family: the fixed set's two free coordinates, and the one that vanishes at tau with P_z
 FAMILIES = {"R1": ((0, 1), 3), "R2": ((0, 3), 1)}
+SIGNS = {"R1": (1.0, 1.0, -1.0, -1.0), "R2": (1.0, -1.0, -1.0, 1.0)}  # R on (Z, Phi, P_z, P_phi)
 GRID = 240  # starts along each fixed set, a in (0, pi): the other half is the image under T
 SCAN = 801  # times across [0.3, 0.7] T at which the scan reads P_z
 NEWTON_ITERATIONS = 12
@@ -71,6 +76,16 @@ def on_fixed_set(P: SectionMap, family: str, a: np.ndarray) -> np.ndarray:
         up = excess(mid) > 0
         lo, hi = np.where(up, lo, mid), np.where(up, mid, hi)
     return states(0.5 * (lo + hi))
+
+
+def reflect(P: SectionMap, family: str, xy: np.ndarray, shift: int = 0) -> np.ndarray:
+    """P^shift J of points of Sigma, J = U R the section map's reversor of the family (NaN where
+    an orbit leaves the level)."""
+    states = P.lift(xy) * np.array(SIGNS[family])
+    points, ok = P.advance(states, 1 + shift, stride=1 + shift)
+    out = points[:, -1, :]
+    out[~ok] = np.nan
+    return out
 
 
 def sampled(P: SectionMap, X0: np.ndarray, times: np.ndarray) -> np.ndarray:

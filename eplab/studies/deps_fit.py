@@ -172,7 +172,7 @@ def measure(task: Task, report=None) -> dict[str, Any]:
              "residuals": list(p.residuals)}
             for p in chain.elliptic + chain.hyperbolic
         ],
-        separatrices=[{"side": s.side, "closure": s.closure, "points": resample(s.points, STRIP_POINTS).tolist()}
+        separatrices=[{"side": s.side, "join": s.join, "points": resample(s.points, STRIP_POINTS).tolist()}
                       for s in d.separatrices],
         wall_s=time.perf_counter() - t0,
     )  # fmt: skip
