@@ -60,7 +60,7 @@ BINDINGS = {"partial": "partial_step", "crossing": "upward_crossing", "fixed_orb
 MODEL_ENTRIES = ("energy_rows", "field_array", "observe_rows")
 # each entry point serially (False) and on every core (True); blocks are for ensembles only
 METHOD_ENTRIES = {"one_step": (False,), "run_fixed": (False, True), "run_blocks": (True,),
-                  "run_adaptive": (False, True), "run_returns": (False, True), "run_tangents": (True,),
+                  "run_adaptive": (False, True), "run_returns": (False, True), "run_block_returns": (True,), "run_tangents": (True,),
                   "run_adaptive_tangents": (True,)}  # fmt: skip
 
 
@@ -438,6 +438,46 @@ def returns_orbit(step, crossing, flows, i, X, n_returns, stride, h, c, w, point
     counts[i] = count
 
 
+@njit(**INLINE)
+def block_returns(block, crossing, flows, lo, hi, X, n_returns, stride, h, c, w, points, counts):
+    """returns_orbit for orbits lo..hi-1 together, as structure of arrays (see block_orbits): an
+    orbit that has made its returns, stopped returning or left finite values keeps its state
+    in X and drops out; its lane goes on being stepped, unread, until the block is done."""
+    m = hi - lo
+    table, scratch = flow_table(flows, h, w), np.empty((flows.shape[0], COLUMNS))
+    Z, Phi, P_z, P_phi = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    before, running = np.empty((m, 4)), np.ones(m, dtype=np.bool_)
+    count, quiet = np.zeros(m, dtype=np.int64), np.zeros(m, dtype=np.int64)
+    for i in range(m):
+        Z[i], Phi[i], P_z[i], P_phi[i] = X[lo + i, 0], X[lo + i, 1], X[lo + i, 2], X[lo + i, 3]
+        before[i, 0], before[i, 1], before[i, 2], before[i, 3] = Z[i], Phi[i], P_z[i], P_phi[i]
+    patience = 8 * int(2.0 * math.pi / (w[0] * h)) + 64  # steps without a return: eight spring periods
+    alive = m if n_returns > 0 else 0
+    while alive > 0:
+        block(Z, Phi, P_z, P_phi, h, table, c)
+        for i in range(m):
+            if not running[i]:
+                continue
+            s = (before[i, 0], before[i, 1], before[i, 2], before[i, 3])
+            new = (Z[i], Phi[i], P_z[i], P_phi[i])
+            if finite(new):
+                quiet[i] += 1
+                if may_cross(s, new):
+                    tau, y = crossing(flows, s, new, h, scratch, w, c)
+                    if tau >= 0.0:
+                        count[i] += 1
+                        quiet[i] = 0
+                        if count[i] % stride == 0:
+                            points[lo + i, count[i] // stride - 1, 0], points[lo + i, count[i] // stride - 1, 1] = y[1], y[3]
+                before[i, 0], before[i, 1], before[i, 2], before[i, 3] = new
+            if not finite(new) or count[i] == n_returns or quiet[i] >= patience:
+                running[i] = False
+                alive -= 1
+    for i in range(m):
+        X[lo + i, 0], X[lo + i, 1], X[lo + i, 2], X[lo + i, 3] = before[i, 0], before[i, 1], before[i, 2], before[i, 3]
+        counts[lo + i] = count[i]
+
+
 # ---------------------------------------------------------------- tangent vectors
 
 
@@ -584,3 +624,11 @@ def run_returns(returns_orbit, flows, X, n_returns, stride, h, c, w, points, cou
     """returns_orbit for every orbit."""
     for i in prange(X.shape[0]):
         returns_orbit(flows, i, X, n_returns, stride, h, c, w, points, counts)
+
+
+@njit(**INLINE)
+def run_block_returns(block, crossing, flows, X, n_returns, stride, h, c, w, points, counts, size):
+    """block_returns over blocks of `size` orbits, one block per core at a time."""
+    for b in prange((X.shape[0] + size - 1) // size):
+        block_returns(block, crossing, flows, b * size, min(X.shape[0], (b + 1) * size), X, n_returns, stride, h, c, w,
+                      points, counts)  # fmt: skip

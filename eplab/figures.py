@@ -169,7 +169,8 @@ def deps_fit_figure(recordings: list[Recorded]) -> Figure:
     slopes.set_title(r"local slopes; dashed: $(N - 4)/2$")
     slopes.set_xlabel(r"$\ln \varepsilon$")
     slopes.set_ylabel(r"$\Delta \ln d_\varepsilon / \Delta \ln \varepsilon$")
-    slopes.legend(loc="best", frameon=False, fontsize="x-small", ncol=2)
+    if slopes.get_legend_handles_labels()[0]:  # no slope where no resonance has two eps
+        slopes.legend(loc="best", frameon=False, fontsize="x-small", ncol=2)
     return fig
 
 

@@ -12,11 +12,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
+import numba
 import numpy as np
 
 from eplab.errors import EplabError
 from eplab.integration import flow_rows
 from eplab.kernels import method_module
+from eplab.methods.base import Composition
 from eplab.model import Model
 
 
@@ -76,12 +78,22 @@ class SectionMap:
     def compile(self) -> None:
         """Compile, or load from the cache, what this map runs."""
         self.model.energy(np.zeros(4))
-        self._returns(np.empty((0, 4)), 1, 1, np.empty((0, 1, 2)), np.empty(0, dtype=np.int64))
+        for blocks in {False, isinstance(self.method, Composition)}:
+            self._returns(np.empty((0, 4)), 1, 1, np.empty((0, 1, 2)), np.empty(0, dtype=np.int64), blocks)
 
-    def _returns(self, X, returns, stride, points, counts) -> None:
+    def _returns(self, X, returns, stride, points, counts, blocks: bool | None = None) -> None:
+        """A composition's orbits in blocks, one per core, where each holds two or more (its flows
+        SIMD loops over a block: 6:1, two cores, 37 against 74 ns per orbit-step for 10 orbits,
+        but 93 against 74 for two); otherwise one by one."""
         kernel = method_module(self.model.structure, self.method)
         c, w = self.model.coefficients, self.model.frequencies
-        kernel.run_returns_parallel(self.flows, X, returns, stride, self.dt, c, w, points, counts)
+        size = -(-X.shape[0] // numba.get_num_threads())
+        if blocks is None:
+            blocks = isinstance(self.method, Composition) and size >= 2
+        if blocks:
+            kernel.run_block_returns_parallel(self.flows, X, returns, stride, self.dt, c, w, points, counts, max(size, 1))
+        else:
+            kernel.run_returns_parallel(self.flows, X, returns, stride, self.dt, c, w, points, counts)
 
     def __call__(self, xy, returns: int) -> np.ndarray:
         """P^returns of points of Sigma (NaN where an orbit leaves the level or stops returning)."""
