@@ -20,9 +20,11 @@ import hashlib
 import importlib.util
 import json
 import logging
+import multiprocessing
 import os
 import re
 import signal
+import sys
 import threading
 import uuid
 from collections.abc import Callable
@@ -33,6 +35,9 @@ from typing import Any
 
 from eplab.errors import ClusterError, EplabError
 from eplab.provenance import code_digest
+
+# each local worker is a fresh process that imports the main script again (multiprocessing's spawn)
+UNGUARDED = 'a script that runs eplab on workers must do so under `if __name__ == "__main__":`'
 
 SCHEDULER_ENV = "EPLAB_SCHEDULER"
 CONNECT_S = 10  # how long a scheduler has to answer
@@ -131,12 +136,19 @@ def cluster(workers: int, scheduler: str | None = None):
 
     for name in [n for n in logging.root.manager.loggerDict if n.split(".")[0] == "distributed"]:
         logging.getLogger(name).setLevel(logging.CRITICAL)  # its failures become eplab's one line
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise SystemExit(f"eplab: a worker process re-ran the script that starts the workers: {UNGUARDED}")
     with ExitStack() as stack:
         if scheduler is None:
-            with _sigint_ignored():
-                local = stack.enter_context(LocalCluster(
-                    n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                    dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL))  # fmt: skip
+            try:
+                with _sigint_ignored():
+                    local = stack.enter_context(LocalCluster(
+                        n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                        dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL))  # fmt: skip
+            except RuntimeError as e:
+                script = getattr(sys.modules.get("__main__"), "__file__", None) or ""
+                hint = f"; {UNGUARDED}" if script.endswith(".py") else ""
+                raise ClusterError(f"the local dask workers did not start ({e}){hint}") from None
             client = stack.enter_context(Client(local))
             if importlib.util.find_spec("bokeh") is not None:  # the dashboard is on where bokeh is installed
                 log.info("dask dashboard: %s", client.dashboard_link)

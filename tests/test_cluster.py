@@ -131,3 +131,19 @@ def test_a_sweep_on_a_scheduler_elsewhere_gives_the_local_numbers(scheduler, tmp
     here, there = (json.loads(p.stdout)["points"] for p in (local, remote))
     assert [p["methods"] for p in here] == [p["methods"] for p in there]
     assert all(Path(p["recording"]).parent == tmp_path / "remote" for p in there)  # written by the client
+
+
+def test_a_script_that_starts_workers_unguarded_is_told_why_they_fail(tmp_path):
+    """Each local worker imports the main script again: a script that calls eplab at its top
+    level gets, in place of dask's traceback from every worker, one line from each worker and
+    an error in the script that says where the call must go."""
+    script = tmp_path / "fit.py"
+    script.write_text(f'import eplab\neplab.run("deps-fit", resonances=["4:1"], eps=[0.6], cache={str(tmp_path)!r})\n')
+    p = subprocess.run([sys.executable, str(script)], check=False, capture_output=True, text=True, timeout=300,
+                       cwd=tmp_path)
+    assert p.returncode == 1
+    last = p.stderr.strip().splitlines()[-1]
+    assert last.startswith("eplab.errors.ClusterError: the local dask workers did not start"), last
+    assert last.endswith('must do so under `if __name__ == "__main__":`'), last
+    told = [line for line in p.stderr.splitlines() if line.startswith("eplab: a worker process re-ran the script")]
+    assert 1 <= len(told) <= 2 and p.stderr.count("Traceback") == 1, p.stderr
