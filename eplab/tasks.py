@@ -136,7 +136,7 @@ def cluster(workers: int, scheduler: str | None = None):
 
     for name in [n for n in logging.root.manager.loggerDict if n.split(".")[0] == "distributed"]:
         logging.getLogger(name).setLevel(logging.CRITICAL)  # its failures become eplab's one line
-    if getattr(multiprocessing.current_process(), "_inheriting", False):
+    if getattr(multiprocessing.current_process(), "_inheriting", False):  # multiprocessing's own test for it
         raise SystemExit(f"eplab: a worker process re-ran the script that starts the workers: {UNGUARDED}")
     with ExitStack() as stack:
         if scheduler is None:

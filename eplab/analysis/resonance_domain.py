@@ -10,9 +10,8 @@ one way round, inner points the other). Its elliptic point lies on the fixed set
 reversor K of the section map, which swaps a and b: the second half of each boundary is K of
 the first, so each branch is traced only half way (the approach to the next saddle took 40%
 of a trace). The other islands are their images under P (and under the point reflection for
-odd m). Beside d_eps stands the pendulum-model
-width 4 omega_0 / (n nu) from the elliptic points' libration and the twist: an independent
-estimate from different data.
+odd m). Beside d_eps stands the pendulum-model width 4 omega_0 / (n nu) from the elliptic
+points' libration and the twist: an independent estimate from different data.
 """
 
 from __future__ import annotations
@@ -199,13 +198,13 @@ def lead(xy: np.ndarray, mirrored: np.ndarray, centre: PeriodicPoint, way) -> np
     return np.sign(way) * (wrap(polar(mirrored)[1] - centre.angle) - wrap(polar(xy)[1] - centre.angle))
 
 
-def symmetric_half(P: SectionMap, family: str, shift: int, centre: PeriodicPoint, side: str, half: np.ndarray,
+def symmetric_half(mirror: Callable[[np.ndarray], np.ndarray], centre: PeriodicPoint, side: str, half: np.ndarray,
                    width: float) -> Separatrix:  # fmt: skip
     """The whole branch from its first half: up to where it crosses Fix(K), then K of that part
     in reverse order (K maps the start saddle's unstable branch onto the target's stable one,
     which the unstable branch follows to within the separatrices' splitting)."""
     half = resample(half, RESAMPLE)
-    mirrored = reflect(P, family, half, shift)
+    mirrored = mirror(half)
     way = wrap(polar(half[-1])[1] - centre.angle) - wrap(polar(half[0])[1] - centre.angle)
     behind = np.flatnonzero(~(lead(half, mirrored, centre, way) > 0))
     if behind.size == 0 or behind[0] == 0:
@@ -270,9 +269,9 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
         raise EplabError(f"{resonance}: the saddles do not alternate with the elliptic points")
     before, after = saddles
     a, b = (before, after) if twist.slope > 0 else (after, before)
-    halves = trace_branches(P, chain, centre, [(a, b), (b, a)], ["outer", "inner"], d_check,
-                            lambda xy: reflect(P, family, xy, shift))  # fmt: skip
-    outer, inner = (symmetric_half(P, family, shift, centre, side, h, d_check) for side, h in zip(["outer", "inner"], halves))
+    mirror = lambda xy: reflect(P, family, xy, shift)  # K
+    halves = trace_branches(P, chain, centre, [(a, b), (b, a)], ["outer", "inner"], d_check, mirror)
+    outer, inner = (symmetric_half(mirror, centre, side, h, d_check) for side, h in zip(["outer", "inner"], halves))
     widths = []
     separatrices = []
     branches = [resample(s.points, RESAMPLE) for s in (outer, inner)]  # mapping every P^q image costs seconds
