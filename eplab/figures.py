@@ -150,7 +150,8 @@ def deps_fit_figure(recordings: list[Recorded]) -> Figure:
         x = np.log([p["eps"] for p in r["points"]])
         y = np.log([p["d_eps"] for p in r["points"]])
         flagged = np.array([bool(p["flags"]) for p in r["points"]])
-        ax.plot(x[~flagged], y[~flagged], "o", ms=3.5, color=c, label="measured")
+        if (~flagged).any():
+            ax.plot(x[~flagged], y[~flagged], "o", ms=3.5, color=c, label="measured")
         if flagged.any():
             ax.plot(x[flagged], y[flagged], "o", ms=3.5, mfc="none", color=c, label="flagged")
         if r["exponent"] is not None:
