@@ -202,8 +202,8 @@ def test_fit_line_recovers_known_coefficients_and_their_errors(rng):
 def test_the_section_maps_blocks_return_what_its_orbits_do_one_by_one():
     """A composition's orbits go in blocks (SIMD loops over each flow), one by one where a core
     would get a single orbit; both give the same returns, to the round-off that contracting
-    multiply-adds in vector and scalar code moves (measured 2e-16 over 600 returns), and leave
-    each orbit where a later call continues it."""
+    multiply-adds in vector and scalar code may move (here bit for bit; 6:1 at degree 7 moved
+    by 2e-16 over 600 returns), and leave each orbit where a later call continues it."""
     P = SectionMap(Model(R41, 0.05, 5), get_method("si"), 0.05, 5.0)
     xy = np.column_stack([np.linspace(0.3, 1.8, 7), np.zeros(7)])
     runs = []
