@@ -215,9 +215,9 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
                         value = f.result()
                     except KilledWorker:
                         value = _failure(t, "every worker that ran it died (killed, or out of memory)")
-                    except CancelledError:
-                        raise
-                    except Exception as e:  # noqa: BLE001  a bug in one task fails that task, not the run
+                    except Exception as e:  # a bug in one task fails that task, not the run
+                        if f.status != "error":  # raised on its way back (the scheduler gone mid-gather), not by the task
+                            raise
                         value = _failure(t, f"{type(e).__name__}: {e}")
                     else:
                         value = keep(t, value)

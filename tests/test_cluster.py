@@ -8,12 +8,15 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 from distributed import Client
 from helpers import eplab, start
 from rerun.chunk import RrdReader
+
+from eplab.tasks import TaskCache, run_tasks
 
 DASK = str(Path(sys.executable).parent / "dask")
 # tasks of 2-4 s each: the paper's dt (dt/2 = 0.025 for the check), a short layer
@@ -107,7 +110,8 @@ def test_a_scheduler_gone_mid_run_keeps_the_finished_tasks(scheduler, tmp_path):
     assert "Traceback" not in err and "lost the scheduler" in err.strip().splitlines()[-1], err
     summary = json.loads(out)
     kept = len(list(cache.glob("*.json")))
-    assert summary["status"] == "partial" and 1 <= summary["finished"] == kept < 6
+    failures = [f for r in summary["resonances"].values() for f in r["failures"]]
+    assert summary["status"] == "partial" and 1 <= summary["finished"] == kept < 6, failures
     assert [r.application_id for r in RrdReader(summary["recording"]).recordings()] == ["eplab"]
 
 
@@ -147,3 +151,32 @@ def test_a_script_that_starts_workers_unguarded_is_told_why_they_fail(tmp_path):
     assert last.endswith('must do so under `if __name__ == "__main__":`'), last
     told = [line for line in p.stderr.splitlines() if line.startswith("eplab: a worker process re-ran the script")]
     assert 1 <= len(told) <= 2 and p.stderr.count("Traceback") == 1, p.stderr
+
+
+def test_a_result_lost_with_the_scheduler_is_not_counted_as_a_failed_task(scheduler):
+    """The scheduler killed as the first result arrives: the next ones, finished on their workers
+    but not yet gathered, end the run as lost, none of them as a task that failed."""
+    address, scheduler_process = scheduler
+
+    @dataclass(frozen=True)
+    class Sleep:
+        until: float
+        label: str
+        cost: float = 1.0
+
+        def key(self) -> str:
+            return self.label
+
+    def sleep_until(task, report) -> dict:
+        time.sleep(max(0.0, task.until - time.time()))
+        return {"pad": "x" * 10**7}  # 10 MB: a gather that takes a while
+
+    def kill_at_first(task, value):
+        scheduler_process.kill()
+        return value
+
+    until = time.time() + 5
+    tasks = [Sleep(until, f"task {i}") for i in range(4)]
+    done, lost = run_tasks(sleep_until, tasks, TaskCache(""), workers=2, scheduler=address, keep=kill_at_first)
+    assert lost is not None and "lost the scheduler" in lost
+    assert 1 <= len(done) < 4 and not any(v.get("crashed") for v in done.values()), done
