@@ -6,6 +6,7 @@ import signal
 import time
 
 import helpers
+import numba
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
@@ -15,9 +16,10 @@ from eplab.analysis.periodic_orbits import find_chain, jacobian, locate_resonanc
 from eplab.analysis.resonance_domain import FLAGGED_JOIN, SEED_DISTANCE, island_length, resonance_domain
 from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
+from eplab.kernels import method_module
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
-from eplab.studies.deps_fit import fit_line, islands
+from eplab.studies.deps_fit import Task, compile_tasks, fit_line, islands, measure
 
 R41 = Resonance.parse("4:1")
 
@@ -436,3 +438,19 @@ def test_2_3s_coupling_changes_sign_between_e_minus_3_5_and_e_minus_2_5():
         assert min(abs(np.angle(np.exp(1j * (e.angle - h.angle)))) for h in wide.hyperbolic) < 0.1
     for e in wide.elliptic:
         assert min(abs(np.angle(np.exp(1j * (e.angle - h.angle)))) for h in deep.hyperbolic) < 0.1
+
+
+def test_a_deps_fit_task_calls_only_what_compile_tasks_made_ready():
+    """compile_tasks compiles, or loads, every driver a task calls before the workers start,
+    so the workers only load them (each used to compile the symmetric orbits' sampled
+    ensemble and MEGNO's tangents itself: 20 s each per model on the AMD EPYC). In one
+    process: no driver of the model's module gains a signature while the task runs."""
+    task = Task("4:1", 0.05, "truncated", 5, 5.0, 0.05, "si", 10000, 100.0, 4.0)
+    module = method_module(5, get_method("si"))
+    ready = lambda: {name: set(f.overloads) for name, f in vars(module).items()
+                     if isinstance(f, numba.core.registry.CPUDispatcher)}  # fmt: skip
+    compile_tasks([task])
+    before = ready()
+    measured = measure(task)
+    assert measured["error"] is None and "layer" in measured
+    assert ready() == before

@@ -250,18 +250,40 @@ def truncation(truncated: dict[str, Any], full: dict[str, Any]) -> dict[str, Any
                                                                              "full": full["exponent"]}}  # fmt: skip
 
 
+DRIVERS = ("returns", "sampled", "tangents")  # what measure runs on a section map, compiled apart
+
+
+def compile_measure(job: tuple) -> None:
+    """Compile, or load, one kind of driver measure runs on this section map: its returns, the
+    symmetric orbits' sampled ensemble, or MEGNO's tangents (for the layer)."""
+    from eplab.analysis.chaos import indicators
+    from eplab.analysis.symmetric_orbits import sampled
+
+    P, driver = job
+    X = P.lift([[0.0, 0.0], [0.1, 0.0]])
+    if driver == "returns":
+        P.compile()
+    elif driver == "sampled":
+        sampled(P, X, np.array([P.dt]))
+    else:
+        indicators(P.model, P.method, X, 2 * P.dt, P.dt)
+
+
 def compile_tasks(tasks: list[Task]) -> None:
-    """Compile every model and method the tasks run, one per core, before the workers start:
-    then none of them compiles (a cluster on other machines compiles once per machine)."""
+    """Compile every driver the tasks run, one per core, before the workers start: then none
+    of them compiles (a cluster on other machines compiles once per machine)."""
     from eplab.analysis.section_map import SectionMap
 
-    maps = {}
+    jobs = {}
     for t in tasks:
         model = Model(Resonance.parse(t.resonance), t.eps, t.degree, full=t.model == "full")
-        maps.setdefault((model.structure, t.method), SectionMap(model, get_method(t.method), t.dt, t.E0))
-    on_every_core(SectionMap.compile, [p for p in maps.values() if kernels.uncompiled(p.model.structure, [p.method])])
-    for section_map in maps.values():  # loaded here, or compiled where a module lacks this driver
-        section_map.compile()
+        P = SectionMap(model, get_method(t.method), t.dt, t.E0)
+        for driver in DRIVERS[: 3 if t.layer_t > 0 else 2]:
+            jobs.setdefault((model.structure, t.method, driver), (P, driver))
+    fresh = {k[:2]: bool(kernels.uncompiled(P.model.structure, [P.method])) for k, (P, _) in jobs.items()}
+    on_every_core(compile_measure, [job for k, job in jobs.items() if fresh[k[:2]]])
+    for job in jobs.values():  # loaded here, or compiled where a module lacks one of these drivers
+        compile_measure(job)
 
 
 def run(params, progress=None, stop=None, scheduler: str | None = None) -> StudyResult:
