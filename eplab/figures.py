@@ -18,7 +18,7 @@ import eplab
 from eplab import outputs
 from eplab.errors import EplabError
 from eplab.recorded import Recorded
-from eplab.style import ELLIPTIC, GREY, HYPERBOLIC, colour, orbit_colour
+from eplab.style import ELLIPTIC, GREY, HYPERBOLIC, TRACE_VIEW, colour, orbit_colour
 
 COLUMN_IN, PAGE_IN = 3.4, 7.0  # widths: one journal column, a full page
 ROW_IN = 1.35  # height of a row of time panels
@@ -293,7 +293,7 @@ def continuation_figure(recordings: list[Recorded]) -> Figure:
             ax.set_xlabel("$E_0$")
         row[0].set_ylabel(r"mean radius on $\Sigma$")
         row[1].set_ylabel("tr $DP^q$")
-        row[1].set_ylim(-4.0, 6.0)
+        row[1].set_ylim(*TRACE_VIEW)
         row[1].set_title(rf"{name}, $\varepsilon = {rec.summary['parameters']['eps']:g}$")
         measured = [p for p in r["domain"]["points"] if p["error"] is None]
         if measured:

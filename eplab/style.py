@@ -1,5 +1,5 @@
-"""Colours shared by the layers that draw (recordings and figures): a method keeps its colour
-everywhere, neighbouring orbits get well-separated hues."""
+"""Colours and views shared by the layers that draw (recordings and figures): a method keeps its
+colour everywhere, neighbouring orbits get well-separated hues."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ FALLBACK = ((140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23
 
 ELLIPTIC, HYPERBOLIC, GREY = (44, 160, 44), (214, 39, 40), (150, 150, 150)  # periodic points, separatrices
 CHAOTIC = (255, 127, 14)  # points whose MEGNO <Y> exceeds the threshold
+TRACE_VIEW = (-4.0, 6.0)  # a continuation's tr DP^q panel: the bifurcations at 2 and -2 in view
 
 
 def colour(method: str, index: int) -> tuple[int, int, int]:

@@ -30,13 +30,12 @@ from eplab.methods import get_method
 from eplab.model import Model, Resonance
 from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, is_full
 from eplab.studies.deps_fit import Task, measure
-from eplab.style import CHAOTIC, ELLIPTIC, GREY, HYPERBOLIC
+from eplab.style import CHAOTIC, ELLIPTIC, GREY, HYPERBOLIC, TRACE_VIEW
 
 CONVERGENCE = 0.01  # a bifurcation's E0 at dt and at dt/2 agree to this, relative, or it is flagged
 EXCHANGE = 0.05  # two crossings of tr = 2 this close in E0 (relative) are one exchange of stability
 MEET = 1e-3  # two branch ends this close in E0 (relative), with |tr - 2| < MEET_TRACE: a saddle-node
 MEET_TRACE = 0.1
-TRACE_VIEW = (-4.0, 6.0)  # the trace panel's vertical range: the bifurcations at 2 and -2 in view
 
 PARAMETERS = {
     "resonances": Parameter("resonances m:n whose chains are followed", list),
