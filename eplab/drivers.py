@@ -214,6 +214,19 @@ def cross(crossing, energy, flows, t, s, new, h, scratch, w, c, probe, crossings
         count.crossings = n + 1
 
 
+@njit(**INLINE)
+def returned(crossing, flows, s, new, h, scratch, w, c, count, stride, points, i):
+    """count + 1 if the step from s to new crosses Sigma (Z = 0 upward), with each stride-th
+    return's (Phi, P_phi) in points[i]; otherwise count."""
+    if may_cross(s, new):
+        tau, y = crossing(flows, s, new, h, scratch, w, c)
+        if tau >= 0.0:
+            count += 1
+            if count % stride == 0:
+                points[i, count // stride - 1, 0], points[i, count // stride - 1, 1] = y[1], y[3]
+    return count
+
+
 # ---------------------------------------------------------------- one orbit
 
 
@@ -425,15 +438,9 @@ def returns_orbit(step, crossing, flows, i, X, n_returns, stride, h, c, w, point
         new = step(s, h, table, c)
         if not finite(new):
             break
-        quiet += 1
-        if may_cross(s, new):
-            tau, y = crossing(flows, s, new, h, scratch, w, c)
-            if tau >= 0.0:
-                count += 1
-                quiet = 0
-                if count % stride == 0:
-                    points[i, count // stride - 1, 0], points[i, count // stride - 1, 1] = y[1], y[3]
-        s = new
+        made = returned(crossing, flows, s, new, h, scratch, w, c, count, stride, points, i)
+        quiet = 0 if made > count else quiet + 1
+        count, s = made, new
     X[i, 0], X[i, 1], X[i, 2], X[i, 3] = s
     counts[i] = count
 
@@ -461,14 +468,9 @@ def block_returns(block, crossing, flows, lo, hi, X, n_returns, stride, h, c, w,
             s = (before[i, 0], before[i, 1], before[i, 2], before[i, 3])
             new = (Z[i], Phi[i], P_z[i], P_phi[i])
             if finite(new):
-                quiet[i] += 1
-                if may_cross(s, new):
-                    tau, y = crossing(flows, s, new, h, scratch, w, c)
-                    if tau >= 0.0:
-                        count[i] += 1
-                        quiet[i] = 0
-                        if count[i] % stride == 0:
-                            points[lo + i, count[i] // stride - 1, 0], points[lo + i, count[i] // stride - 1, 1] = y[1], y[3]
+                made = returned(crossing, flows, s, new, h, scratch, w, c, count[i], stride, points, lo + i)
+                quiet[i] = 0 if made > count[i] else quiet[i] + 1
+                count[i] = made
                 before[i, 0], before[i, 1], before[i, 2], before[i, 3] = new
             if not finite(new) or count[i] == n_returns or quiet[i] >= patience:
                 running[i] = False
