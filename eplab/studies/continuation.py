@@ -29,7 +29,7 @@ from eplab.errors import EplabError
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
 from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, is_full
-from eplab.studies.deps_fit import Task, measure
+from eplab.studies.deps_fit import Task, compile_tasks, measure
 from eplab.style import CHAOTIC, ELLIPTIC, GREY, HYPERBOLIC, TRACE_VIEW
 
 CONVERGENCE = 0.01  # a bifurcation's E0 at dt and at dt/2 agree to this, relative, or it is flagged
@@ -98,20 +98,23 @@ def follow_chain(params: dict[str, Any], name: str, progress, stop) -> tuple[lis
     return branches, bifurcations(branches, half)
 
 
+def domain_task(params: dict[str, Any], name: str, E0: float) -> Task:
+    r = Resonance.parse(name)
+    return Task(name, params["eps"], params["model"], params["degree"] or r.degree, E0, params["dt"], params["method"],
+                params["k_max"], params["layer_t"], params["layer_threshold"])  # fmt: skip
+
+
 def domains(params: dict[str, Any], name: str, branches: list[Branch], progress, stop) -> dict[str, Any]:
     """d_eps and the chaotic layer through a saddle (deps-fit's measurement) at domain_points
     energies from E0 to where the first branch ends, and the chaotic onset: the first of them
     where the layer shows."""
-    r = Resonance.parse(name)
     top = min(b.points[-1].E0 for b in branches)
     energies = np.geomspace(params["E0"], top, params["domain_points"]) if params["domain_points"] else []
     points, onset = [], None
     for i, E0 in enumerate(energies):
         if stop is not None and stop.is_set():
             break
-        task = Task(name, params["eps"], params["model"], params["degree"] or r.degree, float(E0), params["dt"],
-                    params["method"], params["k_max"], params["layer_t"], params["layer_threshold"])  # fmt: skip
-        got = measure(task)
+        got = measure(domain_task(params, name, float(E0)))
         row = {"E0": float(E0), "error": got["error"]}
         if got["error"] is None:
             row.update(d_eps=got["d_eps"], flags=got["flags"], layer=got["layer"]["fraction"], k=got["k"])
@@ -228,6 +231,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
     figure, shapes, interrupted = [], [], False
     for name in params["resonances"]:
         try:
+            compile_tasks([domain_task(params, name, params["E0"])])  # what it runs, one driver a core
             branches, found = follow_chain(params, name, progress, stop)
         except EplabError as e:
             report[name] = {"error": str(e)}
