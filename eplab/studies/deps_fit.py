@@ -250,12 +250,12 @@ def truncation(truncated: dict[str, Any], full: dict[str, Any]) -> dict[str, Any
                                                                              "full": full["exponent"]}}  # fmt: skip
 
 
-DRIVERS = ("returns", "sampled", "tangents")  # what measure runs on a section map, compiled apart
+DRIVERS = ("returns", "samples", "tangents")  # what measure runs on a section map, compiled apart
 
 
-def compile_measure(job: tuple) -> None:
+def compile_measure(job: tuple) -> str:
     """Compile, or load, one kind of driver measure runs on this section map: its returns, the
-    symmetric orbits' sampled ensemble, or MEGNO's tangents (for the layer)."""
+    symmetric orbits' sampled ensemble, or MEGNO's tangents (for the layer); named for the log."""
     from eplab.analysis.chaos import indicators
     from eplab.analysis.symmetric_orbits import sampled
 
@@ -263,10 +263,11 @@ def compile_measure(job: tuple) -> None:
     X = P.lift([[0.0, 0.0], [0.1, 0.0]])
     if driver == "returns":
         P.compile()
-    elif driver == "sampled":
+    elif driver == "samples":
         sampled(P, X, np.array([P.dt]))
     else:
         indicators(P.model, P.method, X, 2 * P.dt, P.dt)
+    return f"{P.method.name} {driver} for the {kernels.describe(P.model.structure)} model"
 
 
 def compile_tasks(tasks: list[Task]) -> None:
@@ -280,7 +281,8 @@ def compile_tasks(tasks: list[Task]) -> None:
         P = SectionMap(model, get_method(t.method), t.dt, t.E0)
         for driver in DRIVERS[: 3 if t.layer_t > 0 else 2]:
             jobs.setdefault((model.structure, t.method, driver), (P, driver))
-    fresh = {k[:2]: bool(kernels.uncompiled(P.model.structure, [P.method])) for k, (P, _) in jobs.items()}
+    maps = {k[:2]: P for k, (P, _) in jobs.items()}
+    fresh = {k: bool(kernels.uncompiled(P.model.structure, [P.method])) for k, P in maps.items()}  # said once a map
     on_every_core(compile_measure, [job for k, job in jobs.items() if fresh[k[:2]]])
     for job in jobs.values():  # loaded here, or compiled where a module lacks one of these drivers
         compile_measure(job)
