@@ -11,19 +11,24 @@ Tolerances and their reasons:
 import json
 from fractions import Fraction
 
+import numba
 import numpy as np
 import pytest
 from helpers import eplab
 from rerun.chunk import RrdReader
 
-from eplab import api, figures, review
+from eplab import api, figures, recipes, review
 from eplab.analysis.chaos import TangentRun, indicators, layer_across, tangent_directions, tangent_map
 from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap
 from eplab.integration import Probe, integrate, integrate_ensemble, step
-from eplab.methods import METHODS
+from eplab.kernels import method_module
+from eplab.methods import METHODS, get_method
 from eplab.methods.base import Composition, RungeKutta, strang_flows, tableau_rows
 from eplab.model import Model, Resonance
+from eplab.studies import chaos_map
+from eplab.studies.base import compile_drivers, model_of
+from eplab.studies.chaos_map import map_drivers
 
 OMEGA = np.block([[np.zeros((2, 2)), np.eye(2)], [-np.eye(2), np.zeros((2, 2))]])
 # a user's own methods, built in Python and registered nowhere
@@ -207,6 +212,23 @@ def test_chaos_map_run_its_recording_and_json(tmp_path):
     assert (megno_axes.get_xlabel(), megno_axes.get_ylabel()) == (r"$\phi$", r"$p_\phi$")
     assert megno_axes.get_images()[0].get_clim() == (0.0, 8.0) and "FLI" in fli_axes.get_title()
     assert len(megno_axes.lines) == 2 * 6  # the separatrices: outer and inner of 3:1's six islands
+
+
+def test_a_chaos_map_runs_only_what_it_compiled_before_it_started():
+    """A first chaos-map compiles each method's tangents, its drawn orbits and the chain's
+    section map one per core before the map starts (it used to compile them one at a time in
+    the map's own clock, in silence): after that, no driver gains a signature while it runs."""
+    params = recipes.resolve(recipes.load("chaos-map"), {"grid": [4, 4], "t_end": 10.0, "methods": ["si", "rk78"]})
+    model = model_of(params)
+    modules = [method_module(model.structure, get_method(m)) for m in params["methods"]]
+    ready = lambda: {(m.__name__, name): set(f.overloads) for m in modules for name, f in vars(m).items()
+                     if isinstance(f, numba.core.registry.CPUDispatcher)}  # fmt: skip
+    compile_drivers([(model, get_method(m), params["dt"], params["E0"], driver, params["points"])
+                     for m in params["methods"] for driver in map_drivers(get_method(m), params)])  # fmt: skip
+    before = ready()
+    result = chaos_map.run(params)
+    assert result.report["chaos"]["chains"]["si"]["found"] and len(result.trajectories["rk78"]) == 4
+    assert ready() == before
 
 
 @pytest.mark.parametrize("args, message", [

@@ -12,6 +12,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from eplab import tables
+from eplab.analysis import resonance_domain as domains
 from eplab.analysis.periodic_orbits import find_chain, jacobian, locate_resonance, pendulum_width
 from eplab.analysis.resonance_domain import FLAGGED_JOIN, SEED_DISTANCE, island_length, resonance_domain
 from eplab.analysis.section_map import SectionMap
@@ -185,6 +186,36 @@ def test_the_local_exponent_is_close_to_one_half_at_small_eps(d05):
     # the pendulum model gives the same exponent from different data
     check = np.log(d.d_check / small.d_check) / np.log(0.05 / 0.03)
     assert abs(check - slope) < 0.01
+
+
+@pytest.fixture(scope="module")
+def every_other_image(d05):
+    """d05 measured again keeping every other P^q image of its trace (k = 42), with its progress."""
+    P, d = d05
+    said = []
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(domains, "KEPT_IMAGES", d.chain.k // 2)
+        return resonance_domain(P, R41, progress=said.append), said
+
+
+def test_a_trace_that_keeps_every_other_image_gives_the_same_d_eps(d05, every_other_image):
+    """The cap on kept images (2e5 an M at 6:1, e^-3.5) leaves d_eps where it was: the widths
+    interpolate between kept images, and halving them here moves d_eps by 2.4e-7 of itself
+    (measured); a capped M still keeps 16384, twenty times all of 4:3's at e^-2.5 (k = 810)."""
+    _, d = d05
+    halved, _ = every_other_image
+    assert halved.chain.k == d.chain.k and abs(halved.d_eps / d.d_eps - 1) < 1e-6
+    assert all(len(h.points) < 0.6 * len(s.points) for h, s in zip(halved.separatrices[:2], d.separatrices[:2]))
+
+
+def test_a_measurement_says_its_progress_as_the_separatrices_grow(every_other_image):
+    """Found the chain, then after each M the slowest branch's way round in ln of its angle from
+    the saddle (the time a separatrix takes grows like that log), to the trace's end."""
+    _, said = every_other_image
+    assert said[0] == domains.CHAIN_DONE and said[-1] == domains.TRACE_DONE
+    assert np.all(np.diff(said) >= 0) and len(set(said)) > 10
+    # about evenly in M: no step of the trace more than a tenth of it (4:1: 66 steps, at most 0.034)
+    assert np.max(np.diff(said)) < 0.1 * (domains.TRACE_DONE - domains.CHAIN_DONE)
 
 
 def test_pendulum_width_scales_like_the_libration_over_the_twist():

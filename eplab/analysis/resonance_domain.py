@@ -50,6 +50,12 @@ SEED_SPACING = 1.03  # growth factor between neighbouring seeds (and P^q images)
 CHECK_TOLERANCE = 0.05  # pendulum width against d_eps, relative
 FLAGGED_JOIN = 1e-2  # widths: a gap this large between a traced half and its reflection is flagged
 RESAMPLE = 20_000  # points per branch, evenly in arc length, for the islands' widths
+# P^q images kept per M and seed, at most: a thin chain's M is 2e5 of them (6:1 at e^-3.5, 7 MB a
+# seed and M), which the RESAMPLE points of a branch need only a few hundredths of
+KEPT_IMAGES = 16_384
+# the share of a measurement's progress reached when its chain is found, and when its branches are
+# traced: the trace is what grows as the chain thins (6:1 at e^-3: 116 s of 142)
+CHAIN_DONE, TRACE_DONE = 0.2, 0.9
 
 
 @dataclass(frozen=True)
@@ -126,20 +132,25 @@ def seed_branch(chain: Chain, start: PeriodicPoint, centre: PeriodicPoint, targe
 
 
 def trace_branches(P: SectionMap, chain: Chain, centre: PeriodicPoint, pairs, sides, width: float,
-                   mirror: Callable[[np.ndarray], np.ndarray], max_iterations: int = 1000):  # fmt: skip
+                   mirror: Callable[[np.ndarray], np.ndarray], max_iterations: int = 1000,
+                   progress: Callable[[float], None] | None = None):  # fmt: skip
     """The unstable branch of each start saddle towards its target saddle around the island of
     centre, all in one ensemble, up to just past the fixed line of the reversor `mirror` (K).
 
-    Every seed's continuous trajectory is followed by M, P^q image by P^q image, until K of its
-    last image x no longer lies ahead of x round the island (lead): at most one M past the
-    island's middle, from where symmetric_half reflects the branch."""
+    Every seed's continuous trajectory is followed by M, P^q image by P^q image (every m-th of
+    them where M holds more than KEPT_IMAGES), until K of its last image x no longer lies ahead of
+    x round the island (lead): at most one M past the island's middle, from where symmetric_half
+    reflects the branch. `progress` gets, after each M, how far the slowest branch has come in
+    ln of its angle from the saddle (the time a separatrix takes grows like that log)."""
     q, k = chain.resonance.period, chain.k
+    m = max(1, k // KEPT_IMAGES)
     seeds = [seed_branch(chain, a, centre, b, width) for a, b in pairs]
     owner = np.concatenate([np.full(len(x), i) for i, x in enumerate(seeds)])
     start = np.concatenate(seeds)
     span = np.array([arc(pairs[i][0], centre, pairs[i][1]) for i in owner])
     angle = polar(start)[1]  # each seed's last angle, and how far from its saddle's
     turned = wrap(angle - np.array([pairs[i][0].angle for i in owner]))
+    offset = np.abs(turned)  # each seed's angle from its saddle, for the progress
     states = P.lift(start)
     kept = [start[None]]
     alive = np.ones(len(owner), dtype=bool)
@@ -148,17 +159,21 @@ def trace_branches(P: SectionMap, chain: Chain, centre: PeriodicPoint, pairs, si
         if live.size == 0:
             break
         sub = states[live]
-        points, ok = P.advance(sub, k * q, stride=q)  # (live, k, 2): every P^q image
+        points, ok = P.advance(sub, k * q, stride=m * q)  # (live, k // m, 2): every m-th P^q image
         states[live] = sub
         last = points[:, -1]
         crossed = ~(lead(last, mirror(last), centre, span[live]) > 0)  # and an orbit that left the level
         theta = polar(points)[1]
         steps = wrap(np.diff(np.concatenate([angle[live, None], theta], axis=1), axis=1))
         angle[live], turned[live] = theta[:, -1], turned[live] + steps.sum(axis=1)
-        block = np.full((k, len(owner), 2), np.nan)
+        block = np.full((points.shape[1], len(owner), 2), np.nan)
         block[:, live] = points.transpose(1, 0, 2)
         kept.append(block)
         alive[live[crossed | ~ok]] = False
+        if progress:
+            way = np.log(np.maximum(np.sign(span) * turned / offset, 1.0)) / np.log(np.maximum(np.abs(span) / 2 / offset, 2.0))
+            way = np.where(alive, np.minimum(way, 1.0), 1.0)
+            progress(float(min(np.max(way, where=owner == i, initial=0.0) for i in range(len(pairs)))))
     else:
         raise EplabError(
             f"{chain.resonance}: a separatrix did not reach the island's middle in {max_iterations} periods of M"
@@ -247,8 +262,11 @@ def resample(points: np.ndarray, n: int) -> np.ndarray:
     return points[np.unique(np.searchsorted(s, np.linspace(0.0, s[-1], n)).clip(0, len(points) - 1))]
 
 
-def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 1000, k_max: int = 1 << 16) -> ResonanceDomain:
-    """Measure d_eps for one (resonance, eps, dt): twist, chain, separatrices, widths, check."""
+def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 1000, k_max: int = 1 << 16,
+                     progress: Callable[[float], None] | None = None) -> ResonanceDomain:  # fmt: skip
+    """Measure d_eps for one (resonance, eps, dt): twist, chain, separatrices, widths, check;
+    `progress` is told the fraction done (CHAIN_DONE, then the trace up to TRACE_DONE)."""
+    progress = progress or (lambda fraction: None)
     r_max = float(np.sqrt(2 * P.energy / P.model.frequencies[1]))
     twist = locate_resonance(P, resonance, r_max, scan_returns, exclude=0.1 * r_max)
     chain = find_chain(P, resonance, twist, r_max, k_max=k_max)
@@ -270,7 +288,9 @@ def resonance_domain(P: SectionMap, resonance: Resonance, scan_returns: int = 10
     before, after = saddles
     a, b = (before, after) if twist.slope > 0 else (after, before)
     mirror = lambda xy: reflect(P, family, xy, shift)  # K
-    halves = trace_branches(P, chain, centre, [(a, b), (b, a)], ["outer", "inner"], d_check, mirror)
+    progress(CHAIN_DONE)
+    traced = lambda fraction: progress((1 - fraction) * CHAIN_DONE + fraction * TRACE_DONE)
+    halves = trace_branches(P, chain, centre, [(a, b), (b, a)], ["outer", "inner"], d_check, mirror, progress=traced)
     outer, inner = (symmetric_half(mirror, centre, side, h, d_check) for side, h in zip(["outer", "inner"], halves))
     widths = []
     separatrices = []

@@ -23,7 +23,7 @@ from eplab.errors import EplabError
 from eplab.integration import Probe, integrate_ensemble
 from eplab.methods import get_method
 from eplab.methods.base import Composition, RungeKutta
-from eplab.studies.base import COMMON, Panel, Parameter, Raster, Shape, Study, StudyResult, model_of
+from eplab.studies.base import COMMON, Panel, Parameter, Raster, Shape, Study, StudyResult, compile_drivers, model_of
 from eplab.style import ELLIPTIC, GREY, HYPERBOLIC, orbit_colour
 
 COMMON_KEYS = ("resonance", "w_z", "w_phi", "model", "degree", "eps", "t_end", "dt", "methods", "rtol", "atol")
@@ -89,6 +89,12 @@ def chain_shapes(view: str, domain) -> list[Shape]:
     return shapes
 
 
+def map_drivers(method, params) -> list[str]:
+    """What a method's part of the map runs (eplab.studies.base.compile_driver)."""
+    domain = ["returns", "samples"] if params["domain"] and not method.adaptive else []
+    return ["tangents"] + (["sections"] if params["points"] else []) + domain
+
+
 def run(params, progress=None, stop=None) -> StudyResult:
     model = model_of(params)
     progress = progress or (lambda label, fraction: None)
@@ -96,7 +102,10 @@ def run(params, progress=None, stop=None) -> StudyResult:
     nx, ny = params["grid"]
     trajectories, metrics, rasters, shapes, chains = {}, {}, [], [], {}
     interrupted = False
-    for method in map(get_method, params["methods"]):
+    methods = [get_method(name) for name in params["methods"]]
+    compile_drivers([(model, m, params["dt"], params["E0"], driver, params["points"]) for m in methods
+                     for driver in map_drivers(m, params)])  # fmt: skip
+    for method in methods:
         X = lift(model, params["E0"], xy)
         inside = np.all(np.isfinite(X), axis=1)
         t0 = time.perf_counter()

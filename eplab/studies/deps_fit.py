@@ -25,13 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from eplab import kernels
 from eplab.analysis.periodic_orbits import wrap
 from eplab.errors import EplabError
-from eplab.integration import on_every_core
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
-from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, fit_line, is_full
+from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, compile_drivers, fit_line, is_full
 from eplab.style import CHAOTIC, ELLIPTIC, GREY, HYPERBOLIC
 from eplab.tasks import TaskCache, run_tasks
 
@@ -151,7 +149,7 @@ def measure(task: Task, report=None) -> dict[str, Any]:
     out: dict[str, Any] = {"task": asdict(task), "error": None}
     P = SectionMap(model, get_method(task.method), task.dt, task.E0)
     try:
-        d = resonance_domain(P, resonance, k_max=task.k_max)
+        d = resonance_domain(P, resonance, k_max=task.k_max, progress=report)
     except EplabError as e:
         out.update(error=f"{e} (dt = {task.dt:g})", wall_s=time.perf_counter() - t0)
         return out
@@ -250,42 +248,15 @@ def truncation(truncated: dict[str, Any], full: dict[str, Any]) -> dict[str, Any
                                                                              "full": full["exponent"]}}  # fmt: skip
 
 
-DRIVERS = ("returns", "samples", "tangents")  # what measure runs on a section map, compiled apart
-
-
-def compile_measure(job: tuple) -> str:
-    """Compile, or load, one kind of driver measure runs on this section map: its returns, the
-    symmetric orbits' sampled ensemble, or MEGNO's tangents (for the layer); named for the log."""
-    from eplab.analysis.chaos import indicators
-    from eplab.analysis.symmetric_orbits import sampled
-
-    P, driver = job
-    X = P.lift([[0.0, 0.0], [0.1, 0.0]])
-    if driver == "returns":
-        P.compile()
-    elif driver == "samples":
-        sampled(P, X, np.array([P.dt]))
-    else:
-        indicators(P.model, P.method, X, 2 * P.dt, P.dt)
-    return f"{P.method.name} {driver} for the {kernels.describe(P.model.structure)} model"
-
-
 def compile_tasks(tasks: list[Task]) -> None:
     """Compile every driver the tasks run, one per core, before the workers start: then none
     of them compiles (a cluster on other machines compiles once per machine)."""
-    from eplab.analysis.section_map import SectionMap
-
     jobs = {}
     for t in tasks:
         model = Model(Resonance.parse(t.resonance), t.eps, t.degree, full=t.model == "full")
-        P = SectionMap(model, get_method(t.method), t.dt, t.E0)
-        for driver in DRIVERS[: 3 if t.layer_t > 0 else 2]:
-            jobs.setdefault((model.structure, t.method, driver), (P, driver))
-    maps = {k[:2]: P for k, (P, _) in jobs.items()}
-    fresh = {k: bool(kernels.uncompiled(P.model.structure, [P.method])) for k, P in maps.items()}  # said once a map
-    on_every_core(compile_measure, [job for k, job in jobs.items() if fresh[k[:2]]])
-    for job in jobs.values():  # loaded here, or compiled where a module lacks one of these drivers
-        compile_measure(job)
+        for driver in ("returns", "samples", "tangents")[: 3 if t.layer_t > 0 else 2]:  # what measure runs
+            jobs.setdefault((model.structure, t.method, driver), (model, get_method(t.method), t.dt, t.E0, driver, None))
+    compile_drivers(list(jobs.values()))
 
 
 def run(params, progress=None, stop=None, scheduler: str | None = None) -> StudyResult:
