@@ -120,15 +120,23 @@ def seed_branch(chain: Chain, start: PeriodicPoint, centre: PeriodicPoint, targe
     around the island of centre.
 
     The chain's curve is no circle, so the branch is told by its angular direction, not by
-    the sign of its radial component."""
+    the sign of its radial component. The seeds are laid off along the polar grid, (dr, r dtheta)
+    = s v, not along the straight line: a thin chain's manifolds hug its curve, which the
+    tangent line leaves by s^2 / 2r. For 6:1 at e^-3.5 that is 7e-7 at the seeds, three times
+    the branch's own offset across the chain there (u and w are 3.5e-4 rad apart): both seeds
+    of a saddle then lay outside the chain, on one side of its stable manifold, and the inner
+    branch ran the other way, round the next island, never crossing Fix(K)."""
     v, lam = unstable(start, chain.k)
     a0 = start.angle
-    sign = np.sign(arc(start, centre, target)) * np.sign(np.dot(v, [-np.sin(a0), np.cos(a0)]))
+    radial, angular = v @ [np.cos(a0), np.sin(a0)], v @ [-np.sin(a0), np.cos(a0)]
+    sign = np.sign(arc(start, centre, target)) * np.sign(angular)
     length = island_length(chain)
     n = int(np.clip(np.ceil(np.log(lam) / np.log(SEED_SPACING)), 1, 64))  # one when P^q barely stretches
     across = max(abs(chain_frame(start)[1] @ v), 1e-12)
-    s = min(SEED_DISTANCE * length, SEED_WIDTHS * width / across) * lam ** (np.arange(n) / n)
-    return start.xy + sign * s[:, None] * v
+    s = sign * min(SEED_DISTANCE * length, SEED_WIDTHS * width / across) * lam ** (np.arange(n) / n)
+    r0 = np.hypot(*start.xy)
+    r, theta = r0 + s * radial, a0 + s * angular / r0
+    return np.column_stack([r * np.cos(theta), r * np.sin(theta)])
 
 
 def trace_branches(P: SectionMap, chain: Chain, centre: PeriodicPoint, pairs, sides, width: float,
