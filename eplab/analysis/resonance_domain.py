@@ -121,11 +121,10 @@ def seed_branch(chain: Chain, start: PeriodicPoint, centre: PeriodicPoint, targe
 
     The chain's curve is no circle, so the branch is told by its angular direction, not by
     the sign of its radial component. The seeds are laid off along the polar grid, (dr, r dtheta)
-    = s v, not along the straight line: a thin chain's manifolds hug its curve, which the
-    tangent line leaves by s^2 / 2r. For 6:1 at e^-3.5 that is 7e-7 at the seeds, three times
-    the branch's own offset across the chain there (u and w are 3.5e-4 rad apart): both seeds
-    of a saddle then lay outside the chain, on one side of its stable manifold, and the inner
-    branch ran the other way, round the next island, never crossing Fix(K)."""
+    = s v: a thin chain's manifolds hug its curve, which the straight tangent line leaves by
+    s^2 / 2r, more than the branch's own offset across the chain at the seed (6:1 at e^-3.5).
+    A seed on the line then lies outside the chain whichever way it is laid off, so the inner
+    branch's seed lay on the far side of the stable manifold and ran round the next island."""
     v, lam = unstable(start, chain.k)
     a0 = start.angle
     radial, angular = v @ [np.cos(a0), np.sin(a0)], v @ [-np.sin(a0), np.cos(a0)]
