@@ -28,7 +28,7 @@ from eplab.methods.base import Composition, RungeKutta, strang_flows, tableau_ro
 from eplab.model import Model, Resonance
 from eplab.studies import chaos_map
 from eplab.studies.base import compile_drivers, model_of
-from eplab.studies.chaos_map import map_drivers
+from eplab.studies.chaos_map import map_jobs
 
 OMEGA = np.block([[np.zeros((2, 2)), np.eye(2)], [-np.eye(2), np.zeros((2, 2))]])
 # a user's own methods, built in Python and registered nowhere
@@ -223,8 +223,7 @@ def test_a_chaos_map_runs_only_what_it_compiled_before_it_started():
     modules = [method_module(model.structure, get_method(m)) for m in params["methods"]]
     ready = lambda: {(m.__name__, name): set(f.overloads) for m in modules for name, f in vars(m).items()
                      if isinstance(f, numba.core.registry.CPUDispatcher)}  # fmt: skip
-    compile_drivers([(model, get_method(m), params["dt"], params["E0"], driver, params["points"])
-                     for m in params["methods"] for driver in map_drivers(get_method(m), params)])  # fmt: skip
+    compile_drivers(map_jobs(model, [get_method(m) for m in params["methods"]], params))
     before = ready()
     result = chaos_map.run(params)
     assert result.report["chaos"]["chains"]["si"]["found"] and len(result.trajectories["rk78"]) == 4

@@ -214,7 +214,7 @@ def run_methods(
         return {m.name: [futures[m.name].result()] for m in methods}
 
 
-SECTION_PROBE = Probe("energy", bins=10, tail=0.0, section=True)
+SECTION_PROBE = Probe("energy", bins=10, tail=0.0, section=True)  # an ensemble drawn by its section points
 
 
 def compile_driver(job: tuple) -> str:

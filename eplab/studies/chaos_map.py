@@ -20,10 +20,21 @@ from eplab.analysis.chaos import indicators, steps_of
 from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap, lift
 from eplab.errors import EplabError
-from eplab.integration import Probe, integrate_ensemble
+from eplab.integration import integrate_ensemble
 from eplab.methods import get_method
 from eplab.methods.base import Composition, RungeKutta
-from eplab.studies.base import COMMON, Panel, Parameter, Raster, Shape, Study, StudyResult, compile_drivers, model_of
+from eplab.studies.base import (
+    COMMON,
+    SECTION_PROBE,
+    Panel,
+    Parameter,
+    Raster,
+    Shape,
+    Study,
+    StudyResult,
+    compile_drivers,
+    model_of,
+)
 from eplab.style import ELLIPTIC, GREY, HYPERBOLIC, orbit_colour
 
 COMMON_KEYS = ("resonance", "w_z", "w_phi", "model", "degree", "eps", "t_end", "dt", "methods", "rtol", "atol")
@@ -89,10 +100,14 @@ def chain_shapes(view: str, domain) -> list[Shape]:
     return shapes
 
 
-def map_drivers(method, params) -> list[str]:
-    """What a method's part of the map runs (eplab.studies.base.compile_driver)."""
-    domain = ["returns", "samples"] if params["domain"] and not method.adaptive else []
-    return ["tangents"] + (["sections"] if params["points"] else []) + domain
+def map_jobs(model, methods, params) -> list[tuple]:
+    """What each method's part of the map runs, as jobs of eplab.studies.base.compile_driver."""
+    jobs = []
+    for m in methods:
+        domain = ["returns", "samples"] if params["domain"] and not m.adaptive else []
+        drivers = ["tangents"] + (["sections"] if params["points"] else []) + domain
+        jobs += [(model, m, params["dt"], params["E0"], driver, params["points"]) for driver in drivers]
+    return jobs
 
 
 def run(params, progress=None, stop=None) -> StudyResult:
@@ -103,8 +118,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
     trajectories, metrics, rasters, shapes, chains = {}, {}, [], [], {}
     interrupted = False
     methods = [get_method(name) for name in params["methods"]]
-    compile_drivers([(model, m, params["dt"], params["E0"], driver, params["points"]) for m in methods
-                     for driver in map_drivers(m, params)])  # fmt: skip
+    compile_drivers(map_jobs(model, methods, params))
     for method in methods:
         X = lift(model, params["E0"], xy)
         inside = np.all(np.isfinite(X), axis=1)
@@ -135,7 +149,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
                 raise EplabError(f"a start point of `points` is off the level H = {params['E0']}")
             orbits = integrate_ensemble(model, method, X0, params["t_end"], dt=params["dt"], rtol=params["rtol"],
                                         atol=params["atol"], stop=stop,
-                                        probe=Probe("energy", bins=10, tail=0.0, section=True))  # fmt: skip
+                                        probe=SECTION_PROBE)  # fmt: skip
             for k, tr in enumerate(orbits):
                 shapes += [Shape(f"{v}/orbit_{k}", "points", [tr.crossings[:, 1:3]], orbit_colour(k), 1.0)
                            for v in (view, f"{method.name}/fli")]  # fmt: skip
