@@ -232,7 +232,7 @@ def test_a_measurement_says_its_progress_as_the_separatrices_grow(every_other_im
     _, said = every_other_image
     assert said[0] == domains.CHAIN_DONE and said[-1] == domains.TRACE_DONE
     assert np.all(np.diff(said) >= 0) and len(set(said)) > 10
-    # about evenly in M: no step of the trace more than a tenth of it (4:1: 66 steps, at most 0.034)
+    # about evenly in M: no step of the trace more than a tenth of it (4:1: 66 steps, at most 0.011)
     assert np.max(np.diff(said)) < 0.1 * (domains.TRACE_DONE - domains.CHAIN_DONE)
 
 
