@@ -163,22 +163,16 @@ def test_the_second_half_of_a_branch_traced_on_lies_on_the_reflection_of_the_fir
         assert max(off) < 1e-4 * d.d_eps, max(off) / d.d_eps  # measured 8.5e-7 and 5.9e-7
 
 
-def test_a_seed_leaves_its_saddle_at_the_unstable_eigenvalues_rate(d05):
-    """A seed on the unstable manifold moves away by lambda per M; a part along the stable
-    direction shows as a ratio off lambda. Seeds laid along the polar grid keep the manifold's
-    bend with the chain's curve (4:1: within 6.3e-5 of lambda over the first M); along the
-    straight tangent line, which leaves the circle by s^2 / 2r, 4.6e-4 and 5.2e-4 off here, and
-    across a thin chain (6:1 at e^-3.5) on the wrong side of the stable manifold."""
-    P, d = d05
-    centre, _, _ = domains.island_reversor(P, d.chain)
-    before, after = domains.island_saddles(centre, d.chain.hyperbolic)
-    for start, target in ((before, after), (after, before)):
-        seed = domains.seed_branch(d.chain, start, centre, target, d.d_check)[:1]
-        lam = domains.eigendirections(start)[2]
-        states = P.lift(seed)
-        images = P.advance(states, 3 * d.chain.k * R41.period, stride=d.chain.k * R41.period)[0][0]
-        distance = np.hypot(*(np.concatenate([seed, images]) - start.xy).T)
-        assert np.all(np.abs(distance[1:] / distance[:-1] / lam - 1) < 1.5e-4), distance[1:] / distance[:-1] / lam - 1
+def test_d_eps_does_not_depend_on_how_far_out_its_seeds_start(monkeypatch):
+    """Seeds on the unstable manifold to second order (the bend from M's second difference) are
+    off it by O(s^3), which moves d_eps by O(s^4). 3:1 at e^-2.5: seeds at SEED_DISTANCE and at a
+    tenth of it give d_eps 7.4e-6 apart; on the tangent line (no bend) 4.4e-3."""
+    r = Resonance.parse("3:1")
+    P = SectionMap(Model(r, 0.0820850, r.degree), get_method("si"), 0.05, 5.0)
+    far = resonance_domain(P, r).d_eps
+    monkeypatch.setattr(domains, "SEED_DISTANCE", SEED_DISTANCE / 10)
+    near = resonance_domain(P, r).d_eps
+    assert abs(far / near - 1) < 3e-5, far / near - 1
 
 
 def distance_to_polyline(x: np.ndarray, curve: np.ndarray) -> float:

@@ -38,14 +38,13 @@ from eplab.errors import EplabError
 from eplab.model import Resonance
 
 # The first seed's distance from the saddle: the smaller of SEED_DISTANCE island lengths and the
-# distance at which its offset across the chain is SEED_WIDTHS widths. Seeds half a width out
-# leave the linear regime (3:1 missed the next saddle by a third of a width); seeds 0.02 widths
-# out sit within the crossings' jitter of the saddle (at dt = 0.05 a continuous orbit from 4:3's
-# saddle at eps = 0.12 is 1e-5 off it after two M). A thin island's unstable direction is nearly
-# tangent to the chain: 0.15 widths along it (not across) put 6:1's seed at e^-3 within the
-# saddle's own error, where it crept for 1000 M without leaving.
-SEED_DISTANCE = 1e-3
+# distance at which its offset across the chain is SEED_WIDTHS widths. Seeds on the manifold to
+# second order (bends) are off it by O(s^3), which moves d_eps by O(s^4): at 0.02 island lengths
+# by under 5e-6 of itself (4:1, 6:1, 4:3, 3:1; README). A separatrix's time grows like ln(1/s),
+# and 0.02 traces in half the M that 1e-3 needed.
+SEED_DISTANCE = 2e-2
 SEED_WIDTHS = 0.15
+BEND_STEP = 1e-3  # island lengths: the second difference of M along v (its error ~ step^2: 5e-4 of the bend)
 SEED_SPACING = 1.03  # growth factor between neighbouring seeds (and P^q images) along a branch
 CHECK_TOLERANCE = 0.05  # pendulum width against d_eps, relative
 FLAGGED_JOIN = 1e-2  # widths: a gap this large between a traced half and its reflection is flagged
@@ -114,28 +113,38 @@ def arc(start: PeriodicPoint, centre: PeriodicPoint, target: PeriodicPoint) -> f
     return float(wrap(centre.angle - start.angle) + wrap(target.angle - centre.angle))
 
 
+def bends(P: SectionMap, chain: Chain, saddles: list[PeriodicPoint]) -> np.ndarray:
+    """Each saddle's unstable manifold to second order, W(s) = x + s v + s^2 c n (n is v turned by
+    a right angle): c from M(W(s)) = W(lambda s) at order s^2 across v, n . D^2M[v, v] / 2 =
+    (lambda^2 - 1/lambda) c, with D^2M[v, v] a central second difference (one ensemble, one M)."""
+    u = np.array([eigendirections(p)[0] for p in saddles])
+    lam = np.array([eigendirections(p)[2] for p in saddles])
+    h = BEND_STEP * island_length(chain)
+    x = np.array([p.xy for p in saddles])
+    images = P(np.concatenate([x + h * u, x - h * u, x]), chain.k * chain.resonance.period).reshape(3, len(x), 2)
+    second = (images[0] + images[1] - 2 * images[2]) / h**2
+    c = np.einsum("ij,ij->i", second, np.column_stack([-u[:, 1], u[:, 0]])) / (2 * (lam**2 - 1 / lam))
+    if not np.all(np.isfinite(c)):
+        raise EplabError(f"{chain.resonance}: an orbit next to a saddle left the energy level within one M")
+    return c
+
+
 def seed_branch(chain: Chain, start: PeriodicPoint, centre: PeriodicPoint, target: PeriodicPoint,
-                width: float) -> np.ndarray:  # fmt: skip
+                width: float, bend: float) -> np.ndarray:  # fmt: skip
     """Seeds on one fundamental segment of start's unstable branch that leaves towards target
-    around the island of centre.
+    around the island of centre, on the manifold to second order (`bend`, from bends).
 
     The chain's curve is no circle, so the branch is told by its angular direction, not by
-    the sign of its radial component. The seeds are laid off along the polar grid, (dr, r dtheta)
-    = s v: a thin chain's manifolds hug its curve, which the straight tangent line leaves by
-    s^2 / 2r, more than the branch's own offset across the chain at the seed (6:1 at e^-3.5).
-    A seed on the line then lies outside the chain whichever way it is laid off, so the inner
-    branch's seed lay on the far side of the stable manifold and ran round the next island."""
+    the sign of its radial component. A thin chain's manifolds hug its curve, which the tangent
+    line leaves by s^2 / 2r: a seed on the line lies outside the chain whichever way it is laid
+    off (6:1 at e^-3.5), and the inner branch's seed then ran round the next island."""
     v, lam = unstable(start, chain.k)
-    a0 = start.angle
-    radial, angular = v @ [np.cos(a0), np.sin(a0)], v @ [-np.sin(a0), np.cos(a0)]
-    sign = np.sign(arc(start, centre, target)) * np.sign(angular)
+    sign = np.sign(arc(start, centre, target)) * np.sign(v @ [-np.sin(start.angle), np.cos(start.angle)])
     length = island_length(chain)
     n = int(np.clip(np.ceil(np.log(lam) / np.log(SEED_SPACING)), 1, 64))  # one when P^q barely stretches
     across = max(abs(chain_frame(start)[1] @ v), 1e-12)
     s = sign * min(SEED_DISTANCE * length, SEED_WIDTHS * width / across) * lam ** (np.arange(n) / n)
-    r0 = np.hypot(*start.xy)
-    r, theta = r0 + s * radial, a0 + s * angular / r0
-    return np.column_stack([r * np.cos(theta), r * np.sin(theta)])
+    return start.xy + np.outer(s, v) + np.outer(bend * s**2, [-v[1], v[0]])
 
 
 def trace_branches(P: SectionMap, chain: Chain, centre: PeriodicPoint, pairs, sides, width: float,
@@ -151,7 +160,8 @@ def trace_branches(P: SectionMap, chain: Chain, centre: PeriodicPoint, pairs, si
     ln of its angle from the saddle (the time a separatrix takes grows like that log)."""
     q, k = chain.resonance.period, chain.k
     m = max(1, k // KEPT_IMAGES)
-    seeds = [seed_branch(chain, a, centre, b, width) for a, b in pairs]
+    bend = bends(P, chain, [a for a, _ in pairs])
+    seeds = [seed_branch(chain, a, centre, b, width, c) for (a, b), c in zip(pairs, bend)]
     owner = np.concatenate([np.full(len(x), i) for i, x in enumerate(seeds)])
     start = np.concatenate(seeds)
     span = np.array([arc(pairs[i][0], centre, pairs[i][1]) for i in owner])
