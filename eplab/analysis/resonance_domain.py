@@ -113,38 +113,62 @@ def arc(start: PeriodicPoint, centre: PeriodicPoint, target: PeriodicPoint) -> f
     return float(wrap(centre.angle - start.angle) + wrap(target.angle - centre.angle))
 
 
+def to_chart(xy: np.ndarray, saddle: PeriodicPoint) -> np.ndarray:
+    """Polar coordinates about a saddle, (r - r0, r0 (theta - theta0)): a chain's curve is nearly
+    a circle, so its manifolds are nearly straight here, as they are not in x and y."""
+    r, theta = polar(xy)
+    return np.stack([r - np.hypot(*saddle.xy), np.hypot(*saddle.xy) * wrap(theta - saddle.angle)], axis=-1)
+
+
+def from_chart(chart: np.ndarray, saddle: PeriodicPoint) -> np.ndarray:
+    r0 = np.hypot(*saddle.xy)
+    r, theta = r0 + chart[..., 0], saddle.angle + chart[..., 1] / r0
+    return np.stack([r * np.cos(theta), r * np.sin(theta)], axis=-1)
+
+
+def chart_direction(saddle: PeriodicPoint) -> np.ndarray:
+    """The saddle's unit unstable vector in its chart (radial and angular components)."""
+    v = eigendirections(saddle)[0]
+    return np.array([v @ [np.cos(saddle.angle), np.sin(saddle.angle)], v @ [-np.sin(saddle.angle), np.cos(saddle.angle)]])
+
+
 def bends(P: SectionMap, chain: Chain, saddles: list[PeriodicPoint]) -> np.ndarray:
-    """Each saddle's unstable manifold to second order, W(s) = x + s v + s^2 c n (n is v turned by
-    a right angle): c from M(W(s)) = W(lambda s) at order s^2 across v, n . D^2M[v, v] / 2 =
-    (lambda^2 - 1/lambda) c, with D^2M[v, v] a central second difference (one ensemble, one M)."""
-    u = np.array([eigendirections(p)[0] for p in saddles])
-    lam = np.array([eigendirections(p)[2] for p in saddles])
+    """Each saddle's unstable manifold to second order in its chart, W(s) = s v + s^2 c n (n is v
+    turned by a right angle): c from M(W(s)) = W(lambda s) at order s^2 across v,
+    n . D^2M[v, v] / 2 = (lambda^2 - 1/lambda) c, with D^2M[v, v] a central second difference
+    of M in the chart (one ensemble, one M)."""
     h = BEND_STEP * island_length(chain)
-    x = np.array([p.xy for p in saddles])
-    images = P(np.concatenate([x + h * u, x - h * u, x]), chain.k * chain.resonance.period).reshape(3, len(x), 2)
-    second = (images[0] + images[1] - 2 * images[2]) / h**2
-    c = np.einsum("ij,ij->i", second, np.column_stack([-u[:, 1], u[:, 0]])) / (2 * (lam**2 - 1 / lam))
+    v = [chart_direction(p) for p in saddles]
+    offsets = [from_chart(np.outer([h, -h, 0.0], vi), p) for vi, p in zip(v, saddles)]
+    images = P(np.concatenate(offsets), chain.k * chain.resonance.period).reshape(len(saddles), 3, 2)
+    c = []
+    for p, vi, im in zip(saddles, v, images):
+        y = to_chart(im, p)
+        lam = eigendirections(p)[2]
+        c.append((y[0] + y[1] - 2 * y[2]) @ [-vi[1], vi[0]] / h**2 / (2 * (lam**2 - 1 / lam)))
     if not np.all(np.isfinite(c)):
         raise EplabError(f"{chain.resonance}: an orbit next to a saddle left the energy level within one M")
-    return c
+    return np.array(c)
 
 
 def seed_branch(chain: Chain, start: PeriodicPoint, centre: PeriodicPoint, target: PeriodicPoint,
                 width: float, bend: float) -> np.ndarray:  # fmt: skip
     """Seeds on one fundamental segment of start's unstable branch that leaves towards target
-    around the island of centre, on the manifold to second order (`bend`, from bends).
+    around the island of centre, on the manifold to second order in the saddle's chart (`bend`,
+    from bends).
 
     The chain's curve is no circle, so the branch is told by its angular direction, not by
-    the sign of its radial component. A thin chain's manifolds hug its curve, which the tangent
-    line leaves by s^2 / 2r: a seed on the line lies outside the chain whichever way it is laid
-    off (6:1 at e^-3.5), and the inner branch's seed then ran round the next island."""
-    v, lam = unstable(start, chain.k)
-    sign = np.sign(arc(start, centre, target)) * np.sign(v @ [-np.sin(start.angle), np.cos(start.angle)])
+    the sign of its radial component. A thin chain's manifolds hug its curve, which a straight
+    line leaves by s^2 / 2r: a seed on the tangent line lies outside the chain whichever way it
+    is laid off (6:1 at e^-3.5), and the inner branch's seed then ran round the next island."""
+    v = chart_direction(start)
+    lam = unstable(start, chain.k)[1]
+    sign = np.sign(arc(start, centre, target)) * np.sign(v[1])
     length = island_length(chain)
     n = int(np.clip(np.ceil(np.log(lam) / np.log(SEED_SPACING)), 1, 64))  # one when P^q barely stretches
-    across = max(abs(chain_frame(start)[1] @ v), 1e-12)
+    across = max(abs(chain_frame(start)[1] @ eigendirections(start)[0]), 1e-12)
     s = sign * min(SEED_DISTANCE * length, SEED_WIDTHS * width / across) * lam ** (np.arange(n) / n)
-    return start.xy + np.outer(s, v) + np.outer(bend * s**2, [-v[1], v[0]])
+    return from_chart(np.outer(s, v) + np.outer(bend * s**2, [-v[1], v[0]]), start)
 
 
 def trace_branches(P: SectionMap, chain: Chain, centre: PeriodicPoint, pairs, sides, width: float,
