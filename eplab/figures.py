@@ -159,8 +159,10 @@ def deps_fit_figure(recordings: list[Recorded]) -> Figure:
             k_ = r["coefficients"]
             xf = np.linspace(lo, hi, 64)
             yf = k_["ln_A"] + k_["p"] * xf + k_["c"] * np.exp(2 * xf)
-            spread = rf" \pm {r['stderr']:.3f}" if np.isfinite(r["stderr"]) else ""
-            ax.plot(xf, yf, "-", color=c, label=rf"fit: $p = {r['exponent']:.3f}{spread}$")
+            finite = np.isfinite(r["stderr"]) and r["stderr"] > 0
+            digits = max(3, -math.floor(math.log10(r["stderr"]))) if finite else 3  # the error's first digit
+            spread = rf" \pm {r['stderr']:.{digits}f}" if finite else ""
+            ax.plot(xf, yf, "-", color=c, label=rf"fit: $p = {r['exponent']:.{digits}f}{spread}$")
             ax.plot([x.min(), x.max()], [yf[0], yf[0] + r["analytic"] * (x.max() - lo)], "--", color="0.5",
                     label=f"analytic {r['analytic']:g}")  # fmt: skip
         ax.set_title(f"{name} (${r['resonant_part']}$)")

@@ -40,11 +40,11 @@ from eplab.model import Resonance
 # The first seed's distance from the saddle: the smaller of SEED_DISTANCE island lengths and the
 # distance at which its offset across the chain is SEED_WIDTHS widths. Seeds on the manifold to
 # second order (bends) are off it by O(s^3), which moves d_eps by O(s^4): at 0.02 island lengths
-# by under 5e-6 of itself (4:1, 6:1, 4:3, 3:1; README). A separatrix's time grows like ln(1/s),
-# and 0.02 traces in half the M that 1e-3 needed.
+# by at most 1.4e-5 of itself against 0.002 (3:1 at e^-3; README). A separatrix's time grows like
+# ln(1/s), and 0.02 traces in about half the M that 1e-3 needed.
 SEED_DISTANCE = 2e-2
 SEED_WIDTHS = 0.15
-BEND_STEP = 1e-3  # island lengths: the second difference of M along v (its error ~ step^2: 5e-4 of the bend)
+BEND_STEP = 1e-3  # island lengths: the step of M's second difference along v (its error ~ step^2)
 SEED_SPACING = 1.03  # growth factor between neighbouring seeds (and P^q images) along a branch
 CHECK_TOLERANCE = 0.05  # pendulum width against d_eps, relative
 FLAGGED_JOIN = 1e-2  # widths: a gap this large between a traced half and its reflection is flagged
