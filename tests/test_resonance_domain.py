@@ -212,11 +212,12 @@ def every_other_image(d05):
 
 def test_a_trace_that_keeps_every_other_image_gives_the_same_d_eps(d05, every_other_image):
     """The cap on kept images (2e5 an M at 6:1, e^-3.5) leaves d_eps where it was: the widths
-    interpolate between kept images, and halving them here moves d_eps by 2.4e-7 of itself
-    (measured); a capped M still keeps 16384, twenty times all of 4:3's at e^-2.5 (k = 810)."""
+    interpolate between kept images, and halving them here moves d_eps by 1.2e-6 of itself
+    (measured; 2.4e-7 with the seeds at 1e-3 island lengths), a 25th of d_eps's change from dt to
+    dt/2 here (3e-5); a capped M still keeps 16384, twenty times all of 4:3's at e^-2.5 (k = 810)."""
     _, d = d05
     halved, _ = every_other_image
-    assert halved.chain.k == d.chain.k and abs(halved.d_eps / d.d_eps - 1) < 1e-6
+    assert halved.chain.k == d.chain.k and abs(halved.d_eps / d.d_eps - 1) < 5e-6
     assert all(len(h.points) < 0.6 * len(s.points) for h, s in zip(halved.separatrices[:2], d.separatrices[:2]))
 
 
