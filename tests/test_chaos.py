@@ -11,10 +11,9 @@ Tolerances and their reasons:
 import json
 from fractions import Fraction
 
-import numba
 import numpy as np
 import pytest
-from helpers import eplab
+from helpers import eplab, signatures
 from rerun.chunk import RrdReader
 
 from eplab import api, figures, recipes, review
@@ -221,13 +220,11 @@ def test_a_chaos_map_runs_only_what_it_compiled_before_it_started():
     params = recipes.resolve(recipes.load("chaos-map"), {"grid": [4, 4], "t_end": 10.0, "methods": ["si", "rk78"]})
     model = model_of(params)
     modules = [method_module(model.structure, get_method(m)) for m in params["methods"]]
-    ready = lambda: {(m.__name__, name): set(f.overloads) for m in modules for name, f in vars(m).items()
-                     if isinstance(f, numba.core.registry.CPUDispatcher)}  # fmt: skip
     compile_drivers(map_jobs(model, [get_method(m) for m in params["methods"]], params))
-    before = ready()
+    before = signatures(*modules)
     result = chaos_map.run(params)
     assert result.report["chaos"]["chains"]["si"]["found"] and len(result.trajectories["rk78"]) == 4
-    assert ready() == before
+    assert signatures(*modules) == before
 
 
 @pytest.mark.parametrize("args, message", [

@@ -6,7 +6,6 @@ import signal
 import time
 
 import helpers
-import numba
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
@@ -491,10 +490,8 @@ def test_a_deps_fit_task_calls_only_what_compile_tasks_made_ready():
     process: no driver of the model's module gains a signature while the task runs."""
     task = Task("4:1", 0.05, "truncated", 5, 5.0, 0.05, "si", 10000, 100.0, 4.0)
     module = method_module(5, get_method("si"))
-    ready = lambda: {name: set(f.overloads) for name, f in vars(module).items()
-                     if isinstance(f, numba.core.registry.CPUDispatcher)}  # fmt: skip
     compile_tasks([task])
-    before = ready()
+    before = helpers.signatures(module)
     measured = measure(task)
     assert measured["error"] is None and "layer" in measured
-    assert ready() == before
+    assert helpers.signatures(module) == before
