@@ -41,7 +41,7 @@ from eplab.model import Resonance
 # distance at which its offset across the chain is SEED_WIDTHS widths. Seeds on the manifold to
 # second order (bends) are off it by O(s^3), which moves d_eps by O(s^4): at 0.02 island lengths
 # by at most 1.4e-5 of itself against 0.002 (3:1 at e^-3; README). A separatrix's time grows like
-# ln(1/s), and 0.02 traces in about half the M that 1e-3 needed.
+# ln(1/s): at 0.02 a measurement evaluates M a third fewer times than at 1e-3 (4:3 at e^-2.5).
 SEED_DISTANCE = 2e-2
 SEED_WIDTHS = 0.15
 BEND_STEP = 1e-3  # island lengths: the step of M's second difference along v (its error ~ step^2)
