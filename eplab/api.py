@@ -92,10 +92,11 @@ class Result:
         never over another file, as `eplab run --out folder` does; returns its path. command:
         what the manifest says replays the run (default: its `eplab run` line).
 
-        >>> import tempfile
-        >>> with tempfile.TemporaryDirectory() as folder:
-        ...     print(run("energy-drift", dt=0.05, t_end=10.0, methods=["si"]).save(folder).name)
-        energy-drift_dt=0.05_t_end=10.0_methods=si.rrd
+        Examples:
+            >>> import tempfile
+            >>> with tempfile.TemporaryDirectory() as folder:
+            ...     print(run("energy-drift", dt=0.05, t_end=10.0, methods=["si"]).save(folder).name)
+            energy-drift_dt=0.05_t_end=10.0_methods=si.rrd
         """
         folder = Path(folder)
         try:
@@ -132,12 +133,13 @@ def run(recipe: str, *, progress: Progress | None = None, stop: threading.Event 
     scheduler (tcp://HOST:PORT) for a study that runs tasks (deps-fit); default
     $EPLAB_SCHEDULER, else a local cluster.
 
-    >>> r = run("energy-drift", dt=0.05, t_end=100.0, methods=["si", "rk4"])
-    >>> r.metrics["si"]["max_abs_energy_error"] < 1e-5 < r.metrics["rk4"]["max_abs_energy_error"]
-    True
-    >>> t, dH = r.series["si"]["energy/tail"]
-    >>> bool(t[-1] == 100.0 and abs(dH).max() < 1e-5)
-    True
+    Examples:
+        >>> r = run("energy-drift", dt=0.05, t_end=100.0, methods=["si", "rk4"])
+        >>> r.metrics["si"]["max_abs_energy_error"] < 1e-5 < r.metrics["rk4"]["max_abs_energy_error"]
+        True
+        >>> t, dH = r.series["si"]["energy/tail"]
+        >>> bool(t[-1] == 100.0 and abs(dH).max() < 1e-5)
+        True
     """
     if isinstance(overrides.get("methods"), (list, tuple)):  # a user's own methods by their names
         overrides = {**overrides, "methods": [m if isinstance(m, str) else register(m) for m in overrides["methods"]]}
@@ -172,9 +174,10 @@ class Orbit:
 def paper_model(resonance: str = PAPER_RESONANCE, eps: float = PAPER_EPS, degree: int = 0) -> Model:
     """The truncated model of a resonance m:n at eps; degree 0 means its order N.
 
-    >>> model = paper_model("6:1", 0.05)
-    >>> model.degree, [float(w) for w in model.frequencies]
-    (7, [6.0, 1.0])
+    Examples:
+        >>> model = paper_model("6:1", 0.05)
+        >>> model.degree, [float(w) for w in model.frequencies]
+        (7, [6.0, 1.0])
     """
     res = Resonance.parse(resonance)
     return Model(res, eps, degree or res.degree)
@@ -183,8 +186,9 @@ def paper_model(resonance: str = PAPER_RESONANCE, eps: float = PAPER_EPS, degree
 def method_of(method) -> Composition | RungeKutta:
     """A method by name (see eplab.methods.METHODS), or a user's own Composition or RungeKutta.
 
-    >>> method_of("si").order, method_of(method_of("rk4")).name
-    (4, 'rk4')
+    Examples:
+        >>> method_of("si").order, method_of(method_of("rk4")).name
+        (4, 'rk4')
     """
     return method if isinstance(method, (Composition, RungeKutta)) else get_method(method)
 
@@ -198,12 +202,13 @@ def integrate(method, x0, t_end: float, *, dt: float | None = None, model: Model
     eps = 0.05 (see `paper_model`). times: where to report the states (within [0, t_end]);
     t_end is always reported. An ensemble runs on every core.
 
-    >>> x0 = paper_model().on_h2_surface(5.0, 0.0, 1.55, 0.0)
-    >>> orbit = integrate("si", x0, 100.0, dt=0.05, times=[50.0])
-    >>> orbit.states.shape, orbit.status
-    ((2, 4), 'complete')
-    >>> bool(orbit.max_energy_error < 1e-5)
-    True
+    Examples:
+        >>> x0 = paper_model().on_h2_surface(5.0, 0.0, 1.55, 0.0)
+        >>> orbit = integrate("si", x0, 100.0, dt=0.05, times=[50.0])
+        >>> orbit.states.shape, orbit.status
+        ((2, 4), 'complete')
+        >>> bool(orbit.max_energy_error < 1e-5)
+        True
     """
     model = model or paper_model()
     X = np.asarray(x0, dtype=float)
@@ -222,9 +227,10 @@ def section(method, points, returns: int, *, dt: float = 0.05, E0: float = 5.0, 
     H = E0 under the method's own map: an array (points, returns, 2), NaN where an orbit
     stopped. model: default the paper's 4:1 model at eps = 0.05.
 
-    >>> P = section("si", [[1.0, 0.0]], 20)
-    >>> P.shape
-    (1, 20, 2)
+    Examples:
+        >>> P = section("si", [[1.0, 0.0]], 20)
+        >>> P.shape
+        (1, 20, 2)
     """
     from eplab.analysis.section_map import SectionMap
 
@@ -240,9 +246,10 @@ def chaos(method, points, t_end: float, *, dt: float | None = 0.05, E0: float = 
     Indicators). An embedded pair steps under rtol and atol. model: default the paper's 4:1
     model at eps = 0.05.
 
-    >>> found = chaos("si", [[1.0, 0.0]], 1000.0)
-    >>> bool(0 < found.megno[0] < 2)
-    True
+    Examples:
+        >>> found = chaos("si", [[1.0, 0.0]], 1000.0)
+        >>> bool(0 < found.megno[0] < 2)
+        True
     """
     from eplab.analysis.chaos import indicators
     from eplab.analysis.section_map import lift
@@ -264,9 +271,10 @@ def resonance_domain(resonance: str, eps: float, *, E0: float = 5.0, dt: float =
     does for one point: the chain's periodic points, its separatrices, d_eps and the
     pendulum-model check beside it (eplab.analysis.resonance_domain.ResonanceDomain).
 
-    >>> d = resonance_domain("4:1", 0.05)
-    >>> bool(0.1 < d.d_eps < 0.3 and abs(d.d_check / d.d_eps - 1) < 0.05)
-    True
+    Examples:
+        >>> d = resonance_domain("4:1", 0.05)
+        >>> bool(0.1 < d.d_eps < 0.3 and abs(d.d_check / d.d_eps - 1) < 0.05)
+        True
     """
     from eplab.analysis.resonance_domain import resonance_domain as measure
     from eplab.analysis.section_map import SectionMap

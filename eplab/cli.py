@@ -355,7 +355,8 @@ class _Stderr(logging.Handler):
 
 def main() -> None:
     log = logging.getLogger("eplab")
-    log.addHandler(_Stderr())
+    if not any(isinstance(h, _Stderr) for h in log.handlers):  # once, however often main runs in a process
+        log.addHandler(_Stderr())
     log.setLevel(logging.INFO)
     try:
         code = app(standalone_mode=False)

@@ -303,10 +303,13 @@ def depth_values(raster) -> np.ndarray:
     return np.nan_to_num(np.clip(raster.values, lo + 1e-6 * (hi - lo), hi).astype(np.float32), nan=0.0)
 
 
-def _property(value):
+def _property(value) -> str:
+    """A parameter as text. rerun keeps one arrow type per property name for the whole process,
+    and a name's type differs between studies (eps: a number in energy-drift, a list in
+    deps-fit); as text, every run of a process keeps every property."""
     if isinstance(value, list):
         return ",".join(value) if all(isinstance(v, str) for v in value) else json.dumps(value)
-    return value
+    return str(value)
 
 
 def notebook_viewer(path: Path, width: int | str = "auto", height: int = 720):

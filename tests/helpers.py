@@ -1,21 +1,45 @@
-"""The command line as the tests call it: `python -m eplab` in a real subprocess; and what numba
-has compiled in a process."""
+"""The command line as the tests call it, and what numba has compiled in a process.
 
+`eplab(...)` runs the command line's own entry point, `eplab.cli.main`, in this process: its exit
+code, stdout and stderr as a process would give them, without the second or two a fresh Python
+spends importing numpy, numba and the kernels. `eplab_process(...)` and `start(...)` run
+`python -m eplab` in a real subprocess, for what only a process shows: signals, concurrent
+writers, the console script, a clean exit.
+"""
+
+import contextlib
+import io
 import subprocess
 import sys
+from unittest import mock
 
 import numba
+
+from eplab import cli
 
 EPLAB = [sys.executable, "-m", "eplab"]
 
 
-def eplab(*args, timeout: float = 300, **kw) -> subprocess.CompletedProcess:
-    """Run eplab to its end; stdout and stderr as text."""
+def eplab(*args: str) -> subprocess.CompletedProcess:
+    """Run `eplab ARGS` through eplab.cli.main in this process, to its exit."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), mock.patch.object(sys, "argv",
+                                                                                           ["eplab", *args]):  # fmt: skip
+        try:
+            cli.main()
+            code = 0
+        except SystemExit as e:
+            code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    return subprocess.CompletedProcess(["eplab", *args], code, out.getvalue(), err.getvalue())
+
+
+def eplab_process(*args, timeout: float = 300, **kw) -> subprocess.CompletedProcess:
+    """Run `python -m eplab ARGS` to its end; stdout and stderr as text."""
     return subprocess.run([*EPLAB, *args], check=False, capture_output=True, text=True, timeout=timeout, **kw)
 
 
 def start(*args, **kw) -> subprocess.Popen:
-    """Start eplab and return at once; stdout and stderr piped as text."""
+    """Start eplab in a subprocess and return at once; stdout and stderr piped as text."""
     return subprocess.Popen([*EPLAB, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 

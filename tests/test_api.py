@@ -20,6 +20,7 @@ P = 1 / (4 - 4 ** (1 / 3))  # Suzuki (1990): five Strang steps, fourth order
 SUZUKI4 = Composition("suzuki4", 4, compose(METHODS["strang"].flows, (P, P, 1 - 4 * P, P, P)), "Suzuki (1990)")
 
 
+@pytest.mark.slow
 def test_every_example_in_the_docstrings_runs():
     failed, attempted = doctest.testmod(api)
     assert attempted >= 10 and failed == 0
@@ -32,6 +33,7 @@ def untimed(summary: dict) -> dict:
     return out
 
 
+@pytest.mark.slow
 def test_run_equals_the_command_lines_json(tmp_path):
     r = eplab("run", "energy-drift", "--t-end", "200", "--dt", "0.05", "--methods", "si,rk78", "--json",
               "--out", str(tmp_path))  # fmt: skip
@@ -42,6 +44,7 @@ def test_run_equals_the_command_lines_json(tmp_path):
     assert t[-1] == 200.0 and np.abs(v).max() <= result.metrics["si"]["max_abs_energy_error"]  # the last 10 s
 
 
+@pytest.mark.slow
 def test_save_writes_the_recording_a_replay_finds_identical(tmp_path):
     path = lab.run("energy-drift", **SHORT).save(tmp_path)
     r = eplab("replay", str(path))
@@ -58,6 +61,7 @@ def test_bad_arguments_raise_the_command_lines_message(overrides):
     assert r.stderr.strip() == f"eplab: error: {e.value}"
 
 
+@pytest.mark.slow
 def test_an_ensemble_equals_its_orbits():
     model = lab.paper_model()
     X0 = np.array([model.on_h2_surface(5.0, 0.0, phi, 0.0) for phi in (0.5, 1.55, 2.5)])
@@ -117,6 +121,7 @@ def one_step(task: OneStep, report) -> dict:
     return {"state": step(model, get_method(task.method), model.on_h2_surface(5.0, 0.0, 1.55, 0.0), 0.05).tolist()}
 
 
+@pytest.mark.slow
 def test_worker_processes_know_the_methods_registered_here(suzuki4_registered_here):
     register(suzuki4_registered_here)
     results, lost = run_tasks(one_step, [OneStep("suzuki4")], TaskCache(""), workers=1)

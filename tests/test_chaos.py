@@ -59,6 +59,7 @@ def test_the_tangent_map_is_the_derivative_of_the_methods_own_step(model41, meth
     np.testing.assert_allclose(x_n, steps(x), rtol=0, atol=1e-13)
 
 
+@pytest.mark.slow
 def test_an_embedded_pairs_tangent_takes_the_states_steps(model41):
     """RK78 under error control: its tangent vectors take the steps the state's error sets, so
     the state is the plain adaptive run's, bit for bit, and the Jacobian is the exact flow's to
@@ -100,6 +101,7 @@ def test_the_normal_modes_tangent_map_in_closed_form(model41):
     assert abs(np.linalg.det(J[np.ix_([1, 3], [1, 3])]) - 1) < 1e-12
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["si", "strang"])
 def test_a_tangent_run_follows_the_methods_own_orbit_bit_for_bit(model31, name):
     X0 = np.array([model31.in_section(5.0, phi, 0.0, "H") for phi in np.linspace(0.5, 3.0, 20)])
@@ -121,6 +123,7 @@ def test_the_ensemble_equals_single_orbits(model31):
         np.testing.assert_array_equal(alone.tangents[0], together.tangents[k])
 
 
+@pytest.mark.slow
 def test_megno_tends_to_2_on_invariant_tori(model41):
     """<Y> = 2 - O(ln t / t) where |v| grows linearly; at eps = 0.05 the twist is weak, so this
     needs t = 2e6 (1.97 and 1.976 measured, 1.92 at t = 1e6)."""
@@ -138,6 +141,7 @@ def test_megno_tends_to_0_at_an_elliptic_periodic_point(model41):
     assert found.megno[0] < 0.1 and found.megno[1] > 0.25
 
 
+@pytest.mark.slow
 def test_a_chaotic_orbits_lyapunov_exponent_two_ways(model31):
     """The same orbit (the tangent run follows the method's own, bit for bit) and its neighbour
     at 1e-8, renormalised every unit of time (Benettin): their exponents agree to 5% (5e-5
@@ -158,6 +162,7 @@ def test_a_chaotic_orbits_lyapunov_exponent_two_ways(model31):
     assert abs(total / 1e4 / lam - 1) < 0.05
 
 
+@pytest.mark.slow
 def test_megno_grows_like_lambda_t_over_2_on_a_chaotic_orbit():
     """In the chaotic sea of 3:1 at eps = 0.55. Finite-time exponents of an orbit in a mixed
     phase space wander (the fitted slope of <Y> over [0, t] was 0.90..0.99 of lambda / 2 for
@@ -174,6 +179,7 @@ def test_megno_grows_like_lambda_t_over_2_on_a_chaotic_orbit():
     assert found.lyapunov[0] > 0.02 and abs(slope / (found.lyapunov[0] / 2) - 1) < 0.15
 
 
+@pytest.mark.slow
 def test_the_classification_barely_moves_from_dt_to_dt_over_2(model31):
     """99.6% of a 40 x 40 grid measured; the points that change sit on the layer's edge."""
     P = SectionMap(model31, METHODS["si"], 0.05, 5.0)
@@ -186,6 +192,7 @@ def test_the_classification_barely_moves_from_dt_to_dt_over_2(model31):
     assert np.mean(coarse == fine) >= 0.98
 
 
+@pytest.mark.slow
 def test_chaos_map_run_its_recording_and_json(tmp_path):
     r = eplab("run", "chaos-map", "--set", "grid=[24,20]", "--t-end", "500", "--methods", "si,rk78", "--out",
               str(tmp_path), "--json")  # fmt: skip
@@ -240,6 +247,7 @@ def test_chaos_map_bad_input_is_one_line_and_exit_2(args, message, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_the_chaotic_layer_across_a_saddle():
     """3:1 at eps = 0.45, where the chaos map shows the chain beside a chaotic region: the layer
     on the line through a saddle reaches 0.58% (in) and 0.78% (out) of d_eps at t = 1e4; at
@@ -256,6 +264,7 @@ def test_the_chaotic_layer_across_a_saddle():
     assert not widths[0.2725318].any()
 
 
+@pytest.mark.slow
 def test_a_chaos_map_replays_identically_pixels_included(tmp_path):
     """Run twice, the second replayed: the first may compile the kernels, and the chain's
     pendulum check of a run on freshly compiled kernels differs from one on cached kernels

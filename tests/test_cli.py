@@ -85,6 +85,7 @@ def test_malformed_recipe_file(tmp_path):
     assert r.returncode == 2 and "malformed TOML" in r.stderr
 
 
+@pytest.mark.slow
 def test_a_diverging_method_stops_and_the_others_go_on(tmp_path):
     # RK4 is unstable at w_z dt = 4; SI's exact rotations are not
     r = eplab("run", "energy-drift", "--t-end", "1000", "--dt", "1.0", "--methods", "rk4,si", "--out", str(tmp_path), "--json")
@@ -118,6 +119,7 @@ def test_interrupted_run_keeps_a_valid_partial_recording(sig, tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left behind
 
 
+@pytest.mark.slow
 def test_json_is_strict_json(tmp_path):
     r = eplab("run", "energy-drift", *SHORT, "--out", str(tmp_path), "--json")
 
@@ -128,6 +130,7 @@ def test_json_is_strict_json(tmp_path):
     assert summary["parameters"]["h_max"] == "inf"
 
 
+@pytest.mark.slow
 def test_the_wheel_ships_the_recipes_and_the_driver_source(tmp_path):
     root = Path(__file__).parent.parent
     subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(tmp_path),

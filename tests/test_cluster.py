@@ -18,6 +18,8 @@ from rerun.chunk import RrdReader
 
 from eplab.tasks import TaskCache, run_tasks
 
+pytestmark = pytest.mark.slow
+
 DASK = str(Path(sys.executable).parent / "dask")
 # tasks of 2-4 s each: the paper's dt (dt/2 = 0.025 for the check), a short layer
 FIT = ["run", "deps-fit", "--set", "resonances=4:1", "--set", "fit_points=3", "--dt", "0.05", "--set", "layer_t=100",

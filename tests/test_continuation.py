@@ -15,6 +15,8 @@ from eplab.methods import get_method
 from eplab.model import Model, Resonance
 from eplab.studies.continuation import start_angle
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.mark.parametrize("full", [False, True], ids=["truncated", "full"])
 def test_an_orbit_at_4_E0_is_twice_the_orbit_at_twice_eps(full):

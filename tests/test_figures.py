@@ -22,6 +22,7 @@ def lines(ax) -> dict:
     return {line.get_label(): line.get_xydata() for line in ax.get_lines()}
 
 
+@pytest.mark.slow
 def test_energy_drift_gives_fig_3_with_both_panels(tmp_path):
     a = run(tmp_path, "energy-drift", "--set", "t_end=100.0", "--methods", "si,rk4")
     b = run(tmp_path, "energy-drift", "--dt", "0.05", "--set", "t_end=100.0", "--methods", "si,rk4")
@@ -58,6 +59,7 @@ def _rows(xy):
     return xy[np.lexsort(xy.T[::-1])]
 
 
+@pytest.mark.slow
 def test_a_section_gives_fig_4_with_its_zoom(tmp_path):
     s = run(tmp_path, "section-4-1", "--set", "t_end=200.0", "--methods", "si,rk4")
     rec = review.read(s["recording"])
@@ -72,6 +74,7 @@ def test_a_section_gives_fig_4_with_its_zoom(tmp_path):
         assert axes[1, j].get_xlim() == (1.25, 1.95) and axes[1, j].get_ylim() == (-0.5, 0.5)
 
 
+@pytest.mark.slow
 def test_a_thin_chain_is_drawn_unrolled(tmp_path):
     """3:1: the zoom unrolled about the mid-line fitted to SI's regular orbits, in h itself."""
     s = run(tmp_path, "section-3-1", "--set", "t_end=4e4", "--methods", "si,rk4")
@@ -89,6 +92,7 @@ def test_a_thin_chain_is_drawn_unrolled(tmp_path):
         np.testing.assert_allclose(_rows(drawn), _rows(np.column_stack([xy[inside, 0], u["centre"] + u["half"] * xy[inside, 1]])))
 
 
+@pytest.mark.slow
 def test_deps_fit_gives_fig_6(tmp_path):
     s = run(tmp_path, "deps-fit", "--set", "resonances=4:1", "--set", "eps=[0.05,0.082085,0.1224564]",
             "--set", "fit_points=3", "--dt", "0.05", "--set", "layer_t=100", "--set", "cache=")  # fmt: skip
@@ -125,6 +129,7 @@ def test_work_precision_has_a_legend_beside_its_panels(tmp_path):
     np.testing.assert_allclose(lines(fig.axes[0])["si"][:, 1], [r["final_error"] for r in runs])
 
 
+@pytest.mark.slow
 def test_a_sweep_gives_its_metric_against_the_swept_parameter(tmp_path):
     p = eplab("sweep", "energy-drift", "--grid", "dt=0.1,0.05,0.025", "--methods", "si", "--set", "t_end=100.0",
               "--json", "--out", str(tmp_path))  # fmt: skip
@@ -146,6 +151,7 @@ def test_run_figure_writes_the_figure_after_the_recording(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_figures_refuse_what_they_cannot_draw(tmp_path):
     p = eplab("run", "energy-drift", "--set", "t_end=10.0", "--out", str(tmp_path), "--figure", str(tmp_path / "x.jpg"))
     assert p.returncode == 2 and p.stderr.strip() == f"eplab: error: {tmp_path / 'x.jpg'}: a figure is .pdf, .svg or .png, not .jpg"

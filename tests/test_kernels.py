@@ -61,6 +61,7 @@ def test_a_users_own_composition_runs_unregistered(coupled):
     assert last < 2 * first  # bounded: no secular drift over the run
 
 
+@pytest.mark.slow
 def test_a_users_own_tableau_runs_unregistered(coupled):
     x0 = coupled.on_h2_surface(2.0, 0.1, 1.2, 0.3)
     assert abs(measured_order(coupled, KUTTA3, x0, (0.01, 0.005)) - 3) < 0.1
@@ -133,6 +134,7 @@ def finish(process) -> dict:
     return json.loads(out.splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_two_cold_processes_at_once_then_a_warm_one(tmp_path):
     """Started together on an empty cache, both compile and agree to the bit; the text of each
     module is linked into place whole, and a third process loads everything numba cached."""
@@ -150,6 +152,7 @@ def test_two_cold_processes_at_once_then_a_warm_one(tmp_path):
     assert (warm["hits"], warm["misses"], warm["state"]) == (3, 0, a["state"])
 
 
+@pytest.mark.slow
 def test_numba_cache_dir_holds_the_machine_code_when_set(tmp_path):
     cold = finish(fresh_run(tmp_path / "eplab", tmp_path / "numba", PROBE_ENERGY))
     assert not (tmp_path / "eplab" / "kernels" / "__pycache__").exists()

@@ -78,10 +78,25 @@ def test_recording_has_the_app_id_a_blueprint_and_a_manifest(short_run):
     assert "| dt | 0.05 |" in text and "energy-drift: complete" in text
     props = store.reader(index=None, contents="/__properties/**").to_arrow_table()
     assert props["property:manifest:status"][0].as_py() == ["complete"]
-    assert props["property:parameters:dt"][0].as_py() == [0.05]
+    assert props["property:parameters:dt"][0].as_py() == ["0.05"]
     logged = json.loads(props["property:manifest:summary_json"][0].as_py()[0])
     assert logged["methods"]["si"]["steps"] == 2000
     assert subprocess.run([RERUN, "rrd", "verify", str(path)], check=False, capture_output=True, env={"CI": "true"}).returncode == 0
+
+
+def test_runs_in_one_process_keep_every_parameter_whatever_its_type(short_run, tmp_path):
+    # rerun keeps one arrow type per property name in a process: eps a number in one run and a
+    # list in the next (energy-drift, then deps-fit, in one notebook) must not drop the second
+    import dataclasses
+
+    result, _ = short_run
+    listed = dataclasses.replace(result, parameters={**result.parameters, "eps": [0.03, 0.05]})
+    info = {"recipe": "energy-drift", **summary(listed), "versions": provenance()}
+    path = recording.write(listed, tmp_path / "listed.rrd", info, "eplab run energy-drift")
+    store = RrdReader(path).store().stream().collect()
+    props = store.reader(index=None, contents="/__properties/**").to_arrow_table()
+    assert props["property:parameters:eps"][0].as_py() == ["[0.03, 0.05]"]
+    assert props["property:parameters:dt"][0].as_py() == ["0.05"]
 
 
 def test_blueprint_puts_a_swamping_method_on_its_own_axis():

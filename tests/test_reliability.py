@@ -37,6 +37,7 @@ def integrating(p: subprocess.Popen) -> None:
         assert p.poll() is None, p.stderr.read()
 
 
+@pytest.mark.slow
 def test_concurrent_runs_into_one_folder_each_get_their_own_recording(tmp_path):
     runs = [start("run", "energy-drift", *QUICK, "--out", str(tmp_path), "--json") for _ in range(4)]
     results = [p.communicate(timeout=300) for p in runs]
@@ -168,7 +169,7 @@ def test_every_reader_checks_its_recording_first(command, kind, impostors, recor
     bad, message = impostors[kind]
     args = {"view": [str(bad)], "snapshot": [str(bad), "-o", str(tmp_path / "x.png")],
             "compare": [str(recording), str(bad), "-o", str(tmp_path / "c.rrd")], "replay": [str(bad)]}[command]  # fmt: skip
-    r = eplab(command, *args, timeout=60)
+    r = eplab(command, *args)
     assert r.returncode == 2
     one_error_line(r.stderr, message)
     if kind == "truncated":
@@ -255,6 +256,7 @@ def command_lines(draw):
     return argv + (["--json"] if draw(st.booleans()) else [])
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(argv=command_lines())
 def test_any_command_line_ends_in_a_verified_recording_or_one_line(argv, tmp_path_factory):

@@ -10,6 +10,8 @@ from helpers import eplab
 
 from eplab import report, review
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
@@ -26,7 +28,7 @@ def runs(tmp_path_factory):
 @pytest.fixture(scope="module")
 def bundle(runs, tmp_path_factory):
     folder = tmp_path_factory.mktemp("b") / "bundle"
-    p = eplab("report", *map(str, runs), "-o", str(folder), "--replay", "--snapshot-size", "640x360", timeout=600)
+    p = eplab("report", *map(str, runs), "-o", str(folder), "--replay", "--snapshot-size", "640x360")
     assert p.returncode == 0, p.stderr
     return folder, (folder / "README.md").read_text()
 

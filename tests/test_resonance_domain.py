@@ -275,7 +275,7 @@ def test_the_section_map_refuses_adaptive_methods():
 
 
 def eplab(*args, **kw):
-    return helpers.eplab(*args, timeout=600, **kw)
+    return helpers.eplab(*args, **kw)
 
 
 @pytest.mark.parametrize(
@@ -348,12 +348,14 @@ def test_islands_unroll_to_eyes_of_height_one(d05):
     np.testing.assert_allclose(heights, np.array(d.widths) / d.d_eps, rtol=0.05)
 
 
+@pytest.mark.slow
 def test_a_deps_fit_recording_replays_identically(short_fit):
     summary, _ = short_fit
     p = eplab("replay", summary["recording"])
     assert p.returncode == 0 and "replay: identical" in p.stdout, p.stdout + p.stderr
 
 
+@pytest.mark.slow
 def test_an_interrupted_fit_keeps_its_finished_tasks_and_resumes(tmp_path):
     cache = tmp_path / "cache"
     # 4:1 at 0.05 takes seconds, 3:1 at 0.05 a minute, and 3:1 goes first (the costliest): with
@@ -400,6 +402,7 @@ def test_only_eps_squared_E0_enters_the_dynamics(full):
     assert d[20.0] == pytest.approx(2 * d[5.0], rel=1e-6)
 
 
+@pytest.mark.slow
 def test_deps_fit_puts_the_full_model_beside_the_truncated_one(tmp_path):
     args = ["run", "deps-fit", "--set", "resonances=4:1", "--set", "eps=[0.05, 0.082085, 0.1224564]", "--set",
             "fit_points=3", "--set", "model=both", "--dt", "0.05", "--set", "layer_t=100", "--set",
@@ -420,6 +423,7 @@ def test_deps_fit_puts_the_full_model_beside_the_truncated_one(tmp_path):
     assert "truncated against full" in table and "|relative| ~ eps^q" in table
 
 
+@pytest.mark.slow
 def test_deps_law_fits_what_it_measures_and_says_why_it_cannot(tmp_path):
     """deps-law's recipe cut to two resonances and three eps: 2:3 (N = 5, two islands) measured
     at each, within 1% at dt/2, and fitted; 4:3 with k_max = 100, measured at e^-1.7 alone (it
@@ -442,6 +446,7 @@ def test_deps_law_fits_what_it_measures_and_says_why_it_cannot(tmp_path):
     assert f"4:3: not fitted: {four['reason']}" in table and f"{two['exponent'] - 0.5:+.4f}" in table
 
 
+@pytest.mark.slow
 def test_k_is_chosen_again_where_polishing_moves_the_libration():
     """2:7 at e^-2.5: the shooting's points lie 0.24 widths off M's fixed points, where tr DM
     foretold k = 166; at the polished points M turns the elliptic points by k omega_0 close to

@@ -90,6 +90,7 @@ def test_compare_refuses_runs_of_different_recipes(runs, tmp_path):
     assert not (tmp_path / "x.rrd").exists()
 
 
+@pytest.mark.slow
 @needs_display
 def test_snapshot_shows_the_series_in_their_colours(runs, tmp_path):
     _, paths = runs
@@ -105,6 +106,7 @@ def test_snapshot_shows_the_series_in_their_colours(runs, tmp_path):
         assert close > 500, f"{method}: only {close} pixels in its colour"
 
 
+@pytest.mark.slow
 def test_a_snapshot_size_that_is_not_one_is_refused(runs, tmp_path):
     _, paths = runs
     for size in ("1600", "0x900"):
@@ -113,6 +115,7 @@ def test_a_snapshot_size_that_is_not_one_is_refused(runs, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 @needs_display
 def test_view_listens_on_localhost_only(runs):
     _, paths = runs

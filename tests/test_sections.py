@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from helpers import eplab
 
 from eplab.errors import EplabError
 from eplab.integration import Probe, integrate, integrate_ensemble
@@ -81,13 +82,10 @@ def test_an_ensemble_is_its_orbits_run_one_by_one(model41, method, kw):
 
 def test_section_recipe_records_every_crossing_as_points(tmp_path):
     import json
-    import subprocess
-    import sys
 
     from rerun.chunk import RrdReader
 
-    r = subprocess.run([sys.executable, "-m", "eplab", "run", "section-4-1", "--t-end", "300", "--methods", "si,rk78",
-                        "--out", str(tmp_path), "--json"], check=False, capture_output=True, text=True)  # fmt: skip
+    r = eplab("run", "section-4-1", "--t-end", "300", "--methods", "si,rk78", "--out", str(tmp_path), "--json")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     assert summary["methods"]["si"]["orbits"] == 20 and summary["methods"]["si"]["crossings"] > 20 * 180
@@ -107,11 +105,7 @@ def test_section_recipe_records_every_crossing_as_points(tmp_path):
      ("start=grid", "must be 'ray' or 'points'")],
 )  # fmt: skip
 def test_bad_start_points_name_the_point(setting, message, tmp_path):
-    import subprocess
-    import sys
-
-    r = subprocess.run([sys.executable, "-m", "eplab", "run", "section-4-1", "--set", setting, "--out", str(tmp_path)],
-                       check=False, capture_output=True, text=True)  # fmt: skip
+    r = eplab("run", "section-4-1", "--set", setting, "--out", str(tmp_path))
     assert r.returncode == 2 and message in r.stderr, r.stderr
 
 

@@ -67,6 +67,7 @@ def test_the_summary_recording_shows_the_log_log_figure(dt_sweep):
     assert shown == drawn.getvalue()
 
 
+@pytest.mark.slow
 def test_a_second_sweep_computes_nothing_it_has(dt_sweep):
     out, summary = dt_sweep
     p = eplab("sweep", "energy-drift", "--grid", "dt=0.1,0.05,0.025,0.0125", *SHORT, "--json", "--out", str(out))
@@ -77,6 +78,7 @@ def test_a_second_sweep_computes_nothing_it_has(dt_sweep):
     assert len(list(out.glob("energy-drift_*.rrd"))) == 4
 
 
+@pytest.mark.slow
 def test_a_product_of_grids_and_the_recipes_own_sweep(tmp_path):
     p = eplab("sweep", "energy-drift", "--grid", "dt=0.1,0.05", "--grid", "eps=0.05,0.1", *SHORT, "--json",
               "--out", str(tmp_path))  # fmt: skip
@@ -95,6 +97,7 @@ def test_a_product_of_grids_and_the_recipes_own_sweep(tmp_path):
     assert abs(powers["si"]["power"] - 4) < 0.05 and abs(powers["strang"]["power"] - 2) < 0.05
 
 
+@pytest.mark.slow
 def test_an_interrupted_sweep_keeps_its_points_and_resumes(tmp_path):
     # costliest first on two workers: dt = 1e-4 (3e7 steps, seconds), 2e-4, then 0.1
     args = ["sweep", "energy-drift", "--grid", "dt=0.1,0.0002,0.0001", "--methods", "si", "--set", "t_end=3e3",

@@ -118,6 +118,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, setting, message):
     assert not list(tmp_path.glob("*.rrd"))
 
 
+@pytest.mark.slow
 def test_the_full_model_runs_the_same_study(tmp_path):
     p = eplab("run", "work-precision", *SHORT, "--set", "model=full", "--set", 'methods=["si"]', "--set",
               'orbits=["energy-drift"]', "--out", str(tmp_path), "--json")  # fmt: skip
