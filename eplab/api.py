@@ -21,6 +21,7 @@ from eplab.methods import get_method, register
 from eplab.methods.base import Composition, RungeKutta
 from eplab.model import Model, Resonance
 from eplab.provenance import provenance
+from eplab.studies import report_table
 from eplab.studies.base import Progress, StudyResult, summary
 
 # the paper's model of its figures: 4:1 at eps = 0.05, truncated at N = 5
@@ -65,10 +66,9 @@ class Result:
 
     @property
     def table(self) -> str | None:
-        """deps-fit's and work-precision's table, as the command line prints it."""
-        from eplab import tables
-
-        return tables.report(self.summary)
+        """The study's own table (deps-fit's, work-precision's, ...) as the command line prints
+        it; None for a study whose results are a row per method (see `metrics`)."""
+        return report_table(self.summary)
 
     def _repr_mimebundle_(self, include=None, exclude=None):
         """In Jupyter: the recording in rerun's viewer, inline (with eplab[notebook]), above the
@@ -122,10 +122,10 @@ def _toml(value) -> str:
     return f'"{value}"' if isinstance(value, str) else repr(value)
 
 
-def run(recipe: str, *, progress: Progress | None = None, stop: threading.Event | None = None,
+def run(recipe: str | recipes.Recipe, *, progress: Progress | None = None, stop: threading.Event | None = None,
         scheduler: str | None = None, **overrides) -> Result:  # fmt: skip
-    """Run a recipe (a shipped name, see `eplab list`, or a path to a .toml file) with any of
-    its parameters overridden, as `eplab run` does. `methods` may hold your own Composition or
+    """Run a recipe (a shipped name, see `eplab list`, a path to a .toml file, or a
+    recipes.Recipe) with any of its parameters overridden, as `eplab run` does. `methods` may hold your own Composition or
     RungeKutta beside names: it is registered under its name (eplab.methods.register).
 
     progress(method, fraction) is called as the integrators advance; setting `stop` ends
@@ -143,7 +143,7 @@ def run(recipe: str, *, progress: Progress | None = None, stop: threading.Event 
     """
     if isinstance(overrides.get("methods"), (list, tuple)):  # a user's own methods by their names
         overrides = {**overrides, "methods": [m if isinstance(m, str) else register(m) for m in overrides["methods"]]}
-    r = recipes.load(recipe)
+    r = recipe if isinstance(recipe, recipes.Recipe) else recipes.load(recipe)
     params = recipes.resolve(r, overrides)
     on = {"scheduler": tasks.scheduler_address(scheduler)} if r.study.cluster else {}
     if scheduler is not None and not r.study.cluster:

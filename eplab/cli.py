@@ -24,7 +24,7 @@ from typing import Annotated
 import typer
 from typer._click.exceptions import ClickException  # typer >= 0.29 vendors click
 
-from eplab import recipes, tables
+from eplab import recipes
 from eplab.errors import ClusterError, EplabError, WriteError
 
 WRITE_FAILED = 3  # the run's numbers printed, its recording not written
@@ -107,7 +107,7 @@ class ProgressReport:
 
 
 def _load_recording() -> None:
-    """Import the recording layer (rerun: about 0.5 s) on a thread, while the integrators,
+    """Import the recording layer (rerun, slow to import) on a thread, while the integrators,
     which release the GIL, run on the cores; `eplab list` and `show` never load it."""
     threading.Thread(target=importlib.import_module, args=("eplab.recording",), daemon=True).start()
 
@@ -172,7 +172,7 @@ def run(
     if as_json:
         typer.echo(json.dumps(summary))
     else:
-        typer.echo(tables.report(summary) or tables.methods(summary, list(r.study.metrics)))
+        typer.echo(r.study.summary_table(summary))
         if path is not None:
             typer.echo(f"recording: {path}  ({summary['status']}, {summary['wall_s']:.1f} s wall)")
     if path is None:
@@ -227,7 +227,7 @@ def sweep(
     if as_json:
         typer.echo(json.dumps(summary))
     else:
-        typer.echo(tables.sweep(summary))
+        typer.echo(sweeps.table(summary))
         typer.echo(f"recording: {path}  ({summary['status']})")
     if caught:
         typer.echo(f"eplab: interrupted by {signal.Signals(caught[0]).name}; the sweep is partial", err=True)
@@ -247,7 +247,7 @@ def _check_figure(target: Path) -> None:
 def _figure(files: list[Path], target: Path, err: bool = False) -> Path:
     from eplab import figures, review
 
-    path = figures.save(figures.draw([review.read(f) for f in files]), target)
+    path = figures.save(review.figure([review.read(f) for f in files]), target)
     typer.echo(f"figure: {path}", err=err)
     return path
 
@@ -333,8 +333,8 @@ def replay(file: Annotated[Path, typer.Argument(help="an .rrd recording written 
     """Re-run a recording's recipe with its parameters; say whether the results are identical."""
     from eplab import review
 
-    study, params = review.recorded_run(file, review.read(file).summary)
-    with ProgressReport(study.labels(params)) as progress:
+    recorded = review.recorded_run(file, review.read(file).summary)
+    with ProgressReport(recorded.study.labels(recorded.parameters)) as progress:
         report = review.replay(file, progress=progress)
     for name, (then, now) in report.versions_differ.items():
         typer.echo(f"version of {name}: recorded {then}, now {now}")

@@ -599,8 +599,7 @@ def run_adaptive(adaptive_orbit, X, clocks, t_stop, t_end, control, c, w, probes
 @njit(**INLINE)
 def run_blocks(block, crossing, energy, flows, X, done, n1, h, c, w, probes, env, counters, crossings, size):
     """block_orbits over blocks of `size` orbits, one block per core at a time. Inlined here,
-    not bound out of line: bound, the same loop measured 19.2 against 12.4 ns per orbit-step
-    on one core and 28.4 against 22.4 on two (medians of three; why is not known)."""
+    not bound out of line, which runs slower (benchmarks/bench_core.py, docs/performance.md)."""
     for b in prange((X.shape[0] + size - 1) // size):
         block_orbits(block, crossing, energy, flows, b * size, min(X.shape[0], (b + 1) * size), X, done, n1, h, c,
                      w, probes, env, counters, crossings)  # fmt: skip

@@ -6,9 +6,8 @@ each row the flow's time or, for a rotation, its shears. The model's own functio
 the gradient of H^1; `coupling`, g and g') come in as arguments, so this module is ordinary
 code that numba specializes per model. Each flow exists for one orbit (a state tuple) and
 for a block of orbits (arrays, updated in place: one loop per flow that the compiler turns
-into SIMD lanes). Written out as straight-line code per method instead, SI's step measured
-within 3% of this on one orbit, from 8% slower to 26% faster on blocks of 10 to 100 orbits
-(three runs), and would compile once per method (benchmarks/bench_flow_table.py).
+into SIMD lanes). One loop for every method, rather than straight-line code per method, so
+that a new composition compiles nothing (benchmarks/bench_flow_table.py compares the two).
 """
 
 import math

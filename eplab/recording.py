@@ -23,9 +23,10 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from eplab import outputs, tables
+from eplab import outputs
 from eplab.errors import EplabError, WriteError
 from eplab.provenance import manifest_markdown
+from eplab.studies import STUDIES, report_table
 from eplab.studies.base import Panel, Series, StudyResult
 from eplab.style import colour, orbit_colour
 
@@ -149,14 +150,11 @@ def _shape_view(study: str, view: str, box, name: str | None = None) -> rrb.Spat
                              visual_bounds=rrb.VisualBounds2D(x_range=(x0, x1), y_range=(y0, y1)))  # fmt: skip
 
 
-SUMMARY_FIGURES = ("deps-fit", "work-precision", "sweep")  # drawn from the summary by eplab.figures, as an image
-
-
-def figure_png(summary: dict) -> bytes | None:
-    """The study's figure drawn by matplotlib from its summary (log-log axes with ticks and a
-    legend, which rerun's views lack), as a PNG; None for a study drawn by rerun itself, or
-    with nothing to draw."""
-    if summary["study"] not in SUMMARY_FIGURES:
+def figure_png(summary: dict, drawing) -> bytes | None:
+    """drawing([the run, as its recording will hold it]): a figure that a recording shows as an
+    image (log-log axes with ticks and a legend, which rerun's views lack), drawn by matplotlib
+    from the summary, as a PNG; None with no drawing, or nothing to draw."""
+    if drawing is None:
         return None
     import io
 
@@ -164,7 +162,7 @@ def figure_png(summary: dict) -> bytes | None:
     from eplab.recorded import Recorded
 
     try:
-        fig = figures.draw([Recorded(Path(summary["recipe"]), summary, {})])
+        fig = figures.draw([Recorded(Path(summary["recipe"]), summary, {})], drawing)
     except EplabError:  # no point measured yet
         return None
     buffer = io.BytesIO()
@@ -230,7 +228,8 @@ def save(target: Path, name: str, blueprint, send: Callable[[rr.RecordingStream]
 def write(result: StudyResult, target: Path, summary: dict, command: str) -> Path:
     """The run's recording at target, or target-2, ... (see save). summary: the run's
     summary, with its versions."""
-    png = figure_png(summary)
+    study = STUDIES[result.study]
+    png = figure_png(summary, study.figure if study.figure_in_recording else None)
     return save(target, target.stem, blueprint(result, png is not None),
                 lambda rec: _send(rec, result, summary, command, png))  # fmt: skip
 
@@ -284,7 +283,7 @@ def _send(rec, result: StudyResult, summary: dict, command: str, png: bytes | No
         else:
             rec.log(path_, rr.LineStrips2D(shape.xy, colors=[shape.colour], radii=radius, labels=shape.labels,
                                            show_labels=shape.show_labels), static=True)  # fmt: skip
-    rec.log("/manifest", rr.TextDocument(manifest_markdown(summary, info, command, tables.report(summary)), media_type=rr.MediaType.MARKDOWN),
+    rec.log("/manifest", rr.TextDocument(manifest_markdown(summary, info, command, report_table(summary)), media_type=rr.MediaType.MARKDOWN),
             static=True)  # fmt: skip
     rec.send_property("manifest", rr.AnyValues(
         recipe=summary["recipe"], study=result.study, status=summary["status"], command=command,
@@ -339,7 +338,7 @@ def write_sweep(result, target: Path, command: str) -> Path:
             plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
             time_ranges=[rrb.VisibleTimeRange("point", start=rrb.TimeRangeBoundary.infinite(),
                                               end=rrb.TimeRangeBoundary.infinite())]))  # fmt: skip
-    png = figure_png(summary)  # the metrics against the swept parameter on log-log axes
+    png = figure_png(summary, result.figure)  # the metrics against the swept parameter on log-log axes
     if png is not None:
         views.insert(0, rrb.Spatial2DView(name="the sweep's figure (eplab figure draws it as a file)",
                                           origin="/sweep/figure"))  # fmt: skip
@@ -363,7 +362,7 @@ def write_sweep(result, target: Path, command: str) -> Path:
                 rec.send_columns(path_, indexes=[rr.TimeColumn("point", sequence=k.astype(np.int64))],
                                  columns=rr.Scalars.columns(scalars=v))  # fmt: skip
         text = "\n".join([f"# sweep of {result.recipe}: {summary['status']}", "", f"`{command}`", "", "```",
-                          tables.sweep(summary), "```", "", "| point | recording |", "|---|---|",
+                          result.table(), "```", "", "| point | recording |", "|---|---|",
                           *(f"| {k} | {p['recording'] or p['status']} |" for k, p in enumerate(result.points))])  # fmt: skip
         rec.log("/manifest", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
         rec.send_property("manifest", rr.AnyValues(recipe=result.recipe, study="sweep", status=summary["status"],

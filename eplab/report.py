@@ -86,7 +86,7 @@ def _bundle(recordings, files, folder: Path, replay: bool, progress, snapshot_si
         stem = group[0].path.stem if len(group) == 1 else f"{group[0].summary['recipe']}_side_by_side"
         progress(f"figure {stem}")
         try:
-            fig = figures.draw(group)
+            fig = review.figure(group)
             for kind in ("png", "pdf"):
                 figures.save(fig, folder / "figures" / f"{stem}.{kind}")
             note = f"![{stem}](figures/{stem}.png)\n\n[PDF](figures/{stem}.pdf)"

@@ -24,6 +24,7 @@ from rerun.error_utils import RerunWarning
 
 from eplab.errors import EplabError
 from eplab.provenance import provenance
+from eplab.recipes import Recipe
 from eplab.recorded import Recorded
 from eplab.recording import (
     APPLICATION_ID,
@@ -111,6 +112,21 @@ def read(path: str | Path) -> Recorded:
         order = np.argsort(t, kind="stable")
         series[name] = (t[order], v[order])
     return Recorded(path, summary, series, points, manifest, command, strips, images)
+
+
+def figure(recordings: list[Recorded]):
+    """The figure of recordings read back (`read`): their study's drawing, or a sweep's."""
+    from eplab import figures, sweep
+
+    name = recordings[0].study if recordings else None
+    study = STUDIES.get(name)
+    if name == "sweep":
+        drawing, several = sweep.draw, False
+    elif study is not None and study.figure is not None:
+        drawing, several = study.figure, study.figure_of_several
+    else:
+        raise EplabError(f"{recordings[0].path}: a {name} recording has no figure" if recordings else "no recording given")
+    return figures.draw(recordings, drawing, several)
 
 
 def rerun_executable() -> str:
@@ -332,16 +348,16 @@ def _untimed(value):
     return value
 
 
-def recorded_run(file: Path, summary: dict):
-    """The study of a recorded run and its parameters, typed again (JSON has no inf), with
-    any task cache off: a replay computes everything again."""
+def recorded_run(file: Path, summary: dict) -> Recipe:
+    """The recorded run as a recipe: its study and every parameter, typed again (JSON has no
+    inf), with any task cache off, so that a replay computes everything again."""
     study = STUDIES.get(summary["study"])
     if study is None:
         raise EplabError(f"{file}: unknown study {summary['study']!r}")
     params = {k: float(v) if study.parameters[k].kind is float else v for k, v in summary["parameters"].items()}
     if "cache" in params:
         params["cache"] = ""
-    return study, params
+    return Recipe(summary["recipe"], file, study, f"replay of {file.name}", params)
 
 
 def replay(file: Path, progress=None) -> ReplayReport:
@@ -350,8 +366,9 @@ def replay(file: Path, progress=None) -> ReplayReport:
     summary = recorded.summary
     if summary["status"] != "complete":
         raise EplabError(f"{file}: the run was interrupted (status {summary['status']}); only complete runs replay")
-    study, params = recorded_run(file, summary)
-    result = study.run(params, progress=progress)
+    from eplab import api
+
+    result = api.run(recorded_run(file, summary), progress=progress).computed
     fresh = {entity(result.study, s): (np.round(s.t * 1e9).astype(np.int64), s.values) for s in result.series}
     differences = []
     for name, old in recorded.series.items():

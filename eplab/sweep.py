@@ -14,14 +14,20 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from eplab import outputs, recipes
+from eplab import outputs, recipes, tables
 from eplab.errors import EplabError, WriteError
 from eplab.studies.base import fit_line
+from eplab.style import colour
 from eplab.tasks import TaskCache, run_tasks
+
+if TYPE_CHECKING:  # the figure's types; matplotlib loads only when it is drawn
+    from matplotlib.figure import Figure
+
+    from eplab.recorded import Recorded
 
 
 @dataclass(frozen=True)
@@ -69,6 +75,15 @@ class SweepResult:
                 "status": "complete" if self.complete else "partial", "grid": self.grid, "overrides": self.overrides,
                 "metrics": self.metrics, "swept": self.swept, "points": self.points, "powers": self.powers,
                 **({"cluster_lost": self.lost} if self.lost else {}), "versions": provenance()}  # fmt: skip
+
+    def table(self) -> str:
+        """The sweep's table (`table`), as eplab sweep prints it."""
+        return table(self.summary())
+
+    @staticmethod
+    def figure(recordings: list[Recorded]) -> Figure:
+        """The sweep's figure (`draw`), which its recording shows as an image."""
+        return draw(recordings)
 
 
 def grid_points(grid: dict[str, list]) -> list[dict[str, Any]]:
@@ -197,3 +212,63 @@ def powers(result: SweepResult) -> dict[str, dict[str, dict[str, Any]]]:
 
 def stem(result_recipe: str, grid: dict[str, list], overrides: dict[str, Any]) -> str:
     return "sweep_" + outputs.recording_stem(result_recipe, {**grid, **overrides})
+
+def table(summary: dict[str, Any]) -> str:
+    """One row per point: the swept values, its status, each method's first headline metric;
+    then the fitted powers."""
+    metric = next(iter(summary["metrics"]), None)
+    swept = summary["swept"]
+    methods = list(dict.fromkeys(m for p in summary["points"] for m in p["methods"])) if metric else []
+    rows = [(*summary["grid"], "status", *(f"{m} {metric}" for m in methods))]
+    for p in summary["points"]:
+        cells = [tables.short_number(p["methods"].get(m, {}).get(metric)) for m in methods]
+        rows.append((*(short(v) for v in p["parameters"].values()), p["status"] + (" (cached)" if p.get("cached")
+                                                                                    else ""), *cells))  # fmt: skip
+    lines = [tables.columns(rows)]
+    if summary["powers"]:
+        lines += ["", (f"{metric} ~ C {swept}^p over each method's asymptotic range "
+                       f"(local slopes within {SLOPE_SPREAD} of each other)")]  # fmt: skip
+        rows = [("method", "p", "+-", f"{swept} range", "local slopes")]
+        for m, fits in summary["powers"].items():
+            f = fits.get(metric)
+            if f is not None:
+                where = "-" if f["range"] is None else f"{f['range'][0]:g}..{f['range'][1]:g}"
+                rows.append((m, tables.short_number(f["power"]), tables.short_number(f["stderr"]), where,
+                             " ".join(f"{v:.2f}" for v in f["local_slopes"])))  # fmt: skip
+        lines.append(tables.columns(rows))
+    return "\n".join(lines)
+
+
+def draw(recordings: list[Recorded]) -> Figure:
+    """A sweep: each headline metric against the swept parameter (log-log where it is one
+    positive number), a line per method, its fitted power in the legend."""
+    from matplotlib.figure import Figure
+
+    from eplab import figures as fg
+
+    (rec,) = recordings
+    s = rec.summary
+    metrics = list(s["metrics"])
+    key = s["swept"]  # the one numeric parameter swept, else None: drawn against the points' order
+    numeric = key is not None
+    if not metrics:
+        raise EplabError(f"{rec.path}: a sweep of {s['swept_study']}, which has no headline metrics to draw")
+    fig = Figure(figsize=(fg.COLUMN_IN * len(metrics), 2.4), layout="constrained")
+    axes = fig.subplots(1, len(metrics), squeeze=False)[0]
+    methods = list(dict.fromkeys(m for p in s["points"] for m in p["methods"]))
+    for ax, metric in zip(axes, metrics):
+        for k, m in enumerate(methods):
+            xy = [(p["parameters"][key] if numeric else i, p["methods"][m].get(metric))
+                  for i, p in enumerate(s["points"]) if m in p["methods"]]  # fmt: skip
+            xy = [(x, abs(y)) for x, y in xy if isinstance(y, (int, float)) and y]
+            fit = s.get("powers", {}).get(m, {}).get(metric)
+            label = m if not fit or fit["power"] is None else f"{m}: $p = {fit['power']:.2f}$"
+            if xy:
+                ax.plot(*np.array(xy).T, "-o", ms=2.5, color=np.array(colour(m, k)) / 255, label=label)
+        ax.set_yscale("log")
+        if numeric:
+            ax.set_xscale("log")
+        ax.set_xlabel(fg.symbol(key) if numeric else "point of the grid")
+        ax.set_ylabel(s["metrics"][metric].split(" over ")[0])
+        ax.legend(frameon=False)
+    return fig

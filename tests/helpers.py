@@ -43,6 +43,28 @@ def start(*args, **kw) -> subprocess.Popen:
     return subprocess.Popen([*EPLAB, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
+def shown_parameters(out: str) -> dict[str, tuple[str, str]]:
+    """`eplab show` read back: parameter -> (value, meaning); its first line names the recipe."""
+    rows = (line.split(" = ", 1) for line in out.splitlines()[1:])
+    return {name.strip(): tuple(part.strip() for part in rest.split(" # ", 1)) for name, rest in rows}
+
+
+def recorded_figure(path: str, entity: str):
+    """The PNG a recording shows at `entity` (its study's figure), decoded: (height, width, 3) floats in [0, 1]."""
+    from matplotlib.image import imread
+    from rerun.chunk import RrdReader
+
+    store = RrdReader(path).store().stream().collect()
+    blob = store.reader(index=None, contents=entity).to_arrow_table()[f"{entity}:EncodedImage:blob"][0].as_py()[0]
+    assert bytes(blob[:8]) == b"\x89PNG\r\n\x1a\n"
+    return imread(io.BytesIO(bytes(blob)), format="png")[..., :3]
+
+
+def pixels_of(image, rgb: tuple[int, int, int]) -> int:
+    """How many pixels of the image have the colour rgb (to within the PNG's 8 bits)."""
+    return int((abs(image * 255 - rgb) <= 1.5).all(axis=-1).sum())
+
+
 def signatures(*modules) -> dict:
     """Each numba dispatcher's compiled signatures in these modules, by (module, name): a run that
     compiles nothing leaves them as they were."""

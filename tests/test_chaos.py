@@ -16,7 +16,7 @@ import pytest
 from helpers import eplab, signatures
 from rerun.chunk import RrdReader
 
-from eplab import api, figures, recipes, review
+from eplab import api, recipes, review
 from eplab.analysis.chaos import TangentRun, indicators, layer_across, tangent_directions, tangent_map
 from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap
@@ -210,7 +210,7 @@ def test_chaos_map_run_its_recording_and_json(tmp_path):
     assert len(buffer[0]) == 24 * 20 * 4  # float32 pixels
     assert any("/chaos_map/si/map/elliptic" in str(c) for c in store.schema())
     # the figure from the recording alone: the map read back is the run's, its axes the paper's
-    fig = figures.draw([review.read(summary["recording"])])
+    fig = review.figure([review.read(summary["recording"])])
     megno_axes, fli_axes = fig.axes[:2]  # then their colour bars
     values = megno_axes.get_images()[0].get_array()
     assert values.shape == (20, 24) and values.mask.sum() > 0  # the corners are off the level

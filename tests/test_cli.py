@@ -9,22 +9,42 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import eplab, start
+from helpers import eplab, shown_parameters, start
+
+from eplab import recipes
 
 RERUN = str(Path(sys.executable).parent / "rerun")
 SHORT = ["--t-end", "200", "--dt", "0.05"]
 
 
-def test_list_and_show():
-    out = eplab("list").stdout
-    assert "energy-drift" in out and "error-vs-time" in out
-    shown = eplab("show", "error-vs-time").stdout
-    assert "dt         = 0.025" in shown and "degree     = 5" in shown
+def listed(out: str) -> dict[str, tuple[str, str]]:
+    """`eplab list` read back: recipe -> (study, title)."""
+    return {name: (study, title) for name, study, title in (line.split(maxsplit=2) for line in out.splitlines())}
+
+
+def test_list_names_every_shipped_recipe_with_its_study_and_title():
+    p = eplab("list")
+    assert p.returncode == 0 and p.stderr == ""
+    expected = {}
+    for name, path in recipes.available().items():
+        r = recipes.load(str(path))
+        expected[name] = (r.study.name, r.title)
+    assert listed(p.stdout) == expected and "energy-drift" in expected and len(expected) >= 14
+
+
+def test_show_gives_every_resolved_parameter_with_its_meaning():
+    p = eplab("show", "error-vs-time")
+    assert p.returncode == 0
+    r = recipes.load("error-vs-time")
+    assert shown_parameters(p.stdout) == {k: (",".join(map(str, v)) if isinstance(v, list) else str(v),
+                                              r.study.parameters[k].help) for k, v in recipes.resolve(r).items()}  # fmt: skip
+    assert shown_parameters(p.stdout)["degree"][0] == "5"  # degree 0 resolved to the resonance's order N
 
 
 def test_console_script_runs():
     script = Path(sys.executable).parent / "eplab"
-    assert subprocess.run([str(script), "list"], check=False, capture_output=True).returncode == 0
+    p = subprocess.run([str(script), "list"], check=False, capture_output=True, text=True)
+    assert p.returncode == 0 and listed(p.stdout) == listed(eplab("list").stdout)
 
 
 def test_run_prints_json_and_writes_the_recording(tmp_path):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from helpers import eplab
 
-from eplab import figures, review
+from eplab import review
 from eplab.analysis.continuation import BISECTION_TOLERANCE, Continuer
 from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap
@@ -87,7 +87,7 @@ def test_the_recording_and_the_table_show_the_branches(chain43, tmp_path):
     xy = np.array(table["/continuation/4_3/trace/bifurcations:Points2D:positions"][0].as_py())
     found = chain43["continuation"]["4:3"]["bifurcations"]
     np.testing.assert_allclose(np.sort(xy[:, 0]), np.sort(np.log([f["E0"] for f in found])))
-    fig = figures.draw([review.read(chain43["recording"])])
+    fig = review.figure([review.read(chain43["recording"])])
     _, trace, d_eps = fig.axes
     assert (trace.get_xscale(), trace.get_ylabel()) == ("log", "tr $DP^q$") and not d_eps.lines  # no domain measured
     marked = sorted(line.get_xdata()[0] for line in trace.lines if line.get_marker() == "o")

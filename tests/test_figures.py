@@ -27,7 +27,7 @@ def test_energy_drift_gives_fig_3_with_both_panels(tmp_path):
     a = run(tmp_path, "energy-drift", "--set", "t_end=100.0", "--methods", "si,rk4")
     b = run(tmp_path, "energy-drift", "--dt", "0.05", "--set", "t_end=100.0", "--methods", "si,rk4")
     recs = [review.read(a["recording"]), review.read(b["recording"])]
-    fig = figures.draw(recs)
+    fig = review.figure(recs)
     axes = np.array(fig.axes).reshape(3, 2)  # si, rk4, the envelope; a column per recording
     assert [ax.get_title() for ax in axes[0]] == ["energy-drift: dt = 0.01", "energy-drift: dt = 0.05"]
     for j, rec in enumerate(recs):
@@ -47,7 +47,7 @@ def test_energy_drift_gives_fig_3_with_both_panels(tmp_path):
 
 def test_error_vs_time_gives_fig_2(tmp_path):
     s = run(tmp_path, "error-vs-time", "--set", "t_end=100.0", "--methods", "si,rk78")
-    fig = figures.draw([review.read(s["recording"])])
+    fig = review.figure([review.read(s["recording"])])
     axes = fig.axes
     assert [ax.get_ylabel() for ax in axes] == [r"$\bar z - z$", r"$\bar z - z$", r"max $|\bar z - z|$"]
     drawn = lines(axes[0])["si"]
@@ -64,7 +64,7 @@ def test_a_section_gives_fig_4_with_its_zoom(tmp_path):
     s = run(tmp_path, "section-4-1", "--set", "t_end=200.0", "--methods", "si,rk4")
     rec = review.read(s["recording"])
     assert "reason" in s["unrolled"]  # 200 s: no orbit has visited every angle, so no mid-line
-    fig = figures.draw([rec])
+    fig = review.figure([rec])
     axes = np.array(fig.axes).reshape(2, 2)
     for j, m in enumerate(("si", "rk4")):
         xy, _ = rec.points[f"/poincare_section/{m}/section"]
@@ -81,7 +81,7 @@ def test_a_thin_chain_is_drawn_unrolled(tmp_path):
     rec = review.read(s["recording"])
     u = s["unrolled"]
     assert u["reference"] == "si" and len(u["regular"]) >= 2
-    axes = np.array(figures.draw([rec]).axes).reshape(3, 2)
+    axes = np.array(review.figure([rec]).axes).reshape(3, 2)
     for j, m in enumerate(("si", "rk4")):
         ax = axes[2, j]
         assert (ax.get_xlabel(), ax.get_ylabel()) == (r"$\theta = \arg(\phi + i p_\phi)$", "$h$ (about the mid-line)")
@@ -96,7 +96,7 @@ def test_a_thin_chain_is_drawn_unrolled(tmp_path):
 def test_deps_fit_gives_fig_6(tmp_path):
     s = run(tmp_path, "deps-fit", "--set", "resonances=4:1", "--set", "eps=[0.05,0.082085,0.1224564]",
             "--set", "fit_points=3", "--dt", "0.05", "--set", "layer_t=100", "--set", "cache=")  # fmt: skip
-    fig = figures.draw([review.read(s["recording"])])
+    fig = review.figure([review.read(s["recording"])])
     ax, slopes = [a for a in fig.axes if a.get_visible()]
     assert (ax.get_xlabel(), ax.get_ylabel()) == (r"$\ln \varepsilon$", r"$\ln d_\varepsilon$")
     drawn = lines(ax)
@@ -117,7 +117,7 @@ def test_deps_fit_gives_fig_6(tmp_path):
 def test_work_precision_has_a_legend_beside_its_panels(tmp_path):
     s = run(tmp_path, "work-precision", "--set", "t_end=100.0", "--methods", "si,strang,rk78",
             "--set", "orbits=energy-drift", "--set", "repeats=1")  # fmt: skip
-    fig = figures.draw([review.read(s["recording"])])
+    fig = review.figure([review.read(s["recording"])])
     fig.canvas.draw()
     (legend,) = fig.legends
     assert [t.get_text() for t in legend.get_texts()] == ["si", "strang", "rk78"]
@@ -137,7 +137,7 @@ def test_a_sweep_gives_its_metric_against_the_swept_parameter(tmp_path):
     out = tmp_path / "sweep.svg"
     q = eplab("figure", s["recording"], "-o", str(out))
     assert q.returncode == 0 and out.read_text().startswith("<?xml"), q.stderr
-    fig = figures.draw([review.read(s["recording"])])
+    fig = review.figure([review.read(s["recording"])])
     ax = fig.axes[0]
     assert ax.get_xscale() == ax.get_yscale() == "log" and ax.get_xlabel() == r"$\Delta t$"
     (label,) = lines(ax)
@@ -169,4 +169,4 @@ def test_figures_refuse_what_they_cannot_draw(tmp_path):
     assert p.returncode == 2 and "written by eplab 0.0.1, this is" in p.stderr and len(p.stderr.splitlines()) == 1
     current = {**summary, "versions": {"eplab": eplab_version}}
     with pytest.raises(EplabError, match="one study per figure, got recordings of deps-fit, energy-drift"):
-        figures.draw([review.Recorded(old, current, {}), review.Recorded(old, {**current, "study": "deps-fit"}, {})])
+        review.figure([review.Recorded(old, current, {}), review.Recorded(old, {**current, "study": "deps-fit"}, {})])

@@ -75,11 +75,11 @@ def test_a_bundle_is_never_written_over_or_left_half_made(runs, tmp_path):
     def fail(*args):
         raise KeyboardInterrupt  # stopped midway: no bundle, no temporary
 
-    original, report.figures.draw = report.figures.draw, fail
+    original, report.review.figure = report.review.figure, fail
     try:
         with pytest.raises(KeyboardInterrupt):
             report.make([runs[0]], tmp_path / "stopped", snapshot_size=None)
     finally:
-        report.figures.draw = original
+        report.review.figure = original
     assert not (tmp_path / "stopped").exists() and not any(f.name.startswith(".stopped") for f in tmp_path.iterdir())
     shutil.rmtree(taken)

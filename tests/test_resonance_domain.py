@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from eplab import tables
 from eplab.analysis import resonance_domain as domains
 from eplab.analysis.periodic_orbits import find_chain, jacobian, locate_resonance, pendulum_width
 from eplab.analysis.resonance_domain import FLAGGED_JOIN, SEED_DISTANCE, island_length, resonance_domain
@@ -19,6 +18,7 @@ from eplab.errors import EplabError
 from eplab.kernels import method_module
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
+from eplab.studies import deps_fit
 from eplab.studies.deps_fit import Task, compile_tasks, fit_line, islands, measure
 
 R41 = Resonance.parse("4:1")
@@ -386,7 +386,11 @@ def test_an_interrupted_fit_keeps_its_finished_tasks_and_resumes(tmp_path):
 
 def test_show_prints_the_fit_parameters():
     p = eplab("show", "deps-fit")
-    assert p.returncode == 0 and "eps        = 0.0497871,0.082085" in p.stdout and "k_max" in p.stdout, p.stderr
+    assert p.returncode == 0, p.stderr
+    shown = helpers.shown_parameters(p.stdout)
+    ln_eps = [-3.0, -2.5, -2.1, -1.7, -1.3, -0.9, -0.5]  # the paper's grid, to its 7 printed digits
+    assert [float(e) for e in shown["eps"][0].split(",")] == pytest.approx(np.exp(ln_eps), rel=1e-6)
+    assert shown["k_max"][0] == "100000" and "k of M" in shown["k_max"][1]
 
 
 @pytest.mark.parametrize("full", [False, True], ids=["truncated", "full"])
@@ -442,7 +446,7 @@ def test_deps_law_fits_what_it_measures_and_says_why_it_cannot(tmp_path):
     assert four["exponent"] is None and [q["eps"] for q in four["points"]] == [0.1826835]
     assert four["reason"].startswith(f"measured at 1 of 3 eps, 3 needed; at eps = {0.082085:.4g}:")
     assert all("> k_max = 100 " in f["error"] for f in four["failures"])
-    table = tables.deps_fit(summary)
+    table = deps_fit.table(summary)
     assert f"4:3: not fitted: {four['reason']}" in table and f"{two['exponent'] - 0.5:+.4f}" in table
 
 

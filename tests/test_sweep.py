@@ -1,16 +1,16 @@
 """eplab sweep on a real local dask cluster: one recording per point, the summary, resuming."""
 
-import io
 import json
 import signal
 import time
 
 import numpy as np
 import pytest
-from helpers import eplab, start
+from helpers import eplab, pixels_of, recorded_figure, start
 from rerun.chunk import RrdReader
 
-from eplab import figures, review
+from eplab import review
+from eplab.style import colour
 
 SHORT = ["--methods", "si,strang", "--set", "t_end=100.0", "--set", "tail=1.0", "--set", "bins=100"]
 
@@ -58,13 +58,23 @@ def test_the_summary_recording_plots_log10_of_every_points_metric(dt_sweep):
 
 
 def test_the_summary_recording_shows_the_log_log_figure(dt_sweep):
+    # the figure drawn from the recording: per method its metric at every dt, on log-log axes;
+    # the image the recording shows is that figure and draws each method in its own colour
     _, summary = dt_sweep
-    store = RrdReader(summary["recording"]).store().stream().collect()
-    table = store.reader(index=None, contents="/sweep/figure").to_arrow_table()
-    shown = bytes(table["/sweep/figure:EncodedImage:blob"][0].as_py()[0])
-    drawn = io.BytesIO()  # the figure of the recorded summary (test_figures checks its axes)
-    figures.save_to(figures.draw([review.read(summary["recording"])]), drawn, "png", dpi=150)
-    assert shown == drawn.getvalue()
+    fig = review.figure([review.read(summary["recording"])])
+    assert len(fig.axes) == len(summary["metrics"]) >= 1
+    for ax, metric in zip(fig.axes, summary["metrics"]):  # a panel per headline metric
+        assert ax.get_xscale() == ax.get_yscale() == "log"
+        for line, method in zip(ax.get_lines(), ("si", "strang"), strict=True):
+            np.testing.assert_array_equal(line.get_xdata(), [p["parameters"]["dt"] for p in summary["points"]])
+            np.testing.assert_array_equal(line.get_ydata(), [abs(p["methods"][method][metric])
+                                                             for p in summary["points"]])  # fmt: skip
+    power = summary["powers"]["si"]["max_abs_energy_error"]["power"]
+    assert f"si: $p = {power:.2f}$" in [line.get_label() for line in fig.axes[0].get_lines()]  # its fitted power
+    image = recorded_figure(summary["recording"], "/sweep/figure")
+    width, height = fig.get_size_inches() * 150
+    assert abs(image.shape[1] - width) <= 1 and abs(image.shape[0] - height) <= 1
+    assert all(pixels_of(image, colour(m, k)) > 50 for k, m in enumerate(("si", "strang")))
 
 
 @pytest.mark.slow

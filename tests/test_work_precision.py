@@ -1,17 +1,17 @@
 """The work-precision study: its numbers against the methods' orders, its recording read back."""
 
-import io
 import json
 import time
 
 import numpy as np
 import pytest
-from helpers import eplab
+from helpers import eplab, pixels_of, recorded_figure
 from rerun.chunk import RrdReader
 
-from eplab import figures, review
+from eplab import review
 from eplab.integration import evaluations_per_step
 from eplab.methods import METHODS
+from eplab.style import colour
 
 SHORT = ["--set", "t_end=100", "--set", 'methods=["strang", "si", "saba2", "yoshida6", "rk4", "rk78", "dop853"]',
          "--set", "dts=[0.1, 0.05]", "--set", "tolerances=[1e-8, 1e-11]", "--set", "scipy_tolerances=[1e-7]",
@@ -83,20 +83,23 @@ def test_the_cheapest_runs_are_ranked_by_the_cost(short):
             assert run["energy_error"] <= entry["target"]
 
 
-def figure_in(path: str, study: str) -> bytes:
-    """The PNG a recording shows as its study's figure."""
-    store = RrdReader(path).store().stream().collect()
-    entity = f"/{study}/figure"
-    return bytes(store.reader(index=None, contents=entity).to_arrow_table()[f"{entity}:EncodedImage:blob"][0].as_py()[0])
-
-
 def test_the_recording_shows_the_log_log_figure_of_its_numbers(short):
-    # the image is eplab.figures' drawing of the recorded summary, byte for byte (test_figures
-    # checks what that figure plots)
-    shown = figure_in(short["recording"], "work_precision")
-    drawn = io.BytesIO()
-    figures.save_to(figures.draw([review.read(short["recording"])]), drawn, "png", dpi=150)
-    assert shown[:8] == b"\x89PNG\r\n\x1a\n" and shown == drawn.getvalue()
+    # the figure drawn from the recording carries the recorded numbers, a line per method and
+    # panel; the image the recording shows is that figure (its size at 150 dpi) and draws every
+    # method in its own colour
+    fig = review.figure([review.read(short["recording"])])
+    methods = short["parameters"]["methods"]
+    for ax, (orbit, measure) in zip(fig.axes, [(o, m) for o in short["orbits"] for m in ("final_error", "energy_error")]):
+        lines = [line for line in ax.get_lines() if line.get_xdata().size]
+        assert len(lines) == len(methods)
+        for line, method in zip(lines, methods):
+            runs = [r for r in runs_of(short, orbit, method) if "failed" not in r]
+            np.testing.assert_array_equal(line.get_xdata(), [r["wall_s"] for r in runs])
+            np.testing.assert_array_equal(line.get_ydata(), [max(r[measure], 1e-16) for r in runs])
+    image = recorded_figure(short["recording"], "/work_precision/figure")
+    width, height = fig.get_size_inches() * 150
+    assert abs(image.shape[1] - width) <= 1 and abs(image.shape[0] - height) <= 1
+    assert all(pixels_of(image, colour(m, k)) > 50 for k, m in enumerate(methods))
     store = RrdReader(short["recording"]).store().stream().collect()
     text = store.reader(index=None, contents="/manifest").to_arrow_table()["/manifest:TextDocument:text"][0][0].as_py()
     assert "reference yoshida8 at dt = 0.01" in text  # the reference's provenance

@@ -36,9 +36,8 @@ DIRECTION = (1.0, 1.0, 1.0, 1.0)  # the default start direction, before it is pu
 CHUNK = 1 << 20  # orbit-steps per call, about: progress and a stop between calls
 MAX_CHUNKS = 1000
 ADAPTIVE_STEP = 0.01  # an embedded pair's step, for the size of its chunks
-# orbits per block: a multiple of the 16 orbits one vectorised loop iteration takes (fewer run
-# scalar: SI's tangent step measured 35 against 12 ns per orbit-step in blocks of 10 and 20),
-# at most BLOCK, beyond which blocks gain nothing (15-17 ns from 16 to 1024 orbits)
+# orbits per block: a multiple of the 16 orbits one vectorised loop iteration takes (a block of
+# fewer runs scalar), at most BLOCK, beyond which larger blocks gain nothing (docs/performance.md)
 LANES, BLOCK = 16, 256
 
 
@@ -127,8 +126,8 @@ class TangentRun:
         work = len(self.X) * (t_end - t0) / (self.dt or ADAPTIVE_STEP)  # orbit-steps, about
         chunks = int(np.clip(np.ceil(work / CHUNK), 1, MAX_CHUNKS))
         control = self.control._replace(h_min=1e-12 * t_end)
-        # on every core even for one orbit: the serial build of the same loop measured 1.5 us a
-        # step, whatever the block's size (why is not known)
+        # the parallel build even for one orbit: the serial build of this loop runs far slower
+        # (docs/performance.md)
         for k in range(1, chunks + 1):
             if stop and stop.is_set():
                 break

@@ -23,16 +23,24 @@ from scipy.optimize import minimize_scalar
 SCAN = 41  # ratios w_phi / w_z across the j-th interval's neighbourhood
 
 
-def swing_trace(ratio: float, a: float) -> float:
-    """tr of the swing's monodromy over one spring period, at w_phi / w_z = ratio and amplitude a."""
-    rho = 1.0 - ratio**2
+def swing_traces(ratios, a: float) -> np.ndarray:
+    """tr of the swing's monodromy over one spring period, at each w_phi / w_z in ratios and
+    amplitude a: the fundamental solutions of every ratio integrated as one system."""
+    rho = 1.0 - np.asarray(ratios, dtype=float) ** 2
 
     def field(tau, y):
+        v, dv, w, dw = y.reshape(4, -1)
         k = 1.0 - rho / (1.0 + a * np.cos(tau))
-        return [y[1], -k * y[0], y[3], -k * y[2]]
+        return np.concatenate([dv, -k * v, dw, -k * w])
 
-    y = solve_ivp(field, (0.0, 2 * np.pi), [1.0, 0.0, 0.0, 1.0], method="DOP853", rtol=1e-13, atol=1e-15).y[:, -1]
-    return float(y[0] + y[3])
+    start = np.repeat([1.0, 0.0, 0.0, 1.0], rho.size)
+    y = solve_ivp(field, (0.0, 2 * np.pi), start, method="DOP853", rtol=1e-13, atol=1e-15).y[:, -1].reshape(4, -1)
+    return y[0] + y[3]
+
+
+def swing_trace(ratio: float, a: float) -> float:
+    """tr of the swing's monodromy over one spring period, at w_phi / w_z = ratio and amplitude a."""
+    return float(swing_traces([ratio], a)[0])
 
 
 def instability(j: int, a: float, span: float = 0.05) -> float:
@@ -42,7 +50,7 @@ def instability(j: int, a: float, span: float = 0.05) -> float:
     # its centre: the mean of 1 - rho / (1 + a cos tau) is 1 - rho / sqrt(1 - a^2) = (j / 2)^2
     centre = np.sqrt(max(0.0, 1.0 - (1.0 - (j / 2) ** 2) * np.sqrt(1.0 - a * a)))
     ratios = np.linspace(centre - span, centre + span, SCAN)
-    excess = np.array([sign * swing_trace(r, a) - 2.0 for r in ratios])
+    excess = sign * swing_traces(ratios, a) - 2.0
     i = int(np.clip(np.argmax(excess), 1, SCAN - 2))
     best = minimize_scalar(lambda r: -(sign * swing_trace(r, a) - 2.0), bracket=tuple(ratios[i - 1 : i + 2]), tol=1e-12)
     return float(max(-best.fun, excess.max()))

@@ -49,11 +49,11 @@ SEED_SPACING = 1.03  # growth factor between neighbouring seeds (and P^q images)
 CHECK_TOLERANCE = 0.05  # pendulum width against d_eps, relative
 FLAGGED_JOIN = 1e-2  # widths: a gap this large between a traced half and its reflection is flagged
 RESAMPLE = 20_000  # points per branch, evenly in arc length, for the islands' widths
-# P^q images kept per M and seed, at most: a thin chain's M is 2e5 of them (6:1 at e^-3.5, 7 MB a
-# seed and M), which the RESAMPLE points of a branch need only a few hundredths of
+# P^q images kept per M and seed, at most: a thin chain's M is hundreds of thousands of them, of
+# which the RESAMPLE points of a branch need only a few hundredths
 KEPT_IMAGES = 16_384
 # the share of a measurement's progress reached when its chain is found, and when its branches are
-# traced: the trace is what grows as the chain thins (6:1 at e^-3: 116 s of 142)
+# traced: the trace is what grows as the chain thins
 CHAIN_DONE, TRACE_DONE = 0.2, 0.9
 
 

@@ -83,8 +83,8 @@ class SectionMap:
 
     def _returns(self, X, returns, stride, points, counts, blocks: bool | None = None) -> None:
         """A composition's orbits in blocks, one per core, where each holds two or more (its flows
-        SIMD loops over a block: 6:1, two cores, 36 against 72 ns per orbit-step for 10 orbits,
-        but 94 against 72 for two); otherwise one by one."""
+        SIMD loops over a block, which pays from a few orbits a core on; docs/performance.md);
+        otherwise one by one."""
         kernel = method_module(self.model.structure, self.method)
         c, w = self.model.coefficients, self.model.frequencies
         size = -(-X.shape[0] // numba.get_num_threads())

@@ -58,10 +58,9 @@ def compose(flows, weights) -> tuple[tuple[str, float], ...]:
 # - chi_splitting(): McLachlan's chi/chi* form, chi(h) the flows of H^3, H^2, H^1 in turn,
 #   chi*(h) its adjoint, the method chi(alpha_1 h) chi*(alpha_2 h) ...; for two parts that is
 #   the ABA method itself, for three it keeps the method's order in h (R. I. McLachlan, Commun.
-#   Comput. Phys. 31 (2022) 987; pyhamsys steps its methods so). Measured: BM6 of order 6.0 at
-#   eps = 0.3 (2.0 with Strang steps), ABA(8,6,4) 90x more accurate at eps = 0.03, h = 0.05;
-#   but it leaves an O(eps^2 h^2) term that no corrector removes (SABAC3 on it: slope 2 and
-#   2e-9 at eps = 0.03, h = 0.05, against 2e-10 on Strang steps).
+#   Comput. Phys. 31 (2022) 987; pyhamsys steps its methods so); but it leaves an O(eps^2 h^2)
+#   term that no corrector removes, so the SABA family keeps Strang steps (docs/methods.md has
+#   the measured orders).
 B_STEP = strang_flows("H2", "H1")  # reversible: its step at -b undoes the one at b
 CHI_ABA = ("H3", "H2", "H1")  # A first: the A steps fall where chi* meets chi
 CHI_BAB = ("H1", "H2", "H3")  # B first

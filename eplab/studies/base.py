@@ -294,12 +294,24 @@ class Study:
     check: Callable[[dict[str, Any]], dict[str, Any]] | None = None  # None: check_integration
     progress_labels: Callable[[dict[str, Any]], list[str]] | None = None  # None: the methods
     cluster: bool = False  # runs its tasks on a dask cluster: run(..., scheduler=address or None)
+    # its own table of a summary, for results that are not per method (None: a row per method)
+    table: Callable[[dict[str, Any]], str] | None = None
+    # its figure from recordings (matplotlib, loaded when it draws): eplab figure, eplab report
+    figure: Callable[[list], Any] | None = None
+    figure_of_several: bool = False  # draws several recordings side by side (the paper's panels)
+    figure_in_recording: bool = False  # its recording shows the figure as an image (log axes rerun lacks)
 
     def resolve(self, params: dict[str, Any]) -> dict[str, Any]:
         return (self.check or check_integration)(params)
 
     def labels(self, params: dict[str, Any]) -> list[str]:
         return self.progress_labels(params) if self.progress_labels else list(params["methods"])
+
+    def summary_table(self, summary: dict[str, Any]) -> str:
+        """The table `eplab run` prints: the study's own, or a row per method with its metrics."""
+        from eplab import tables
+
+        return self.table(summary) if self.table else tables.methods(summary, list(self.metrics))
 
 
 def _finite_or_none(v):

@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import math
 import time
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from eplab import tables
 from eplab.analysis.chaos import indicators, steps_of
 from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap, lift
@@ -36,6 +38,11 @@ from eplab.studies.base import (
     model_of,
 )
 from eplab.style import ELLIPTIC, GREY, HYPERBOLIC, orbit_colour
+
+if TYPE_CHECKING:  # the figure's types; matplotlib loads only when it is drawn
+    from matplotlib.figure import Figure
+
+    from eplab.recorded import Recorded
 
 COMMON_KEYS = ("resonance", "w_z", "w_phi", "model", "degree", "eps", "t_end", "dt", "methods", "rtol", "atol")
 PARAMETERS = {
@@ -179,6 +186,63 @@ def run(params, progress=None, stop=None) -> StudyResult:
     return StudyResult("chaos-map", dict(params), trajectories, metrics, figure, shapes=shapes, rasters=rasters,
                        report=report, interrupted=interrupted)  # fmt: skip
 
+def table(summary: dict[str, Any]) -> str:
+    """Per method: the share of chaotic points, the median <Y>, and the chain drawn on the map."""
+    chaos = summary["chaos"]
+    rows = [("method", "status", "t", "chaotic", "median <Y>", "escaped", "orbit-steps/s", "chain")]
+    for m, row in summary["methods"].items():
+        chain = chaos["chains"].get(m)
+        drawn = ("-" if chain is None else f"d_eps = {chain['d_eps']:.4g}" + "".join(f"; {f}" for f in chain["flags"])
+                 if chain["found"] else f"not found: {chain['reason']}")  # fmt: skip
+        rows.append((m, row["status"], f"{row['t_reached']:g}", tables.percent(row["chaotic_fraction"]),
+                     tables.short_number(row["median_megno"]),
+                     tables.percent(row["escaped"]), tables.number(row["orbit_steps_per_s"]), drawn))  # fmt: skip
+    nx, ny = chaos["grid"]
+    settings = (f"chaotic: <Y> > {chaos['threshold']:g} at t (of t_end = {chaos['t_end']:g}, dt = {chaos['dt']:g}), "
+                f"{nx} x {ny} grid; tangent vectors start along {chaos['direction']} with their component along "
+                "grad H removed")
+    return "\n".join([tables.columns(rows), "", settings])
+
+
+def draw(recordings: list[Recorded]) -> Figure:
+    """Per method, <Y> and FLI over Sigma in (phi, p_phi), each with its colour bar, and over
+    them the chain (elliptic points green, saddles red, separatrices grey) and the orbits."""
+    from matplotlib.figure import Figure
+
+    from eplab import figures as fg
+
+    (rec,) = recordings
+    methods = fg.methods_of(rec)
+    chaos = rec.summary["chaos"]
+    x0, x1, y0, y1 = chaos["box"]
+    fig = Figure(figsize=(fg.PAGE_IN, fg.PAGE_IN / 2 * len(methods) * 0.9), layout="constrained")
+    axes = fig.subplots(len(methods), 2, squeeze=False)
+    for i, m in enumerate(methods):
+        for ax, (view, quantity, label, top) in zip(axes[i], (("map", "megno", r"$\langle Y \rangle$",
+                                                                 2 * chaos["threshold"]), ("fli", "fli", "FLI", None))):  # fmt: skip
+            base = f"{fg.root_of(rec.study)}/{m}/{view}"
+            values = rec.images[f"{base}/{quantity}"].astype(float)
+            values[values == 0.0] = np.nan  # off the level H = E0 (a depth image's no value)
+            image = ax.imshow(values, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis", vmin=0.0,
+                              vmax=top if top is not None else np.nanmax(values), interpolation="nearest")  # fmt: skip
+            fig.colorbar(image, ax=ax, label=label, shrink=0.85)
+            for strip in rec.strips.get(f"{base}/separatrices", []):
+                ax.plot(strip[:, 0], strip[:, 1], color=np.array(GREY) / 255, lw=0.5)
+            for key, xy in rec.points.items():
+                if key.startswith(f"{base}/orbit_"):
+                    ax.scatter(*xy[0].T, s=0.1, color=np.array(orbit_colour(int(key.rsplit("_", 1)[1]))) / 255,
+                               linewidths=0, rasterized=True)  # fmt: skip
+            for kind, rgb in (("elliptic", ELLIPTIC), ("hyperbolic", HYPERBOLIC)):
+                if f"{base}/{kind}" in rec.points:
+                    ax.scatter(*rec.points[f"{base}/{kind}"][0].T, s=6, color=np.array(rgb) / 255, zorder=3)
+            ax.set_xlim(x0, x1)
+            ax.set_ylim(y0, y1)
+            ax.set_aspect("equal")
+            ax.set_xlabel(r"$\phi$")
+            ax.set_ylabel(r"$p_\phi$")
+            ax.set_title(f"{m}: {label}, t = {chaos['t_end']:g}")
+    return fig
+
 
 STUDY = Study("chaos-map", "Chaos map of the section: MEGNO and FLI with the resonance domain", PARAMETERS, METRICS,
-              run, check=check)  # fmt: skip
+              run, check=check, table=table, figure=draw)  # fmt: skip

@@ -17,10 +17,11 @@ measured as deps-fit measures them; the first energy where the layer shows is th
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from eplab import tables
 from eplab.analysis.continuation import Branch, Continuer, OrbitPoint
 from eplab.analysis.periodic_orbits import distinct_orbits
 from eplab.analysis.section_map import SectionMap
@@ -31,6 +32,11 @@ from eplab.model import Model, Resonance
 from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, is_full
 from eplab.studies.deps_fit import Task, compile_tasks, measure
 from eplab.style import CHAOTIC, ELLIPTIC, GREY, HYPERBOLIC, TRACE_VIEW
+
+if TYPE_CHECKING:  # the figure's types; matplotlib loads only when it is drawn
+    from matplotlib.figure import Figure
+
+    from eplab.recorded import Recorded
 
 CONVERGENCE = 0.01  # a bifurcation's E0 at dt and at dt/2 agree to this, relative, or it is flagged
 EXCHANGE = 0.05  # two crossings of tr = 2 this close in E0 (relative) are one exchange of stability
@@ -248,6 +254,81 @@ def run(params, progress=None, stop=None) -> StudyResult:
     return StudyResult("continuation", dict(params), {}, {}, figure, shapes=shapes,
                        report={"continuation": report}, interrupted=interrupted)  # fmt: skip
 
+def table(summary: dict[str, Any]) -> str:
+    """Per resonance: each branch, where and why it ends; then every bifurcation."""
+    branches = [("resonance", "branch", "starts", "orbits", "E0 from", "to", "end")]
+    found = [("resonance", "bifurcation", "E0", "bracket", "E0 at dt/2", "tr before", "tr after", "multipliers after",
+              "flags")]  # fmt: skip
+    for name, r in summary["continuation"].items():
+        if "error" in r:
+            branches.append((name, "-", "-", "-", "-", "-", r["error"]))
+            continue
+        for i, b in enumerate(r["branches"]):
+            branches.append((name, f"{i} ({b['family']})", b["starts"], str(len(b["points"])), f"{b['E0'][0]:.6g}",
+                             f"{b['E0'][1]:.7g}", b["end"]))  # fmt: skip
+        for f in r["bifurcations"]:
+            mult = ", ".join(f"{re:.6f}{im:+.2g}i" if im else f"{re:.6f}" for re, im in f["after"]["multipliers"])
+            half = "-" if f["E0_half_dt"] is None else f"{f['E0_half_dt']:.7g}"
+            found.append((name, f"{f['type']} (branch {f['branch']})", f"{f['E0']:.7g}",
+                          f"{f['bracket'][1] - f['bracket'][0]:.1e}", half, f"{f['before']['trace']:.7f}",
+                          f"{f['after']['trace']:.7f}", mult, "; ".join(f["flags"]) or "-"))  # fmt: skip
+    domain = [("resonance", "E0", "d_eps", "chaotic layer", "flags or why not measured")]
+    onsets = []
+    for name, r in summary["continuation"].items():
+        for p in r.get("domain", {}).get("points", []):
+            domain.append((name, f"{p['E0']:.6g}", *(("-", "-", p["error"]) if p["error"] else (
+                f"{p['d_eps']:.5g}", tables.percent(p["layer"]), "; ".join(p["flags"]) or "-"))))  # fmt: skip
+        onset = r.get("domain", {}).get("chaotic_onset")
+        if onset:
+            onsets.append(f"{name}: a chaotic layer first at E0 = {onset['E0']:.6g}"
+                          + (f", none at {onset['after']:.6g}" if onset["after"] else ""))  # fmt: skip
+    return "\n".join([tables.columns(branches), "", tables.columns(found) if len(found) > 1 else "no bifurcation found",
+                      *(["", tables.columns(domain), *onsets] if len(domain) > 1 else [])])  # fmt: skip
+
+
+def draw(recordings: list[Recorded]) -> Figure:
+    """Per resonance, against E0 (log): each branch's mean radius on Sigma and tr DP^q, green
+    where elliptic and red where hyperbolic, the bifurcations marked; d_eps (log) with the
+    energies where a chaotic layer shows."""
+    from matplotlib.figure import Figure
+
+    from eplab import figures as fg
+
+    (rec,) = recordings
+    chains = {name: r for name, r in rec.summary["continuation"].items() if "branches" in r}
+    if not chains:
+        raise EplabError(f"{rec.path}: no branch was followed: there is nothing to draw")
+    fig = Figure(figsize=(fg.PAGE_IN, 1.9 * len(chains) + 0.3), layout="constrained")
+    axes = fig.subplots(len(chains), 3, squeeze=False)
+    for row, (name, r) in zip(axes, chains.items()):
+        for ax, key in zip(row[:2], ("radius", "trace")):
+            for b in r["branches"]:
+                E0 = np.array([p["E0"] for p in b["points"]])
+                y = np.array([p[key] for p in b["points"]])
+                stable = np.array([p["kind"] == "elliptic" for p in b["points"]])
+                for kind, rgb in ((True, ELLIPTIC), (False, HYPERBOLIC)):
+                    ax.plot(E0, np.where(stable == kind, y, np.nan), "-", color=np.array(rgb) / 255)
+            for f in r["bifurcations"]:
+                ax.plot(f["E0"], f["before"][key], "o", ms=3.5, mfc="none", color="k")
+            ax.set_xscale("log")
+            ax.set_xlabel("$E_0$")
+        row[0].set_ylabel(r"mean radius on $\Sigma$")
+        row[1].set_ylabel("tr $DP^q$")
+        row[1].set_ylim(*TRACE_VIEW)
+        row[1].set_title(rf"{name}, $\varepsilon = {rec.summary['parameters']['eps']:g}$")
+        measured = [p for p in r["domain"]["points"] if p["error"] is None]
+        if measured:
+            E0, d = np.array([[p["E0"], p["d_eps"]] for p in measured]).T
+            chaotic = np.array([p["layer"] > 0 for p in measured])
+            row[2].loglog(E0, d, "-", color=np.array(GREY) / 255)
+            row[2].loglog(E0[~chaotic], d[~chaotic], "o", ms=3.5, color=np.array(GREY) / 255, label="regular")
+            if chaotic.any():
+                row[2].loglog(E0[chaotic], d[chaotic], "o", ms=3.5, color="tab:orange", label="chaotic layer")
+            row[2].legend(loc="upper left", frameon=False)
+        row[2].set_xlabel("$E_0$")
+        row[2].set_ylabel(r"$d_\varepsilon$")
+    return fig
+
 
 STUDY = Study("continuation", "The chain's periodic orbits followed in E0, and their bifurcations", PARAMETERS,
-              METRICS, run, check=check, progress_labels=labels)  # fmt: skip
+              METRICS, run, check=check, progress_labels=labels, table=table, figure=draw)  # fmt: skip

@@ -18,13 +18,15 @@ local slope between neighbouring eps.
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from dataclasses import asdict, dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from eplab import tables
 from eplab.analysis.periodic_orbits import wrap
 from eplab.errors import EplabError
 from eplab.methods import get_method
@@ -32,6 +34,11 @@ from eplab.model import Model, Resonance
 from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, compile_drivers, fit_line, is_full
 from eplab.style import CHAOTIC, ELLIPTIC, GREY, HYPERBOLIC
 from eplab.tasks import TaskCache, run_tasks
+
+if TYPE_CHECKING:  # the figure's types; matplotlib loads only when it is drawn
+    from matplotlib.figure import Figure
+
+    from eplab.recorded import Recorded
 
 CONVERGENCE = 0.01  # d_eps at dt and at dt/2 agree to this, relative, or the point is flagged
 STRIP_POINTS = 1500  # points kept per separatrix branch for the recording
@@ -386,6 +393,105 @@ def drawing(params, results: dict[Task, dict]) -> tuple[list[Panel], list[Shape]
                                 box=(-np.pi, np.pi, -1.0, 1.0), views=tuple(views)))  # fmt: skip
     return figure, shapes
 
+def table(report: dict[str, Any]) -> str:
+    """Table 1 of the paper beside eplab's fit, then d_eps per eps."""
+    head = ("resonance", "part", "analytic", "paper", "eplab", "+-", "eplab - analytic", "window ln eps",
+            "power law there", "whole grid")  # fmt: skip
+    rows = [head]
+    reasons = []
+    for name, r in report["resonances"].items():
+        if r["exponent"] is None:
+            rows.append((name, r["resonant_part"], f"{r['analytic']:g}", tables.fixed(r["paper"]), *["-"] * 6))
+            reasons.append(f"{name}: not fitted: {r['reason']}")
+            continue
+        rows.append((name, r["resonant_part"], f"{r['analytic']:g}", tables.fixed(r["paper"]), tables.fixed(r["exponent"]),
+                     tables.fixed(r["stderr"]), f"{r['exponent'] - r['analytic']:+.4f}",
+                     f"{r['window'][0]:.2f}..{r['window'][1]:.2f}", tables.fixed(r["power_law"]["exponent"]),
+                     tables.fixed(r["whole_grid"]["exponent"])))  # fmt: skip
+    lines = [tables.columns(rows), *reasons, ""]
+    detail = [("resonance", "eps", "d_eps", "pendulum", "d at dt/2", "local slope", "layer/d", "k", "s", "flags")]
+    for name, r in report["resonances"].items():
+        slopes = [s["slope"] for s in r["local_slopes"]] + [None]
+        for p, s in zip(r["points"], slopes):
+            detail.append((name, f"{p['eps']:.5g}", f"{p['d_eps']:.6g}", f"{p['d_eps_check']:.6g}",
+                           f"{p['d_eps_half_dt']:.6g}", "" if s is None else f"{s:.3f}", f"{p['layer']['fraction']:.2g}",
+                           str(p["k"]), f"{p['wall_s']:.0f}", "; ".join(p["flags"])))  # fmt: skip
+        for f in r["failures"]:
+            detail.append((name, f"{f['eps']:.5g}", "failed", "", "", "", "", "", "", f["error"]))
+    lines.append(tables.columns(detail))
+    if "truncation" in report:
+        title = "truncated against full: d_eps, (full - truncated) / truncated, and the power q of eps it grows with"
+        lines += ["", title]
+        rows = [("resonance", "eps", "truncated", "full", "relative")]
+        powers = [("resonance", "p truncated", "p full", "|relative| ~ eps^q: q", "+-")]
+        for name, r in report["truncation"].items():
+            rows += [(name, f"{p['eps']:.5g}", f"{p['truncated']:.6g}", f"{p['full']:.6g}", f"{p['relative']:+.3e}")
+                     for p in r["points"]]  # fmt: skip
+            powers.append((name, tables.fixed(r["exponents"]["truncated"]), tables.fixed(r["exponents"]["full"]),
+                           tables.fixed(r["power"]), tables.fixed(r["stderr"])))  # fmt: skip
+        lines += [tables.columns(rows), "", tables.columns(powers), ""]
+    lines.append(f"layer/d: how far the chaotic points (<Y> > {report['layer']['threshold']:g} at t = "
+                 f"{report['layer']['t']:g}) reach in and out from a saddle on its radial line, in units of d_eps "
+                 "(resolved from 1.5e-4)")  # fmt: skip
+    return "\n".join(lines)
+
+
+def draw(recordings: list[Recorded]) -> Figure:
+    """Fig. 6: per resonance ln d_eps against ln eps, the fitted curve over its window, the
+    analytic slope through its small-eps end, flagged points open; then every local slope
+    against ln eps beside (N - 4)/2."""
+    from matplotlib.figure import Figure
+
+    from eplab import figures as fg
+
+    (rec,) = recordings
+    fits = {name: r for name, r in rec.summary["resonances"].items() if r["points"]}
+    if not fits:
+        raise EplabError(f"{rec.path}: the fit measured no point: there is nothing to draw")
+    cols = min(2 if len(fits) < 4 else 3, len(fits) + 1)
+    rows = math.ceil((len(fits) + 1) / cols)
+    fig = Figure(figsize=(fg.COLUMN_IN * cols, 2.3 * rows), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax in axes.flat[len(fits) + 1:]:
+        ax.set_visible(False)
+    slopes = axes.flat[len(fits)]
+    for k, (ax, (name, r)) in enumerate(zip(axes.flat, fits.items())):
+        c = np.array(fg.PALETTE[k % len(fg.PALETTE)]) / 255
+        if r["local_slopes"]:  # each between neighbouring eps, drawn at their midpoint
+            mid = [np.mean(s["log_eps"]) for s in r["local_slopes"]]
+            slopes.plot(mid, [s["slope"] for s in r["local_slopes"]], "-", marker="os^vD<>ph*X"[k % 11], ms=3.5,
+                        color=c, label=name)  # fmt: skip
+            slopes.axhline(r["analytic"], ls="--", lw=0.8, color=c)
+        x = np.log([p["eps"] for p in r["points"]])
+        y = np.log([p["d_eps"] for p in r["points"]])
+        flagged = np.array([bool(p["flags"]) for p in r["points"]])
+        if (~flagged).any():
+            ax.plot(x[~flagged], y[~flagged], "o", ms=3.5, color=c, label="measured")
+        if flagged.any():
+            ax.plot(x[flagged], y[flagged], "o", ms=3.5, mfc="none", color=c, label="flagged")
+        if r["exponent"] is not None:
+            lo, hi = r["window"]
+            k_ = r["coefficients"]
+            xf = np.linspace(lo, hi, 64)
+            yf = k_["ln_A"] + k_["p"] * xf + k_["c"] * np.exp(2 * xf)
+            finite = np.isfinite(r["stderr"]) and r["stderr"] > 0
+            digits = max(3, -math.floor(math.log10(r["stderr"]))) if finite else 3  # the error's first digit
+            spread = rf" \pm {r['stderr']:.{digits}f}" if finite else ""
+            ax.plot(xf, yf, "-", color=c, label=rf"fit: $p = {r['exponent']:.{digits}f}{spread}$")
+            ax.plot([x.min(), x.max()], [yf[0], yf[0] + r["analytic"] * (x.max() - lo)], "--", color="0.5",
+                    label=f"analytic {r['analytic']:g}")  # fmt: skip
+        ax.set_title(f"{name} (${r['resonant_part']}$)")
+        ax.set_xlabel(r"$\ln \varepsilon$")
+        ax.set_ylabel(r"$\ln d_\varepsilon$")
+        ax.legend(loc="upper left", frameon=False)
+    slopes.set_title(r"local slopes; dashed: $(N - 4)/2$")
+    slopes.set_xlabel(r"$\ln \varepsilon$")
+    slopes.set_ylabel(r"$\Delta \ln d_\varepsilon / \Delta \ln \varepsilon$")
+    if slopes.get_legend_handles_labels()[0]:  # no slope where no resonance has two eps
+        slopes.legend(loc="best", frameon=False, fontsize="x-small", ncol=2)
+    return fig
+
 
 STUDY = Study("deps-fit", "Size of the resonance domain against eps (paper Table 1, Fig. 6)", PARAMETERS, METRICS,
-              run, check=check, progress_labels=labels, cluster=True)  # fmt: skip
+              run, check=check, progress_labels=labels, cluster=True, table=table, figure=draw,
+              figure_in_recording=True)  # fmt: skip

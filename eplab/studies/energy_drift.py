@@ -62,4 +62,12 @@ def run(params, progress=None, stop=None) -> StudyResult:
 
 METRICS = {"max_abs_energy_error": "max |H - H(0)| over the run", "final_energy_error": "H - H(0) at the end"}
 
-STUDY = Study("energy-drift", "Energy against time (paper Fig. 3)", PARAMETERS, METRICS, run)
+def draw(recordings: list):
+    """Fig. 3: a column per recording (the paper's panels side by side), a row per method."""
+    from eplab.figures import time_figure
+
+    return time_figure(recordings, "energy")
+
+
+STUDY = Study("energy-drift", "Energy against time (paper Fig. 3)", PARAMETERS, METRICS, run, figure=draw,
+              figure_of_several=True)

@@ -78,4 +78,12 @@ METRICS = {
     "max_abs_error_run": "max |zbar - z| over every step of the run",
 }
 
-STUDY = Study("error-vs-time", "Error against time on the normal mode (paper Fig. 2)", PARAMETERS, METRICS, run)
+def draw(recordings: list):
+    """Fig. 2: a column per recording (the paper's panels side by side), a row per method."""
+    from eplab.figures import time_figure
+
+    return time_figure(recordings, "error")
+
+
+STUDY = Study("error-vs-time", "Error against time on the normal mode (paper Fig. 2)", PARAMETERS, METRICS, run,
+              figure=draw, figure_of_several=True)

@@ -11,6 +11,7 @@ fails everywhere, and RK78 fails for 4:3 and 3:1, whose slower dynamics need lon
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +30,12 @@ from eplab.studies.base import (
     max_abs,
     model_of,
 )
+from eplab.style import orbit_colour
+
+if TYPE_CHECKING:  # the figure's types; matplotlib loads only when it is drawn
+    from matplotlib.figure import Figure
+
+    from eplab.recorded import Recorded
 
 PARAMETERS = {
     **COMMON,
@@ -167,5 +174,49 @@ def run(params, progress=None, stop=None) -> StudyResult:
     return StudyResult("poincare-section", dict(params), trajectories, metrics, figure, series, points + unrolled,
                        report={"unrolled": report})  # fmt: skip
 
+def draw(recordings: list[Recorded]) -> Figure:
+    """Fig. 4 and 5: a column per method; the section in (phi, p_phi), the zoom, and the zoom
+    unrolled about the chain's mid-line (where the study could fit one)."""
+    from matplotlib.figure import Figure
 
-STUDY = Study("poincare-section", "Poincare section z = 0, p_z > 0 (paper Fig. 4)", PARAMETERS, METRICS, run)
+    from eplab import figures as fg
+
+    (rec,) = recordings
+    methods = fg.methods_of(rec)
+    zoom = rec.summary["parameters"]["zoom"]
+    unrolled = rec.summary.get("unrolled", {})
+    rows = 3 if "half" in unrolled else 2
+    fig = Figure(figsize=(fg.PAGE_IN, fg.PAGE_IN / len(methods) * rows + 0.4), layout="constrained")
+    axes = fig.subplots(rows, len(methods), squeeze=False)
+    for j, m in enumerate(methods):
+        panels = [("section", axes[0, j], None), ("section", axes[1, j], zoom)]
+        if rows == 3:
+            c, w = unrolled["centre"], unrolled["half"]
+            panels.append(("unrolled", axes[2, j], (-math.pi, math.pi, c - w, c + w)))
+        for quantity, ax, box in panels:
+            xy, orbit = rec.points[f"{fg.root_of(rec.study)}/{m}/{quantity}"]
+            if quantity == "unrolled":  # recorded as (h - centre) / half
+                xy = np.column_stack([xy[:, 0], c + w * xy[:, 1]])
+            if box is not None:  # what the panel shows: a zoom holds a small part of a million points
+                inside = (xy[:, 0] >= box[0]) & (xy[:, 0] <= box[1]) & (xy[:, 1] >= box[2]) & (xy[:, 1] <= box[3])
+                xy, orbit = xy[inside], orbit[inside]
+            for k in np.unique(orbit):  # markers of one Line2D per orbit: ten times faster than a scatter
+                ax.plot(*xy[orbit == k].T, linestyle="none", marker=".", markersize=0.4, markeredgewidth=0,
+                        color=np.array(orbit_colour(int(k))) / 255, rasterized=True)  # fmt: skip
+            if quantity == "unrolled":
+                ax.set_xlabel(r"$\theta = \arg(\phi + i p_\phi)$")
+                ax.set_ylabel(r"$h$ (about the mid-line)")
+            else:
+                ax.set_xlabel(r"$\phi$")
+                ax.set_ylabel(r"$p_\phi$")
+            if box is not None:
+                ax.set_xlim(box[0], box[1])
+                ax.set_ylim(box[2], box[3])
+            else:
+                ax.set_aspect("equal")
+        axes[0, j].set_title(m)
+        axes[0, j].indicate_inset((zoom[0], zoom[2], zoom[1] - zoom[0], zoom[3] - zoom[2]), edgecolor="0.4")
+    return fig
+
+
+STUDY = Study("poincare-section", "Poincare section z = 0, p_z > 0 (paper Fig. 4)", PARAMETERS, METRICS, run, figure=draw)

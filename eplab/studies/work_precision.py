@@ -15,15 +15,22 @@ its wall time is solve_ivp's alone.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from eplab import tables
 from eplab.errors import EplabError
 from eplab.integration import Probe, check_run, integrate
 from eplab.methods import get_method
 from eplab.methods.base import Scipy
 from eplab.studies.base import COMMON, Parameter, Study, StudyResult, model_of
+from eplab.style import colour
+
+if TYPE_CHECKING:  # the figure's types; matplotlib loads only when it is drawn
+    from matplotlib.figure import Figure
+
+    from eplab.recorded import Recorded
 
 PARAMETERS = {
     **{k: COMMON[k] for k in ("resonance", "w_z", "w_phi", "model", "degree", "eps", "t_end", "h0", "h_max")},
@@ -175,6 +182,70 @@ def cheapest(runs: list[dict], cost: str) -> dict[str, list[dict]]:
                 {"method": r["method"], "setting": f"{r['setting']}={r['value']:g}", cost: r[cost]} for r in ranked]})
     return out
 
+def table(report: dict[str, Any]) -> str:
+    """Per orbit its reference, a row per run, and the cheapest run to reach each accuracy."""
+    cost = report["cost"]
+    lines = []
+    for name, orbit in report["orbits"].items():
+        ref = orbit["reference"]
+        lines.append(f"{name}: x0 = {np.round(orbit['x0'], 6).tolist()}; reference {ref['how']}, "
+                     f"its error {ref['error']:.1e}"
+                     + (f" ({ref['error_how']}; {ref['rk78_difference']:.1e} {ref['rk78_how']})"
+                        if "error_how" in ref else ""))  # fmt: skip
+        rows = [("method", "setting", "steps", "evals", "wall ms", "final error", "max |dH|")]
+        for r in orbit["runs"]:
+            if "failed" in r:
+                rows.append((r["method"], f"{r['value']:g}", "-", "-", "-", r["failed"], ""))
+                continue
+            rows.append((r["method"], f"{r['setting']}={r['value']:g}", str(r["steps"]), str(r["evaluations"]),
+                         f"{1e3 * r['wall_s']:.3g}", f"{r['final_error']:.2e}", f"{r['energy_error']:.2e}"))  # fmt: skip
+        lines += [tables.columns(rows), ""]
+        for measure_, title in MEASURES.items():
+            for entry in orbit[f"cheapest_by_{cost}"][measure_]:
+                ranking = entry["ranking"]
+                if not ranking:
+                    lines.append(f"  {title} <= {entry['target']:g}: no run reached it")
+                    continue
+                first = ranking[0]
+                text = f"  {title} <= {entry['target']:g}: {first['method']} ({first['setting']}, {first[cost]:.3g} {COSTS[cost]})"
+                if len(ranking) > 1:
+                    second = ranking[1]
+                    text += f"; next {second['method']} at {second[cost] / first[cost]:.2g}x"
+                lines.append(text)
+        lines.append("")
+    return "\n".join(lines).rstrip()
+
+
+def draw(recordings: list[Recorded]) -> Figure:
+    """Per orbit a row, per accuracy measure a column: log-log error against cost, a line per
+    method with a marker per step or tolerance; the legend beside the panels."""
+    from matplotlib.figure import Figure
+
+    from eplab import figures as fg
+
+    (rec,) = recordings
+    report = rec.summary
+    cost = report["cost"]
+    measures = {"final_error": "final-state error", "energy_error": r"max $|H - H(0)|$"}
+    orbits = {name: o for name, o in report["orbits"].items() if any("failed" not in r for r in o["runs"])}
+    fig = Figure(figsize=(fg.PAGE_IN, 2.6 * len(orbits) + 0.3), layout="constrained")
+    axes = fig.subplots(len(orbits), len(measures), squeeze=False)
+    methods = rec.summary["parameters"]["methods"]
+    for i, (name, orbit) in enumerate(orbits.items()):
+        runs = [r for r in orbit["runs"] if "failed" not in r]
+        for j, (measure, label) in enumerate(measures.items()):
+            ax = axes[i, j]
+            for k, m in enumerate(methods):
+                mine = [r for r in runs if r["method"] == m]
+                if mine:
+                    ax.loglog([r[cost] for r in mine], [max(r[measure], 1e-16) for r in mine], "-o", ms=2.5,
+                              color=np.array(colour(m, k)) / 255, label=m if i == j == 0 else None)  # fmt: skip
+            ax.set_xlabel({"wall_s": "wall s", "evaluations": "force evaluations", "steps": "steps"}[cost])
+            ax.set_ylabel(label)
+            ax.set_title(f"{name} orbit")
+    fig.legend(loc="outside right upper", frameon=False, handlelength=1.5)
+    return fig
+
 
 STUDY = Study(
     "work-precision",
@@ -183,5 +254,4 @@ STUDY = Study(
     {},
     run,
     check=check,
-    progress_labels=lambda params: ["reference", *params["methods"]],
-)
+    progress_labels=lambda params: ["reference", *params["methods"]], table=table, figure=draw, figure_in_recording=True)
