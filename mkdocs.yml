@@ -30,7 +30,7 @@ validation:
     anchors: warn
     unrecognized_links: warn
 exclude_docs: |
-  hooks.py
+  *.py
   notebooks/
 nav:
   - Home: index.md

@@ -134,8 +134,10 @@ def cluster(workers: int, scheduler: str | None = None):
 
     from eplab.methods import USER
 
+    # dask's own log lines, CRITICAL ones included, stay out of stderr: its failures become eplab's one line
+    quiet = logging.CRITICAL + 1
     for name in [n for n in logging.root.manager.loggerDict if n.split(".")[0] == "distributed"]:
-        logging.getLogger(name).setLevel(logging.CRITICAL)  # its failures become eplab's one line
+        logging.getLogger(name).setLevel(quiet)
     if getattr(multiprocessing.current_process(), "_inheriting", False):  # multiprocessing's own test for it
         raise SystemExit(f"eplab: a worker process re-ran the script that starts the workers: {UNGUARDED}")
     with ExitStack() as stack:
@@ -144,7 +146,7 @@ def cluster(workers: int, scheduler: str | None = None):
                 with _sigint_ignored():
                     local = stack.enter_context(LocalCluster(
                         n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL))  # fmt: skip
+                        dashboard_address="127.0.0.1:0", silence_logs=quiet))  # fmt: skip
             except RuntimeError as e:
                 script = getattr(sys.modules.get("__main__"), "__file__", None) or ""
                 hint = f"; {UNGUARDED}" if script.endswith(".py") else ""
@@ -229,4 +231,6 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
             lost = f"lost the scheduler ({type(e).__name__}); {len(done)} of {len(tasks)} tasks finished and kept"
         if pending and lost is None:
             client.cancel(list(pending))  # a shared cluster stops running them
+        if lost is None:  # no more progress events for this client, which is about to close
+            client.unsubscribe_topic(topic)
     return done, lost

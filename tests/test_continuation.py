@@ -13,12 +13,10 @@ from eplab.analysis.section_map import SectionMap
 from eplab.analysis.symmetric_orbits import symmetric_orbits
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
-from eplab.studies.continuation import start_angle
-
-pytestmark = pytest.mark.slow
+from eplab.studies.continuation import STUDY, start_angle
 
 
-@pytest.mark.parametrize("full", [False, True], ids=["truncated", "full"])
+@pytest.mark.parametrize("full", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["truncated", "full"])
 def test_an_orbit_at_4_E0_is_twice_the_orbit_at_twice_eps(full):
     """H_eps(s Y) = s^2 H_(eps s)(Y), time unscaled: the orbit at (eps, s^2 E0) is s times the one
     at (eps s, E0), with the same half period and trace (s = 2; to the shooting's tolerance)."""
@@ -43,6 +41,7 @@ def chain43(tmp_path_factory):
     return json.loads(p.stdout)
 
 
+@pytest.mark.slow
 def test_the_truncated_4_3_chains_orbits_exchange_stability(chain43):
     """The truncated 4:3 chain's two symmetric orbits cross tr = 2 in opposite senses near
     E0 = 229 at eps = 0.05 (eps = 0.338 at E0 = 5; dt = 0.025: 229.12 and 229.63, at 0.0125:
@@ -68,6 +67,7 @@ def test_the_truncated_4_3_chains_orbits_exchange_stability(chain43):
             assert abs(l1 * l2 - 1) < 1e-5 and (l1 + l2).real == pytest.approx(p["trace"], abs=1e-6)
 
 
+@pytest.mark.slow
 def test_crossings_that_are_the_steps_own_are_flagged(tmp_path):
     """At dt = 0.05 the 4:3 chain's orbits swap stability near E0 = 12, and not at dt/2: there
     tr - 2 is about 1e-8 and the step's error decides it. The check at dt/2 says so."""
@@ -79,6 +79,7 @@ def test_crossings_that_are_the_steps_own_are_flagged(tmp_path):
     assert all(f["flags"] == ["at dt/2: no crossing within 5% of E0"] for f in found)
 
 
+@pytest.mark.slow
 def test_the_recording_and_the_table_show_the_branches(chain43, tmp_path):
     from rerun.chunk import RrdReader
 
@@ -97,6 +98,7 @@ def test_the_recording_and_the_table_show_the_branches(chain43, tmp_path):
     assert not list(tmp_path.glob("*.rrd"))
 
 
+@pytest.mark.slow
 def test_d_eps_along_the_branches_follows_the_scaling_law(tmp_path):
     """The domain measured at E0 = 20 on eps = 0.05 is twice the one at E0 = 5 on eps = 0.1."""
     p = eplab("run", "continuation", "--set", "resonances=4:1", "--set", "E0_max=20", "--set", "domain_points=2",
@@ -108,3 +110,27 @@ def test_d_eps_along_the_branches_follows_the_scaling_law(tmp_path):
     d = resonance_domain(SectionMap(Model(r, 0.1, 5, full=True), get_method("si"), 0.025, 5.0), r).d_eps
     assert domain["points"][1]["d_eps"] == pytest.approx(2 * d, rel=1e-6)
     assert domain["chaotic_onset"] is None and all(q["layer"] == 0 for q in domain["points"])
+
+
+def test_a_short_continuation_keeps_each_orbits_kind_and_draws_its_branches(tmp_path):
+    """The small case of the 4:3 runs above: 4:1's chain from E0 = 5 to 8, where its elliptic
+    and hyperbolic orbits keep their kinds (the first bifurcation is near E0 = 1800); each
+    point's multipliers are those of an area-preserving map; the table and figure show them."""
+    p = eplab("run", "continuation", "--set", "resonances=4:1", "--set", "E0_max=8", "--set", "domain_points=0",
+              "--out", str(tmp_path), "--json")  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout)
+    r = summary["continuation"]["4:1"]
+    assert sorted(b["starts"] for b in r["branches"]) == ["elliptic", "hyperbolic"] and r["bifurcations"] == []
+    for b in r["branches"]:
+        assert b["end"] == "reached E0 = 8" and b["E0"] == [5.0, 8.0]
+        assert {q["kind"] for q in b["points"]} == {b["starts"]}
+        for q in b["points"]:
+            (l1, l2) = (complex(*m) for m in q["multipliers"])
+            assert abs(l1 * l2 - 1) < 1e-5 and (l1 + l2).real == pytest.approx(q["trace"], abs=1e-6)
+    table = STUDY.summary_table(summary)  # what eplab run prints without --json
+    assert table.count("reached E0 = 8") == 2 and "no bifurcation found" in table
+    fig = review.figure([review.read(summary["recording"])])
+    _, trace, _ = fig.axes
+    drawn = [line for line in trace.lines if np.isfinite(line.get_ydata()).any()]
+    assert len(drawn) == 2 and trace.get_xscale() == "log"  # a branch each, in its kind's colour
