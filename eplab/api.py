@@ -6,6 +6,7 @@ The command line (eplab.cli) is a thin layer over `run` and `Result.write`.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -14,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from eplab import outputs, recipes, tasks
+from eplab import arguments, outputs, recipes, tasks
 from eplab.errors import EplabError, WriteError
-from eplab.integration import Probe, integrate_ensemble
+from eplab.integration import Probe, check_run, integrate_ensemble
 from eplab.methods import get_method, register
 from eplab.methods.base import Composition, RungeKutta
 from eplab.model import Model, Resonance
@@ -26,6 +27,14 @@ from eplab.studies.base import Progress, StudyResult, summary
 
 # the paper's model of its figures: 4:1 at eps = 0.05, truncated at N = 5
 PAPER_RESONANCE, PAPER_EPS = "4:1", 0.05
+
+
+# the largest requests the API takes: what fits in memory, and what a study allows
+MAX_ORBITS = 1_000_000  # orbits of one ensemble
+MAX_TIMES = 1_000_000  # requested output times of an orbit
+MAX_VALUES = 1 << 26  # section points a call returns (points x returns)
+MAX_DEGREE = 24  # a truncation degree (as a recipe's)
+MAX_K = 10**8  # M = P^(k q) of a resonance domain
 
 
 @dataclass
@@ -141,6 +150,13 @@ def run(recipe: str | recipes.Recipe, *, progress: Progress | None = None, stop:
         >>> bool(t[-1] == 100.0 and abs(dH).max() < 1e-5)
         True
     """
+    arguments.instance("recipe", recipe, (str, recipes.Recipe), "a recipe's name or path, or a recipes.Recipe")
+    if progress is not None and not callable(progress):
+        raise arguments.ArgumentTypeError(f"progress must be a function (method, fraction), got {arguments.shown(progress)}")
+    if stop is not None and not callable(getattr(stop, "is_set", None)):
+        raise arguments.ArgumentTypeError(f"stop must be a threading.Event, got {arguments.shown(stop)}")
+    if scheduler is not None:
+        arguments.text("scheduler", scheduler)
     if isinstance(overrides.get("methods"), (list, tuple)):  # a user's own methods by their names
         overrides = {**overrides, "methods": [m if isinstance(m, str) else register(m) for m in overrides["methods"]]}
     r = recipe if isinstance(recipe, recipes.Recipe) else recipes.load(recipe)
@@ -179,7 +195,9 @@ def paper_model(resonance: str = PAPER_RESONANCE, eps: float = PAPER_EPS, degree
         >>> model.degree, [float(w) for w in model.frequencies]
         (7, [6.0, 1.0])
     """
-    res = Resonance.parse(resonance)
+    res = Resonance.parse(arguments.text("resonance", resonance))
+    eps = arguments.real("eps", eps, positive=True, below=1.0)
+    degree = arguments.whole("degree", degree, at_most=MAX_DEGREE)
     return Model(res, eps, degree or res.degree)
 
 
@@ -190,7 +208,9 @@ def method_of(method) -> Composition | RungeKutta:
         >>> method_of("si").order, method_of(method_of("rk4")).name
         (4, 'rk4')
     """
-    return method if isinstance(method, (Composition, RungeKutta)) else get_method(method)
+    if isinstance(method, (Composition, RungeKutta)):
+        return method
+    return get_method(arguments.instance("method", method, str, "a method's name, a Composition or a RungeKutta"))
 
 
 def integrate(method, x0, t_end: float, *, dt: float | None = None, model: Model | None = None, times=(),
@@ -210,16 +230,19 @@ def integrate(method, x0, t_end: float, *, dt: float | None = None, model: Model
         >>> bool(orbit.max_energy_error < 1e-5)
         True
     """
-    model = model or paper_model()
-    X = np.asarray(x0, dtype=float)
-    if X.shape not in ((4,), (X.shape[0], 4)) or X.ndim > 2:
-        raise EplabError(f"x0 must have shape (4,) or (n, 4), got {X.shape}")
+    method = method_of(method)
+    X = arguments.rows("x0", x0, 4, at_most=MAX_ORBITS)
+    t_end = arguments.real("t_end", t_end, positive=True)
+    dt, rtol, atol = _steps(method, dt, rtol, atol)
+    model = _model(model)
+    times = _times(times, t_end)
+    check_run(method, t_end, dt, math.inf)  # a step count that fits, before anything compiles
     samples = np.unique(np.append(np.asarray(times, dtype=float), t_end))
-    orbits = integrate_ensemble(model, method_of(method), X.reshape(-1, 4), t_end, dt=dt, rtol=rtol, atol=atol,
+    orbits = integrate_ensemble(model, method, X, t_end, dt=dt, rtol=rtol, atol=atol,
                                 probe=Probe("energy", bins=1, samples=samples))  # fmt: skip
     out = [Orbit(samples, tr.sampled, tr.state, tr.t, tr.status, tr.steps, float(np.nanmax(np.abs(tr.envelope))))
            for tr in orbits]  # fmt: skip
-    return out[0] if X.ndim == 1 else out
+    return out[0] if np.ndim(x0) == 1 else out
 
 
 def section(method, points, returns: int, *, dt: float = 0.05, E0: float = 5.0, model: Model | None = None) -> np.ndarray:
@@ -234,7 +257,12 @@ def section(method, points, returns: int, *, dt: float = 0.05, E0: float = 5.0, 
     """
     from eplab.analysis.section_map import SectionMap
 
-    P = SectionMap(model or paper_model(), method_of(method), dt, E0)
+    method = method_of(method)
+    points = arguments.rows("points", points, 2, at_most=MAX_ORBITS)
+    returns = arguments.whole("returns", returns, at_least=1, at_most=MAX_VALUES // len(points))
+    dt = arguments.real("dt", dt, positive=True)
+    E0 = arguments.real("E0", E0, positive=True)
+    P = SectionMap(_model(model), method, dt, E0)
     states = P.lift(points)
     return P.advance(states, returns)[0]
 
@@ -254,8 +282,16 @@ def chaos(method, points, t_end: float, *, dt: float | None = 0.05, E0: float = 
     from eplab.analysis.chaos import indicators
     from eplab.analysis.section_map import lift
 
-    model = model or paper_model()
     method = method_of(method)
+    points = arguments.rows("points", points, 2, at_most=MAX_ORBITS)
+    t_end = arguments.real("t_end", t_end, positive=True)
+    dt, rtol, atol = _steps(method, dt, rtol, atol)
+    E0 = arguments.real("E0", E0, positive=True)
+    direction = arguments.rows("direction", direction, 4, at_most=1)[0]
+    if not direction.any():
+        raise arguments.ArgumentValueError("direction must not be zero")
+    model = _model(model)
+    check_run(method, t_end, dt, math.inf)
     X = lift(model, E0, points)
     off = np.flatnonzero(~np.all(np.isfinite(X), axis=1))
     if off.size:
@@ -263,6 +299,30 @@ def chaos(method, points, t_end: float, *, dt: float | None = 0.05, E0: float = 
                          f"the level H = {E0:g}")  # fmt: skip
     return indicators(model, method, X, t_end, None if method.adaptive else dt, direction=direction, rtol=rtol,
                       atol=atol)  # fmt: skip
+
+
+def _model(model) -> Model:
+    return paper_model() if model is None else arguments.instance("model", model, Model, "a Model (see paper_model)")
+
+
+def _steps(method, dt, rtol, atol) -> tuple[float | None, float, float]:
+    """dt (required by a fixed-step method), rtol and atol, checked."""
+    if dt is None and not method.adaptive:
+        raise arguments.ArgumentValueError(f"dt must be given: {method.name} is a fixed-step method")
+    dt = None if dt is None else arguments.real("dt", dt, positive=True)
+    return dt, arguments.real("rtol", rtol, positive=True), arguments.real("atol", atol, positive=True)
+
+
+def _times(times, t_end: float) -> np.ndarray:
+    """The requested output times: a list of them within [0, t_end], perhaps empty."""
+    if isinstance(times, (str, bytes)) or not isinstance(times, (list, tuple, np.ndarray)):
+        raise arguments.ArgumentTypeError(f"times must be a list of times, got {arguments.shown(times)}")
+    if len(times) == 0:
+        return np.empty(0)
+    t = arguments.values("times", times, at_most=MAX_TIMES)
+    if t.min() < 0 or t.max() > t_end:
+        raise arguments.ArgumentValueError(f"times must lie within [0, t_end = {t_end:g}]")
+    return t
 
 
 def resonance_domain(resonance: str, eps: float, *, E0: float = 5.0, dt: float = 0.025, method="si",
@@ -280,4 +340,6 @@ def resonance_domain(resonance: str, eps: float, *, E0: float = 5.0, dt: float =
     from eplab.analysis.section_map import SectionMap
 
     model = paper_model(resonance, eps, degree)
+    E0, dt = arguments.real("E0", E0, positive=True), arguments.real("dt", dt, positive=True)
+    k_max = arguments.whole("k_max", k_max, at_least=1, at_most=MAX_K)
     return measure(SectionMap(model, method_of(method), dt, E0), model.resonance, k_max=k_max)

@@ -12,6 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
+from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.kernels import model_module
 
@@ -34,7 +35,7 @@ class Resonance:
     def parse(cls, text: str) -> Resonance:
         parts = str(text).split(":")
         if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
-            raise EplabError(f"resonance {text!r} must be m:n with positive coprime integers, e.g. 4:1")
+            raise EplabError(f"resonance {shown(text)} must be m:n with positive coprime integers, e.g. 4:1")
         return cls(int(parts[0]), int(parts[1]))
 
     def __str__(self) -> str:
@@ -158,7 +159,7 @@ class Model:
         if surface == "H2":
             return self.on_h2_surface(energy, Z0, Phi0, P_phi0)
         if surface != "H":
-            raise EplabError(f"surface = {surface!r} must be 'H2' or 'H'")
+            raise EplabError(f"surface = {shown(surface)} must be 'H2' or 'H'")
         rest = float(self.energy(np.array([Z0, Phi0, 0.0, P_phi0]))[0])
         pz2 = 2.0 * (energy - rest) / self.frequencies[0]
         if not pz2 > 0.0:

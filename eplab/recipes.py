@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.studies import STUDIES
 from eplab.studies.base import Study
@@ -45,7 +46,7 @@ def load(name_or_path: str) -> Recipe:
     if path.suffix != ".toml" and "/" not in name_or_path:
         known = available()
         if name_or_path not in known:
-            raise EplabError(f"unknown recipe {name_or_path!r}; known: {', '.join(known)} (or a path to a .toml file)")
+            raise EplabError(f"unknown recipe {shown(name_or_path)}; known: {', '.join(known)} (or a path to a .toml file)")
         path = known[name_or_path]
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -59,13 +60,13 @@ def load(name_or_path: str) -> Recipe:
         raise EplabError(f"{path}: cannot read: {e.strerror}") from None
     unknown = sorted(set(data) - TOP_LEVEL)
     if unknown:
-        raise EplabError(f"{path}: unknown key {unknown[0]!r}; a recipe has {', '.join(sorted(TOP_LEVEL))}")
+        raise EplabError(f"{path}: unknown key {shown(unknown[0])}; a recipe has {', '.join(sorted(TOP_LEVEL))}")
     study = data.get("study")
     if not isinstance(study, str) or study not in STUDIES:
-        raise EplabError(f"{path}: 'study' must be one of {', '.join(STUDIES)}, got {study!r}")
+        raise EplabError(f"{path}: 'study' must be one of {', '.join(STUDIES)}, got {shown(study)}")
     title = data.get("title", path.stem)
     if not isinstance(title, str):
-        raise EplabError(f"{path}: 'title' must be a string, got {title!r}")
+        raise EplabError(f"{path}: 'title' must be a string, got {shown(title)}")
     parameters = data.get("parameters", {})
     if not isinstance(parameters, dict):
         raise EplabError(f"{path}: [parameters] must be a table")
@@ -89,7 +90,7 @@ def parse_grid(items: list[str]) -> dict[str, list]:
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key.strip() or not text.strip():
-            raise EplabError(f"--grid takes key=v1,v2,..., got {item!r}")
+            raise EplabError(f"--grid takes key=v1,v2,..., got {shown(item)}")
         value = parse_value(text.strip())
         out[key.strip()] = value if isinstance(value, list) else [parse_value(v.strip()) for v in text.split(",")]
     return out
@@ -100,7 +101,7 @@ def parse_assignments(items: list[str]) -> dict[str, Any]:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise EplabError(f"--set takes key=value, got {item!r}")
+            raise EplabError(f"--set takes key=value, got {shown(item)}")
         out[key.strip()] = parse_value(value.strip())
     return out
 
@@ -112,10 +113,10 @@ def resolve(recipe: Recipe, overrides: dict[str, Any] | None = None) -> dict[str
     unknown = sorted(set(raw) - set(schema))
     if unknown:
         raise EplabError(
-            f"unknown parameter {unknown[0]!r} for study {recipe.study.name}; known: {', '.join(schema)}"
+            f"unknown parameter {shown(unknown[0])} for study {recipe.study.name}; known: {', '.join(schema)}"
         )
     missing = sorted(set(schema) - set(raw))
     if missing:
-        raise EplabError(f"{recipe.path}: parameter {missing[0]!r} is not set")
+        raise EplabError(f"{recipe.path}: parameter {shown(missing[0])} is not set")
     params = {name: schema[name].coerce(name, raw[name]) for name in schema}
     return recipe.study.resolve(params)

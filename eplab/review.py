@@ -22,6 +22,7 @@ import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
 from rerun.error_utils import RerunWarning
 
+from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.provenance import provenance
 from eplab.recipes import Recipe
@@ -155,7 +156,7 @@ def window_size(size: str) -> tuple[int, int]:
     """WIDTHxHEIGHT of the viewer's window, in pixels."""
     match = re.fullmatch(r"([1-9][0-9]{1,4})x([1-9][0-9]{1,4})", size)
     if match is None:
-        raise EplabError(f"size {size!r}: expected WIDTHxHEIGHT in pixels, e.g. {SNAPSHOT_SIZE}")
+        raise EplabError(f"size {shown(size)}: expected WIDTHxHEIGHT in pixels, e.g. {SNAPSHOT_SIZE}")
     return int(match[1]), int(match[2])
 
 
@@ -353,7 +354,7 @@ def recorded_run(file: Path, summary: dict) -> Recipe:
     inf), with any task cache off, so that a replay computes everything again."""
     study = STUDIES.get(summary["study"])
     if study is None:
-        raise EplabError(f"{file}: unknown study {summary['study']!r}")
+        raise EplabError(f"{file}: unknown study {shown(summary['study'])}")
     params = {k: float(v) if study.parameters[k].kind is float else v for k, v in summary["parameters"].items()}
     if "cache" in params:
         params["cache"] = ""

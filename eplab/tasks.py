@@ -33,6 +33,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from eplab.arguments import shown
 from eplab.errors import ClusterError, EplabError
 from eplab.provenance import code_digest
 
@@ -89,7 +90,7 @@ def scheduler_address(scheduler: str | None) -> str | None:
     """The scheduler to use: the one given, else $EPLAB_SCHEDULER, else None (a local cluster)."""
     scheduler = scheduler or os.environ.get(SCHEDULER_ENV) or None
     if scheduler is not None and not ADDRESS.match(scheduler):
-        raise EplabError(f"scheduler {scheduler!r} is not an address like tcp://HOST:PORT")
+        raise EplabError(f"scheduler {shown(scheduler)} is not an address like tcp://HOST:PORT")
     return scheduler
 
 

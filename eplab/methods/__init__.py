@@ -1,5 +1,6 @@
 """The integrators, by name. Each is data (eplab.methods.base) run by a compiled driver."""
 
+from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.methods.base import Composition, RungeKutta
 from eplab.methods.blanes2013 import ABA864, ABA1064
@@ -26,10 +27,10 @@ def register(method) -> str:
     """Make a user's own Composition or RungeKutta known by its name, wherever a study takes
     method names; returns the name. A name already taken by a different method is refused."""
     if not isinstance(method, (Composition, RungeKutta)):
-        raise EplabError(f"{method!r} is not a method: a name, a Composition or a RungeKutta")
+        raise EplabError(f"{shown(method)} is not a method: a name, a Composition or a RungeKutta")
     known = METHODS.get(method.name)
     if known is not None and known != method:
-        raise EplabError(f"another method is already named {method.name!r}")
+        raise EplabError(f"another method is already named {shown(method.name)}")
     METHODS[method.name] = USER[method.name] = method
     return method.name
 
@@ -38,4 +39,4 @@ def get_method(name: str):
     try:
         return METHODS[name]
     except KeyError:
-        raise EplabError(f"unknown method {name!r}; known: {', '.join(METHODS)}") from None
+        raise EplabError(f"unknown method {shown(name)}; known: {', '.join(METHODS)}") from None

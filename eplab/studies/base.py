@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from eplab import kernels
+from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.integration import Probe, Trajectory, check_run, integrate, integrate_ensemble, on_every_core, prepare
 from eplab.methods import get_method
@@ -38,7 +39,7 @@ class Parameter:
         if self.kind is list and self.item is str:
             items = value.split(",") if isinstance(value, str) else value
             if not isinstance(items, list) or not items or not all(isinstance(v, str) and v.strip() for v in items):
-                raise EplabError(f"{name} must be a non-empty list of names, got {value!r}")
+                raise EplabError(f"{name} must be a non-empty list of names, got {shown(value)}")
             return [v.strip() for v in items]
         if self.kind is list:
             number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
@@ -46,11 +47,11 @@ class Parameter:
                                                                      and all(map(number, v)))  # fmt: skip
             if not isinstance(value, list) or not value or not all(map(fits, value)):
                 what = "numbers" if self.item is float else "[x, y] pairs"
-                raise EplabError(f"{name} must be a non-empty list of {what}, got {value!r}")
+                raise EplabError(f"{name} must be a non-empty list of {what}, got {shown(value)}")
             return [float(v) if self.item is float else [float(v[0]), float(v[1])] for v in value]
         accepted = (int, float) if self.kind is float else self.kind  # TOML's 1 is a fine float
         if isinstance(value, bool) != (self.kind is bool) or not isinstance(value, accepted):
-            raise EplabError(f"{name} must be {self.kind.__name__}, got {value!r}")
+            raise EplabError(f"{name} must be {self.kind.__name__}, got {shown(value)}")
         value = self.kind(value)
         if self.positive and not value > 0:
             raise EplabError(f"{name} = {value} must be positive")
@@ -172,7 +173,7 @@ def model_of(params: dict[str, Any]) -> Model:
 
 def is_full(model: str) -> bool:
     if model not in MODELS:
-        raise EplabError(f"model = {model!r} must be one of {', '.join(MODELS)}")
+        raise EplabError(f"model = {shown(model)} must be one of {', '.join(MODELS)}")
     return model == "full"
 
 

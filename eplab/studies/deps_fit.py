@@ -28,6 +28,7 @@ import numpy as np
 
 from eplab import tables
 from eplab.analysis.periodic_orbits import wrap
+from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.methods import get_method
 from eplab.model import Model, Resonance
@@ -69,7 +70,7 @@ METRICS: dict[str, str] = {}
 
 def check(params: dict[str, Any]) -> dict[str, Any]:
     if params["model"] not in ("truncated", "full", "both"):
-        raise EplabError(f"model = {params['model']!r} must be truncated, full or both")
+        raise EplabError(f"model = {shown(params['model'])} must be truncated, full or both")
     resonances = [Resonance.parse(r) for r in params["resonances"]]
     for eps in params["eps"]:
         for r in resonances:

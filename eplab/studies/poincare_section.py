@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from eplab.analysis.mid_line import mid_line
+from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.integration import Probe, integrate_ensemble, prepare
 from eplab.studies.base import (
@@ -66,9 +67,9 @@ def start_points(model, params) -> np.ndarray:
     elif params["start"] == "points":
         planar = params["points"]
     else:
-        raise EplabError(f"start = {params['start']!r} must be 'ray' or 'points'")
+        raise EplabError(f"start = {shown(params['start'])} must be 'ray' or 'points'")
     if params["surface"] not in ("H2", "H"):
-        raise EplabError(f"surface = {params['surface']!r} must be 'H2' or 'H'")
+        raise EplabError(f"surface = {shown(params['surface'])} must be 'H2' or 'H'")
     X0 = []
     for k, (phi, p_phi) in enumerate(planar):
         try:

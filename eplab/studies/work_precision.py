@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from eplab import tables
+from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.integration import Probe, check_run, integrate
 from eplab.methods import get_method
@@ -60,9 +61,9 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
     params["degree"] = model_of(params).degree
     for name in params["orbits"]:
         if name not in ORBITS:
-            raise EplabError(f"orbit {name!r} is not one of {', '.join(ORBITS)}")
+            raise EplabError(f"orbit {shown(name)} is not one of {', '.join(ORBITS)}")
     if params["cost"] not in COSTS:
-        raise EplabError(f"cost = {params['cost']!r} must be one of {', '.join(COSTS)}")
+        raise EplabError(f"cost = {shown(params['cost'])} must be one of {', '.join(COSTS)}")
     for values in ("dts", "tolerances", "scipy_tolerances"):
         if not all(v > 0 for v in params[values]):
             raise EplabError(f"{values} must all be positive")
