@@ -200,6 +200,7 @@ def sweep(
     scheduler: Annotated[str | None, typer.Option(help="dask scheduler tcp://HOST:PORT "
                                                        "(default $EPLAB_SCHEDULER, else a local cluster)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as one JSON object")] = False,
+    max_points: Annotated[int, typer.Option("--max-points", help="refuse a grid of more points than this")] = recipes.MAX_POINTS,
 ) -> None:
     """Run a recipe at every point of a grid, one recording each, and a summary of their metrics."""
     from eplab import outputs
@@ -211,7 +212,9 @@ def sweep(
     grids = recipes.parse_grid(grid or [])
     if workers < 0:
         raise EplabError(f"--workers {workers} must be 0 (one per core) or more")
-    planned = sweeps.plan(recipe, grids, overrides)
+    if max_points < 1:
+        raise EplabError(f"--max-points {max_points} must be 1 or more")
+    planned = sweeps.plan(recipe, grids, overrides, max_points)
     r, grids, points = planned
     address = scheduler_address(scheduler)
     outputs.check_writable(out)

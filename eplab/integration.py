@@ -13,7 +13,6 @@ import signal
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
 import numba
@@ -166,9 +165,10 @@ def on_every_core(function, jobs: list) -> None:
             finished(function(job))
         return
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(min(_CORES, len(jobs)), mp_context=context, initializer=_quiet) as pool:
-        for future in as_completed([pool.submit(function, job) for job in jobs]):
-            finished(future.result())
+    # leaving the block terminates the processes: an interrupt stops their compiling at once
+    with context.Pool(min(_CORES, len(jobs)), initializer=_quiet) as pool:
+        for name in pool.imap_unordered(function, jobs):
+            finished(name)
 
 
 def _quiet() -> None:

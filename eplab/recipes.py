@@ -40,6 +40,34 @@ class Recipe:
     sweep: dict[str, list] = field(default_factory=dict)  # its default grid for `eplab sweep`
 
 
+MAX_BYTES = 1 << 20  # a recipe file, and all of a run's --set and --grid text
+MAX_DEPTH = 3  # nesting of a value: a list of [x, y] pairs is 2 deep
+MAX_ITEMS = 100_000  # entries of one list value
+MAX_POINTS = 1000  # a sweep's points, unless the user raises it (--max-points)
+
+
+def checked_value(where: str, value: Any, depth: int = 0) -> Any:
+    """value, if no deeper than MAX_DEPTH and no list in it longer than MAX_ITEMS."""
+    if isinstance(value, (list, dict)):
+        if depth >= MAX_DEPTH:
+            raise EplabError(f"{where}: a value nested more than {MAX_DEPTH} deep")
+        if len(value) > MAX_ITEMS:
+            raise EplabError(f"{where}: a list of {len(value)} entries, more than {MAX_ITEMS}")
+        for v in value.values() if isinstance(value, dict) else value:
+            checked_value(where, v, depth + 1)
+    return value
+
+
+def _toml(where: str, text: str) -> dict:
+    """TOML text parsed, with its size and nesting bounded (tomllib recurses on nested arrays)."""
+    if len(text) > MAX_BYTES:
+        raise EplabError(f"{where}: {len(text)} characters, more than {MAX_BYTES}")
+    try:
+        return tomllib.loads(text)
+    except RecursionError:
+        raise EplabError(f"{where}: a value nested too deeply") from None
+
+
 def load(name_or_path: str) -> Recipe:
     """A shipped recipe by name, or a recipe file by path (a name ending in .toml, or with a /)."""
     path = Path(name_or_path)
@@ -49,9 +77,11 @@ def load(name_or_path: str) -> Recipe:
             raise EplabError(f"unknown recipe {shown(name_or_path)}; known: {', '.join(known)} (or a path to a .toml file)")
         path = known[name_or_path]
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        if path.is_file() and path.stat().st_size > MAX_BYTES:
+            raise EplabError(f"{path}: {path.stat().st_size} bytes, more than a recipe's {MAX_BYTES}")
+        data = _toml(str(path), path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
-        raise EplabError(f"{path}: malformed TOML: {e}") from None
+        raise EplabError(f"{path}: malformed TOML: {shown(str(e))}") from None
     except UnicodeDecodeError:
         raise EplabError(f"{path}: not a recipe (not UTF-8 text)") from None
     except IsADirectoryError:
@@ -73,26 +103,35 @@ def load(name_or_path: str) -> Recipe:
     sweep = data.get("sweep", {})
     if not isinstance(sweep, dict) or not all(isinstance(v, list) and v for v in sweep.values()):
         raise EplabError(f"{path}: [sweep] must be a table of non-empty lists, one per swept parameter")
+    for key, value in {**parameters, **sweep}.items():
+        checked_value(f"{path}: {shown(key)}", value)
     return Recipe(path.stem, path, STUDIES[study], title, parameters, sweep)
 
 
-def parse_value(text: str) -> Any:
+def parse_value(text: str, where: str = "--set") -> Any:
     """A --set value: a TOML value where it parses as one (1e-3, true, [1, 2]), else the string."""
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        return checked_value(where, _toml(where, f"v = {text}")["v"])
     except tomllib.TOMLDecodeError:
         return text
 
 
 def parse_grid(items: list[str]) -> dict[str, list]:
-    """--grid key=v1,v2,... (or key=[v1, v2, ...] in TOML) as {key: [v1, v2, ...]}."""
+    """--grid key=v1,v2,... (or key=[v1, v2, ...] in TOML) as {key: [v1, v2, ...]}. A key given
+    twice, or with no values, is refused: a grid's values are given once, together."""
     out = {}
     for item in items:
         key, sep, text = item.partition("=")
-        if not sep or not key.strip() or not text.strip():
+        key = key.strip()
+        if not sep or not key or not text.strip():
             raise EplabError(f"--grid takes key=v1,v2,..., got {shown(item)}")
-        value = parse_value(text.strip())
-        out[key.strip()] = value if isinstance(value, list) else [parse_value(v.strip()) for v in text.split(",")]
+        if key in out:
+            raise EplabError(f"--grid {key} is given twice: give all its values once, --grid {key}=v1,v2,...")
+        value = parse_value(text.strip(), f"--grid {key}")
+        values = value if isinstance(value, list) else [parse_value(v.strip(), f"--grid {key}") for v in text.split(",")]
+        if not values:
+            raise EplabError(f"--grid {key}=[] has no values")
+        out[key] = values
     return out
 
 
@@ -102,7 +141,7 @@ def parse_assignments(items: list[str]) -> dict[str, Any]:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
             raise EplabError(f"--set takes key=value, got {shown(item)}")
-        out[key.strip()] = parse_value(value.strip())
+        out[key.strip()] = parse_value(value.strip(), f"--set {shown(key.strip())}")
     return out
 
 

@@ -181,10 +181,13 @@ def snapshot(file: Path, out: Path, size: str = SNAPSHOT_SIZE, timeout: float = 
                               start_new_session=True)  # fmt: skip
     try:
         _, stderr = viewer.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
+    except BaseException as e:  # a timeout, or an interrupt: the viewer and its X server end with us
         os.killpg(viewer.pid, signal.SIGKILL)
         viewer.communicate()
-        raise EplabError(f"the viewer did not finish the snapshot within {timeout:g} s") from None
+        tmp.unlink(missing_ok=True)
+        if isinstance(e, subprocess.TimeoutExpired):
+            raise EplabError(f"the viewer did not finish the snapshot within {timeout:g} s") from None
+        raise
     if viewer.returncode != 0 or not tmp.is_file() or tmp.stat().st_size == 0:
         tmp.unlink(missing_ok=True)
         last = (stderr.strip().splitlines() or ["no output"])[-1]

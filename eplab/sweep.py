@@ -110,15 +110,19 @@ def compute(point: Point, report):
         return api.run(str(recipe), progress=progress, **json.loads(point.overrides))
 
 
-def plan(recipe: str, grid: dict[str, list], overrides: dict[str, Any]) -> tuple[recipes.Recipe, dict, list[Point]]:
+def plan(recipe: str, grid: dict[str, list], overrides: dict[str, Any],
+         max_points: int = recipes.MAX_POINTS) -> tuple[recipes.Recipe, dict, list[Point]]:  # fmt: skip
     """The recipe, its grid (default: the recipe's [sweep]) and the points, every one checked
-    as `eplab run` checks its parameters, before any runs."""
+    as `eplab run` checks its parameters, before any runs; at most max_points of them."""
     r = recipes.load(recipe)
     if r.study.cluster:
         raise EplabError(f"study {r.study.name} runs tasks of its own: sweep it through its own parameters")
     grid = grid or r.sweep
     if not grid:
         raise EplabError(f"{r.name}: no --grid given and the recipe declares no [sweep]")
+    count = math.prod(len(v) for v in grid.values())
+    if count > max_points:
+        raise EplabError(f"the grid has {count} points, more than {max_points}: raise --max-points to run them all")
     clash = sorted(set(grid) & set(overrides))
     if clash:
         raise EplabError(f"{clash[0]} is both swept (--grid) and set")

@@ -43,7 +43,10 @@ UNGUARDED = 'a script that runs eplab on workers must do so under `if __name__ =
 SCHEDULER_ENV = "EPLAB_SCHEDULER"
 CONNECT_S = 10  # how long a scheduler has to answer
 log = logging.getLogger(__name__)
-ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):\d{1,5}$")
+ADDRESS = re.compile(r"(?P<scheme>[a-z]+)://(?P<host>\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):(?P<port>\d{1,5})")
+SCHEMES = ("tcp", "tls")
+# what a tls:// client needs from dask's configuration (distributed.comm.tls, or DASK_DISTRIBUTED__COMM__TLS__...)
+TLS_SETTINGS = ("ca-file", "client.cert")
 
 
 def task_id(task) -> str:
@@ -89,8 +92,23 @@ class TaskCache:
 def scheduler_address(scheduler: str | None) -> str | None:
     """The scheduler to use: the one given, else $EPLAB_SCHEDULER, else None (a local cluster)."""
     scheduler = scheduler or os.environ.get(SCHEDULER_ENV) or None
-    if scheduler is not None and not ADDRESS.match(scheduler):
-        raise EplabError(f"scheduler {shown(scheduler)} is not an address like tcp://HOST:PORT")
+    if scheduler is None:
+        return None
+    if scheduler != scheduler.strip():
+        raise EplabError(f"scheduler {shown(scheduler)} has stray whitespace")
+    found = ADDRESS.fullmatch(scheduler)
+    if found is None or found["scheme"] not in SCHEMES:
+        raise EplabError(f"scheduler {shown(scheduler)} is not an address like tcp://HOST:PORT or tls://HOST:PORT")
+    if not 1 <= int(found["port"]) <= 65535:
+        raise EplabError(f"scheduler {scheduler}: port {found['port']} is outside 1..65535")
+    if found["scheme"] == "tls":
+        import dask.config
+
+        missing = [k for k in TLS_SETTINGS if not dask.config.get(f"distributed.comm.tls.{k}", None)]
+        if missing:
+            names = ", ".join(f"distributed.comm.tls.{k}" for k in missing)
+            raise EplabError(f"scheduler {scheduler}: a tls:// scheduler needs dask's TLS settings, missing: {names} "
+                             "(in dask's configuration, or as DASK_DISTRIBUTED__COMM__TLS__... variables)")  # fmt: skip
     return scheduler
 
 
@@ -160,6 +178,10 @@ def cluster(workers: int, scheduler: str | None = None):
                 client = stack.enter_context(Client(scheduler, timeout=CONNECT_S))
             except (OSError, TimeoutError) as e:
                 raise ClusterError(f"scheduler {scheduler}: no answer within {CONNECT_S} s ({e})") from None
+            except TypeError as e:  # distributed's word for TLS settings it cannot use
+                if not scheduler.startswith("tls://"):
+                    raise
+                raise ClusterError(f"scheduler {scheduler}: dask's TLS settings do not work ({shown(str(e))})") from None
         plugin = type("EplabSetup", (_Setup, WorkerPlugin), {})(list(USER.values()))
         client.register_plugin(plugin, name="eplab")
         yield client

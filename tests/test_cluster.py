@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 from distributed import Client
-from helpers import eplab, start
+from helpers import eplab, eplab_process, start
 from rerun.chunk import RrdReader
 
 from eplab.tasks import TaskCache, run_tasks
@@ -119,7 +119,8 @@ def test_a_scheduler_gone_mid_run_keeps_the_finished_tasks(scheduler, tmp_path):
 
 def test_scheduler_addresses_that_are_not_one_or_answer_nothing(tmp_path):
     p = eplab(*FIT, "--scheduler", "banana", "--out", str(tmp_path))
-    assert p.returncode == 2 and p.stderr.strip() == "eplab: error: scheduler 'banana' is not an address like tcp://HOST:PORT"
+    assert p.returncode == 2 and p.stderr.strip() == ("eplab: error: scheduler 'banana' is not an address like "
+                                                      "tcp://HOST:PORT or tls://HOST:PORT")
     p = eplab(*FIT, "--set", "eps=[0.05]", "--set", "cache=", "--scheduler", f"tcp://127.0.0.1:{free_port()}",
               "--out", str(tmp_path))  # fmt: skip
     assert p.returncode == 4 and "no answer within" in p.stderr and "Traceback" not in p.stderr, p.stderr
@@ -182,3 +183,43 @@ def test_a_result_lost_with_the_scheduler_is_not_counted_as_a_failed_task(schedu
     done, lost = run_tasks(sleep_until, tasks, TaskCache(""), workers=2, scheduler=address, keep=kill_at_first)
     assert lost is not None and "lost the scheduler" in lost
     assert 1 <= len(done) < 4 and not any(v.get("crashed") for v in done.values()), done
+
+
+@pytest.fixture
+def tls_scheduler(tmp_path):
+    """A `dask scheduler` and a `dask worker` speaking TLS on 127.0.0.1, with certificates of a
+    test CA (trustme), and the client's settings as dask reads them from the environment."""
+    trustme = pytest.importorskip("trustme")
+    ca = trustme.CA()
+    ca.cert_pem.write_to_path(tmp_path / "ca.pem")
+    ca.issue_cert("127.0.0.1").private_key_and_cert_chain_pem.write_to_path(tmp_path / "server.pem")
+    ca.issue_cert("eplab").private_key_and_cert_chain_pem.write_to_path(tmp_path / "client.pem")
+    tls = ["--tls-ca-file", str(tmp_path / "ca.pem"), "--tls-cert", str(tmp_path / "server.pem"),
+           "--tls-key", str(tmp_path / "server.pem")]  # fmt: skip
+    port = free_port()
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    procs = [subprocess.Popen([DASK, "scheduler", "--protocol", "tls", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard", *tls], **quiet)]  # fmt: skip
+    procs.append(subprocess.Popen([DASK, "worker", f"tls://127.0.0.1:{port}", "--nthreads", "1", "--no-dashboard",
+                                   "--host", "127.0.0.1", *tls], **quiet))  # fmt: skip
+    env = {**os.environ, "DASK_DISTRIBUTED__COMM__TLS__CA_FILE": str(tmp_path / "ca.pem"),
+           "DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT": str(tmp_path / "client.pem")}  # fmt: skip
+    yield f"tls://127.0.0.1:{port}", env
+    for p in procs:
+        p.kill()
+        p.wait()
+
+
+def test_a_tls_scheduler_runs_the_sweep_with_dasks_own_tls_settings(tls_scheduler, tmp_path):
+    address, env = tls_scheduler
+    args = ["sweep", "energy-drift", "--grid", "dt=0.1,0.05", "--methods", "si", "--set", "t_end=100.0", "--json"]
+    local = eplab(*args, "--out", str(tmp_path / "local"))
+    remote = eplab_process(*args, "--scheduler", address, "--out", str(tmp_path / "remote"), env=env)
+    assert local.returncode == remote.returncode == 0, remote.stderr
+    here, there = (json.loads(p.stdout)["points"] for p in (local, remote))
+    assert [p["methods"]["si"]["max_abs_energy_error"] for p in here] == [
+        p["methods"]["si"]["max_abs_energy_error"] for p in there]
+    # without the settings: one line naming what is missing, before any wait
+    bare = {k: v for k, v in env.items() if not k.startswith("DASK_DISTRIBUTED__COMM__TLS")}
+    p = eplab_process(*args, "--scheduler", address, "--out", str(tmp_path / "bare"), env=bare)
+    assert p.returncode == 2 and "missing: distributed.comm.tls.ca-file" in p.stderr and len(p.stderr.splitlines()) == 1

@@ -1,9 +1,6 @@
 """Nothing lost: concurrent runs, full disks, killed writers, and files that are not what they say."""
 
-import contextlib
-import io
 import json
-import logging
 import os
 import re
 import shutil
@@ -99,7 +96,8 @@ def test_a_write_failure_inside_rerun_is_one_line(tmp_path, monkeypatch, capsys)
         raise RuntimeError("File-writer thread shut down prematurely")
 
     monkeypatch.setattr(rr.RecordingStream, "flush", stopped)
-    code, out, err = run_in_process(["run", "energy-drift", *QUICK, "--out", str(tmp_path)])
+    r = eplab("run", "energy-drift", *QUICK, "--out", str(tmp_path))
+    code, out, err = r.returncode, r.stdout, r.stderr
     assert code == cli.WRITE_FAILED
     one_error_line(err, "cannot write the recording")
     assert "max_abs_energy_error" in out
@@ -186,7 +184,16 @@ RECIPE_FILES = {
     "parameters not a table": ('study = "energy-drift"\nparameters = 3', "[parameters] must be a table"),
     "an unknown study": ('study = "chaos"', "'study' must be one of"),
     "an unknown parameter": ('study = "energy-drift"\n[parameters]\ncolour = 1', "unknown parameter 'colour'"),
-    "a value of the wrong type": ("shipped", "dt must be float"),
+    "a value of the wrong type": (("shipped", r"(?m)^dt = .*$", 'dt = "fast"'), "dt must be float"),
+    # sizes: a 5 MB value is quoted in a line, a deep nesting refused before it recurses
+    "a huge bad value": ('study = "energy-drift"\n[parameters]\nresonance = "' + "9" * 5_000_000 + '"',
+                         "more than a recipe's 1048576"),
+    "a huge bad value that fits": (("shipped", r"(?m)^model = .*$", 'model = "' + "x" * 500_000 + '"'),
+                                   "must be one of"),
+    "a value nested too deeply": ('study = "energy-drift"\n[parameters]\nmethods = ' + "[" * 100_000 + "]" * 100_000,
+                                  "nested too deeply"),
+    "a value nested deeper than a parameter": ('study = "energy-drift"\n[parameters]\nmethods = [[[["si"]]]]',
+                                               "nested more than 3 deep"),
 }
 
 
@@ -196,33 +203,21 @@ def test_a_bad_recipe_file_is_one_line(kind, tmp_path):
     path = tmp_path / "recipe.toml"
     if content == "dir":
         path.mkdir()
-    elif content == "shipped":  # energy-drift's recipe with one value of the wrong type
-        text = recipes.available()["energy-drift"].read_text()
-        path.write_text(re.sub(r"(?m)^dt = .*$", 'dt = "fast"', text))
+    elif isinstance(content, tuple):  # energy-drift's recipe with one bad value
+        _, line, bad = content
+        path.write_text(re.sub(line, lambda _: bad, recipes.available()["energy-drift"].read_text()))
     elif isinstance(content, bytes):
         path.write_bytes(content)
     elif content is not None:
         path.write_text(content)
-    code, _, err = run_in_process(["run", str(path), "--out", str(tmp_path / "out")])
+    r = eplab("run", str(path), "--out", str(tmp_path / "out"))
+    code, _, err = r.returncode, r.stdout, r.stderr
     assert code == 2
     one_error_line(err, message)
+    assert len(err) < 400  # the bad value quoted on one short line
 
 
 # ---------------------------------------------------------------- the command line, at random
-
-
-def run_in_process(argv: list[str]) -> tuple[int, str, str]:
-    """eplab's main() as the console script runs it: (exit code, stdout, stderr)."""
-    out, err = io.StringIO(), io.StringIO()
-    old, sys.argv = sys.argv, ["eplab", *argv]
-    handlers = list(logging.getLogger("eplab").handlers)
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), pytest.raises(SystemExit) as stop:
-            cli.main()
-    finally:
-        sys.argv = old
-        logging.getLogger("eplab").handlers[:] = handlers
-    return stop.value.code, out.getvalue(), err.getvalue()
 
 
 # every other key: dt and t_end are drawn below, where they are kept short
@@ -262,7 +257,8 @@ def command_lines(draw):
 def test_any_command_line_ends_in_a_verified_recording_or_one_line(argv, tmp_path_factory):
     """Exit 0 and a recording that reads back, or exit 2 and one line: never a traceback."""
     out_dir = tmp_path_factory.mktemp("random")
-    code, _, err = run_in_process([*argv, "--out", str(out_dir)])
+    r = eplab(*argv, "--out", str(out_dir))
+    code, _, err = r.returncode, r.stdout, r.stderr
     assert code in (0, 2), (argv, code, err)
     event(f"exit {code}")
     if code == 2:
@@ -272,3 +268,78 @@ def test_any_command_line_ends_in_a_verified_recording_or_one_line(argv, tmp_pat
     assert "Traceback" not in err
     (path,) = out_dir.iterdir()
     assert review.read(path).summary["recipe"] == argv[1]
+
+
+@pytest.fixture(scope="module")
+def a_short_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("recorded")
+    p = eplab("run", "energy-drift", "--t-end", "1000", "--dt", "0.05", "--out", str(out), "--json")
+    assert p.returncode == 0, p.stderr
+    return Path(json.loads(p.stdout)["recording"])
+
+
+def descendants(pid: int) -> set[int]:
+    """The process's children, theirs, and so on, as the kernel lists them now."""
+    found, todo = set(), [pid]
+    while todo:
+        parent = todo.pop()
+        path = Path(f"/proc/{parent}/task/{parent}/children")
+        kids = {int(k) for k in path.read_text().split()} if path.exists() else set()
+        todo += list(kids - found)
+        found |= kids
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] not in "ZX"  # a zombie is gone
+    except (FileNotFoundError, IndexError):
+        return False
+
+
+COMMANDS = {  # each command, with what it writes into the output folder `out`
+    "run": lambda rec, out: ["run", "energy-drift", "--dt", "0.05", "--out", str(out)],
+    "sweep": lambda rec, out: ["sweep", "energy-drift", "--grid", "dt=0.1,0.05", "--set", "t_end=2000.0", "--out", str(out)],
+    "deps-fit": lambda rec, out: ["run", "deps-fit", "--set", "resonances=4:1", "--set", "eps=[0.04, 0.05, 0.06]",
+                                  "--set", "fit_points=3", "--set", f"cache={out / 'cache'}", "--out", str(out)],
+    "figure": lambda rec, out: ["figure", str(rec), "-o", str(out / "f.pdf")],
+    "report": lambda rec, out: ["report", str(rec), "-o", str(out / "bundle"), "--snapshot-size", "320x180"],
+    "snapshot": lambda rec, out: ["snapshot", str(rec), "-o", str(out / "s.png"), "--size", "320x180"],
+    "compare": lambda rec, out: ["compare", str(rec), str(rec), "-o", str(out / "c.rrd")],
+    "replay": lambda rec, out: ["replay", str(rec)],
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [0.3, 1.5, 4.0], ids=["importing", "starting", "working"])
+@pytest.mark.parametrize("command", list(COMMANDS))
+def test_sigterm_keeps_what_was_computed_and_leaves_nothing_behind(command, delay, a_short_run, tmp_path):
+    # SIGTERM (a batch system's, or timeout's) at three moments: while Python imports, while the
+    # command sets up (a cluster, the viewer), while it works. The command ends with one line and
+    # 143, or finishes first with 0; either way no temporary file or folder is left in its
+    # folder, and no process it started outlives it.
+    if command == "snapshot" and shutil.which("xvfb-run") is None:
+        pytest.skip(f"needs xvfb-run and Mesa ({review.SNAPSHOT_PACKAGES}); CI installs them")
+    out = tmp_path / "out"
+    out.mkdir()
+    p = start(*COMMANDS[command](a_short_run, out))
+    seen: set[int] = set()
+    deadline = time.monotonic() + delay
+    while time.monotonic() < deadline and p.poll() is None:
+        seen |= descendants(p.pid)
+        time.sleep(0.05)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode in (0, 143) and "Traceback" not in err, err
+    if p.returncode == 143:
+        assert err.strip().splitlines()[-1].startswith("eplab: interrupted by SIGTERM"), err
+    left = [f.name for f in out.rglob("*") if f.name.startswith(".") and ".cache" not in f.parts[:-1]
+            and f.name != ".cache"]  # the sweep's cache of finished points is kept on purpose
+    assert left == [], left
+    time.sleep(0.5)  # what it killed, the kernel reaps
+    assert [pid for pid in seen if alive(pid)] == []
+    for f in out.glob("*.rrd"):  # what was written is whole: a complete or a partial run, or a comparison
+        if command == "compare":
+            assert review.check_recording(f).recordings()
+        else:
+            assert review.read(f).summary["status"] in ("complete", "partial")

@@ -136,9 +136,24 @@ def test_an_interrupted_sweep_keeps_its_points_and_resumes(tmp_path):
     (["--grid", "dt=0.1", "--workers", "-1"], "--workers -1 must be 0"),
     (["--grid", "dt=0.1", "--scheduler", "banana"], "is not an address like tcp://HOST:PORT"),
     ([], "no --grid given and the recipe declares no [sweep]"),
+    # grids: an empty one, or a key twice, is refused (its values are given once, together)
+    (["--grid", "dt=[]"], "--grid dt=[] has no values"),
+    (["--grid", "dt=0.1", "--grid", "dt=0.05"], "--grid dt is given twice"),
+    # a grid's size is checked before its points are planned: 10^6 of them fail at once
+    (["--grid", f"dt={list(range(1, 1001))}", "--grid", f"eps={[0.001 * k for k in range(1, 1001)]}"],
+     "the grid has 1000000 points, more than 1000: raise --max-points"),
+    (["--grid", "dt=0.1,0.05", "--max-points", "1"], "the grid has 2 points, more than 1"),
+    # addresses are checked whole before any wait: scheme, port range, stray whitespace
+    (["--grid", "dt=0.1", "--scheduler", "tcp://127.0.0.1:99999"], "port 99999 is outside 1..65535"),
+    (["--grid", "dt=0.1", "--scheduler", "tcp://127.0.0.1:8786\n"], "has stray whitespace"),
+    (["--grid", "dt=0.1", "--scheduler", "udp://127.0.0.1:8786"], "is not an address like tcp://HOST:PORT"),
+    (["--grid", "dt=0.1", "--scheduler", "tls://127.0.0.1:8786"], "TLS settings, missing: distributed.comm.tls.ca-file"),
 ])  # fmt: skip
-def test_bad_sweeps_are_one_line_and_exit_2(tmp_path, args, message):
+def test_bad_sweeps_are_one_line_and_exit_2(tmp_path, args, message, monkeypatch):
+    monkeypatch.delenv("DASK_DISTRIBUTED__COMM__TLS__CA_FILE", raising=False)
+    start = time.monotonic()
     p = eplab("sweep", "energy-drift", *args, "--out", str(tmp_path))
+    assert time.monotonic() - start < 5  # refused before anything waits or plans
     assert p.returncode == 2 and message in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert list(tmp_path.glob("*.rrd")) == []
 
