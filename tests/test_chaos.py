@@ -42,7 +42,8 @@ def model31():
     return Model(Resonance.parse("3:1"), 0.45, 8)
 
 
-@pytest.mark.parametrize("method", [METHODS["si"], METHODS["rk4"], METHODS["rk78"], LEAPFROG_321, HEUN],
+@pytest.mark.parametrize("method", [METHODS["si"], METHODS["rk4"], pytest.param(METHODS["rk78"], marks=pytest.mark.slow),
+                                    LEAPFROG_321, HEUN],
                          ids=lambda m: m.name)  # fmt: skip
 def test_the_tangent_map_is_the_derivative_of_the_methods_own_step(model41, method):
     x = model41.in_section(5.0, 1.0, 0.2, "H")
@@ -220,6 +221,7 @@ def test_chaos_map_run_its_recording_and_json(tmp_path):
     assert len(megno_axes.lines) == 2 * 6  # the separatrices: outer and inner of 3:1's six islands
 
 
+@pytest.mark.slow
 def test_a_chaos_map_runs_only_what_it_compiled_before_it_started():
     """A first chaos-map compiles each method's tangents, its drawn orbits and the chain's
     section map one per core before the map starts (it used to compile them one at a time in

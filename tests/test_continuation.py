@@ -116,8 +116,8 @@ def test_a_short_continuation_keeps_each_orbits_kind_and_draws_its_branches(tmp_
     """The small case of the 4:3 runs above: 4:1's chain from E0 = 5 to 8, where its elliptic
     and hyperbolic orbits keep their kinds (the first bifurcation is near E0 = 1800); each
     point's multipliers are those of an area-preserving map; the table and figure show them."""
-    p = eplab("run", "continuation", "--set", "resonances=4:1", "--set", "E0_max=8", "--set", "domain_points=0",
-              "--out", str(tmp_path), "--json")  # fmt: skip
+    p = eplab("run", "continuation", "--set", "resonances=4:1", "--set", "model=truncated", "--set", "E0_max=8",
+              "--set", "domain_points=0", "--out", str(tmp_path), "--json")  # fmt: skip
     assert p.returncode == 0, p.stderr
     summary = json.loads(p.stdout)
     r = summary["continuation"]["4:1"]

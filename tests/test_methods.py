@@ -75,7 +75,7 @@ def reference(strong, strong_start):
 @pytest.mark.parametrize(
     "method, dts",
     [(STRANG, (0.04, 0.02)), (SI, (0.08, 0.04)), (Y6, (0.08, 0.04)), (Y8, (0.08, 0.04)), (RK4, (0.04, 0.02)),
-     (dataclasses.replace(RK78, b_hat=None), (0.16, 0.08)), *((METHODS[m], (0.1, 0.05)) for m in
+     pytest.param(dataclasses.replace(RK78, b_hat=None), (0.16, 0.08), marks=pytest.mark.slow), *((METHODS[m], (0.1, 0.05)) for m in
                                                              ("bm4", "bm6", "aba864", "aba1064"))],
     ids=["strang", "si", "yoshida6", "yoshida8", "rk4", "rk78", "bm4", "bm6", "aba864", "aba1064"],
 )

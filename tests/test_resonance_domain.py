@@ -60,6 +60,7 @@ def test_the_4_1_chain_has_four_elliptic_and_four_hyperbolic_points_of_p4(d05):
     assert all(a != b for a, b in zip(kinds, kinds[1:] + kinds[:1]))
 
 
+@pytest.mark.slow
 def test_a_wide_chain_far_from_a_circle_is_found():
     """4:3 at eps = e^-0.5: the chain's points lie at r = 0.75 to 1.33 about the twist's radius
     0.85 on the ray, and all of them are found."""
