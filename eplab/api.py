@@ -134,8 +134,9 @@ def _toml(value) -> str:
 def run(recipe: str | recipes.Recipe, *, progress: Progress | None = None, stop: threading.Event | None = None,
         scheduler: str | None = None, **overrides) -> Result:  # fmt: skip
     """Run a recipe (a shipped name, see `eplab list`, a path to a .toml file, or a
-    recipes.Recipe) with any of its parameters overridden, as `eplab run` does. `methods` may hold your own Composition or
-    RungeKutta beside names: it is registered under its name (eplab.methods.register).
+    recipes.Recipe) with any of its parameters overridden, as `eplab run` does. `methods` may
+    hold your own Composition or RungeKutta beside names: it is registered under its name
+    (eplab.methods.register).
 
     progress(method, fraction) is called as the integrators advance; setting `stop` ends
     them at their next chunk (the result is then partial). scheduler: the address of a dask
@@ -152,7 +153,8 @@ def run(recipe: str | recipes.Recipe, *, progress: Progress | None = None, stop:
     """
     arguments.instance("recipe", recipe, (str, recipes.Recipe), "a recipe's name or path, or a recipes.Recipe")
     if progress is not None and not callable(progress):
-        raise arguments.ArgumentTypeError(f"progress must be a function (method, fraction), got {arguments.shown(progress)}")
+        raise arguments.ArgumentTypeError(f"progress must be a function (method, fraction), "
+                                          f"got {arguments.shown(progress)}")
     if stop is not None and not callable(getattr(stop, "is_set", None)):
         raise arguments.ArgumentTypeError(f"stop must be a threading.Event, got {arguments.shown(stop)}")
     if scheduler is not None:

@@ -32,7 +32,8 @@ def shown(value) -> str:
     return text if len(text) <= SHOWN else f"{text[: SHOWN - 7]} ...{text[-3:]}"
 
 
-def real(name: str, value, *, positive: bool = False, at_most: float | None = None, below: float | None = None) -> float:
+def real(name: str, value, *, positive: bool = False, at_most: float | None = None,
+         below: float | None = None) -> float:
     """A finite real number (not a bool); positive, at most `at_most`, below `below` if asked."""
     if isinstance(value, bool) or not isinstance(value, Real):
         raise ArgumentTypeError(f"{name} must be a number, got {shown(value)}")

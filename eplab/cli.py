@@ -200,7 +200,8 @@ def sweep(
     scheduler: Annotated[str | None, typer.Option(help="dask scheduler tcp://HOST:PORT "
                                                        "(default $EPLAB_SCHEDULER, else a local cluster)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as one JSON object")] = False,
-    max_points: Annotated[int, typer.Option("--max-points", help="refuse a grid of more points than this")] = recipes.MAX_POINTS,
+    max_points: Annotated[int, typer.Option("--max-points",
+                                            help="refuse a grid of more points than this")] = recipes.MAX_POINTS,
 ) -> None:
     """Run a recipe at every point of a grid, one recording each, and a summary of their metrics."""
     from eplab import outputs

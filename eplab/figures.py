@@ -1,8 +1,9 @@
 """The studies' figures as files (PDF, SVG or PNG), drawn with matplotlib from recordings alone.
 
 Each study draws its own figure (`Study.figure`, in its module; a sweep's is eplab.sweep.draw)
-with the sizes, style and helpers here; `eplab.review.figure` picks the recording's. Sizes fit a journal page: a panel is one column wide
-(3.4 in, 86 mm), a figure of several columns of panels a full page (7.0 in, 178 mm); text 7-8 pt.
+with the sizes, style and helpers here; `eplab.review.figure` picks the recording's. Sizes fit a
+journal page: a panel is one column wide (3.4 in, 86 mm), a figure of several columns of panels
+a full page (7.0 in, 178 mm); text 7-8 pt.
 Axis labels are the paper's symbols. matplotlib is used through its object API with the Agg
 canvas (no pyplot state), and only this module and the studies' drawing functions, when they
 draw, import it: computing never does.
