@@ -11,12 +11,18 @@ import signal
 import sys
 
 
+class Interrupted(BaseException):
+    """Ctrl-C or SIGTERM, unwinding the command. Not KeyboardInterrupt: CPython marks a
+    KeyboardInterrupt that passes through exec() of a string (namedtuple and dataclass code do
+    so on import) as unhandled, and then ends the process by SIGINT whatever exit code it chose."""
+
+
 def main() -> None:
     received: list[int] = []
 
     def interrupted(signum, frame):
         received.append(signum)
-        raise KeyboardInterrupt
+        raise Interrupted
 
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, interrupted)
@@ -24,12 +30,11 @@ def main() -> None:
         from eplab import cli
 
         cli.main()
-    except KeyboardInterrupt:
+    except Interrupted:
         pass
     except SystemExit:
         if not received:  # the command's own exit, an interrupted run's included
             raise
-    # typer ends an interrupted command with exit code 130 whatever the signal was: say which it was
     signum = received[-1] if received else signal.SIGINT
     print(f"eplab: interrupted by {signal.Signals(signum).name}", file=sys.stderr)
     sys.exit(128 + signum)
