@@ -330,7 +330,9 @@ def test_sigterm_keeps_what_was_computed_and_leaves_nothing_behind(command, dela
         time.sleep(0.05)
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=120)
-    assert p.returncode in (0, 143) and "Traceback" not in err, err
+    # -15: the signal's default action, before Python ran eplab's first line or after the command
+    # had finished and the interpreter was shutting down: nothing half-done either way
+    assert p.returncode in (0, 143, -signal.SIGTERM) and "Traceback" not in err, err
     if p.returncode == 143:
         assert err.strip().splitlines()[-1].startswith("eplab: interrupted by SIGTERM"), err
     left = [f.name for f in out.rglob("*") if f.name.startswith(".") and ".cache" not in f.parts[:-1]
