@@ -37,7 +37,7 @@ nav:
   - Getting started: getting-started.md
   - Studies:
       - The paper's studies: paper-studies.md
-      - The resonance domain: resonance-domain.md
+      - The resonance domain: deps-fit.md
       - The law on the whole family: family-law.md
       - Full against truncated: full-vs-truncated.md
       - Continuation: continuation.md

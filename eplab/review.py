@@ -176,7 +176,7 @@ def snapshot(file: Path, out: Path, size: str = SNAPSHOT_SIZE, timeout: float = 
            "--port", "auto",
            "--screenshot-to", str(tmp), "--window-size", size, str(file)]  # fmt: skip
     env = {**os.environ, "CI": "true", "RUST_LOG": "error"}  # CI: no analytics, no first-run banner
-    # a session of its own, so that a timeout ends the viewer and the X server, not only xvfb-run
+    # a process group of its own, so that a timeout ends the viewer and the X server, not only xvfb-run
     viewer = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                               start_new_session=True)  # fmt: skip
     try:

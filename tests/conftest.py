@@ -4,7 +4,7 @@ import tempfile
 import numpy as np
 import pytest
 
-# keep compiled kernels of a test session in one place, away from the user's cache when asked
+# keep the compiled kernels of a test run in one place, away from the user's cache when asked
 os.environ.setdefault("EPLAB_CACHE_DIR", os.path.join(tempfile.gettempdir(), "eplab-test-cache"))
 
 from eplab.model import Model, Resonance
