@@ -31,7 +31,7 @@ import numpy as np
 from eplab import recipes
 from eplab.integration import Probe, integrate, integrate_ensemble
 from eplab.methods import METHODS
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 from eplab.studies import energy_drift, error_vs_time
 
 TARGET_NS = {"si": 60, "rk4": 30, "rk78": 160}
@@ -42,7 +42,7 @@ import numpy as np
 from eplab.analysis.section_map import SectionMap
 from eplab.integration import Probe, integrate, integrate_ensemble
 from eplab.methods import METHODS
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 name, driver = sys.argv[1:]
 model = Model(Resonance.parse("4:1"), 0.05, 5)
 X = np.array([model.in_section(5.0, phi, 0.0) for phi in (1.0, 1.5)])

@@ -26,7 +26,7 @@ from bench_core import machine
 from eplab import flows
 from eplab.integration import flow_rows
 from eplab.methods import METHODS
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 
 CALLS = {
     "H1": ("s = flows.kick_flow(kick, table[{k}, 1], s, c)", "flows.kick_block(kick, table[{k}, 1], Z, Phi, P_z, P_phi, c)"),

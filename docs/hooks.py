@@ -22,6 +22,8 @@ def _stages(method) -> str:
         return f"{len(method.flows)} flows, {kicks} kicks"
     if isinstance(method, RungeKutta):
         return f"{method.stages} stages" + (", embedded pair" if method.adaptive else "")
+    if method.family == "collocation":
+        return f"{method.stages} implicit stages, iterated"
     return "scipy's own"
 
 

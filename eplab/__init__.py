@@ -1,4 +1,4 @@
-"""eplab: a numerical laboratory for the elastic pendulum at higher-order resonance.
+"""eplab: a numerical laboratory for Hamiltonian systems near resonance, the elastic pendulum first.
 
 The public API (eplab.api), loaded on first use so that `import eplab` stays cheap:
 
@@ -8,11 +8,13 @@ The public API (eplab.api), loaded on first use so that `import eplab` stays che
     resonance_domain(resonance, eps, ...)     d_eps of one resonance at one eps
     chaos(method, points, t_end, ...)         MEGNO, FLI, Lyapunov exponent of section points
     paper_model(resonance, eps, degree)       a truncated Model
+    model(H, q, p, ...)                       a system from its Hamiltonian, for every call above
     EplabError                                what bad input raises, with a one-line message
 """
 
 __version__ = "0.1.0"
-__all__ = ["EplabError", "Orbit", "Result", "chaos", "integrate", "paper_model", "resonance_domain", "run", "section"]
+__all__ = ["EplabError", "Orbit", "Result", "chaos", "integrate", "model", "paper_model", "resonance_domain", "run",
+           "section"]
 
 
 def __getattr__(name: str):

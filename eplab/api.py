@@ -16,14 +16,16 @@ from typing import Any
 import numpy as np
 
 from eplab import arguments, outputs, recipes, tasks
+from eplab.engine import Engine
 from eplab.errors import EplabError, WriteError
 from eplab.integration import Probe, check_run, integrate_ensemble
 from eplab.methods import get_method, register
 from eplab.methods.base import Composition, RungeKutta
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 from eplab.provenance import provenance
 from eplab.studies import report_table
 from eplab.studies.base import Progress, StudyResult, summary
+from eplab.system import System
 
 # the paper's model of its figures: 4:1 at eps = 0.05, truncated at N = 5
 PAPER_RESONANCE, PAPER_EPS = "4:1", 0.05
@@ -181,12 +183,54 @@ class Orbit:
     largest |H - H(0)| over every step it took."""
 
     times: np.ndarray  # (k,)
-    states: np.ndarray  # (k, 4): (Z, Phi, P_z, P_phi) at each time
-    final: np.ndarray  # (4,) at t
+    states: np.ndarray  # (k, 2 d): (Z, Phi, P_z, P_phi), or a system's (q..., p...), at each time
+    final: np.ndarray  # (2 d,) at t
     t: float  # where the orbit ended: t_end, or where it left finite values
     status: str  # complete, nonfinite, step_underflow
     steps: int
     max_energy_error: float
+
+
+def model(hamiltonian, q, p, *, parameters: dict | None = None, section=None, direction: int = 1,
+          name: str = "model", splitting: str = "auto") -> System:
+    """A system from its Hamiltonian: a sympy expression in the coordinates q and momenta p
+    (lists of sympy symbols, as many of each), the state laid out (q..., p...). Every other
+    symbol of H is a parameter, given a value in `parameters` ({symbol or its name: value});
+    parameters stay symbols in the compiled code, so a new value compiles nothing.
+
+    section: the Poincare section g(q, p) = 0 (default q[0] = 0), crossed with dg/dt of the
+    sign of `direction`. splitting: how the compositions split H (eplab.system): "rotation"
+    (uncoupled oscillators plus shears), "kinetic" (T(p) plus shears) or "auto", the first
+    that fits.
+
+    Examples:
+        >>> import sympy as sp
+        >>> x, y, px, py = sp.symbols("x y p_x p_y")
+        >>> hh = model((px**2 + py**2)/2 + (x**2 + y**2)/2 + x**2*y - y**3/3, q=[x, y], p=[px, py])
+        >>> [part.name for part in hh.splitting.parts]
+        ['rotation', 'kick']
+    """
+    import sympy as sp
+
+    arguments.text("name", name)
+    if not isinstance(q, (list, tuple)) or not isinstance(p, (list, tuple)):
+        raise arguments.ArgumentTypeError(f"q and p must be lists of sympy symbols, got {arguments.shown(q)} and "
+                                          f"{arguments.shown(p)}")  # fmt: skip
+    if parameters is not None and not isinstance(parameters, dict):
+        raise arguments.ArgumentTypeError(f"parameters must be a dict {{symbol: value}}, got {arguments.shown(parameters)}")
+    free = {str(s): s for s in getattr(hamiltonian, "free_symbols", ())}
+    given = []
+    for key, value in (parameters or {}).items():
+        symbol = free.get(key) if isinstance(key, str) else key
+        if not isinstance(symbol, sp.Symbol):
+            raise arguments.ArgumentValueError(f"parameter {arguments.shown(key)} is no symbol of H")
+        given.append((symbol, arguments.real(f"parameter {key}", value)))
+    given.sort(key=lambda item: str(item[0]))
+    if section is not None and not isinstance(section, sp.Expr):
+        raise arguments.ArgumentTypeError(f"section must be a sympy expression g(q, p), got {arguments.shown(section)}")
+    if isinstance(direction, bool) or direction not in (1, -1):
+        raise arguments.ArgumentValueError(f"direction must be +1 or -1, got {arguments.shown(direction)}")
+    return System(name, hamiltonian, tuple(q), tuple(p), tuple(given), section, int(direction), splitting)
 
 
 def paper_model(resonance: str = PAPER_RESONANCE, eps: float = PAPER_EPS, degree: int = 0) -> Model:
@@ -217,7 +261,8 @@ def method_of(method) -> Composition | RungeKutta:
 
 def integrate(method, x0, t_end: float, *, dt: float | None = None, model: Model | None = None, times=(),
               rtol: float = 1e-12, atol: float = 1e-12) -> Orbit | list[Orbit]:  # fmt: skip
-    """Integrate x0 = (Z, Phi, P_z, P_phi), or the rows of an (n, 4) array, from t = 0 to t_end.
+    """Integrate x0 = (Z, Phi, P_z, P_phi), or the rows of an (n, 4) array, from t = 0 to t_end;
+    on a system of eplab.model, x0 = (q..., p...).
 
     method: a name ("si", "rk4", "rk78", ...) or your own Composition or RungeKutta; dt for the
     fixed-step ones, rtol/atol for the adaptive ones. model: default the paper's 4:1 model at
@@ -233,13 +278,18 @@ def integrate(method, x0, t_end: float, *, dt: float | None = None, model: Model
         True
     """
     method = method_of(method)
-    X = arguments.rows("x0", x0, 4, at_most=MAX_ORBITS)
+    model = _model(model)
+    X = arguments.rows("x0", x0, _dimension(model), at_most=MAX_ORBITS)
     t_end = arguments.real("t_end", t_end, positive=True)
     dt, rtol, atol = _steps(method, dt, rtol, atol)
-    model = _model(model)
     times = _times(times, t_end)
     check_run(method, t_end, dt, math.inf)  # a step count that fits, before anything compiles
     samples = np.unique(np.append(np.asarray(times, dtype=float), t_end))
+    if isinstance(model, System):
+        run = Engine(model, method).integrate(X, t_end, dt=dt, rtol=rtol, atol=atol, times=samples)
+        out = [Orbit(samples, run.sampled[i], run.X[i].copy(), run.t(i), run.status(i, t_end),
+                     int(run.orbit[i]["accepted"]), float(run.orbit[i]["max_energy_error"])) for i in range(len(X))]  # fmt: skip
+        return out[0] if np.ndim(x0) == 1 else out
     orbits = integrate_ensemble(model, method, X, t_end, dt=dt, rtol=rtol, atol=atol,
                                 probe=Probe("energy", bins=1, samples=samples))  # fmt: skip
     out = [Orbit(samples, tr.sampled, tr.state, tr.t, tr.status, tr.steps, float(np.nanmax(np.abs(tr.envelope))))
@@ -250,7 +300,8 @@ def integrate(method, x0, t_end: float, *, dt: float | None = None, model: Model
 def section(method, points, returns: int, *, dt: float = 0.05, E0: float = 5.0, model: Model | None = None) -> np.ndarray:
     """The first `returns` returns of the points (phi, p_phi) of Sigma = {z = 0, p_z > 0} on
     H = E0 under the method's own map: an array (points, returns, 2), NaN where an orbit
-    stopped. model: default the paper's 4:1 model at eps = 0.05.
+    stopped. model: default the paper's 4:1 model at eps = 0.05; on a system of eplab.model
+    the section q[0] = 0, points and returns in the other coordinates (q[1:]..., p[1:]...).
 
     Examples:
         >>> P = section("si", [[1.0, 0.0]], 20)
@@ -260,21 +311,25 @@ def section(method, points, returns: int, *, dt: float = 0.05, E0: float = 5.0, 
     from eplab.analysis.section_map import SectionMap
 
     method = method_of(method)
-    points = arguments.rows("points", points, 2, at_most=MAX_ORBITS)
+    model = _model(model)
+    points = arguments.rows("points", points, _dimension(model) - 2, at_most=MAX_ORBITS)
     returns = arguments.whole("returns", returns, at_least=1, at_most=MAX_VALUES // len(points))
     dt = arguments.real("dt", dt, positive=True)
-    E0 = arguments.real("E0", E0, positive=True)
-    P = SectionMap(_model(model), method, dt, E0)
+    E0 = arguments.real("E0", E0, positive=isinstance(model, Model))
+    if isinstance(model, System):
+        return _system_section(model, method, points, returns, dt, E0)
+    P = SectionMap(model, method, dt, E0)
     states = P.lift(points)
     return P.advance(states, returns)[0]
 
 
-def chaos(method, points, t_end: float, *, dt: float | None = 0.05, E0: float = 5.0, model: Model | None = None,
-          direction=(1.0, 1.0, 1.0, 1.0), rtol: float = 1e-12, atol: float = 1e-12):  # fmt: skip
+def chaos(method, points, t_end: float, *, dt: float | None = 0.05, E0: float = 5.0, model: Model | System | None = None,
+          direction=None, rtol: float = 1e-12, atol: float = 1e-12):  # fmt: skip
     """MEGNO <Y>, FLI and the largest Lyapunov exponent of the orbits from the points (phi,
     p_phi) of Sigma on H = E0, with the method's own tangent map (eplab.analysis.chaos.
     Indicators). An embedded pair steps under rtol and atol. model: default the paper's 4:1
-    model at eps = 0.05.
+    model at eps = 0.05; on a system of eplab.model, points as for `section`. direction: the
+    tangent vector's start before it is put on the energy surface, default all ones.
 
     Examples:
         >>> found = chaos("si", [[1.0, 0.0]], 1000.0)
@@ -285,26 +340,50 @@ def chaos(method, points, t_end: float, *, dt: float | None = 0.05, E0: float = 
     from eplab.analysis.section_map import lift
 
     method = method_of(method)
-    points = arguments.rows("points", points, 2, at_most=MAX_ORBITS)
+    model = _model(model)
+    D = _dimension(model)
+    points = arguments.rows("points", points, D - 2, at_most=MAX_ORBITS)
     t_end = arguments.real("t_end", t_end, positive=True)
     dt, rtol, atol = _steps(method, dt, rtol, atol)
-    E0 = arguments.real("E0", E0, positive=True)
-    direction = arguments.rows("direction", direction, 4, at_most=1)[0]
+    E0 = arguments.real("E0", E0, positive=isinstance(model, Model))
+    direction = arguments.rows("direction", (1.0,) * D if direction is None else direction, D, at_most=1)[0]
     if not direction.any():
         raise arguments.ArgumentValueError("direction must not be zero")
-    model = _model(model)
     check_run(method, t_end, dt, math.inf)
-    X = lift(model, E0, points)
+    X = model.lift(points, E0) if isinstance(model, System) else lift(model, E0, points)
     off = np.flatnonzero(~np.all(np.isfinite(X), axis=1))
     if off.size:
-        raise EplabError(f"point {off[0]} {np.asarray(points, dtype=float).reshape(-1, 2)[off[0]].tolist()} is off "
+        raise EplabError(f"point {off[0]} {np.asarray(points, dtype=float).reshape(-1, D - 2)[off[0]].tolist()} is off "
                          f"the level H = {E0:g}")  # fmt: skip
     return indicators(model, method, X, t_end, None if method.adaptive else dt, direction=direction, rtol=rtol,
                       atol=atol)  # fmt: skip
 
 
-def _model(model) -> Model:
-    return paper_model() if model is None else arguments.instance("model", model, Model, "a Model (see paper_model)")
+def _model(model) -> Model | System:
+    if model is None:
+        return paper_model()
+    return arguments.instance("model", model, (Model, System), "a Model (see paper_model) or a system (see model)")
+
+
+def _dimension(model: Model | System) -> int:
+    return model.dimension if isinstance(model, System) else 4
+
+
+def _system_section(system: System, method, points, returns: int, dt: float, E0: float) -> np.ndarray:
+    """section() on a system: its returns to q[0] = 0 in the other coordinates."""
+    if method.adaptive:
+        raise EplabError(f"the section map needs a fixed-step method; {method.name} is adaptive")
+    X = system.lift(points, E0)
+    d = system.degrees
+    out = np.full((len(X), returns, system.dimension - 2), np.nan)
+    live = np.all(np.isfinite(X), axis=1)
+    if live.any():
+        run = Engine(system, method).returns(X[live], returns, dt)
+        rows = run.crossings["state"]
+        kept = np.arange(returns)[None, :] < run.orbit["crossings"][:, None]
+        others = [k for k in range(system.dimension) if k not in (0, d)]
+        out[live] = np.where(kept[:, :, None], rows[:, :, others], np.nan)
+    return out
 
 
 def _steps(method, dt, rtol, atol) -> tuple[float | None, float, float]:

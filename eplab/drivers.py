@@ -66,7 +66,11 @@ METHOD_ENTRIES = {"one_step": (False,), "run_fixed": (False, True), "run_blocks"
 
 @njit(inline="always")
 def finite(s):
-    return math.isfinite(s[0] + s[1] + s[2] + s[3])
+    """Whether every entry of a state tuple is finite: one test of their sum."""
+    total = 0.0
+    for x in s:
+        total += x
+    return math.isfinite(total)
 
 
 # ---------------------------------------------------------------- the model
@@ -290,7 +294,7 @@ def trial(control, h, t, target):
 def error_norm(control, s, new, err):
     """The largest error component over its tolerance atol + rtol |y|."""
     norm = 0.0
-    for q in range(4):
+    for q in range(len(s)):
         e = abs(err[q]) / (control.atol + control.rtol * max(abs(s[q]), abs(new[q])))
         if not e <= norm:  # a NaN too: max() would drop it and call the step exact
             norm = e

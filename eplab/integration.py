@@ -22,7 +22,7 @@ from eplab import drivers, kernels
 from eplab.errors import EplabError
 from eplab.flows import PARTS
 from eplab.methods.base import Composition, RungeKutta, Scipy
-from eplab.model import Model
+from eplab.pendulum import Model
 
 log = logging.getLogger(__name__)
 

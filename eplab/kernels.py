@@ -32,6 +32,7 @@ from functools import cache
 from pathlib import Path
 
 from eplab import drivers, flows
+from eplab.errors import EplabError
 from eplab.methods.base import Composition, RungeKutta
 
 log = logging.getLogger(__name__)
@@ -321,7 +322,8 @@ def method_module(key: int | str, method):
         return model_module(key)
     if isinstance(method, RungeKutta):
         return _runge_kutta_module(key, method)
-    raise TypeError(f"method {method.name!r} is {type(method).__name__}, neither a Composition nor a RungeKutta")
+    raise EplabError(f"{method.name} runs on systems of eplab.model only: the elastic pendulum's kernels take "
+                     "compositions and explicit tableaus")
 
 
 @cache

@@ -7,7 +7,7 @@ import pytest
 # keep the compiled kernels of a test run in one place, away from the user's cache when asked
 os.environ.setdefault("EPLAB_CACHE_DIR", os.path.join(tempfile.gettempdir(), "eplab-test-cache"))
 
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 
 
 @pytest.fixture(scope="session")

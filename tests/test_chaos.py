@@ -24,7 +24,7 @@ from eplab.integration import Probe, integrate, integrate_ensemble, step
 from eplab.kernels import method_module
 from eplab.methods import METHODS, get_method
 from eplab.methods.base import Composition, RungeKutta, strang_flows, tableau_rows
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 from eplab.studies import chaos_map
 from eplab.studies.base import compile_drivers, model_of
 from eplab.studies.chaos_map import map_jobs

@@ -167,7 +167,7 @@ def test_every_shipped_recipe_resolves():
     names = recipes.available()
     assert {"energy-drift", "error-vs-time", "section-4-1", "section-6-1", "section-4-3", "section-3-1",
             "deps-fit"} <= set(names)  # fmt: skip
-    from eplab.model import Resonance
+    from eplab.pendulum import Resonance
 
     for name in names:
         params = recipes.resolve(recipes.load(name))

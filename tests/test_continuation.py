@@ -12,7 +12,7 @@ from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap
 from eplab.analysis.symmetric_orbits import symmetric_orbits
 from eplab.methods import get_method
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 from eplab.studies.continuation import STUDY, start_angle
 
 

@@ -16,7 +16,7 @@ from eplab import kernels
 from eplab.integration import Probe, integrate, on_every_core
 from eplab.methods import METHODS
 from eplab.methods.base import Composition, RungeKutta, compose, tableau_rows
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 
 # Suzuki's fractal composition of the Strang step, fourth order (Phys. Lett. A 146 (1990) 319)
 P = 1.0 / (4.0 - 4.0 ** (1.0 / 3.0))
@@ -95,7 +95,7 @@ PROBE_RUN = textwrap.dedent("""
     from eplab import kernels
     from eplab.integration import Probe, integrate
     from eplab.methods import METHODS
-    from eplab.model import Model, Resonance
+    from eplab.pendulum import Model, Resonance
     model = Model(Resonance.parse("4:1"), 0.05, 5)
     x0 = model.on_h2_surface(5.0, 0.0, 1.55, 0.0)
     si = integrate(model, METHODS["strang"], x0, 5.0, dt=0.05, probe=Probe("energy"))
@@ -110,7 +110,7 @@ PROBE_RUN = textwrap.dedent("""
 # a fresh process that compiles only the model's energy (quicker still), with the same report
 PROBE_ENERGY = textwrap.dedent("""
     import json
-    from eplab.model import Model, Resonance
+    from eplab.pendulum import Model, Resonance
     model = Model(Resonance.parse("4:1"), 0.05, 5)
     energy = model.energy(model.on_h2_surface(5.0, 0.0, 1.55, 0.0))
     entry = model.kernels.energy_rows

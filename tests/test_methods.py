@@ -9,7 +9,7 @@ import pytest
 from eplab.integration import Probe, integrate, step
 from eplab.methods import METHODS
 from eplab.methods.base import Composition
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 
 SI, STRANG, RK4, RK78, Y6, Y8 = (METHODS[n] for n in ("si", "strang", "rk4", "rk78", "yoshida6", "yoshida8"))
 T1 = lambda x: x * np.array([1, -1, 1, -1])

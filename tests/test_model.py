@@ -12,7 +12,7 @@ from eplab import hamiltonian as m
 from eplab.errors import EplabError
 from eplab.integration import Probe, integrate
 from eplab.methods import METHODS
-from eplab.model import NAMED_RESONANCES, Model, Resonance
+from eplab.pendulum import NAMED_RESONANCES, Model, Resonance
 
 Z, Phi, P_z, P_phi, wz, wp = m.Z, m.Phi, m.P_z, m.P_phi, m.w_z, m.w_phi
 R = sp.Rational

@@ -8,7 +8,7 @@ import pytest
 from eplab.analysis.chaos import tangent_map
 from eplab.analysis.normal_mode import instability, swing_trace
 from eplab.methods import get_method
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 
 
 @pytest.mark.parametrize("a", [0.05, 0.1])

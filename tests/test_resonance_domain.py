@@ -17,7 +17,7 @@ from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
 from eplab.kernels import method_module
 from eplab.methods import get_method
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 from eplab.studies import deps_fit
 from eplab.studies.deps_fit import Task, compile_tasks, fit_line, islands, measure
 

@@ -7,7 +7,7 @@ from helpers import eplab
 from eplab.errors import EplabError
 from eplab.integration import Probe, integrate, integrate_ensemble
 from eplab.methods import METHODS
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 
 SI, RK78 = METHODS["si"], METHODS["rk78"]
 SECTION = Probe("energy", bins=10, tail=0.0, section=True)

@@ -25,12 +25,13 @@ from dataclasses import dataclass, replace
 import numba
 import numpy as np
 
-from eplab import drivers
+from eplab import drivers, engine
 from eplab.errors import EplabError
 from eplab.integration import MAX_STEPS, flow_rows
 from eplab.kernels import method_module
 from eplab.methods.base import Composition, RungeKutta
-from eplab.model import Model
+from eplab.pendulum import Model
+from eplab.system import System
 
 DIRECTION = (1.0, 1.0, 1.0, 1.0)  # the default start direction, before it is put on the energy surface
 CHUNK = 1 << 20  # orbit-steps per call, about: progress and a stop between calls
@@ -57,7 +58,7 @@ class Indicators:
     finite: np.ndarray  # (n,) whether the orbit and its tangent stayed finite
 
 
-def tangent_directions(model: Model, X: np.ndarray, direction=DIRECTION) -> np.ndarray:
+def tangent_directions(model: Model | System, X: np.ndarray, direction=DIRECTION) -> np.ndarray:
     """Unit tangent vectors at the states X along `direction` with its component along grad H
     taken out: a vector off the energy surface meets the shear between neighbouring energy
     levels, and |v| grows linearly even at an elliptic periodic orbit."""
@@ -70,8 +71,11 @@ def tangent_directions(model: Model, X: np.ndarray, direction=DIRECTION) -> np.n
     return d / norm[:, None]
 
 
-def _gradient(model: Model, X: np.ndarray) -> np.ndarray:
-    """grad H at each row of X, from Hamilton's equations: f = (H_Pz, H_PPhi, -H_Z, -H_Phi)."""
+def _gradient(model: Model | System, X: np.ndarray) -> np.ndarray:
+    """grad H at each row of X, from Hamilton's equations: f = (H_p, -H_q)."""
+    if isinstance(model, System):
+        f, d = engine.field(model, X), model.degrees
+        return np.column_stack([-f[:, d:], f[:, :d]])
     kernel = model.kernels
     f = np.array([kernel.field_array(x, model.coefficients) for x in X]).reshape(-1, 4)
     return np.column_stack([-f[:, 2], -f[:, 3], f[:, 0], f[:, 1]])
@@ -143,23 +147,21 @@ class TangentRun:
                 progress((float(self.t.min()) - t0) / (t_end - t0))
 
     def indicators(self) -> Indicators:
-        g, t = self.growth, self.t
-        finite = (np.all(np.isfinite(self.X), axis=1) & np.all(np.isfinite(self.V), axis=1)
-                  & np.isfinite(g["megno_sum"]) & (self.counters["status"] == drivers.RUNNING))  # fmt: skip
-        at = np.where(t > 0, t, np.nan)
-        nan = lambda a: np.where(finite, a, np.nan)
-        return Indicators(
-            t=t,
-            steps=self.counters["accepted"].copy() if self.method.adaptive else self.done.copy(),
-            megno=nan(g["megno_sum"] / at),
-            y=nan(2.0 * g["weighted"] / at),
-            fli=nan(g["fli"]),
-            lyapunov=nan(g["log_growth"] / at),
-            log_growth=nan(g["log_growth"]),
-            states=self.X.copy(),
-            tangents=self.V.copy(),
-            finite=finite,
-        )
+        steps = self.counters["accepted"] if self.method.adaptive else self.done
+        return read_off(self.t, steps, self.X, self.V, self.growth, self.counters["status"])
+
+
+def read_off(t, steps, X, V, growth, status) -> Indicators:
+    """The indicators from the tangent vectors' growth records at the times t the orbits reached;
+    NaN where an orbit or its vector left finite values or the orbit stopped."""
+    g = growth
+    finite = (np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(V), axis=1) & np.isfinite(g["megno_sum"])
+              & (status == drivers.RUNNING))  # fmt: skip
+    at = np.where(t > 0, t, np.nan)
+    nan = lambda a: np.where(finite, a, np.nan)
+    return Indicators(t=t, steps=steps.copy(), megno=nan(g["megno_sum"] / at), y=nan(2.0 * g["weighted"] / at),
+                      fli=nan(g["fli"]), lyapunov=nan(g["log_growth"] / at), log_growth=nan(g["log_growth"]),
+                      states=X.copy(), tangents=V.copy(), finite=finite)  # fmt: skip
 
 
 def block_size(n: int) -> int:
@@ -174,10 +176,21 @@ def indicators(model: Model, method, X0, t_end: float, dt: float | None = None, 
     fixed step dt, or for an embedded pair under error control (rtol, atol)."""
     if not method.adaptive:
         steps_of(t_end, dt)
+    if isinstance(model, System):
+        return _system_indicators(model, method, X0, t_end, dt, direction, rtol, atol, progress, stop)
     X0 = np.array(X0, dtype=float).reshape(-1, 4)
     run = TangentRun(model, method, X0, dt, tangent_directions(model, X0, direction), rtol=rtol, atol=atol)
     run.advance(t_end, progress, stop)
     return run.indicators()
+
+
+def _system_indicators(system: System, method, X0, t_end, dt, direction, rtol, atol, progress, stop) -> Indicators:
+    """indicators() on a system of eplab.model, by its engine."""
+    X0 = np.array(X0, dtype=float).reshape(-1, system.dimension)
+    V0 = tangent_directions(system, X0, direction)
+    buf, tangents, t = engine.Engine(system, method).tangents(X0, V0, t_end, dt=dt, rtol=rtol, atol=atol,
+                                                              progress=progress, stop=stop)  # fmt: skip
+    return read_off(t, buf.orbit["accepted"], buf.X, tangents.V, tangents.growth, buf.orbit["status"])
 
 
 def tangent_map(model: Model, method, x, dt: float, steps: int) -> tuple[np.ndarray, np.ndarray]:

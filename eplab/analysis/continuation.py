@@ -30,7 +30,7 @@ from eplab.analysis.periodic_orbits import jacobian
 from eplab.analysis.section_map import SectionMap
 from eplab.analysis.symmetric_orbits import TOLERANCE, on_fixed_set, returns, sampled, shoot
 from eplab.errors import EplabError
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 
 FIRST_STEP = 0.02  # in ln E0
 MAX_STEP = 0.1

@@ -19,7 +19,7 @@ import numpy as np
 from eplab.analysis.section_map import SectionMap
 from eplab.analysis.symmetric_orbits import symmetric_orbits
 from eplab.errors import EplabError
-from eplab.model import Resonance
+from eplab.pendulum import Resonance
 
 TARGET_LIBRATION = 0.1  # k omega_0: libration angle per evaluation of M
 # from |tr DM - 2| = FORESEEN (1e3 times the jitter) on, tr DM = 2 cos(k omega_0) foretells the k

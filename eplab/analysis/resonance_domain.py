@@ -35,7 +35,7 @@ from eplab.analysis.periodic_orbits import (
 from eplab.analysis.section_map import SectionMap
 from eplab.analysis.symmetric_orbits import FAMILIES, reflect
 from eplab.errors import EplabError
-from eplab.model import Resonance
+from eplab.pendulum import Resonance
 
 # The first seed's distance from the saddle: the smaller of SEED_DISTANCE island lengths and the
 # distance at which its offset across the chain is SEED_WIDTHS widths. Seeds on the manifold to

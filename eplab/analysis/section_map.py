@@ -19,7 +19,7 @@ from eplab.errors import EplabError
 from eplab.integration import flow_rows
 from eplab.kernels import method_module
 from eplab.methods.base import Composition
-from eplab.model import Model
+from eplab.pendulum import Model
 
 
 def lift(model: Model, energy: float, xy) -> np.ndarray:

@@ -28,7 +28,7 @@ import numpy as np
 
 from eplab.analysis.section_map import SectionMap
 from eplab.integration import Probe, integrate_ensemble
-from eplab.model import Resonance
+from eplab.pendulum import Resonance
 
 # each family: the fixed set's two free coordinates, and the one that vanishes at tau with P_z
 FAMILIES = {"R1": ((0, 1), 3), "R2": ((0, 3), 1)}

@@ -20,7 +20,7 @@ from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.integration import Probe, Trajectory, check_run, integrate, integrate_ensemble, on_every_core, prepare
 from eplab.methods import get_method
-from eplab.model import MODELS, Model, Resonance
+from eplab.pendulum import MODELS, Model, Resonance
 
 Progress = Callable[[str, float], None]
 

@@ -28,7 +28,7 @@ from eplab.analysis.section_map import SectionMap
 from eplab.analysis.symmetric_orbits import FAMILIES, symmetric_orbits
 from eplab.errors import EplabError
 from eplab.methods import get_method
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, is_full
 from eplab.studies.deps_fit import Task, compile_tasks, measure
 from eplab.style import CHAOTIC, ELLIPTIC, GREY, HYPERBOLIC, TRACE_VIEW

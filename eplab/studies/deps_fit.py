@@ -31,7 +31,7 @@ from eplab.analysis.periodic_orbits import wrap
 from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.methods import get_method
-from eplab.model import Model, Resonance
+from eplab.pendulum import Model, Resonance
 from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, compile_drivers, fit_line, is_full
 from eplab.style import CHAOTIC, ELLIPTIC, GREY, HYPERBOLIC
 from eplab.tasks import TaskCache, run_tasks

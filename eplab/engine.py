@@ -1,0 +1,179 @@
+"""The Python side of a system's compiled module: allocation, chunking, progress and stop.
+
+An Engine runs one method on one system (eplab.system). Every run advances in chunks, each a
+call of an entry point of eplab.orbits, so that progress is reported and a stop request is
+honoured between them; what the chunks computed is kept, so a stopped run returns it all.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from eplab import codegen, orbits
+from eplab.drivers import NONFINITE, RUNNING, STEP_UNDERFLOW
+from eplab.errors import EplabError
+from eplab.methods.base import Composition
+from eplab.system import System
+
+FIXED_CHUNK = 1 << 19  # orbit-steps per call: tens of milliseconds
+ADAPTIVE_CHUNKS = 100
+STATUS = {RUNNING: "complete", NONFINITE: "nonfinite", STEP_UNDERFLOW: "step_underflow"}
+Progress = Callable[[float], None]
+
+
+@dataclass
+class Ensemble:
+    """What a run of orbits left: their states, ORBIT records, samples and crossings."""
+
+    X: np.ndarray  # (n, 2 d): where each orbit is
+    orbit: np.ndarray  # ORBIT records
+    sample_t: np.ndarray
+    sampled: np.ndarray  # (n, len(sample_t), 2 d); NaN where an orbit never got there
+    crossings: np.ndarray  # (n, capacity) CROSSING rows, orbit[i]["crossings"] of them kept
+
+    def status(self, i: int, t_end: float) -> str:
+        status = STATUS[int(self.orbit[i]["status"])]
+        return "interrupted" if status == "complete" and self.t(i) < t_end * (1 - 1e-12) else status
+
+    def t(self, i: int) -> float:
+        return float(self.orbit[i]["t"])
+
+
+def energy(system: System, X) -> np.ndarray:
+    """H at each row of X, compiled."""
+    X = np.ascontiguousarray(X, dtype=float).reshape(-1, system.dimension)
+    module = codegen.system_module(system)
+    return module.energies(X, module.coefficients(*system.values))
+
+
+def field(system: System, X) -> np.ndarray:
+    """The vector field at each row of X, compiled."""
+    X = np.ascontiguousarray(X, dtype=float).reshape(-1, system.dimension)
+    module = codegen.system_module(system)
+    return module.fields(X, module.coefficients(*system.values))
+
+
+def on_cores(entry, n: int, *arguments) -> None:
+    """entry(lo, hi, *arguments) over blocks of the n orbits, one block per core, on threads:
+    the entry points release the GIL."""
+    cores = min(n, numba.config.NUMBA_NUM_THREADS)
+    if cores < 2:
+        entry(0, n, *arguments)
+        return
+    edges = np.linspace(0, n, cores + 1).astype(int)
+    with ThreadPoolExecutor(cores) as pool:
+        for done in [pool.submit(entry, int(lo), int(hi), *arguments) for lo, hi in itertools.pairwise(edges)]:
+            done.result()
+
+
+class Engine:
+    """One method on one system: the compiled module, the coefficients and the flow rows."""
+
+    def __init__(self, system: System, method):
+        self.system, self.method = system, method
+        self.module = codegen.method_module(system, method)
+        self.c = codegen.system_module(system).coefficients(*system.values)
+        self.flows = (codegen.flow_rows(system, method) if isinstance(method, Composition)
+                      else np.zeros(0, dtype=orbits.FLOW))  # fmt: skip
+
+    def energy(self, X) -> np.ndarray:
+        return energy(self.system, X)
+
+    def _fixed(self, h: float, watch: bool) -> orbits.Fixed:
+        table = np.zeros(len(self.flows), dtype=orbits.table_row(self.system.degrees))
+        self.module.flow_table(table, self.flows, h, self.c)
+        return orbits.Fixed(self.flows, table, float(h), self.c, watch)
+
+    def _adaptive(self, t_end: float, rtol: float, atol: float, watch: bool) -> orbits.Adaptive:
+        control = orbits.Control(rtol=float(rtol), atol=float(atol), h_min=1e-12 * t_end, h_max=np.inf, safety=0.9,
+                                 factor_min=0.2, factor_max=5.0, exponent=1.0 / (self.method.order + 1))  # fmt: skip
+        table = np.zeros(0, dtype=orbits.table_row(self.system.degrees))
+        return orbits.Adaptive(self.flows, table, self.c, control, watch)
+
+    def _buffers(self, X0, sample_t=(), crossings: int = 0, h0: float = 0.01) -> orbits.Buffers:
+        X = np.array(X0, dtype=float).reshape(-1, self.system.dimension)
+        n = X.shape[0]
+        record = np.zeros(n, dtype=orbits.ORBIT)
+        record["h"], record["h_min"], record["failed_at"] = h0, np.inf, np.nan
+        record["h0"] = self.energy(X)
+        sample_t = np.asarray(sample_t, dtype=float)
+        sampled = np.full((n, sample_t.size, self.system.dimension), np.nan)
+        rows = np.zeros((n, crossings), dtype=orbits.crossing_row(self.system.dimension))
+        return orbits.Buffers(X, record, sample_t, sampled, rows)
+
+    def integrate(self, X0, t_end: float, *, dt: float | None = None, rtol: float = 1e-12, atol: float = 1e-12,
+                  times=(), crossings: int = 0, progress: Progress | None = None,
+                  stop: threading.Event | None = None) -> Ensemble:  # fmt: skip
+        """Every row of X0 from t = 0 to t_end: at the fixed step dt, or an embedded pair under
+        rtol and atol; the states at `times` (sorted, within [0, t_end]); with room for
+        `crossings` crossings of the section per orbit. |H - H(0)| is watched at every step."""
+        buf = self._buffers(X0, times, crossings)
+        report = progress or (lambda fraction: None)
+        running = lambda: bool(np.any(buf.orbit["status"] == RUNNING))
+        if self.method.adaptive:
+            run = self._adaptive(t_end, rtol, atol, True)
+            t_stop = 0.0
+            while t_stop < t_end and running() and not (stop and stop.is_set()):
+                t_stop = min(t_end, t_stop + t_end / ADAPTIVE_CHUNKS)
+                on_cores(self.module.run_adaptive, len(buf.X), t_stop, t_end, run, buf)
+                report(float(buf.orbit["t"].min()) / t_end)
+        else:
+            n_end = round(t_end / dt)
+            run = self._fixed(dt, True)
+            n1 = 0
+            while n1 < n_end and running() and not (stop and stop.is_set()):
+                n1 = min(n_end, n1 + max(1, FIXED_CHUNK // len(buf.X)))
+                on_cores(self.module.run_fixed, len(buf.X), n1, run, buf)
+                report(n1 / n_end)
+            buf.orbit["t"] = buf.orbit["accepted"] * dt
+            at_end = buf.orbit["status"] == RUNNING
+            last = np.abs(buf.sample_t - n_end * dt) <= 1e-9 * max(t_end, 1.0)
+            buf.sampled[np.ix_(at_end, last)] = buf.X[at_end][:, None, :]  # a sample at t_end is the final state
+        return Ensemble(buf.X, buf.orbit, buf.sample_t, buf.sampled, buf.crossings)
+
+    def returns(self, X, n_returns: int, dt: float) -> Ensemble:
+        """Fixed steps of dt from the states X until each has crossed the section n_returns
+        times, or it stops returning (a hundred thousand steps without a crossing)."""
+        buf = self._buffers(X, crossings=n_returns)
+        on_cores(self.module.run_returns, len(buf.X), n_returns, 100_000, self._fixed(dt, False), buf)
+        return Ensemble(buf.X, buf.orbit, buf.sample_t, buf.sampled, buf.crossings)
+
+    def tangents(self, X, V, t_end: float, *, dt: float | None = None, rtol: float = 1e-12, atol: float = 1e-12,
+                 progress: Progress | None = None, stop: threading.Event | None = None):  # fmt: skip
+        """Orbits and their unit tangent vectors V to t_end: the growth records (GROWTH) of
+        the vectors, renormalised every step, with the ORBIT records and the final states."""
+        buf = self._buffers(X)
+        tangents = orbits.Tangents(np.array(V, dtype=float).reshape(buf.X.shape), np.zeros(len(buf.X), orbits.GROWTH))
+        report = progress or (lambda fraction: None)
+        chunks = int(np.clip(math.ceil(len(buf.X) * t_end / (dt or 0.01) / FIXED_CHUNK), 1, 1000))
+        for k in range(1, chunks + 1):
+            if stop and stop.is_set():
+                break
+            if self.method.adaptive:
+                run = self._adaptive(t_end, rtol, atol, False)
+                on_cores(self.module.run_adaptive_tangents, len(buf.X), t_end * k / chunks, t_end, run, buf, tangents)
+                reached = buf.orbit["t"]
+            else:
+                n1 = round(t_end / dt * k / chunks)
+                on_cores(self.module.run_tangents, len(buf.X), n1, self._fixed(dt, False), buf, tangents)
+                reached = buf.orbit["accepted"] * dt
+            report(k / chunks)
+        if not self.method.adaptive:
+            buf.orbit["t"] = buf.orbit["accepted"] * dt
+        return buf, tangents, reached
+
+
+def check_fixed(t_end: float, dt: float) -> int:
+    """The number of steps of dt in t_end, which must be whole."""
+    n = round(t_end / dt)
+    if n < 1 or abs(n * dt - t_end) > 1e-9 * t_end or n > 1 << 53:
+        raise EplabError(f"t_end = {t_end:g} is not a whole number of steps of dt = {dt:g} (1 to 2^53 of them)")
+    return n

@@ -1,0 +1,409 @@
+"""The compiled contract of a system given by its Hamiltonian, and the drivers that run on it.
+
+A system's module (written by eplab.codegen, shown by `eplab kernels show`) provides these
+kernels, each on a state s, a tuple laid out (q..., p...), and the coefficient tuple c (the
+parameters' values, then the constants derived from them):
+
+    load(X, i) -> s                      row i of an (orbits, 2 d) array as a state
+    energy(s, c) -> H
+    surface(s, c) -> (g, dg/dt)          the section function, signed so that crossings go up
+    fill_table(table, flows, h, c)       a composition's flow table at step h (none for a tableau)
+    step(s, h, table, c) -> s            one step of the method
+    pair(s, h, c) -> (s, error)          an embedded pair's step and its error estimate
+    tangent_step(s, v, h, table, c) -> (s, v)     the step and its exact tangent map on v
+    tangent_pair(s, v, h, c) -> (s, v, error)
+
+The drivers below take the kernels they call first, then a few typed records:
+
+- Fixed (flows, table, h, c, watch) or Adaptive (c, control, watch): a run's constants;
+- Buffers (X, orbit, sample_t, sampled, crossings): the orbits' states, one ORBIT record per
+  orbit (status, clock and counters by name), the requested output times and states, and the
+  crossings of the section as CROSSING rows (t, state);
+- Tangents (V, growth): tangent vectors and their growth (eplab.drivers.GROWTH).
+
+The entry table ENTRIES says which kernels each entry point binds; eplab.codegen writes one
+function per entry into a system's module, so the binding is declared, and readable there.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numpy as np
+from numba import njit
+
+from eplab.drivers import (
+    GROWTH,
+    NONFINITE,
+    RUNNING,
+    Control,
+    accepted,
+    error_norm,
+    finite,
+    folded,
+    grown,
+    hermite,
+    rejected,
+    trial,
+)
+from eplab.flows import INLINE
+
+__all__ = ["GROWTH", "Control"]
+
+ORBIT = np.dtype([
+    ("status", np.int64), ("accepted", np.int64), ("rejected", np.int64), ("samples", np.int64),
+    ("crossings", np.int64),  # counters
+    ("t", np.float64), ("compensation", np.float64), ("h", np.float64),  # an adaptive orbit's clock
+    ("h_min", np.float64), ("h_max", np.float64), ("failed_at", np.float64),
+    ("h0", np.float64), ("max_energy_error", np.float64),  # the energy watch
+])  # fmt: skip
+FLOW = np.dtype([("part", np.int64), ("fraction", np.float64)])  # a composition's flows, as data
+
+
+def table_row(degrees: int) -> np.dtype:
+    """A row of a flow table at step h: the part, its time, and for a rotation the shears of
+    each degree of freedom's turn (eplab.flows.shears)."""
+    d = (degrees,)
+    return np.dtype([("part", np.int64), ("time", np.float64), ("tan_half", np.float64, d), ("sine", np.float64, d),
+                     ("sign", np.float64, d)])  # fmt: skip
+
+
+def crossing_row(dimension: int) -> np.dtype:
+    return np.dtype([("t", np.float64), ("state", np.float64, (dimension,))])
+
+
+Fixed = namedtuple("Fixed", "flows table h c watch")
+Adaptive = namedtuple("Adaptive", "flows table c control watch")
+Buffers = namedtuple("Buffers", "X orbit sample_t sampled crossings")
+Tangents = namedtuple("Tangents", "V growth")
+
+
+@njit(inline="always")
+def store(X, i, s):
+    for k in range(len(s)):
+        X[i, k] = s[k]
+
+
+@njit(**INLINE)
+def watched(energy, s, c, record):
+    """Fold |H(s) - H(0)| into the orbit's largest."""
+    e = abs(energy(s, c) - record.h0)
+    if not e <= record.max_energy_error:
+        record.max_energy_error = e
+
+
+# ---------------------------------------------------------------- the section g = 0, going up
+
+
+@njit(**INLINE)
+def partial(step, fill_table, s, tau, run, scratch):
+    """The method's own step of length tau (for samples and crossings, between grid points)."""
+    return step(s, tau, fill_table(scratch, run.flows, tau, run.c), run.c)
+
+
+@njit(**INLINE)
+def crossing(step, fill_table, surface, s, new, h, run, scratch):
+    """(tau, state) where the method's own step from s meets g = 0 going up within (0, h], or
+    tau = -1. A sign change of g brackets it; without one, g may have risen through 0 and
+    fallen back within the step, which the Hermite cubic of g and dg/dt at both ends tells,
+    and its peak brackets it. Then Newton steps on tau with dg/dtau, bisection where they
+    leave the bracket, each evaluation a partial step of the method: |g| <= 1e-13."""
+    g0, r0 = surface(s, run.c)
+    g1, r1 = surface(new, run.c)
+    a, b = 0.0, h
+    if not (g0 < 0.0 <= g1):
+        if not (g0 < 0.0 and g1 < 0.0 and r0 > 0.0 and r1 < 0.0):
+            return -1.0, s
+        m0, m1 = r0 * h, r1 * h
+        qa = 6.0 * g0 + 3.0 * m0 - 6.0 * g1 + 3.0 * m1
+        qb = -6.0 * g0 - 4.0 * m0 + 6.0 * g1 - 2.0 * m1
+        if qa == 0.0:
+            u = -m0 / qb
+        else:
+            root = math.sqrt(max(qb * qb - 4.0 * qa * m0, 0.0))
+            u = (-qb - root) / (2.0 * qa)
+            if not 0.0 < u < 1.0:
+                u = (-qb + root) / (2.0 * qa)
+        if hermite(g0, m0, g1, m1, u)[0] <= 0.0:
+            return -1.0, s
+        peak = partial(step, fill_table, s, u * h, run, scratch)
+        g1, r1 = surface(peak, run.c)
+        if g1 < 0.0:
+            return -1.0, s
+        b = u * h
+    tau = g0 * b / (g0 - g1)
+    y = new
+    for _ in range(60):
+        y = partial(step, fill_table, s, tau, run, scratch)
+        g, r = surface(y, run.c)
+        if abs(g) <= 1e-13 or b - a <= 4e-16 * h:
+            break
+        if g < 0.0:
+            a = tau
+        else:
+            b = tau
+        newton = tau - g / r if r > 0.0 else -1.0
+        tau = newton if a < newton < b else 0.5 * (a + b)
+    return tau, y
+
+
+@njit(inline="always")
+def may_cross(surface, s, new, c):
+    """Whether a step from s to new can hold an upward crossing (decided without a partial step)."""
+    g0, r0 = surface(s, c)
+    g1, r1 = surface(new, c)
+    return g0 < 0.0 and (g1 >= 0.0 or (r0 > 0.0 and r1 < 0.0))
+
+
+@njit(**INLINE)
+def kept(step, fill_table, surface, t, s, new, h, run, scratch, rows, record):
+    """Keep the upward crossing of the step from s (at time t) to new, if there is one and room."""
+    if not may_cross(surface, s, new, run.c):
+        return
+    tau, y = crossing(step, fill_table, surface, s, new, h, run, scratch)
+    n = record.crossings
+    if tau >= 0.0 and n < rows.shape[0]:
+        rows[n].t = t + tau
+        for k in range(len(y)):
+            rows[n].state[k] = y[k]
+        record.crossings = n + 1
+
+
+# ---------------------------------------------------------------- orbits
+
+
+@njit(**INLINE)
+def fixed_orbit(step, fill_table, energy, surface, load, i, n1, run, buf):
+    """Orbit i from its step record.accepted to n1 at t = n h; samples by partial steps from
+    the grid point before them; the section's crossings if buf has room for them."""
+    record, rows = buf.orbit[i], buf.crossings[i]
+    scratch = np.empty_like(run.table)
+    s = load(buf.X, i)
+    k = record.samples
+    next_sample = buf.sample_t[k] if k < buf.sample_t.size else np.inf
+    sectioning = rows.shape[0] > 0
+    h = run.h
+    for n in range(record.accepted, n1):
+        t = n * h
+        while next_sample < t + h * (1.0 - 1e-9):
+            tau = next_sample - t
+            y = partial(step, fill_table, s, tau, run, scratch) if tau > 1e-9 * h else s
+            for q in range(len(y)):
+                buf.sampled[i, k, q] = y[q]
+            k += 1
+            next_sample = buf.sample_t[k] if k < buf.sample_t.size else np.inf
+        new = step(s, h, run.table, run.c)
+        if not finite(new):
+            record.status = NONFINITE
+            record.failed_at = t + h
+            break
+        if sectioning:
+            kept(step, fill_table, surface, t, s, new, h, run, scratch, rows, record)
+        s = new
+        record.accepted = n + 1
+        if run.watch:
+            watched(energy, s, run.c, record)
+    store(buf.X, i, s)
+    record.samples = k
+
+
+@njit(**INLINE)
+def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_end, run, buf):
+    """Orbit i with an embedded pair's steps under error control until t_stop, landing on the
+    sample times and on t_end; time a compensated sum of the accepted steps; the section's
+    crossings if buf has room for them."""
+    record, rows = buf.orbit[i], buf.crossings[i]
+    scratch = np.empty_like(run.table)
+    control = run.control
+    s = load(buf.X, i)
+    t, comp, h = record.t, record.compensation, record.h
+    while t < t_stop:
+        target = t_end
+        if record.samples < buf.sample_t.size:
+            target = min(target, buf.sample_t[record.samples])
+        h_try, landing = trial(control, h, t, target)
+        new, err = pair(s, h_try, run.c)
+        norm = error_norm(control, s, new, err)
+        if not (norm <= 1.0 and finite(new)):
+            h = rejected(control, norm, new, h_try, t, record, record)
+            if record.status != RUNNING:
+                break
+            continue
+        if rows.shape[0] > 0:
+            kept(step, fill_table, surface, t, s, new, h_try, run, scratch, rows, record)
+        t, comp = accepted(t, comp, h_try, target, landing, record, record)
+        s = new
+        k = record.samples
+        if landing and k < buf.sample_t.size and t == buf.sample_t[k]:
+            for q in range(len(s)):
+                buf.sampled[i, k, q] = s[q]
+            record.samples = k + 1
+        if run.watch:
+            watched(energy, s, run.c, record)
+        if not landing:
+            h = h_try * grown(control, norm)
+        if t >= t_end:
+            break
+    store(buf.X, i, s)
+    record.t, record.compensation, record.h = t, comp, h
+
+
+@njit(**INLINE)
+def returns_orbit(step, fill_table, surface, load, i, n_returns, patience, run, buf):
+    """Fixed steps of orbit i until its n_returns-th upward crossing (kept in buf.crossings[i]),
+    or until `patience` steps pass without one, or it leaves finite values. The orbit goes on
+    from where it is: a later call continues the same trajectory."""
+    record, rows = buf.orbit[i], buf.crossings[i]
+    scratch = np.empty_like(run.table)
+    s = load(buf.X, i)
+    quiet = 0
+    h = run.h
+    while record.crossings < n_returns and quiet < patience:
+        new = step(s, h, run.table, run.c)
+        if not finite(new):
+            record.status = NONFINITE
+            break
+        before = record.crossings
+        kept(step, fill_table, surface, record.accepted * h, s, new, h, run, scratch, rows, record)
+        quiet = 0 if record.crossings > before else quiet + 1
+        s = new
+        record.accepted += 1
+    store(buf.X, i, s)
+
+
+@njit(**INLINE)
+def tangent_orbit(tangent_step, load, i, n1, run, buf, tangents):
+    """Orbit i and its tangent vector at fixed steps to n1, the vector renormalised each step
+    and its growth folded in (eplab.drivers.folded: MEGNO, FLI, Lyapunov)."""
+    record, g = buf.orbit[i], tangents.growth[i]
+    s, v = load(buf.X, i), load(tangents.V, i)
+    L, S, M, F = g.log_growth, g.weighted, g.megno_sum, g.fli
+    h = run.h
+    for n in range(record.accepted, n1):
+        s, v = tangent_step(s, v, h, run.table, run.c)
+        n2 = 0.0
+        for x in v:
+            n2 += x * x
+        r = 1.0 / math.sqrt(n2)
+        store(tangents.V, i, v)
+        for k in range(len(v)):
+            tangents.V[i, k] *= r
+        v = load(tangents.V, i)
+        L, S, M, F = folded(L, S, M, F, n2, (n + 1) * h, h)
+    record.accepted = max(record.accepted, n1)
+    store(buf.X, i, s)
+    store(tangents.V, i, v)
+    g.log_growth, g.weighted, g.megno_sum, g.fli = L, S, M, F
+
+
+@njit(**INLINE)
+def adaptive_tangent_orbit(tangent_pair, load, i, t_stop, t_end, run, buf, tangents):
+    """Orbit i and its tangent vector under an embedded pair's error control on the state
+    alone; the tangent vector takes the same steps."""
+    record, g = buf.orbit[i], tangents.growth[i]
+    control = run.control
+    s, v = load(buf.X, i), load(tangents.V, i)
+    t, comp, h = record.t, record.compensation, record.h
+    L, S, M, F = g.log_growth, g.weighted, g.megno_sum, g.fli
+    while t < t_stop:
+        h_try, landing = trial(control, h, t, t_end)
+        new, w, err = tangent_pair(s, v, h_try, run.c)
+        norm = error_norm(control, s, new, err)
+        if not (norm <= 1.0 and finite(new)):
+            h = rejected(control, norm, new, h_try, t, record, record)
+            if record.status != RUNNING:
+                break
+            continue
+        t, comp = accepted(t, comp, h_try, t_end, landing, record, record)
+        n2 = 0.0
+        for x in w:
+            n2 += x * x
+        store(tangents.V, i, w)
+        r = 1.0 / math.sqrt(n2)
+        for k in range(len(w)):
+            tangents.V[i, k] *= r
+        s, v = new, load(tangents.V, i)
+        L, S, M, F = folded(L, S, M, F, n2, t, h_try)
+        if not landing:
+            h = h_try * grown(control, norm)
+        if t >= t_end:
+            break
+    store(buf.X, i, s)
+    record.t, record.compensation, record.h = t, comp, h
+    g.log_growth, g.weighted, g.megno_sum, g.fli = L, S, M, F
+
+
+# ---------------------------------------------------------------- entry points: orbits lo..hi-1
+# Serial and free of the GIL: eplab.engine runs blocks of orbits on threads, one per core.
+# (numba's parallel loops lose writes into arrays held in a record, so the records stay out of them.)
+
+
+@njit(**INLINE)
+def run_fixed(step, fill_table, energy, surface, load, lo, hi, n1, run, buf):
+    for i in range(lo, hi):
+        if buf.orbit[i].status == RUNNING:
+            fixed_orbit(step, fill_table, energy, surface, load, i, n1, run, buf)
+
+
+@njit(**INLINE)
+def run_adaptive(pair, step, fill_table, energy, surface, load, lo, hi, t_stop, t_end, run, buf):
+    for i in range(lo, hi):
+        if buf.orbit[i].status == RUNNING:
+            adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_end, run, buf)
+
+
+@njit(**INLINE)
+def run_returns(step, fill_table, surface, load, lo, hi, n_returns, patience, run, buf):
+    for i in range(lo, hi):
+        if buf.orbit[i].status == RUNNING:
+            returns_orbit(step, fill_table, surface, load, i, n_returns, patience, run, buf)
+
+
+@njit(**INLINE)
+def run_tangents(tangent_step, load, lo, hi, n1, run, buf, tangents):
+    for i in range(lo, hi):
+        tangent_orbit(tangent_step, load, i, n1, run, buf, tangents)
+
+
+@njit(**INLINE)
+def run_adaptive_tangents(tangent_pair, load, lo, hi, t_stop, t_end, run, buf, tangents):
+    for i in range(lo, hi):
+        if buf.orbit[i].status == RUNNING:
+            adaptive_tangent_orbit(tangent_pair, load, i, t_stop, t_end, run, buf, tangents)
+
+
+@njit(**INLINE)
+def flow_table(fill_table, table, rows, h, c):
+    fill_table(table, rows, h, c)
+
+
+@njit(**INLINE)
+def energies(energy, load, X, c):
+    out = np.empty(X.shape[0])
+    for i in range(X.shape[0]):
+        out[i] = energy(load(X, i), c)
+    return out
+
+
+@njit(**INLINE)
+def fields(field, load, X, c):
+    out = np.empty_like(X)
+    for i in range(X.shape[0]):
+        store(out, i, field(load(X, i), c))
+    return out
+
+
+Entry = namedtuple("Entry", "name driver kernels arguments")
+# what each entry point of a system's module binds, in the driver's order, and what Python passes it
+ENTRIES = (
+    Entry("run_fixed", run_fixed, ("step", "fill_table", "energy", "surface", "load"), "lo, hi, n1, run, buf"),
+    Entry("run_adaptive", run_adaptive, ("pair", "step", "fill_table", "energy", "surface", "load"),
+          "lo, hi, t_stop, t_end, run, buf"),
+    Entry("run_returns", run_returns, ("step", "fill_table", "surface", "load"), "lo, hi, n_returns, patience, run, buf"),
+    Entry("run_tangents", run_tangents, ("tangent_step", "load"), "lo, hi, n1, run, buf, tangents"),
+    Entry("run_adaptive_tangents", run_adaptive_tangents, ("tangent_pair", "load"), "lo, hi, t_stop, t_end, run, buf, tangents"),
+    Entry("flow_table", flow_table, ("fill_table",), "table, rows, h, c"),
+    Entry("energies", energies, ("energy", "load"), "X, c"),
+    Entry("fields", fields, ("field", "load"), "X, c"),
+)

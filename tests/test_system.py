@@ -1,0 +1,203 @@
+"""Systems given by their Hamiltonian (eplab.model): the derived splitting, the compiled
+contract, and numbers against exact solutions, conserved quantities, convergence orders,
+an independent integrator and what is known of Henon-Heiles, the Toda lattice and the
+swinging spring."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+from scipy.integrate import solve_ivp
+
+import eplab
+from eplab import codegen, engine, models
+from eplab.system import SplitError
+
+x, y, px, py = sp.symbols("x y p_x p_y", real=True)
+HH = models.henon_heiles()
+
+
+def henon_heiles_field(t, s):
+    """Henon-Heiles' equations, written out by hand: an independent implementation."""
+    X, Y, PX, PY = s
+    return [PX, PY, -X - 2 * X * Y, -Y - X * X + Y * Y]
+
+
+def reference(s0, t_end):
+    return solve_ivp(henon_heiles_field, (0.0, t_end), s0, method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
+
+
+X0 = [0.0, 0.1, 0.4, 0.05]  # H = 0.0856: regular, below 1/12
+
+
+def test_the_splitting_is_derived_where_the_structure_allows():
+    assert [(p.kind, p.name) for p in HH.splitting.parts] == [("rotation", "rotation"), ("shear", "kick")]
+    q, p = sp.symbols("q p", real=True)
+    pendulum = eplab.model(p**2 / 2 - sp.cos(q), [q], [p])
+    assert [p_.name for p_ in pendulum.splitting.parts] == ["drift", "kick"]
+    # the paper's truncated elastic pendulum: rotations, the kick of H^1 and the g(Z) P_phi^2 shear
+    from eplab import hamiltonian as ham
+
+    elastic = eplab.model(ham.truncated_hamiltonian(5), list(ham.STATE[:2]), list(ham.STATE[2:]),
+                          parameters={"omega_z": 4.0, "omega_phi": 1.0, "epsilon": 0.05})  # fmt: skip
+    names = [p_.name for p_ in elastic.splitting.parts]
+    assert names == ["rotation", "kick", "shear"]
+    assert sp.simplify(elastic.splitting.parts[2].expression - ham.split(ham.truncated_hamiltonian(5)).h2) == 0
+
+
+def test_a_hamiltonian_that_cannot_be_split_names_its_term_and_still_runs_runge_kutta():
+    q, p = sp.symbols("q p", real=True)
+    system = eplab.model(p**2 / 2 + q**2 / 2 + q * p**3 / 10, [q], [p], name="unsplittable")
+    with pytest.raises(SplitError, match=r"the term p\*\*3\*q/10 of H has no exact flow"):
+        _ = system.splitting
+    with pytest.raises(eplab.EplabError, match="si needs a splitting of H"):
+        eplab.integrate("si", [0.1, 0.0], 1.0, dt=0.1, model=system)
+    orbit = eplab.integrate("rk78", [0.1, 0.0], 10.0, model=system)
+    assert orbit.status == "complete" and orbit.max_energy_error < 1e-10
+
+
+UNSPLITTABLE = sp.symbols("q p", real=True)
+
+
+@pytest.mark.parametrize(("method", "order"), [("gauss4", 4), ("gauss6", 6)])
+def test_gauss_legendre_keeps_its_order_and_the_energy_where_no_splitting_fits(method, order):
+    q, p = UNSPLITTABLE
+    system = eplab.model(p**2 / 2 + q**2 / 2 + q * p**3 / 10, [q], [p], name="unsplittable")
+    s0 = [0.8, 0.3]
+    exact = eplab.integrate("rk78", s0, 20.0, rtol=1e-14, atol=1e-14, model=system).final
+    errors = [np.max(np.abs(eplab.integrate(method, s0, 20.0, dt=dt, model=system).final - exact)) for dt in (0.2, 0.1)]
+    assert abs(np.log2(errors[0] / errors[1]) - order) < 0.4, errors
+    # symplectic for this non-separable H: the energy error stays bounded, it does not drift
+    short, long = (eplab.integrate(method, s0, t, dt=0.2, model=system).max_energy_error for t in (100.0, 2000.0))
+    assert long < 1.5 * short, (short, long)
+    rk4 = eplab.integrate("rk4", s0, 2000.0, dt=0.2, model=system).max_energy_error
+    assert rk4 > 10 * long  # an explicit method of the same order drifts
+
+
+def test_a_harmonic_oscillator_rotates_exactly_at_any_step_and_its_frequency_compiles_nothing():
+    q, p, w = sp.symbols("q p omega", real=True)
+    oscillators = [eplab.model(p**2 / 2 + w**2 * q**2 / 2, [q], [p], parameters={w: value}) for value in (1.0, 3.0)]
+    assert codegen.system_module(oscillators[0]) is codegen.system_module(oscillators[1])
+    for system, omega in zip(oscillators, (1.0, 3.0)):
+        orbit = eplab.integrate("si", [1.0, 0.0], 100.0, dt=0.5, model=system, times=[37.5])
+        t = orbit.times
+        exact = np.column_stack([np.cos(omega * t), -omega * np.sin(omega * t)])
+        assert np.max(np.abs(orbit.states - exact)) < 1e-12  # a rotation of determinant one, 200 steps
+
+
+@pytest.mark.parametrize(("method", "order", "dts"), [("si", 4, (0.1, 0.05)), ("yoshida6", 6, (0.2, 0.1)),
+                                                      ("rk4", 4, (0.1, 0.05))])  # fmt: skip
+def test_the_methods_keep_their_orders_on_henon_heiles(method, order, dts):
+    exact = reference(X0, 20.0)
+    errors = [np.max(np.abs(eplab.integrate(method, X0, 20.0, dt=dt, model=HH).final - exact)) for dt in dts]
+    assert abs(np.log2(errors[0] / errors[1]) - order) < 0.35, errors
+
+
+def test_henon_heiles_agrees_with_an_independent_integrator():
+    exact = reference(X0, 200.0)
+    error = lambda orbit: np.max(np.abs(orbit.final - exact))
+    assert error(eplab.integrate("yoshida8", X0, 200.0, dt=0.01, model=HH)) < 1e-9
+    loose, tight = (error(eplab.integrate("rk78", X0, 200.0, rtol=tol, atol=tol, model=HH)) for tol in (1e-10, 1e-13))
+    assert tight < 1e-8 and loose / tight > 30, (loose, tight)  # the error follows the tolerance
+    si = eplab.integrate("si", X0, 200.0, dt=0.02, model=HH)
+    assert si.max_energy_error < 2e-9 and np.max(np.abs(si.final - exact)) < 1e-6
+
+
+def test_the_section_is_met_on_its_surface_going_up():
+    engine_ = engine.Engine(HH, eplab.api.method_of("si"))
+    run = engine_.returns(np.array([X0]), 30, 0.02)
+    rows = run.crossings[0]["state"][: run.orbit[0]["crossings"]]
+    assert len(rows) == 30
+    assert np.max(np.abs(rows[:, 0])) < 1e-12 and np.all(rows[:, 2] > 0)
+    assert np.max(np.abs(engine_.energy(rows) - HH.energy(np.array([X0]))[0])) < 1e-9
+    P = eplab.section("si", [[0.1, 0.0], [0.6, 0.0]], 10, dt=0.02, E0=1 / 12, model=HH)
+    assert P.shape == (2, 10, 2) and np.all(np.isfinite(P[0])) and np.all(np.isnan(P[1]))  # the second is off the level
+
+
+def chaotic_share(system, energy, t_end=2000.0):
+    """The share of a 12 x 10 grid of (y, p_y) inside the level whose <Y> exceeds 3."""
+    Y, PY = np.meshgrid(np.linspace(-0.35, 0.55, 12), np.linspace(-0.35, 0.35, 10))
+    points = np.column_stack([Y.ravel(), PY.ravel()])
+    inside = np.all(np.isfinite(system.lift(points, energy)), axis=1)
+    found = eplab.chaos("si", points[inside], t_end, dt=0.02, E0=energy, model=system)
+    return float(np.mean(found.megno > 3)), int(inside.sum())
+
+
+def test_henon_heiles_turns_chaotic_as_the_energy_rises_and_its_separable_cousin_does_not():
+    low, _ = chaotic_share(HH, 1 / 12)
+    high, _ = chaotic_share(HH, 1 / 7)
+    assert low <= 0.1 and high >= 0.6, (low, high)  # Henon & Heiles (1964)
+    separable, points = chaotic_share(models.get("henon-heiles-separable"), 1 / 24)
+    assert separable == 0.0 and points >= 30
+
+
+def test_the_toda_lattice_keeps_its_integrals_and_reads_regular():
+    toda = models.get("toda")
+    assert [p.name for p in toda.splitting.parts] == ["drift", "kick"]
+    momentum, third = models.toda_integrals(toda)
+    bracket = lambda f, g: sum(sp.diff(f, q) * sp.diff(g, p) - sp.diff(f, p) * sp.diff(g, q) for q, p in
+                               zip(toda.q, toda.p))  # fmt: skip
+    assert sp.simplify(bracket(third, toda.hamiltonian)) == 0  # Henon (1974): the third integral
+    s0 = np.array([0.3, -0.1, -0.2, 0.2, -0.5, 0.3])  # total momentum 0
+    orbit = eplab.integrate("si", s0, 500.0, dt=0.01, model=toda, times=list(np.linspace(0, 500, 51)))
+    f = sp.lambdify([toda.state], (momentum, third))
+    values = np.array([f(s) for s in orbit.states])
+    assert np.max(np.abs(values[:, 0])) < 1e-13  # the kicks depend on differences: sum p moves by round-off
+    assert np.max(np.abs(values[:, 1] - values[0, 1])) < 1e-8 and orbit.max_energy_error < 1e-8
+    found = eplab.chaos("si", [[-0.1, -0.2, -0.5, 0.3], [0.2, 0.0, 0.1, -0.2]], 2000.0, dt=0.02, E0=0.3, model=toda)
+    assert np.all(np.abs(found.megno - 2) < 0.5), found.megno  # a torus: <Y> -> 2
+
+
+def test_the_swinging_spring_keeps_its_angular_momentum_and_its_plane_and_matches_polar_coordinates():
+    spring = models.get("swinging-spring")
+    assert [p.name for p in spring.splitting.parts] == ["rotation", "kick"]
+    s0 = np.array([0.05, 0.02, 1.1, 0.0, 0.03, 0.0])
+    orbit = eplab.integrate("si", s0, 200.0, dt=0.01, model=spring, times=list(np.linspace(0, 200, 41)))
+    L = orbit.states[:, 0] * orbit.states[:, 4] - orbit.states[:, 1] * orbit.states[:, 3]
+    assert np.max(np.abs(L - L[0])) < 1e-13  # every flow of the splitting commutes with turns about z
+    planar = eplab.integrate("rk78", [0.1, 0.0, 1.0, 0.0, 0.0, 0.0], 30.0, model=spring)
+    assert planar.final[1] == 0.0 and planar.final[4] == 0.0
+    # the same plane in polar coordinates (r, theta from the downward vertical): another H, another code
+    r, th, pr, pth = sp.symbols("r theta p_r p_theta", real=True)
+    polar = eplab.model(pr**2 / 2 + pth**2 / (2 * r**2) + 4 * (r - 0.75) ** 2 / 2 - r * sp.cos(th), [r, th], [pr, pth],
+                        name="spring-polar")  # fmt: skip
+    # p_theta^2 / (2 r^2) is a shear, as the paper's g(Z) P_phi^2 is: r and p_theta stay along its flow
+    assert [p.name for p in polar.splitting.parts] == ["drift", "kick", "shear"]
+    start = [np.hypot(0.1, 1.0), np.arctan2(0.1, 1.0), 0.0, 0.0]
+    for method, options in (("rk78", {}), ("yoshida8", {"dt": 0.005})):
+        ring = eplab.integrate(method, start, 30.0, model=polar, **options)
+        R, TH = ring.final[0], ring.final[1]
+        assert abs(R * np.sin(TH) - planar.final[0]) < 1e-9 and abs(R * np.cos(TH) - planar.final[2]) < 1e-9, method
+
+
+def test_the_cache_key_is_the_expressions_not_the_values():
+    changed = eplab.model(HH.hamiltonian + x**4, list(HH.q), list(HH.p), name="henon-heiles")
+    assert changed.digest != HH.digest
+    a, b = (Path(codegen.system_module(s).__file__).name for s in (HH, changed))
+    assert a != b and HH.digest[:4] not in b
+    again = models.get("henon-heiles")
+    assert codegen.system_module(again) is codegen.system_module(HH)
+
+
+def test_the_reversors_are_detected():
+    assert set(HH.reversors) == {(1, 1, -1, -1), (-1, 1, 1, -1)}  # time reversal, and x -> -x with it
+    spring = models.get("swinging-spring")
+    assert (1, 1, 1, -1, -1, -1) in spring.reversors and (-1, 1, 1, 1, -1, -1) in spring.reversors
+    assert (1, 1, -1, -1, -1, 1) not in spring.reversors  # gravity breaks z -> -z
+
+
+def test_bad_systems_are_refused_by_name():
+    q, p, k = sp.symbols("q p k")
+    with pytest.raises(eplab.EplabError, match="neither coordinates nor given parameters"):
+        eplab.model(p**2 / 2 + k * q**2, [q], [p])
+    with pytest.raises(eplab.EplabError, match="pair up"):
+        eplab.model(p**2 / 2, [q, k], [p])
+    with pytest.raises(TypeError, match="q must be a list of sympy symbols"):
+        eplab.model(p**2 / 2, ["q"], [p])
+    with pytest.raises(TypeError, match="the Hamiltonian must be a sympy expression"):
+        eplab.model("p**2/2", [q], [p])
+    with pytest.raises(ValueError, match="parameter k must be finite"):
+        eplab.model(p**2 / 2 + k * q**2, [q], [p], parameters={"k": float("nan")})
+    with pytest.raises(eplab.EplabError, match=r"x0 must have shape \(2,\)"):
+        eplab.integrate("rk4", [0.1, 0.0, 0.0, 0.0], 1.0, dt=0.1, model=eplab.model(p**2 / 2 + q**2 / 2, [q], [p]))
