@@ -11,12 +11,11 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from eplab import arguments, outputs, recipes, tasks
-from eplab.engine import Engine
 from eplab.errors import EplabError, WriteError
 from eplab.integration import Probe, check_run, integrate_ensemble
 from eplab.methods import get_method, register
@@ -25,7 +24,9 @@ from eplab.pendulum import Model, Resonance
 from eplab.provenance import provenance
 from eplab.studies import report_table
 from eplab.studies.base import Progress, StudyResult, summary
-from eplab.system import System
+
+if TYPE_CHECKING:  # a system's layer loads sympy: only when one is made or run
+    from eplab.system import System
 
 # the paper's model of its figures: 4:1 at eps = 0.05, truncated at N = 5
 PAPER_RESONANCE, PAPER_EPS = "4:1", 0.05
@@ -212,6 +213,8 @@ def model(hamiltonian, q, p, *, parameters: dict | None = None, section=None, di
     """
     import sympy as sp
 
+    from eplab.system import System
+
     arguments.text("name", name)
     if not isinstance(q, (list, tuple)) or not isinstance(p, (list, tuple)):
         raise arguments.ArgumentTypeError(f"q and p must be lists of sympy symbols, got {arguments.shown(q)} and "
@@ -285,7 +288,9 @@ def integrate(method, x0, t_end: float, *, dt: float | None = None, model: Model
     times = _times(times, t_end)
     check_run(method, t_end, dt, math.inf)  # a step count that fits, before anything compiles
     samples = np.unique(np.append(np.asarray(times, dtype=float), t_end))
-    if isinstance(model, System):
+    if not isinstance(model, Model):  # a system of eplab.model
+        from eplab.engine import Engine
+
         run = Engine(model, method).integrate(X, t_end, dt=dt, rtol=rtol, atol=atol, times=samples)
         out = [Orbit(samples, run.sampled[i], run.X[i].copy(), run.t(i), run.status(i, t_end),
                      int(run.orbit[i]["accepted"]), float(run.orbit[i]["max_energy_error"])) for i in range(len(X))]  # fmt: skip
@@ -316,7 +321,7 @@ def section(method, points, returns: int, *, dt: float = 0.05, E0: float = 5.0, 
     returns = arguments.whole("returns", returns, at_least=1, at_most=MAX_VALUES // len(points))
     dt = arguments.real("dt", dt, positive=True)
     E0 = arguments.real("E0", E0, positive=isinstance(model, Model))
-    if isinstance(model, System):
+    if not isinstance(model, Model):
         return _system_section(model, method, points, returns, dt, E0)
     P = SectionMap(model, method, dt, E0)
     states = P.lift(points)
@@ -350,7 +355,7 @@ def chaos(method, points, t_end: float, *, dt: float | None = 0.05, E0: float = 
     if not direction.any():
         raise arguments.ArgumentValueError("direction must not be zero")
     check_run(method, t_end, dt, math.inf)
-    X = model.lift(points, E0) if isinstance(model, System) else lift(model, E0, points)
+    X = lift(model, E0, points) if isinstance(model, Model) else model.lift(points, E0)
     off = np.flatnonzero(~np.all(np.isfinite(X), axis=1))
     if off.size:
         raise EplabError(f"point {off[0]} {np.asarray(points, dtype=float).reshape(-1, D - 2)[off[0]].tolist()} is off "
@@ -362,15 +367,21 @@ def chaos(method, points, t_end: float, *, dt: float | None = 0.05, E0: float = 
 def _model(model) -> Model | System:
     if model is None:
         return paper_model()
-    return arguments.instance("model", model, (Model, System), "a Model (see paper_model) or a system (see model)")
+    if isinstance(model, Model):
+        return model
+    from eplab.system import System
+
+    return arguments.instance("model", model, System, "a Model (see paper_model) or a system (see model)")
 
 
 def _dimension(model: Model | System) -> int:
-    return model.dimension if isinstance(model, System) else 4
+    return 4 if isinstance(model, Model) else model.dimension
 
 
 def _system_section(system: System, method, points, returns: int, dt: float, E0: float) -> np.ndarray:
     """section() on a system: its returns to q[0] = 0 in the other coordinates."""
+    from eplab.engine import Engine
+
     if method.adaptive:
         raise EplabError(f"the section map needs a fixed-step method; {method.name} is adaptive")
     X = system.lift(points, E0)

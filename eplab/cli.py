@@ -349,6 +349,48 @@ def replay(file: Annotated[Path, typer.Argument(help="an .rrd recording written 
     raise typer.Exit(0 if report.identical else 1)
 
 
+kernels_app = typer.Typer(no_args_is_help=True, help="The compiled kernels, as the code they are written as.")
+app.add_typer(kernels_app, name="kernels")
+PENDULUM = "elastic-pendulum"
+
+
+@app.command("models")
+def list_models() -> None:
+    """The shipped systems, one line each: the elastic pendulum and those of eplab.models."""
+    from eplab import models
+
+    typer.echo(f"{PENDULUM:<24} the paper's model (eplab.pendulum): 2 degrees of freedom")
+    for name in models.MODELS:
+        system = models.get(name)
+        parts = " + ".join(p.name for p in system.splitting.parts)
+        typer.echo(f"{name:<24} {system.degrees} degrees of freedom, H = {parts}")
+
+
+@kernels_app.command("show")
+def kernels_show(
+    model: Annotated[str, typer.Argument(help=f"{PENDULUM}, or a system of `eplab models`")],
+    method: Annotated[str, typer.Argument(help="a method's name, e.g. si, rk4, rk78, gauss4")],
+    degree: Annotated[int, typer.Option(help=f"{PENDULUM}: the truncation degree")] = 5,
+    full: Annotated[bool, typer.Option(help=f"{PENDULUM}: the untruncated H")] = False,
+) -> None:
+    """Print the module a method runs on a model, as eplab wrote it into the kernel cache."""
+    from eplab.methods import get_method
+
+    chosen = get_method(method)
+    if model == PENDULUM:
+        from eplab import kernels
+
+        if not 3 <= degree <= 24:
+            raise EplabError(f"degree = {degree} must be between 3 and 24")
+        path = Path(kernels.method_module("full" if full else degree, chosen).__file__)
+    else:
+        from eplab import codegen, models
+
+        path = Path(codegen.method_module(models.get(model), chosen).__file__)
+    typer.echo(f"# {path}")
+    typer.echo(path.read_text(), nl=False)
+
+
 class _Stderr(logging.Handler):
     """eplab's notes (what it compiles) as lines on stderr, resolved at each line so that the
     progress bars, which take stderr over while they run, print them above themselves."""

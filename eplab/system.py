@@ -39,6 +39,10 @@ class SplitError(EplabError):
     """H has no splitting into exactly solvable parts: the compositions cannot run it."""
 
 
+class NoRotation(SplitError):
+    """H's quadratic part is no set of uncoupled oscillators to rotate by."""
+
+
 @dataclass(frozen=True)
 class Part:
     """One exactly solvable part of H: a rotation (A, uncoupled oscillators) or a shear."""
@@ -165,66 +169,80 @@ class System:
     @cached_property
     def splitting(self) -> Splitting:
         """The parts with exact flows (module docstring); SplitError names a term that fits none."""
-        terms = sp.Add.make_args(sp.expand(self.hamiltonian))
-        state = set(self.state)
-        terms = [t for t in terms if t.free_symbols & state]  # a constant moves nothing
         kinds = ("rotation", "kinetic") if self.splitting_kind == "auto" else (self.splitting_kind,)
         failures = []
         for kind in kinds:
             try:
-                return self._split(kind, terms)
+                return self._split(kind)
             except SplitError as e:
                 failures.append(e)
-        raise failures[0]
+        # with no oscillators, why the kinetic splitting failed is the news
+        raise failures[1] if isinstance(failures[0], NoRotation) and len(failures) > 1 else failures[0]
 
-    def _split(self, kind: str, terms) -> Splitting:
+    def _terms(self, expression) -> list[sp.Expr]:
+        """The terms of an expression that depend on the state (a constant moves nothing)."""
+        state = set(self.state)
+        return [t for t in sp.Add.make_args(sp.expand(expression)) if t.free_symbols & state]
+
+    def _split(self, kind: str) -> Splitting:
+        """A, then the rest of H: its terms free of the momenta (the kick of a potential) and its
+        terms with momenta, one shear if together they are one, else a drift and a shear."""
         if kind == "rotation":
-            rotation, rest = self._oscillators(terms)
-            a = Part(ROTATION, rotation, "rotation")
+            a = Part(ROTATION, self._oscillators(), "rotation")
         else:
-            kinetic = [t for t in terms if _free_of(t, self.q)]
+            kinetic = [t for t in self._terms(self.hamiltonian) if _free_of(t, self.q)]
             if not kinetic:
                 raise SplitError("H has no kinetic part T(p) to drift by")
             a = Part(SHEAR, sp.Add(*kinetic), "drift")
-            rest = [t for t in terms if not _free_of(t, self.q)]
+        rest = self._terms(self.hamiltonian - a.expression)
         potential = [t for t in rest if _free_of(t, self.p)]
-        kinetic = [t for t in rest if _free_of(t, self.q)]
-        mixed = [t for t in rest if not _free_of(t, self.p) and not _free_of(t, self.q)]
-        b = []
-        if potential:
-            b.append(Part(SHEAR, sp.Add(*potential), "kick"))
-        if kinetic:
-            b.append(Part(SHEAR, sp.Add(*kinetic), "drift"))
-        if mixed:
-            whole = sp.Add(*mixed)
-            if not self._is_shear(whole):
-                bad = next((t for t in mixed if not self._is_shear(t)), mixed[0])
-                raise SplitError(f"the term {bad} of H has no exact flow: its field changes along it "
-                                 "(only the Runge-Kutta and adaptive methods run this H)")  # fmt: skip
-            b.append(Part(SHEAR, whole, "shear"))
+        moving = [t for t in rest if not _free_of(t, self.p)]
+        b = [Part(SHEAR, sp.Add(*potential), "kick")] if potential else []
+        if moving and self._is_shear(sp.Add(*moving)):
+            b.append(Part(SHEAR, sp.Add(*moving), "drift" if all(_free_of(t, self.q) for t in moving) else "shear"))
+        elif moving:
+            kinetic = [t for t in moving if _free_of(t, self.q)]
+            mixed = [t for t in moving if not _free_of(t, self.q)]
+            for group, name in ((kinetic, "drift"), (mixed, "shear")):
+                if not group:
+                    continue
+                if not self._is_shear(sp.Add(*group)):
+                    bad = next((t for t in group if not self._is_shear(t)), group[0])
+                    raise SplitError(f"the term {bad} of H has no exact flow: its field changes along it "
+                                     "(only the Runge-Kutta and adaptive methods run this H)")  # fmt: skip
+                b.append(Part(SHEAR, sp.Add(*group), name))
         if len(b) > 2:
             raise SplitError(f"H splits into {len(b)} perturbation parts ({', '.join(p.name for p in b)}); "
                              "the compositions take at most two")  # fmt: skip
         return Splitting(a, tuple(b))
 
-    def _oscillators(self, terms) -> tuple[sp.Expr, list]:
-        """The uncoupled oscillators a_k q_k^2 + b_k p_k^2 among the terms, and the rest."""
-        quadratic, rest = [], []
-        for t in terms:
-            coefficient, powers = self._monomial(t)
-            if coefficient is not None and sum(powers) == 2 and max(powers) == 2:
-                quadratic.append(t)
-            else:
-                rest.append(t)
-        squares = {x: sum(t.coeff(x, 2) for t in quadratic) for x in self.state}
+    def _oscillators(self) -> sp.Expr:
+        """A = sum_k a_k q_k^2 + b_k p_k^2: H's quadratic part at the origin (its Hessian there),
+        or where H is not smooth at the origin, its quadratic monomials; uncoupled and positive."""
+        H = self.hamiltonian
+        origin = dict.fromkeys(self.state, 0)
+        hessian = [[sp.diff(H, u, v).subs(origin) for v in self.state] for u in self.state]
+        if all(e.is_finite for row in hessian for e in row):
+            coupled = [(u, v) for i, u in enumerate(self.state) for j, v in enumerate(self.state)
+                       if i < j and sp.simplify(hessian[i][j]) != 0]  # fmt: skip
+            if coupled:
+                u, v = coupled[0]
+                raise NoRotation(f"the quadratic part of H couples {u} and {v}: its oscillators are not uncoupled")
+            squares = {x: sp.simplify(hessian[k][k] / 2) for k, x in enumerate(self.state)}
+        else:
+            squares = dict.fromkeys(self.state, sp.S.Zero)
+            for t in self._terms(H):
+                coefficient, powers = self._monomial(t)
+                if coefficient is not None and sorted(powers)[-2:] == [0, 2]:
+                    squares[self.state[powers.index(2)]] += coefficient
+        value = dict(self.parameters)
         for q, p in zip(self.q, self.p):
             a, b = squares[q], squares[p]
             if a == 0 or b == 0:
-                raise SplitError(f"H has no oscillator a {q}^2 + b {p}^2 in its quadratic part to rotate by")
-            value = dict(self.parameters)
+                raise NoRotation(f"H has no oscillator a {q}^2 + b {p}^2 in its quadratic part to rotate by")
             if not (float(a.subs(value)) > 0 and float(b.subs(value)) > 0):
-                raise SplitError(f"the oscillator {a} {q}^2 + {b} {p}^2 is not positive definite")
-        return sp.Add(*quadratic), rest
+                raise NoRotation(f"the oscillator {a} {q}^2 + {b} {p}^2 is not positive definite")
+        return sp.Add(*(c * x**2 for x, c in squares.items()))
 
     def _monomial(self, term):
         """(coefficient, exponents) of a term that is a monomial in the state with a coefficient

@@ -34,8 +34,11 @@ X0 = [0.0, 0.1, 0.4, 0.05]  # H = 0.0856: regular, below 1/12
 def test_the_splitting_is_derived_where_the_structure_allows():
     assert [(p.kind, p.name) for p in HH.splitting.parts] == [("rotation", "rotation"), ("shear", "kick")]
     q, p = sp.symbols("q p", real=True)
-    pendulum = eplab.model(p**2 / 2 - sp.cos(q), [q], [p])
-    assert [p_.name for p_ in pendulum.splitting.parts] == ["drift", "kick"]
+    pendulum = eplab.model(p**2 / 2 - sp.cos(q), [q], [p])  # about its quadratic part at the origin, or T + V
+    assert [p_.name for p_ in pendulum.splitting.parts] == ["rotation", "kick"]
+    assert sp.simplify(pendulum.splitting.b[0].expression - (-sp.cos(q) - q**2 / 2)) == 0
+    kinetic = eplab.model(p**2 / 2 - sp.cos(q), [q], [p], splitting="kinetic")
+    assert [(p_.name, p_.expression) for p_ in kinetic.splitting.parts] == [("drift", p**2 / 2), ("kick", -sp.cos(q))]
     # the paper's truncated elastic pendulum: rotations, the kick of H^1 and the g(Z) P_phi^2 shear
     from eplab import hamiltonian as ham
 
@@ -44,6 +47,25 @@ def test_the_splitting_is_derived_where_the_structure_allows():
     names = [p_.name for p_ in elastic.splitting.parts]
     assert names == ["rotation", "kick", "shear"]
     assert sp.simplify(elastic.splitting.parts[2].expression - ham.split(ham.truncated_hamiltonian(5)).h2) == 0
+
+
+@pytest.mark.parametrize("full", [False, pytest.param(True, marks=pytest.mark.slow)])
+def test_the_elastic_pendulum_as_a_system_runs_as_its_own_kernels_do(full):
+    """The paper's Hamiltonian given to eplab.model: the same splitting derived, the same orbit
+    to round-off (the arithmetic differs: slots, Horner form, order of the sums)."""
+    from eplab import hamiltonian as ham
+    from eplab.pendulum import Model, Resonance
+
+    model = Model(Resonance(4, 1), 0.05, 5, full=full)
+    H = ham.full_splitting().total if full else ham.truncated_hamiltonian(5)
+    system = eplab.model(H, list(ham.STATE[:2]), list(ham.STATE[2:]), name="elastic-pendulum",
+                         parameters={"omega_z": 4.0, "omega_phi": 1.0, "epsilon": 0.05})  # fmt: skip
+    assert [p.name for p in system.splitting.parts] == ["rotation", "kick", "shear"]
+    x0 = model.on_h2_surface(5.0, 0.0, 1.55, 0.0)
+    for method in ("si", "rk4"):
+        own, generic = (eplab.integrate(method, x0, 1000.0, dt=0.05, model=m) for m in (model, system))
+        assert np.max(np.abs(own.final - generic.final)) < 1e-12, method  # 20000 steps
+        assert abs(own.max_energy_error - generic.max_energy_error) < 1e-12 * max(1.0, own.max_energy_error)
 
 
 def test_a_hamiltonian_that_cannot_be_split_names_its_term_and_still_runs_runge_kutta():
@@ -201,3 +223,21 @@ def test_bad_systems_are_refused_by_name():
         eplab.model(p**2 / 2 + k * q**2, [q], [p], parameters={"k": float("nan")})
     with pytest.raises(eplab.EplabError, match=r"x0 must have shape \(2,\)"):
         eplab.integrate("rk4", [0.1, 0.0, 0.0, 0.0], 1.0, dt=0.1, model=eplab.model(p**2 / 2 + q**2 / 2, [q], [p]))
+
+
+def test_eplab_kernels_show_prints_the_module_a_method_runs_on():
+    from helpers import eplab as cli
+
+    shown = cli("kernels", "show", "henon-heiles", "rk4")
+    assert shown.returncode == 0, shown.stderr
+    path = Path(shown.stdout.splitlines()[0].removeprefix("# "))
+    assert shown.stdout.split("\n", 1)[1] == path.read_text()
+    assert path.name.startswith("eplab_rk4_henon_heiles_") and "def run_fixed(lo, hi, n1, run, buf):" in shown.stdout
+    assert "x**2*y" in shown.stdout.splitlines()[3]  # the module says the H it was written from
+    listed = cli("models")
+    assert [line.split()[0] for line in listed.stdout.splitlines()] == ["elastic-pendulum", *models.MODELS]
+    for args, message in ((("kernels", "show", "nope", "si"), "unknown model 'nope'"),
+                          (("kernels", "show", "toda", "nope"), "unknown method 'nope'"),
+                          (("kernels", "show", "elastic-pendulum", "gauss4"), "gauss4 runs on systems of eplab.model only")):  # fmt: skip
+        refused = cli(*args)
+        assert refused.returncode == 2 and message in refused.stderr and len(refused.stderr.splitlines()) == 1

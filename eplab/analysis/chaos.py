@@ -21,17 +21,20 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 
-from eplab import drivers, engine
+from eplab import drivers
 from eplab.errors import EplabError
 from eplab.integration import MAX_STEPS, flow_rows
 from eplab.kernels import method_module
 from eplab.methods.base import Composition, RungeKutta
 from eplab.pendulum import Model
-from eplab.system import System
+
+if TYPE_CHECKING:  # a system's layer loads sympy: only when one runs
+    from eplab.system import System
 
 DIRECTION = (1.0, 1.0, 1.0, 1.0)  # the default start direction, before it is put on the energy surface
 CHUNK = 1 << 20  # orbit-steps per call, about: progress and a stop between calls
@@ -73,7 +76,9 @@ def tangent_directions(model: Model | System, X: np.ndarray, direction=DIRECTION
 
 def _gradient(model: Model | System, X: np.ndarray) -> np.ndarray:
     """grad H at each row of X, from Hamilton's equations: f = (H_p, -H_q)."""
-    if isinstance(model, System):
+    if not isinstance(model, Model):  # a system of eplab.model
+        from eplab import engine
+
         f, d = engine.field(model, X), model.degrees
         return np.column_stack([-f[:, d:], f[:, :d]])
     kernel = model.kernels
@@ -176,7 +181,7 @@ def indicators(model: Model, method, X0, t_end: float, dt: float | None = None, 
     fixed step dt, or for an embedded pair under error control (rtol, atol)."""
     if not method.adaptive:
         steps_of(t_end, dt)
-    if isinstance(model, System):
+    if not isinstance(model, Model):
         return _system_indicators(model, method, X0, t_end, dt, direction, rtol, atol, progress, stop)
     X0 = np.array(X0, dtype=float).reshape(-1, 4)
     run = TangentRun(model, method, X0, dt, tangent_directions(model, X0, direction), rtol=rtol, atol=atol)
@@ -186,6 +191,8 @@ def indicators(model: Model, method, X0, t_end: float, dt: float | None = None, 
 
 def _system_indicators(system: System, method, X0, t_end, dt, direction, rtol, atol, progress, stop) -> Indicators:
     """indicators() on a system of eplab.model, by its engine."""
+    from eplab import engine
+
     X0 = np.array(X0, dtype=float).reshape(-1, system.dimension)
     V0 = tangent_directions(system, X0, direction)
     buf, tangents, t = engine.Engine(system, method).tangents(X0, V0, t_end, dt=dt, rtol=rtol, atol=atol,
