@@ -44,6 +44,7 @@ nav:
       - Chaos maps: chaos-maps.md
       - Work against precision: work-precision.md
   - Using eplab:
+      - Your own Hamiltonian: your-own-hamiltonian.md
       - Recordings, figures and reviews: reviews.md
       - Sweeps and clusters: clusters.md
       - Guarantees: guarantees.md

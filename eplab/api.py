@@ -293,7 +293,7 @@ def integrate(method, x0, t_end: float, *, dt: float | None = None, model: Model
 
         run = Engine(model, method).integrate(X, t_end, dt=dt, rtol=rtol, atol=atol, times=samples)
         out = [Orbit(samples, run.sampled[i], run.X[i].copy(), run.t(i), run.status(i, t_end),
-                     int(run.orbit[i]["accepted"]), float(run.orbit[i]["max_energy_error"])) for i in range(len(X))]  # fmt: skip
+                     int(run.orbit[i]["accepted"]), run.max_energy_error(i)) for i in range(len(X))]  # fmt: skip
         return out[0] if np.ndim(x0) == 1 else out
     orbits = integrate_ensemble(model, method, X, t_end, dt=dt, rtol=rtol, atol=atol,
                                 probe=Probe("energy", bins=1, samples=samples))  # fmt: skip

@@ -37,7 +37,12 @@ class Ensemble:
     orbit: np.ndarray  # ORBIT records
     sample_t: np.ndarray
     sampled: np.ndarray  # (n, len(sample_t), 2 d); NaN where an orbit never got there
-    crossings: np.ndarray  # (n, capacity) CROSSING rows, orbit[i]["crossings"] of them kept
+    crossings: np.ndarray  # (n, capacity) crossing rows, orbit[i]["crossings"] of them kept
+    envelope: np.ndarray  # (n, bins, 2): min and max of H - H(0) per time bin; NaN where not reached
+
+    def max_energy_error(self, i: int) -> float:
+        reached = self.envelope[i][np.isfinite(self.envelope[i])]
+        return float(np.max(np.abs(reached))) if reached.size else float("nan")
 
     def status(self, i: int, t_end: float) -> str:
         status = STATUS[int(self.orbit[i]["status"])]
@@ -64,7 +69,7 @@ def field(system: System, X) -> np.ndarray:
 def on_cores(entry, n: int, *arguments) -> None:
     """entry(lo, hi, *arguments) over blocks of the n orbits, one block per core, on threads:
     the entry points release the GIL."""
-    cores = min(n, numba.config.NUMBA_NUM_THREADS)
+    cores = min(n, numba.get_num_threads())  # numba's setting: NUMBA_NUM_THREADS, or numba.set_num_threads
     if cores < 2:
         entry(0, n, *arguments)
         return
@@ -92,34 +97,39 @@ class Engine:
         self.module.flow_table(table, self.flows, h, self.c)
         return orbits.Fixed(self.flows, table, float(h), self.c, watch)
 
-    def _adaptive(self, t_end: float, rtol: float, atol: float, watch: bool) -> orbits.Adaptive:
-        control = orbits.Control(rtol=float(rtol), atol=float(atol), h_min=1e-12 * t_end, h_max=np.inf, safety=0.9,
-                                 factor_min=0.2, factor_max=5.0, exponent=1.0 / (self.method.order + 1))  # fmt: skip
+    def _adaptive(self, t_end: float, rtol: float, atol: float, watch: bool, h_max: float = np.inf) -> orbits.Adaptive:
+        control = orbits.Control(rtol=float(rtol), atol=float(atol), h_min=1e-12 * t_end, h_max=float(h_max),
+                                 safety=0.9, factor_min=0.2, factor_max=5.0,
+                                 exponent=1.0 / (self.method.order + 1))  # fmt: skip
         table = np.zeros(0, dtype=orbits.table_row(self.system.degrees))
         return orbits.Adaptive(self.flows, table, self.c, control, watch)
 
-    def _buffers(self, X0, sample_t=(), crossings: int = 0, h0: float = 0.01) -> orbits.Buffers:
+    def _buffers(self, X0, sample_t=(), crossings: int = 0, h0: float = 0.01, t_end: float = 1.0,
+                 bins: int = 1) -> orbits.Buffers:  # fmt: skip
         X = np.array(X0, dtype=float).reshape(-1, self.system.dimension)
         n = X.shape[0]
         record = np.zeros(n, dtype=orbits.ORBIT)
         record["h"], record["h_min"], record["failed_at"] = h0, np.inf, np.nan
-        record["h0"] = self.energy(X)
+        record["h0"], record["bin_width"] = self.energy(X), t_end / bins
         sample_t = np.asarray(sample_t, dtype=float)
         sampled = np.full((n, sample_t.size, self.system.dimension), np.nan)
         rows = np.zeros((n, crossings), dtype=orbits.crossing_row(self.system.dimension))
-        return orbits.Buffers(X, record, sample_t, sampled, rows)
+        envelope = np.full((n, bins, 2), [np.inf, -np.inf])
+        return orbits.Buffers(X, record, sample_t, sampled, rows, envelope)
 
     def integrate(self, X0, t_end: float, *, dt: float | None = None, rtol: float = 1e-12, atol: float = 1e-12,
-                  times=(), crossings: int = 0, progress: Progress | None = None,
+                  h0: float = 0.01, h_max: float = np.inf, times=(), crossings: int = 0, bins: int = 1,
+                  watch: bool = True, progress: Progress | None = None,
                   stop: threading.Event | None = None) -> Ensemble:  # fmt: skip
         """Every row of X0 from t = 0 to t_end: at the fixed step dt, or an embedded pair under
-        rtol and atol; the states at `times` (sorted, within [0, t_end]); with room for
-        `crossings` crossings of the section per orbit. |H - H(0)| is watched at every step."""
-        buf = self._buffers(X0, times, crossings)
+        rtol and atol (first step h0, at most h_max); the states at `times` (sorted, within
+        [0, t_end]); with room for `crossings` crossings of the section per orbit. With `watch`,
+        H - H(0) at every step, folded into `bins` min/max bins over [0, t_end]."""
+        buf = self._buffers(X0, times, crossings, h0, t_end, bins)
         report = progress or (lambda fraction: None)
         running = lambda: bool(np.any(buf.orbit["status"] == RUNNING))
         if self.method.adaptive:
-            run = self._adaptive(t_end, rtol, atol, True)
+            run = self._adaptive(t_end, rtol, atol, watch, h_max)
             t_stop = 0.0
             while t_stop < t_end and running() and not (stop and stop.is_set()):
                 t_stop = min(t_end, t_stop + t_end / ADAPTIVE_CHUNKS)
@@ -127,7 +137,7 @@ class Engine:
                 report(float(buf.orbit["t"].min()) / t_end)
         else:
             n_end = round(t_end / dt)
-            run = self._fixed(dt, True)
+            run = self._fixed(dt, watch)
             n1 = 0
             while n1 < n_end and running() and not (stop and stop.is_set()):
                 n1 = min(n_end, n1 + max(1, FIXED_CHUNK // len(buf.X)))
@@ -137,14 +147,19 @@ class Engine:
             at_end = buf.orbit["status"] == RUNNING
             last = np.abs(buf.sample_t - n_end * dt) <= 1e-9 * max(t_end, 1.0)
             buf.sampled[np.ix_(at_end, last)] = buf.X[at_end][:, None, :]  # a sample at t_end is the final state
-        return Ensemble(buf.X, buf.orbit, buf.sample_t, buf.sampled, buf.crossings)
+        return self._ensemble(buf)
+
+    @staticmethod
+    def _ensemble(buf: orbits.Buffers) -> Ensemble:
+        envelope = np.where(np.isfinite(buf.envelope), buf.envelope, np.nan)
+        return Ensemble(buf.X, buf.orbit, buf.sample_t, buf.sampled, buf.crossings, envelope)
 
     def returns(self, X, n_returns: int, dt: float) -> Ensemble:
         """Fixed steps of dt from the states X until each has crossed the section n_returns
         times, or it stops returning (a hundred thousand steps without a crossing)."""
         buf = self._buffers(X, crossings=n_returns)
         on_cores(self.module.run_returns, len(buf.X), n_returns, 100_000, self._fixed(dt, False), buf)
-        return Ensemble(buf.X, buf.orbit, buf.sample_t, buf.sampled, buf.crossings)
+        return self._ensemble(buf)
 
     def tangents(self, X, V, t_end: float, *, dt: float | None = None, rtol: float = 1e-12, atol: float = 1e-12,
                  progress: Progress | None = None, stop: threading.Event | None = None):  # fmt: skip

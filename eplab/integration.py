@@ -138,6 +138,8 @@ def prepare(model: Model, methods, X0, t_end: float, dt: float | None, probe: Pr
     """Before a run of these methods from the start points X0 with this probe: say which
     methods must compile, and compile what the run calls, one method per core (numba compiles
     one function at a time in a process); a single one compiles at its first call."""
+    if not isinstance(model, Model):  # a system compiles at its first call (eplab.engine)
+        return
     todo = kernels.uncompiled(model.structure, [m for m in methods if isinstance(m, (Composition, RungeKutta))])
     if len(todo) < 2:
         return
@@ -208,6 +210,8 @@ def integrate_ensemble(
 
     For an ensemble each Trajectory's cpu_s is its share of the process CPU time.
     """
+    if not isinstance(model, Model):  # a system of eplab.model: its engine
+        return _integrate_system(model, method, X0, t_end, dt, rtol, atol, h0, h_max, probe, progress, stop)
     X = np.array(X0, dtype=float).reshape(-1, 4)
     n = X.shape[0]
     check_run(method, t_end, dt, h_max)
@@ -275,6 +279,57 @@ def integrate_ensemble(
     return [_trajectory(method, probe, samples, t_end, cpu, wall, X[i], float(t[i]), int(steps[i]),
                         float(step_min[i]), float(step_max[i]), float(failed_at[i]), env[i], tail[i], sampled[i],
                         counters[i], crossings[i]) for i in range(n)]  # fmt: skip
+
+
+def _integrate_system(system, method, X0, t_end, dt, rtol, atol, h0, h_max, probe, progress, stop) -> list[Trajectory]:
+    """integrate_ensemble on a system of eplab.model, by eplab.engine: the same Trajectory,
+    its crossings (t, the other coordinates, H - H(0)) where the section is q[0] = 0."""
+    from eplab.engine import Engine
+
+    X = np.array(X0, dtype=float).reshape(-1, system.dimension)
+    check_run(method, t_end, dt, h_max)
+    if probe.observable not in ("energy", "none"):
+        raise EplabError(f"observable {probe.observable!r} is the elastic pendulum's; a system watches energy or none")
+    if probe.observable == "energy" and probe.tail > 0:
+        raise EplabError("a system's runs keep no tail: the probe's tail must be 0")
+    if isinstance(method, Scipy):
+        raise EplabError(f"{method.name} is scipy's; on a system, take rk78 or dop853's eplab twin")
+    engine = Engine(system, method)
+    capacity = crossing_capacity_of(system, t_end, dt) if probe.section else 0
+    clock_of = time.thread_time if len(X) == 1 else time.process_time
+    engine.integrate(X, min(t_end, 2 * (dt or 1e-3)), dt=dt, crossings=int(probe.section))  # compiled outside the clock
+    cpu0, wall0 = clock_of(), time.perf_counter()
+    run = engine.integrate(X, t_end, dt=dt, rtol=rtol, atol=atol, h0=h0, h_max=h_max, times=probe.samples,
+                           crossings=capacity, bins=probe.bins, watch=probe.observable == "energy",
+                           progress=progress, stop=stop)  # fmt: skip
+    n = len(X)
+    cpu, wall = (clock_of() - cpu0) / n, (time.perf_counter() - wall0) / n
+    d = system.degrees
+    others = [k for k in range(system.dimension) if k not in (0, d)]
+    out = []
+    for i in range(n):
+        record = run.orbit[i]
+        rows = run.crossings[i][: record["crossings"]]
+        crossings = np.column_stack([rows["t"], rows["state"][:, others], engine.energy(rows["state"]) - record["h0"]]
+                                    ) if len(rows) else np.empty((0, len(others) + 2))  # fmt: skip
+        status = run.status(i, t_end)
+        steps = int(record["accepted"])
+        out.append(Trajectory(
+            method=method.name, status=status, t=run.t(i), state=run.X[i].copy(), steps=steps,
+            rejected=int(record["rejected"]), step_min=float(record["h_min"]) if method.adaptive else dt,
+            step_max=float(record["h_max"]) if method.adaptive else dt, cpu_s=cpu, wall_s=wall,
+            bin_width=t_end / probe.bins, envelope=run.envelope[i], tail=np.empty((0, system.dimension + 2)),
+            sample_t=run.sample_t, sampled=run.sampled[i], crossings=crossings,
+            failed_at=float(record["failed_at"]) if status in ("nonfinite", "step_underflow") else None,
+            evaluations=evaluations_per_step(method) * (steps + int(record["rejected"])),
+        ))  # fmt: skip
+    return out
+
+
+def crossing_capacity_of(system, t_end: float, dt: float | None) -> int:
+    """Room for a system's crossings of its section: one per unit of time, or per ten steps,
+    whichever is more, with margin (a system names no frequency to count by)."""
+    return int(1.25 * t_end * max(1.0, 0.1 / (dt or 0.1))) + 64
 
 
 _WARM: set = set()

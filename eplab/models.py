@@ -17,20 +17,34 @@
 
 from __future__ import annotations
 
-import sympy as sp
+from typing import TYPE_CHECKING
 
 from eplab.arguments import shown
 from eplab.errors import EplabError
-from eplab.system import System
+
+if TYPE_CHECKING:
+    import sympy as sp
+
+    from eplab.system import System
+
+# sympy loads when a system is made, not when its name is looked up (every recipe's resolve)
 
 
 def henon_heiles(cubic: int = -1) -> System:
+    import sympy as sp
+
+    from eplab.system import System
+
     x, y, px, py = sp.symbols("x y p_x p_y", real=True)
     H = (px**2 + py**2) / 2 + (x**2 + y**2) / 2 + x**2 * y + cubic * y**3 / 3
     return System("henon-heiles" if cubic < 0 else "henon-heiles-separable", H, (x, y), (px, py))
 
 
 def toda() -> System:
+    import sympy as sp
+
+    from eplab.system import System
+
     q = sp.symbols("q1:4", real=True)
     p = sp.symbols("p1:4", real=True)
     H = sum(pi**2 for pi in p) / 2 + sum(sp.exp(q[i] - q[(i + 1) % 3]) for i in range(3)) - 3
@@ -40,6 +54,8 @@ def toda() -> System:
 def toda_integrals(system: System) -> tuple[sp.Expr, ...]:
     """The Toda lattice's total momentum and Henon's third integral
     I3 = p1 p2 p3 - p1 e^(q2 - q3) - p2 e^(q3 - q1) - p3 e^(q1 - q2), in involution with H."""
+    import sympy as sp
+
     (q1, q2, q3), (p1, p2, p3) = system.q, system.p
     momentum = p1 + p2 + p3
     third = p1 * p2 * p3 - p1 * sp.exp(q2 - q3) - p2 * sp.exp(q3 - q1) - p3 * sp.exp(q1 - q2)
@@ -47,6 +63,10 @@ def toda_integrals(system: System) -> tuple[sp.Expr, ...]:
 
 
 def swinging_spring(k: float = 4.0, l0: float = 0.75, g: float = 1.0) -> System:
+    import sympy as sp
+
+    from eplab.system import System
+
     x, y, z, px, py, pz = sp.symbols("x y z p_x p_y p_z", real=True)
     K, L0, G = sp.symbols("k l_0 g", positive=True)
     r = sp.sqrt(x**2 + y**2 + z**2)

@@ -16,9 +16,10 @@ parameters' values, then the constants derived from them):
 The drivers below take the kernels they call first, then a few typed records:
 
 - Fixed (flows, table, h, c, watch) or Adaptive (c, control, watch): a run's constants;
-- Buffers (X, orbit, sample_t, sampled, crossings): the orbits' states, one ORBIT record per
-  orbit (status, clock and counters by name), the requested output times and states, and the
-  crossings of the section as CROSSING rows (t, state);
+- Buffers (X, orbit, sample_t, sampled, crossings, envelope): the orbits' states, one ORBIT
+  record per orbit (status, clock and counters by name), the requested output times and
+  states, the crossings of the section as crossing rows (t, state), and the min/max envelope
+  of H - H(0) in time bins (orbits, bins, 2);
 - Tangents (V, growth): tangent vectors and their growth (eplab.drivers.GROWTH).
 
 The entry table ENTRIES says which kernels each entry point binds; eplab.codegen writes one
@@ -56,7 +57,7 @@ ORBIT = np.dtype([
     ("crossings", np.int64),  # counters
     ("t", np.float64), ("compensation", np.float64), ("h", np.float64),  # an adaptive orbit's clock
     ("h_min", np.float64), ("h_max", np.float64), ("failed_at", np.float64),
-    ("h0", np.float64), ("max_energy_error", np.float64),  # the energy watch
+    ("h0", np.float64), ("bin_width", np.float64),  # the energy watch: H(0), the envelope's bins
 ])  # fmt: skip
 FLOW = np.dtype([("part", np.int64), ("fraction", np.float64)])  # a composition's flows, as data
 
@@ -75,7 +76,7 @@ def crossing_row(dimension: int) -> np.dtype:
 
 Fixed = namedtuple("Fixed", "flows table h c watch")
 Adaptive = namedtuple("Adaptive", "flows table c control watch")
-Buffers = namedtuple("Buffers", "X orbit sample_t sampled crossings")
+Buffers = namedtuple("Buffers", "X orbit sample_t sampled crossings envelope")
 Tangents = namedtuple("Tangents", "V growth")
 
 
@@ -86,11 +87,12 @@ def store(X, i, s):
 
 
 @njit(**INLINE)
-def watched(energy, s, c, record):
-    """Fold |H(s) - H(0)| into the orbit's largest."""
-    e = abs(energy(s, c) - record.h0)
-    if not e <= record.max_energy_error:
-        record.max_energy_error = e
+def watched(energy, t, s, c, record, envelope):
+    """Fold H(s) - H(0) at time t into the orbit's min/max envelope."""
+    v = energy(s, c) - record.h0
+    b = min(int(t / record.bin_width), envelope.shape[0] - 1)
+    envelope[b, 0] = min(envelope[b, 0], v)
+    envelope[b, 1] = max(envelope[b, 1], v)
 
 
 # ---------------------------------------------------------------- the section g = 0, going up
@@ -203,7 +205,7 @@ def fixed_orbit(step, fill_table, energy, surface, load, i, n1, run, buf):
         s = new
         record.accepted = n + 1
         if run.watch:
-            watched(energy, s, run.c, record)
+            watched(energy, (n + 1) * h, s, run.c, record, buf.envelope[i])
     store(buf.X, i, s)
     record.samples = k
 
@@ -240,7 +242,7 @@ def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_e
                 buf.sampled[i, k, q] = s[q]
             record.samples = k + 1
         if run.watch:
-            watched(energy, s, run.c, record)
+            watched(energy, t, s, run.c, record, buf.envelope[i])
         if not landing:
             h = h_try * grown(control, norm)
         if t >= t_end:

@@ -15,7 +15,7 @@ from typing import Any
 from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.studies import STUDIES
-from eplab.studies.base import Study
+from eplab.studies.base import Study, is_system
 
 
 def recipe_dir() -> Path:
@@ -147,8 +147,14 @@ def parse_assignments(items: list[str]) -> dict[str, Any]:
 
 def resolve(recipe: Recipe, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """The recipe's parameters with overrides applied, typed and checked; degree 0 -> N."""
-    schema = recipe.study.parameters
     raw = {**recipe.parameters, **(overrides or {})}
+    schema = recipe.study.parameters
+    model, other = ("system", "pendulum") if is_system(raw) else ("pendulum", "system")
+    foreign = sorted(name for name in raw if name in schema and schema[name].belongs == other)
+    if foreign:  # the elastic pendulum's own parameters mean nothing to another system, and back
+        whose = "the elastic pendulum" if other == "pendulum" else "a system of `eplab models`"
+        raise EplabError(f"{shown(foreign[0])} is a parameter of {whose}; model = {shown(raw.get('model'))} has none")
+    schema = {name: p for name, p in schema.items() if p.belongs in ("any", model)}
     unknown = sorted(set(raw) - set(schema))
     if unknown:
         raise EplabError(

@@ -162,15 +162,21 @@ def test_the_wheel_ships_the_recipes_and_the_driver_source(tmp_path):
 
 
 def test_every_shipped_recipe_resolves():
-    from eplab import recipes
+    from eplab import models, recipes
 
     names = recipes.available()
     assert {"energy-drift", "error-vs-time", "section-4-1", "section-6-1", "section-4-3", "section-3-1",
             "deps-fit"} <= set(names)  # fmt: skip
     from eplab.pendulum import Resonance
 
+    systems = 0
     for name in names:
         params = recipes.resolve(recipes.load(name))
+        if "resonance" not in params and "resonances" not in params:  # a system of eplab.models: no degree
+            assert params["model"] in models.MODELS and "degree" not in params and "eps" not in params
+            systems += 1
+            continue
         for r in params.get("resonances", [params.get("resonance")]):
             # each truncated at its resonant degree (deps-fit: degree 0 means each one's own)
             assert params["degree"] in (0, Resonance.parse(r).order)
+    assert systems == 3  # the Henon-Heiles section, chaos map and work-precision

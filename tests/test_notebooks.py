@@ -10,6 +10,7 @@ import pytest
 from nbclient import NotebookClient
 
 import eplab
+import eplab.models
 from eplab.methods import METHODS
 from eplab.methods.base import Composition, compose
 
@@ -59,3 +60,15 @@ def test_the_paper_notebook_checks_every_number_it_shows():
     cells = [c.source for c in jupytext.read(NOTEBOOKS["paper"]).cells if c.cell_type == "code"]
     printing = [c for c in cells if "print(" in c]
     assert len(printing) >= 4 and all("assert " in c for c in printing)
+
+
+def test_the_your_hamiltonian_notebook_prints_what_the_same_calls_give_here():
+    printed, shown = printed_by_the_kernel(NOTEBOOKS["your_hamiltonian"])
+    table = shown.data["text/plain"]  # the chaos map's own table beside the viewer
+    assert table.startswith("method  status") and "\nsi " in table and "\ngauss4 " in table and "40 x 40 grid" in table
+    assert "splitting: rotation" in printed and "kick x**2*y - y**3/3" in printed
+    shares = {float(e): int(p) / 100 for e, p in re.findall(r"E = ([\d.]+): (\d+)% of", printed)}
+    assert len(shares) == 2 and shares[min(shares)] < shares[max(shares)]
+    hh = eplab.models.get("henon-heiles")
+    P = eplab.section("si", [[0.1, 0.0], [0.3, 0.0]], 50, dt=0.02, E0=1 / 12, model=hh)
+    assert "returns: (2, 50, 2) all finite: True" in printed and np.isfinite(P).all()

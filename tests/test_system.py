@@ -241,3 +241,29 @@ def test_eplab_kernels_show_prints_the_module_a_method_runs_on():
                           (("kernels", "show", "elastic-pendulum", "gauss4"), "gauss4 runs on systems of eplab.model only")):  # fmt: skip
         refused = cli(*args)
         assert refused.returncode == 2 and message in refused.stderr and len(refused.stderr.splitlines()) == 1
+
+
+def test_a_recipe_names_a_system_and_its_study_records_and_draws(tmp_path):
+    from eplab import review
+
+    section = eplab.run("henon-heiles-section", t_end=200.0, methods=["si", "gauss4"])
+    assert section.summary["status"] == "complete" and "resonance" not in section.parameters
+    path = section.save(tmp_path)
+    recorded = review.read(path)  # rerun's own reader
+    xy, orbit = recorded.points["/poincare_section/si/section"]
+    si = section.points["si"]["section"]
+    assert np.array_equal(xy, si.astype(np.float32)) and len(np.unique(orbit)) == 12
+    assert recorded.summary["coordinates"] == ["y", "p_y"]
+    # every point of the section lies on the level of its orbit to SI's accuracy at this step
+    assert section.metrics["si"]["max_abs_energy_error"] < 1e-7 and section.metrics["gauss4"]["max_abs_energy_error"] < 1e-7
+    figure = review.figure([recorded])
+    assert [ax.get_xlabel() for ax in figure.axes] == ["$y$"] * 4 and figure.axes[0].get_ylabel() == "$p_y$"
+    wp = eplab.run("henon-heiles-work-precision", methods=["si", "gauss4", "rk78"], dts=[0.1, 0.05], tolerances=[1e-10],
+                   repeats=1, t_end=100.0)  # fmt: skip
+    runs = {(r["method"], r["value"]): r for r in wp.summary["orbits"]["x0"]["runs"]}
+    order = lambda m: np.log2(runs[m, 0.1]["final_error"] / runs[m, 0.05]["final_error"])
+    assert abs(order("si") - 4) < 0.4 and abs(order("gauss4") - 4) < 0.4
+    with pytest.raises(eplab.EplabError, match="'eps' is a parameter of the elastic pendulum"):
+        eplab.run("henon-heiles-section", eps=0.1)
+    with pytest.raises(eplab.EplabError, match="'x0' is a parameter of a system"):
+        eplab.run("work-precision", x0=[0.0, 0.1, 0.2, 0.3])

@@ -23,7 +23,10 @@ from eplab.pendulum import Model
 
 
 def lift(model: Model, energy: float, xy) -> np.ndarray:
-    """States (Z = 0, Phi, P_z > 0, P_phi) above points of Sigma on H = energy; NaN rows off the level."""
+    """States (Z = 0, Phi, P_z > 0, P_phi) above points of Sigma on H = energy; NaN rows off the level.
+    On a system of eplab.model, its own lift onto q[0] = 0."""
+    if not isinstance(model, Model):
+        return model.lift(xy, energy)
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     flat = np.column_stack([np.zeros(len(xy)), xy[:, 0], np.zeros(len(xy)), xy[:, 1]])
     pz2 = 2.0 * (energy - model.energy(flat)) / model.frequencies[0]

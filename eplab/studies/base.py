@@ -11,7 +11,7 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from eplab.errors import EplabError
 from eplab.integration import Probe, Trajectory, check_run, integrate, integrate_ensemble, on_every_core, prepare
 from eplab.methods import get_method
 from eplab.pendulum import MODELS, Model, Resonance
+
+if TYPE_CHECKING:  # a system's layer loads sympy: only when a recipe names one
+    from eplab.system import System
 
 Progress = Callable[[str, float], None]
 
@@ -34,6 +37,8 @@ class Parameter:
     positive: bool = False
     item: type = str  # for kind=list: names (str), numbers (float), or [x, y] pairs (list)
     at_most: float | None = None  # a count's bound: what fits in memory and on a screen
+    # whose it is: "pendulum" (resonance, eps, ...: no system of eplab.models has it), "system", or "any"
+    belongs: str = "any"
 
     def coerce(self, name: str, value: Any) -> Any:
         if self.kind is list and self.item is str:
@@ -61,12 +66,14 @@ class Parameter:
 
 
 COMMON = {
-    "resonance": Parameter("w_z : w_phi as m:n", str),
-    "w_z": Parameter("spring frequency; 0 means m of the resonance m:n"),
-    "w_phi": Parameter("swing frequency; 0 means n of the resonance m:n"),
-    "model": Parameter("truncated: the expansion to `degree` (the paper); full: the untruncated H", str),
-    "degree": Parameter("truncation degree of the expansion; 0 means the resonance order N", int, at_most=24),
-    "eps": Parameter("the small parameter (scaled amplitude), in (0, 1)"),
+    "resonance": Parameter("w_z : w_phi as m:n", str, belongs="pendulum"),
+    "w_z": Parameter("spring frequency; 0 means m of the resonance m:n", belongs="pendulum"),
+    "w_phi": Parameter("swing frequency; 0 means n of the resonance m:n", belongs="pendulum"),
+    "model": Parameter("truncated: the expansion to `degree` (the paper); full: the untruncated H; or a system of "
+                       "`eplab models`", str),
+    "degree": Parameter("truncation degree of the expansion; 0 means the resonance order N", int, at_most=24,
+                        belongs="pendulum"),
+    "eps": Parameter("the small parameter (scaled amplitude), in (0, 1)", belongs="pendulum"),
     "t_end": Parameter("integration time", positive=True),
     "dt": Parameter("step of the fixed-step methods", positive=True),
     "methods": Parameter("integrators to compare", list),
@@ -164,7 +171,19 @@ class Panel:
     share: int = 3  # the row's height, relative
 
 
-def model_of(params: dict[str, Any]) -> Model:
+def is_system(params: dict[str, Any]) -> bool:
+    """Whether the recipe's model is a system of eplab.models, not the elastic pendulum."""
+    from eplab.models import MODELS as SYSTEMS
+
+    return params.get("model") in SYSTEMS
+
+
+def model_of(params: dict[str, Any]) -> Model | System:
+    """The recipe's model: the elastic pendulum at its resonance, eps and degree, or a system."""
+    if is_system(params):
+        from eplab import models
+
+        return models.get(params["model"])
     resonance = Resonance.parse(params["resonance"])
     given = params["w_z"] or params["w_phi"]
     w = (params["w_z"] or resonance.m, params["w_phi"] or resonance.n) if given else None
@@ -173,13 +192,23 @@ def model_of(params: dict[str, Any]) -> Model:
 
 def is_full(model: str) -> bool:
     if model not in MODELS:
-        raise EplabError(f"model = {shown(model)} must be one of {', '.join(MODELS)}")
+        from eplab.models import MODELS as SYSTEMS
+
+        raise EplabError(f"model = {shown(model)} must be one of {', '.join([*MODELS, *SYSTEMS])}")
     return model == "full"
+
+
+def check_model(params: dict[str, Any]) -> Model | System:
+    """The recipe's model, checked; for the pendulum, degree 0 becomes the resonance's order N."""
+    model = model_of(params)  # checks resonance, eps, degree, frequencies
+    if isinstance(model, Model):
+        params["degree"] = model.degree
+    return model
 
 
 def check_integration(params: dict[str, Any]) -> dict[str, Any]:
     """The checks of a study that integrates one model: degree 0 -> N, methods against t_end, dt."""
-    params["degree"] = model_of(params).degree  # checks resonance, eps, degree, frequencies
+    check_model(params)
     check_methods(params)
     return params
 

@@ -24,7 +24,8 @@ from eplab.analysis.section_map import SectionMap, lift
 from eplab.errors import EplabError
 from eplab.integration import integrate_ensemble
 from eplab.methods import get_method
-from eplab.methods.base import Composition, RungeKutta
+from eplab.methods.base import Scipy
+from eplab.pendulum import Model
 from eplab.studies.base import (
     COMMON,
     SECTION_PROBE,
@@ -34,9 +35,11 @@ from eplab.studies.base import (
     Shape,
     Study,
     StudyResult,
+    check_model,
     compile_drivers,
     model_of,
 )
+from eplab.studies.poincare_section import TEX, coordinates
 from eplab.style import ELLIPTIC, GREY, HYPERBOLIC, orbit_colour
 
 if TYPE_CHECKING:  # the figure's types; matplotlib loads only when it is drawn
@@ -68,23 +71,33 @@ GRID_MAX = 2000  # per side
 
 
 def check(params):
-    params["degree"] = model_of(params).degree
+    model = check_model(params)
     grid = params["grid"]
     if len(grid) != 2 or not all(v == int(v) and 2 <= v <= GRID_MAX for v in grid):
         raise EplabError(f"grid = {grid} must be [n_phi, n_p_phi], whole numbers from 2 to {GRID_MAX}")
     params["grid"] = [int(v) for v in grid]
-    if len(params["direction"]) != 4:
-        raise EplabError(f"direction = {params['direction']} must have 4 components (Z, Phi, P_z, P_phi)")
+    pendulum = isinstance(model, Model)
+    D = 4 if pendulum else model.dimension
+    if len(params["direction"]) != D:
+        state = "(Z, Phi, P_z, P_phi)" if pendulum else f"({', '.join(map(str, model.state))})"
+        raise EplabError(f"direction = {params['direction']} must have {D} components {state}")
     for name in params["methods"]:
-        if not isinstance(get_method(name), (Composition, RungeKutta)):
-            raise EplabError(f"method {name} has no tangent map (only compositions and Runge-Kutta tableaus have one)")
+        if isinstance(get_method(name), Scipy):
+            raise EplabError(f"method {name} has no tangent map (scipy's steps are its own)")
     steps_of(params["t_end"], params["dt"])
-    model_of(params).check_energy(params["E0"])
+    if pendulum:
+        model.check_energy(params["E0"])
+    elif model.degrees != 2:
+        raise EplabError(f"{model.name} has {model.degrees} degrees of freedom: its section is not a plane")
+    elif params["domain"]:
+        raise EplabError("domain = true finds the elastic pendulum's resonance chains; a system has none to find")
     return params
 
 
 def box(model, params) -> tuple[float, float, float, float]:
-    r = params["extent"] * math.sqrt(2.0 * params["E0"] / model.frequencies[1])
+    """The square box about the origin: half-width extent sqrt(2 E0 / w_phi), w_phi = 1 for a system."""
+    w = model.frequencies[1] if isinstance(model, Model) else 1.0
+    r = params["extent"] * math.sqrt(2.0 * params["E0"] / w)
     return (-r, r, -r, r)
 
 
@@ -125,7 +138,8 @@ def run(params, progress=None, stop=None) -> StudyResult:
     trajectories, metrics, rasters, shapes, chains = {}, {}, [], [], {}
     interrupted = False
     methods = [get_method(name) for name in params["methods"]]
-    compile_drivers(map_jobs(model, methods, params))
+    if isinstance(model, Model):  # a system compiles at its first call
+        compile_drivers(map_jobs(model, methods, params))
     for method in methods:
         X = lift(model, params["E0"], xy)
         inside = np.all(np.isfinite(X), axis=1)
@@ -176,15 +190,17 @@ def run(params, progress=None, stop=None) -> StudyResult:
         if not interrupted:
             progress(method.name, 1.0)
     views = tuple(v for m in params["methods"] for v in (f"{m}/map", f"{m}/fli"))
-    names = tuple(n for m in params["methods"] for n in (f"{m}: MEGNO <Y> in (phi, p_phi), colours 0..{2 * params['threshold']:g}",
-                                                         f"{m}: FLI in (phi, p_phi)"))  # fmt: skip
-    figure = [Panel(f"{params['resonance']} at eps = {params['eps']:g}: <Y> and FLI on Sigma, H = {params['E0']:g}",
-                    "map", box=extent, views=views, names=names, share=6)]  # fmt: skip
+    x, y = coordinates(model)
+    names = tuple(n for m in params["methods"] for n in (f"{m}: MEGNO <Y> in ({x}, {y}), colours 0..{2 * params['threshold']:g}",
+                                                         f"{m}: FLI in ({x}, {y})"))  # fmt: skip
+    what = f"{params['resonance']} at eps = {params['eps']:g}" if isinstance(model, Model) else model.name
+    figure = [Panel(f"{what}: <Y> and FLI on Sigma, H = {params['E0']:g}", "map", box=extent, views=views, names=names,
+                    share=6)]  # fmt: skip
     report = {"chaos": {"indicator": "MEGNO <Y> (Cincotta & Simo 2000), FLI (Froeschle et al. 1997)",
                         "threshold": params["threshold"], "direction": params["direction"], "t_end": params["t_end"],
                         "dt": params["dt"], "grid": params["grid"], "box": list(extent), "chains": chains}}  # fmt: skip
     return StudyResult("chaos-map", dict(params), trajectories, metrics, figure, shapes=shapes, rasters=rasters,
-                       report=report, interrupted=interrupted)  # fmt: skip
+                       report={**report, "coordinates": [x, y]}, interrupted=interrupted)  # fmt: skip
 
 def table(summary: dict[str, Any]) -> str:
     """Per method: the share of chaotic points, the median <Y>, and the chain drawn on the map."""
@@ -238,8 +254,9 @@ def draw(recordings: list[Recorded]) -> Figure:
             ax.set_xlim(x0, x1)
             ax.set_ylim(y0, y1)
             ax.set_aspect("equal")
-            ax.set_xlabel(r"$\phi$")
-            ax.set_ylabel(r"$p_\phi$")
+            x, y = rec.summary.get("coordinates", ["phi", "p_phi"])
+            ax.set_xlabel(f"${TEX.get(x, x)}$")
+            ax.set_ylabel(f"${TEX.get(y, y)}$")
             ax.set_title(f"{m}: {label}, t = {chaos['t_end']:g}")
     return fig
 

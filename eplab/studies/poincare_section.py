@@ -19,6 +19,7 @@ from eplab.analysis.mid_line import mid_line
 from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.integration import Probe, integrate_ensemble, prepare
+from eplab.pendulum import Model
 from eplab.studies.base import (
     COMMON,
     Panel,
@@ -41,7 +42,7 @@ if TYPE_CHECKING:  # the figure's types; matplotlib loads only when it is drawn
 PARAMETERS = {
     **COMMON,
     "E0": Parameter("energy of the start points", positive=True),
-    "surface": Parameter("H2: start on H2 = E0 (the paper); H: on H = E0 of the integrated model", str),
+    "surface": Parameter("H2: start on H2 = E0 (the paper); H: on H = E0 of the integrated model", str, belongs="pendulum"),
     "start": Parameter("ray: `orbits` points along p_phi = 0 over `ray`; points: the list `points`", str),
     "orbits": Parameter("number of orbits on the ray", int, positive=True, at_most=1e5),
     "ray": Parameter("[phi_lo, phi_hi] of the start points on p_phi = 0", list, item=float),
@@ -61,6 +62,8 @@ PAPER_CPU_S = {"rk78": 34.92, "si": 16.35}
 
 
 def start_points(model, params) -> np.ndarray:
+    if not isinstance(model, Model):  # a system: points (q[1], p[1]) of its section q[0] = 0 on H = E0
+        return system_start_points(model, params)
     if params["start"] == "ray":
         lo, hi = _pair(params, "ray")
         planar = [[phi, 0.0] for phi in np.linspace(lo, hi, params["orbits"])]
@@ -79,12 +82,25 @@ def start_points(model, params) -> np.ndarray:
     return np.array(X0)
 
 
+def system_start_points(system, params) -> np.ndarray:
+    if system.degrees != 2:
+        raise EplabError(f"{system.name} has {system.degrees} degrees of freedom: its section is not a plane")
+    if params["start"] != "points":
+        raise EplabError("a system's section starts from its `points` (start = points)")
+    X0 = system.lift(params["points"], params["E0"])
+    off = np.flatnonzero(~np.all(np.isfinite(X0), axis=1))
+    if off.size:
+        raise EplabError(f"start point {off[0]} {params['points'][off[0]]} is off the level H = {params['E0']:g}")
+    return X0
+
+
 def _pair(params, name):
     if len(params[name]) != 2:
         raise EplabError(f"{name} must be [lo, hi], got {params[name]}")
     return params[name]
 
 
+TEX = {"phi": r"\phi", "p_phi": r"p_\phi"}  # axis labels of the pendulum's coordinates
 SERIES_POINTS = 4096  # per orbit; a longer run logs a min/max envelope of H - H(0), not a thinned copy
 
 
@@ -164,16 +180,28 @@ def run(params, progress=None, stop=None) -> StudyResult:
         order = np.argsort(every[:, 0], kind="stable")
         points.append(PointSet(method.name, "section", every[order, 1:3], orbit[order], every[order, 0]))
         series += [s for k, c in enumerate(crossings) for s in energy_series(method.name, k, c, params["t_end"])]
-    radius = 1.05 * math.sqrt(2.0 * params["E0"] / model.frequencies[1])
-    unrolled, unrolled_panel, report = unroll(params["zoom"], metrics, points)
+    if isinstance(model, Model):
+        radius = 1.05 * math.sqrt(2.0 * params["E0"] / model.frequencies[1])
+    else:  # the points drawn, with a margin
+        every = np.concatenate([p.xy for p in points]) if points else np.zeros((1, 2))
+        radius = 1.05 * float(np.nanmax(np.abs(every), initial=1e-3))
+    # the unrolled view is about the pendulum's chain round the origin
+    unrolled, unrolled_panel, report = unroll(params["zoom"], metrics, points) if isinstance(model, Model) else (
+        [], [], {"reason": "a system's section is not unrolled"})  # fmt: skip
+    x, y = coordinates(model)
     figure = [
         Panel("zoom", "section", box=tuple(params["zoom"])),
         *unrolled_panel,
-        Panel("section (phi, p_phi)", "section", box=(-radius, radius, -radius, radius)),
+        Panel(f"section ({x}, {y})", "section", box=(-radius, radius, -radius, radius)),
         Panel("H - H(0) at the crossings", "energy", t_range=(0.0, params["t_end"])),
     ]
     return StudyResult("poincare-section", dict(params), trajectories, metrics, figure, series, points + unrolled,
-                       report={"unrolled": report})  # fmt: skip
+                       report={"unrolled": report, "coordinates": [x, y]})  # fmt: skip
+
+
+def coordinates(model) -> tuple[str, str]:
+    """The section's two coordinates: (phi, p_phi) of the pendulum's Sigma, (q[1], p[1]) of a system's."""
+    return ("phi", "p_phi") if isinstance(model, Model) else (str(model.q[1]), str(model.p[1]))
 
 def draw(recordings: list[Recorded]) -> Figure:
     """Fig. 4 and 5: a column per method; the section in (phi, p_phi), the zoom, and the zoom
@@ -208,8 +236,9 @@ def draw(recordings: list[Recorded]) -> Figure:
                 ax.set_xlabel(r"$\theta = \arg(\phi + i p_\phi)$")
                 ax.set_ylabel(r"$h$ (about the mid-line)")
             else:
-                ax.set_xlabel(r"$\phi$")
-                ax.set_ylabel(r"$p_\phi$")
+                x, y = rec.summary.get("coordinates", ["phi", "p_phi"])
+                ax.set_xlabel(f"${TEX.get(x, x)}$")
+                ax.set_ylabel(f"${TEX.get(y, y)}$")
             if box is not None:
                 ax.set_xlim(box[0], box[1])
                 ax.set_ylim(box[2], box[3])

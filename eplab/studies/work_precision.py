@@ -25,7 +25,8 @@ from eplab.errors import EplabError
 from eplab.integration import Probe, check_run, integrate
 from eplab.methods import get_method
 from eplab.methods.base import Scipy
-from eplab.studies.base import COMMON, Parameter, Study, StudyResult, model_of
+from eplab.pendulum import Model
+from eplab.studies.base import COMMON, Parameter, Study, StudyResult, check_model, model_of
 from eplab.style import colour
 
 if TYPE_CHECKING:  # the figure's types; matplotlib loads only when it is drawn
@@ -35,12 +36,15 @@ if TYPE_CHECKING:  # the figure's types; matplotlib loads only when it is drawn
 
 PARAMETERS = {
     **{k: COMMON[k] for k in ("resonance", "w_z", "w_phi", "model", "degree", "eps", "t_end", "h0", "h_max")},
-    "orbits": Parameter("start points: energy-drift (z0, phi0, p_phi0 on E0) and/or normal-mode", list),
-    "E0": Parameter("energy of the start points: H2, or H with surface = H"),
-    "surface": Parameter("H2: p_z from H2 = E0 (the paper); H: from H = E0 of the integrated model", str),
-    "z0": Parameter("start z of the energy-drift orbit"),
-    "phi0": Parameter("start phi of the energy-drift orbit"),
-    "p_phi0": Parameter("start p_phi of the energy-drift orbit"),
+    "orbits": Parameter("start points: energy-drift (z0, phi0, p_phi0 on E0) and/or normal-mode; x0 on a system",
+                        list),
+    "E0": Parameter("energy of the start points: H2, or H with surface = H", belongs="pendulum"),
+    "surface": Parameter("H2: p_z from H2 = E0 (the paper); H: from H = E0 of the integrated model", str,
+                         belongs="pendulum"),
+    "z0": Parameter("start z of the energy-drift orbit", belongs="pendulum"),
+    "phi0": Parameter("start phi of the energy-drift orbit", belongs="pendulum"),
+    "p_phi0": Parameter("start p_phi of the energy-drift orbit", belongs="pendulum"),
+    "x0": Parameter("the start state (q..., p...) of a system's orbit", list, item=float, belongs="system"),
     "methods": Parameter("integrators to compare", list),
     "dts": Parameter("steps of the fixed-step methods", list, item=float),
     "tolerances": Parameter("rtol = atol of the adaptive methods", list, item=float),
@@ -58,10 +62,13 @@ TARGETS = (1e-4, 1e-6, 1e-8, 1e-10)
 
 
 def check(params: dict[str, Any]) -> dict[str, Any]:
-    params["degree"] = model_of(params).degree
+    model = check_model(params)
+    known = ORBITS if isinstance(model, Model) else ("x0",)
     for name in params["orbits"]:
-        if name not in ORBITS:
-            raise EplabError(f"orbit {shown(name)} is not one of {', '.join(ORBITS)}")
+        if name not in known:
+            raise EplabError(f"orbit {shown(name)} is not one of {', '.join(known)}")
+    if not isinstance(model, Model) and len(params["x0"]) != model.dimension:
+        raise EplabError(f"x0 = {params['x0']} must have {model.dimension} entries ({', '.join(map(str, model.state))})")
     if params["cost"] not in COSTS:
         raise EplabError(f"cost = {shown(params['cost'])} must be one of {', '.join(COSTS)}")
     for values in ("dts", "tolerances", "scipy_tolerances"):
@@ -82,6 +89,8 @@ def settings(method, params) -> list[float]:
 
 
 def start(model, name: str, params) -> np.ndarray:
+    if name == "x0":
+        return np.array(params["x0"], dtype=float)
     if name == "normal-mode":
         return model.on_surface(params["E0"], 0.0, 0.0, 0.0, params["surface"])
     return model.on_surface(params["E0"], params["z0"], params["phi0"], params["p_phi0"], params["surface"])
