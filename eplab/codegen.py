@@ -62,16 +62,38 @@ class _Names:
         self.put = {**dict(zip(system.state, self.x)), **{s: self.c[i] for i, s in enumerate(system.symbols)}}
 
     def slot(self, expression: sp.Expr) -> sp.Expr:
-        """A constant of the parameters as a coefficient slot, computed once per run."""
+        """A constant of the parameters as a coefficient slot, computed once per run (a number
+        or a parameter itself stays as it is)."""
         expression = sp.sympify(expression)
-        if expression.is_number:
+        if expression.is_number or expression in self.system.symbols:
             return expression
         if expression not in self.derived:
             self.derived.append(expression)
         return self.c[len(self.system.symbols) + self.derived.index(expression)]
 
-    def code(self, expressions) -> tuple[list[str], str]:
-        """Straight-line code for the expressions in the state: shared subexpressions first."""
+    def fold(self, e: sp.Expr) -> sp.Expr:
+        """e with every constant of the parameters in a slot, so that a call computes none: a
+        polynomial in the state as its monomials' common factor times the Horner form of the
+        rest, one slot per coefficient; otherwise each argument folded in turn."""
+        state = self.system.state
+        e = sp.sympify(e)
+        if not e.free_symbols & set(state):
+            return self.slot(e)
+        if e.is_polynomial(*state):
+            monomial = lambda m: sp.Mul(*(x**k for x, k in zip(state, m)))
+            common, rest = sp.Poly(e, *state).terms_gcd()
+            terms = [self.slot(a) * monomial(m) for m, a in rest.terms()]
+            return monomial(common) * sp.horner(sp.Add(*terms), *state)
+        return e.func(*(self.fold(a) for a in e.args))
+
+    def linear(self, J, rows) -> list[sp.Expr]:
+        """(J v)_i for the rows i, each partial derivative folded apart (v is an argument)."""
+        return [sp.Add(*(self.fold(J[i, j]) * v for j, v in enumerate(self.v) if J[i, j] != 0)) for i in rows]
+
+    def code(self, expressions, folded: bool = False) -> tuple[list[str], str]:
+        """Straight-line code for the expressions in the state, their parameters' constants in
+        slots (unless already folded): shared subexpressions first."""
+        expressions = expressions if folded else [self.fold(e) for e in expressions]
         written = [sp.sympify(e).subs(self.put, simultaneous=True) for e in expressions]
         shared, reduced = sp.cse(written, symbols=sp.numbered_symbols("t"))
         body = [f"    {s} = {sp.pycode(e, fully_qualified_modules=True)}" for s, e in shared]
@@ -127,7 +149,7 @@ def _kernels(system: System, names: _Names) -> list[str]:
     out.append(_function("field", "s, c", [names.unpack(), *body], _tuple(result, D),
                          doc="Hamilton's equations: (dH/dp, -dH/dq)"))  # fmt: skip
     J = system.jacobian
-    body, result = names.code([sum(J[i, j] * v for j, v in enumerate(names.v)) for i in range(D)])
+    body, result = names.code(names.linear(J, range(D)), folded=True)
     out.append(_function("field_tangent", "s, v, c", [names.unpack(), names.unpack(names.v, "v"), *body],
                          _tuple(result, D), doc="Df(s) v"))  # fmt: skip
     sign = system.direction
@@ -157,8 +179,7 @@ def _splitting(system: System, names: _Names) -> list[str]:
         out.append(_function(f"flow_{code}", "s, row, c", [*lines, "    t = row.time"], f"({', '.join(new)},)", INLINE,
                              f"the exact flow of the {part.name} {part.expression}: s + t f(s)"))  # fmt: skip
         J = sp.Matrix(f).jacobian(system.state)
-        vs = names.v
-        body, result = names.code([sum(J[k, j] * vs[j] for j in range(D)) for k in moved])
+        body, result = names.code(names.linear(J, moved), folded=True)
         newv = [f"v{k}" for k in range(D)]
         for j, k in enumerate(moved):
             newv[k] = f"v{k} + t * d{j}"
@@ -170,7 +191,7 @@ def _splitting(system: System, names: _Names) -> list[str]:
     turns = []
     for k, omega, _ in system.rotations() if parts[0].kind == ROTATION else []:
         turns.append(f"            table[k].tan_half[{k}], table[k].sine[{k}], table[k].sign[{k}] = "
-                     f"flows.shears({sp.pycode(names.slot(omega))} * t)")  # fmt: skip
+                     f"flows.shears({sp.pycode(names.slot(omega).subs(names.put))} * t)")  # fmt: skip
     fill = [
         "    for k in range(rows.shape[0]):",
         "        part, t = rows[k].part, rows[k].fraction * h",
@@ -209,7 +230,7 @@ def _rotation(system: System, names: _Names, code: int) -> list[str]:
             body.append(f"    x{k}, x{d + k} = flows.rotate(x{k}, x{d + k}, row.tan_half[{k}], row.sine[{k}], row.sign[{k}])")
             turned.append(f"    v{k}, v{d + k} = flows.rotate(v{k}, v{d + k}, row.tan_half[{k}], row.sine[{k}], row.sign[{k}])")
             continue
-        slot = sp.pycode(names.slot(r))
+        slot = sp.pycode(names.slot(r).subs(names.put))
         body += [f"    x{k}, w = flows.rotate(x{k}, {slot} * x{d + k}, row.tan_half[{k}], row.sine[{k}], row.sign[{k}])",
                  f"    x{d + k} = w / {slot}"]  # fmt: skip
         turned += [f"    v{k}, w = flows.rotate(v{k}, {slot} * v{d + k}, row.tan_half[{k}], row.sine[{k}], row.sign[{k}])",
