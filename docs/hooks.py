@@ -24,6 +24,8 @@ def _stages(method) -> str:
         return f"{method.stages} stages" + (", embedded pair" if method.adaptive else "")
     if method.family == "collocation":
         return f"{method.stages} implicit stages, iterated"
+    if method.family == "taylor":
+        return "its series, order and step from the tolerance"
     return "scipy's own"
 
 

@@ -351,12 +351,12 @@ def runge_kutta_kernels(method: RungeKutta, D: int) -> list[str]:
     return functions
 
 
-def step_kernels(method, D: int) -> list[str]:
+def step_kernels(method, system: System) -> list[str]:
     """A method's step kernels on the contract: a tableau's written here, any other kind's by
-    the method itself (its `step_kernels`, e.g. eplab.methods.gauss_legendre)."""
+    the method itself (its `step_kernels`: eplab.methods.gauss_legendre, eplab.methods.taylor)."""
     if isinstance(method, RungeKutta):
-        return runge_kutta_kernels(method, D)
-    return method.step_kernels(D)
+        return runge_kutta_kernels(method, system.dimension)
+    return method.step_kernels(system)
 
 
 def method_source(system: System, method) -> str:
@@ -364,8 +364,8 @@ def method_source(system: System, method) -> str:
     the system module's, and the entry points they make."""
     model = system_module(system).__name__
     functions = [_function("fill_table", "table, rows, h, c", [], "table", INLINE, "no flow table: the method is not a composition"),
-                 *step_kernels(method, system.dimension)]  # fmt: skip
-    defined = {re.match(r"@njit\(.*\)\ndef (\w+)", f).group(1) for f in functions}
+                 *step_kernels(method, system)]  # fmt: skip
+    defined = {re.match(r"(?:@njit\(.*\)\ndef )?(\w+)", f).group(1) for f in functions}  # functions and constants
     available = {"load", "energy", "field", "field_tangent", "surface"} | defined
     imports = [f"from {model} import coefficients, energy, field, field_tangent, load, surface"]
     header = _header(system, f"{method.name} on the system {system.name} ({method.source})", imports)

@@ -92,6 +92,17 @@ class Engine:
     def energy(self, X) -> np.ndarray:
         return energy(self.system, X)
 
+    @property
+    def self_stepping(self) -> bool:
+        """Whether the method picks its own steps (Taylor's): run by run_taylor, not run_adaptive."""
+        return getattr(self.method, "self_stepping", False)
+
+    def order(self, tolerance: float) -> int:
+        """A self-stepping method's order at this tolerance."""
+        from eplab.methods.taylor import order_for
+
+        return min(order_for(tolerance), self.method.max_order)
+
     def _fixed(self, h: float, watch: bool) -> orbits.Fixed:
         table = np.zeros(len(self.flows), dtype=orbits.table_row(self.system.degrees))
         self.module.flow_table(table, self.flows, h, self.c)
@@ -133,7 +144,10 @@ class Engine:
             t_stop = 0.0
             while t_stop < t_end and running() and not (stop and stop.is_set()):
                 t_stop = min(t_end, t_stop + t_end / ADAPTIVE_CHUNKS)
-                on_cores(self.module.run_adaptive, len(buf.X), t_stop, t_end, run, buf)
+                if self.self_stepping:
+                    on_cores(self.module.run_taylor, len(buf.X), t_stop, t_end, self.order(rtol), run, buf)
+                else:
+                    on_cores(self.module.run_adaptive, len(buf.X), t_stop, t_end, run, buf)
                 report(float(buf.orbit["t"].min()) / t_end)
         else:
             n_end = round(t_end / dt)
@@ -174,7 +188,12 @@ class Engine:
                 break
             if self.method.adaptive:
                 run = self._adaptive(t_end, rtol, atol, False)
-                on_cores(self.module.run_adaptive_tangents, len(buf.X), t_end * k / chunks, t_end, run, buf, tangents)
+                if self.self_stepping:
+                    on_cores(self.module.run_taylor_tangents, len(buf.X), t_end * k / chunks, t_end, self.order(rtol), run,
+                             buf, tangents)  # fmt: skip
+                else:
+                    on_cores(self.module.run_adaptive_tangents, len(buf.X), t_end * k / chunks, t_end, run, buf,
+                             tangents)  # fmt: skip
                 reached = buf.orbit["t"]
             else:
                 n1 = round(t_end / dt * k / chunks)

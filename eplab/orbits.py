@@ -59,6 +59,10 @@ ORBIT = np.dtype([
     ("h_min", np.float64), ("h_max", np.float64), ("failed_at", np.float64),
     ("h0", np.float64), ("bin_width", np.float64),  # the energy watch: H(0), the envelope's bins
 ])  # fmt: skip
+# |g| at which a crossing counts as located on a method's own partial steps (each a step of the
+# method: 1e-13 is far inside any method's error); on a Taylor series, which costs a sum to
+# evaluate, the search goes on to round-off
+STEP_TOLERANCE = 1e-13
 FLOW = np.dtype([("part", np.int64), ("fraction", np.float64)])  # a composition's flows, as data
 
 
@@ -105,12 +109,13 @@ def partial(step, fill_table, s, tau, run, scratch):
 
 
 @njit(**INLINE)
-def crossing(step, fill_table, surface, s, new, h, run, scratch):
+def crossing(step, fill_table, surface, s, new, h, run, scratch, tolerance):
     """(tau, state) where the method's own step from s meets g = 0 going up within (0, h], or
     tau = -1. A sign change of g brackets it; without one, g may have risen through 0 and
     fallen back within the step, which the Hermite cubic of g and dg/dt at both ends tells,
     and its peak brackets it. Then Newton steps on tau with dg/dtau, bisection where they
-    leave the bracket, each evaluation a partial step of the method: |g| <= 1e-13."""
+    leave the bracket, each evaluation a partial step of the method, until |g| <= tolerance or
+    Newton's correction falls to round-off."""
     g0, r0 = surface(s, run.c)
     g1, r1 = surface(new, run.c)
     a, b = 0.0, h
@@ -139,13 +144,15 @@ def crossing(step, fill_table, surface, s, new, h, run, scratch):
     for _ in range(60):
         y = partial(step, fill_table, s, tau, run, scratch)
         g, r = surface(y, run.c)
-        if abs(g) <= 1e-13 or b - a <= 4e-16 * h:
+        if abs(g) <= tolerance or b - a <= 4e-16 * h:
             break
         if g < 0.0:
             a = tau
         else:
             b = tau
         newton = tau - g / r if r > 0.0 else -1.0
+        if abs(newton - tau) <= 4e-16 * h:
+            break
         tau = newton if a < newton < b else 0.5 * (a + b)
     return tau, y
 
@@ -159,11 +166,11 @@ def may_cross(surface, s, new, c):
 
 
 @njit(**INLINE)
-def kept(step, fill_table, surface, t, s, new, h, run, scratch, rows, record):
+def kept(step, fill_table, surface, t, s, new, h, run, scratch, rows, record, tolerance=STEP_TOLERANCE):
     """Keep the upward crossing of the step from s (at time t) to new, if there is one and room."""
     if not may_cross(surface, s, new, run.c):
         return
-    tau, y = crossing(step, fill_table, surface, s, new, h, run, scratch)
+    tau, y = crossing(step, fill_table, surface, s, new, h, run, scratch, tolerance)
     n = record.crossings
     if tau >= 0.0 and n < rows.shape[0]:
         rows[n].t = t + tau
@@ -375,6 +382,95 @@ def run_adaptive_tangents(tangent_pair, load, lo, hi, t_stop, t_end, run, buf, t
             adaptive_tangent_orbit(tangent_pair, load, i, t_stop, t_end, run, buf, tangents)
 
 
+# ---------------------------------------------------------------- self-stepping methods (Taylor's)
+# The method's kernel fills the coefficient array W of its series at s and says the step they
+# allow; `dense` sums the series at any tau in it (the "step" the crossing search calls, with W
+# as its table: crossings are found on the series, with no further step).
+
+
+@njit(**INLINE)
+def taylor_orbit(taylor, dense, fill_table, energy, surface, load, rows_n, i, t_stop, t_end, order, run, buf):
+    """Orbit i with the method's own steps until t_stop, landing on the sample times and t_end."""
+    record, rows = buf.orbit[i], buf.crossings[i]
+    W = np.empty((rows_n, order + 1))
+    s = load(buf.X, i)
+    t, comp = record.t, record.compensation
+    while t < t_stop:
+        target = t_end
+        if record.samples < buf.sample_t.size:
+            target = min(target, buf.sample_t[record.samples])
+        h_try, landing = trial(run.control, taylor(s, order, W, run.c), t, target)
+        new = dense(s, h_try, W, run.c)
+        if not finite(new):
+            record.status = NONFINITE
+            record.failed_at = t
+            break
+        if rows.shape[0] > 0:
+            kept(dense, fill_table, surface, t, s, new, h_try, run, W, rows, record, 0.0)  # on the series: to round-off
+        t, comp = accepted(t, comp, h_try, target, landing, record, record)
+        s = new
+        k = record.samples
+        if landing and k < buf.sample_t.size and t == buf.sample_t[k]:
+            for q in range(len(s)):
+                buf.sampled[i, k, q] = s[q]
+            record.samples = k + 1
+        if run.watch:
+            watched(energy, t, s, run.c, record, buf.envelope[i])
+        if t >= t_end:
+            break
+    store(buf.X, i, s)
+    record.t, record.compensation = t, comp
+
+
+@njit(**INLINE)
+def taylor_tangent_orbit(tangent_taylor, dense_tangent, load, rows_n, i, t_stop, t_end, order, run, buf, tangents):
+    """Orbit i and its tangent vector on the series of the variational equations; the step
+    from the state's coefficients alone."""
+    record, g = buf.orbit[i], tangents.growth[i]
+    W = np.empty((rows_n, order + 1))
+    s, v = load(buf.X, i), load(tangents.V, i)
+    t, comp = record.t, record.compensation
+    L, S, M, F = g.log_growth, g.weighted, g.megno_sum, g.fli
+    while t < t_stop:
+        h_try, landing = trial(run.control, tangent_taylor(s, v, order, W, run.c), t, t_end)
+        new, w = dense_tangent(h_try, W)
+        if not finite(new):
+            record.status = NONFINITE
+            record.failed_at = t
+            break
+        t, comp = accepted(t, comp, h_try, t_end, landing, record, record)
+        n2 = 0.0
+        for x in w:
+            n2 += x * x
+        store(tangents.V, i, w)
+        r = 1.0 / math.sqrt(n2)
+        for k in range(len(w)):
+            tangents.V[i, k] *= r
+        s, v = new, load(tangents.V, i)
+        L, S, M, F = folded(L, S, M, F, n2, t, h_try)
+        if t >= t_end:
+            break
+    store(buf.X, i, s)
+    store(tangents.V, i, v)
+    record.t, record.compensation = t, comp
+    g.log_growth, g.weighted, g.megno_sum, g.fli = L, S, M, F
+
+
+@njit(**INLINE)
+def run_taylor(taylor, dense, fill_table, energy, surface, load, rows_n, lo, hi, t_stop, t_end, order, run, buf):
+    for i in range(lo, hi):
+        if buf.orbit[i].status == RUNNING:
+            taylor_orbit(taylor, dense, fill_table, energy, surface, load, rows_n, i, t_stop, t_end, order, run, buf)
+
+
+@njit(**INLINE)
+def run_taylor_tangents(tangent_taylor, dense_tangent, load, rows_n, lo, hi, t_stop, t_end, order, run, buf, tangents):
+    for i in range(lo, hi):
+        if buf.orbit[i].status == RUNNING:
+            taylor_tangent_orbit(tangent_taylor, dense_tangent, load, rows_n, i, t_stop, t_end, order, run, buf,
+                                 tangents)  # fmt: skip
+
+
 @njit(**INLINE)
 def flow_table(fill_table, table, rows, h, c):
     fill_table(table, rows, h, c)
@@ -405,6 +501,10 @@ ENTRIES = (
     Entry("run_returns", run_returns, ("step", "fill_table", "surface", "load"), "lo, hi, n_returns, patience, run, buf"),
     Entry("run_tangents", run_tangents, ("tangent_step", "load"), "lo, hi, n1, run, buf, tangents"),
     Entry("run_adaptive_tangents", run_adaptive_tangents, ("tangent_pair", "load"), "lo, hi, t_stop, t_end, run, buf, tangents"),
+    Entry("run_taylor", run_taylor, ("taylor", "dense", "fill_table", "energy", "surface", "load", "TAYLOR_ROWS"),
+          "lo, hi, t_stop, t_end, order, run, buf"),
+    Entry("run_taylor_tangents", run_taylor_tangents, ("tangent_taylor", "dense_tangent", "load", "TANGENT_TAYLOR_ROWS"),
+          "lo, hi, t_stop, t_end, order, run, buf, tangents"),
     Entry("flow_table", flow_table, ("fill_table",), "table, rows, h, c"),
     Entry("energies", energies, ("energy", "load"), "X, c"),
     Entry("fields", fields, ("field", "load"), "X, c"),

@@ -12,6 +12,7 @@ from scipy.integrate import solve_ivp
 
 import eplab
 from eplab import codegen, engine, models
+from eplab.methods import get_method
 from eplab.system import SplitError
 
 x, y, px, py = sp.symbols("x y p_x p_y", real=True)
@@ -127,7 +128,7 @@ def test_henon_heiles_agrees_with_an_independent_integrator():
 
 
 def test_the_section_is_met_on_its_surface_going_up():
-    engine_ = engine.Engine(HH, eplab.api.method_of("si"))
+    engine_ = engine.Engine(HH, get_method("si"))
     run = engine_.returns(np.array([X0]), 30, 0.02)
     rows = run.crossings[0]["state"][: run.orbit[0]["crossings"]]
     assert len(rows) == 30

@@ -12,13 +12,14 @@ from eplab.methods.rkf78 import RKF78
 from eplab.methods.saba import SABA, SABAC, SBAB
 from eplab.methods.si import SI
 from eplab.methods.strang import STRANG
+from eplab.methods.taylor import TAYLOR
 from eplab.methods.yoshida6 import YOSHIDA6_METHOD
 from eplab.methods.yoshida8 import YOSHIDA8_METHOD
 
 METHODS = {
     m.name: m
     for m in (SI, STRANG, YOSHIDA6_METHOD, YOSHIDA8_METHOD, *SABA, *SABAC, *SBAB, ABA864, ABA1064, BM4, BM6, RK4, RKF78, DOP853,
-              GAUSS4, GAUSS6)
+              GAUSS4, GAUSS6, TAYLOR)
 }
 
 

@@ -58,10 +58,10 @@ class Collocation:
     def stages(self) -> int:
         return len(self.b)
 
-    def step_kernels(self, dimension: int) -> list[str]:
+    def step_kernels(self, system) -> list[str]:
         """step(s, h, table, c) and tangent_step(s, v, h, table, c) as Python source on the
         contract's field and field_tangent."""
-        s, D = self.stages, dimension
+        s, D = self.stages, system.dimension
         A, b = self.A, self.b
         at = lambda row, k, q: " + ".join(f"{A[row][j]!r} * {k}{j}[{q}]" for j in range(s))
         stage = lambda row, k, y: f"({', '.join(f'{y}{q} + h * ({at(row, k, q)})' for q in range(D))},)"

@@ -1,0 +1,82 @@
+"""Taylor's method on systems given by their Hamiltonian: exact solutions (the oscillator, Kepler's
+ellipse), conserved integrals (Toda), the error following the tolerance, crossings located on the
+series, and its variational equations against another method's indicators."""
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import eplab
+from eplab import models
+from eplab.engine import Engine
+from eplab.methods import get_method
+
+q, p = sp.symbols("q p", real=True)
+
+
+def test_the_oscillator_and_keplers_ellipse_come_back_to_round_off():
+    w = sp.Symbol("omega", positive=True)
+    oscillator = eplab.model(p**2 / 2 + w**2 * q**2 / 2, [q], [p], parameters={w: 2.0}, name="oscillator")
+    orbit = eplab.integrate("taylor", [1.0, 0.0], 10 * np.pi, rtol=1e-15, atol=1e-15, model=oscillator)
+    assert np.max(np.abs(orbit.final - [1.0, 0.0])) < 1e-13  # ten periods of pi
+    # Kepler: H = |p|^2/2 - 1/r, a = 1, e = 0.5 from the perihelion; period 2 pi (the power -1/2 recurrence)
+    x, y, px, py = sp.symbols("x y p_x p_y", real=True)
+    kepler = eplab.model((px**2 + py**2) / 2 - 1 / sp.sqrt(x**2 + y**2), [x, y], [px, py], name="kepler")
+    e = 0.5
+    start = [1 - e, 0.0, 0.0, np.sqrt((1 + e) / (1 - e))]
+    orbit = eplab.integrate("taylor", start, 2 * np.pi * 3, rtol=1e-15, atol=1e-15, model=kepler)
+    assert np.max(np.abs(orbit.final - start)) < 1e-11 and orbit.max_energy_error < 1e-14
+
+
+def test_the_toda_lattice_keeps_its_integrals_to_round_off():
+    toda = models.get("toda")
+    momentum, third = models.toda_integrals(toda)
+    s0 = np.array([0.3, -0.1, -0.2, 0.2, -0.5, 0.3])
+    orbit = eplab.integrate("taylor", s0, 200.0, rtol=1e-15, atol=1e-15, model=toda, times=list(np.linspace(0, 200, 21)))
+    f = sp.lambdify([toda.state], (momentum, third))
+    values = np.array([f(s) for s in orbit.states])
+    assert np.max(np.abs(values - values[0])) < 1e-13 and orbit.max_energy_error < 1e-14  # exp's recurrence
+
+
+def test_the_error_follows_the_tolerance_with_no_step_rejected():
+    hh = models.get("henon-heiles")
+    x0 = [0.0, 0.1, 0.4, 0.05]
+    reference = eplab.integrate("taylor", x0, 100.0, rtol=1e-16, atol=1e-16, model=hh).final
+    errors = []
+    for tol in (1e-6, 1e-9, 1e-12):
+        orbit = eplab.integrate("taylor", x0, 100.0, rtol=tol, atol=tol, model=hh)
+        errors.append(np.max(np.abs(orbit.final - reference)))
+    assert errors[0] > 30 * errors[1] > 900 * errors[2], errors
+    assert errors[2] < 1e-10
+
+
+def test_crossings_are_located_on_the_series_to_round_off():
+    hh = models.get("henon-heiles")
+    x0 = np.array([[0.0, 0.1, 0.4, 0.05]])
+    located = {}
+    for name, options in (("taylor", {"rtol": 1e-14, "atol": 1e-14}), ("rk78", {"rtol": 1e-13, "atol": 1e-13}),
+                          ("yoshida8", {"dt": 0.0025})):  # fmt: skip
+        run = Engine(hh, get_method(name)).integrate(x0, 200.0, crossings=64, **options)
+        rows = run.crossings[0][: run.orbit[0]["crossings"]]
+        located[name] = rows
+        assert len(rows) == 31 and np.all(rows["state"][:, 2] > 0)
+    assert np.max(np.abs(located["taylor"]["state"][:, 0])) < 1e-15  # |x| at the crossing, on the series
+    assert np.max(np.abs(located["rk78"]["state"][:, 0])) < 1e-13  # on its own partial steps, to 1e-13
+    # the same crossings as Yoshida 8's at a small step (its error about 1e-12 at t = 200)
+    assert np.max(np.abs(located["taylor"]["t"] - located["yoshida8"]["t"])) < 1e-10
+
+
+def test_its_variational_equations_read_chaos_as_si_does():
+    hh = models.get("henon-heiles")
+    points = [[0.1, 0.0], [0.2, 0.1], [0.5, 0.0], [0.0, 0.3]]
+    taylor = eplab.chaos("taylor", points, 500.0, dt=None, E0=1 / 7, model=hh, rtol=1e-13, atol=1e-13)
+    si = eplab.chaos("si", points, 500.0, dt=0.005, E0=1 / 7, model=hh)
+    assert np.array_equal(taylor.megno > 3, si.megno > 3)
+    regular = si.megno < 3
+    assert np.max(np.abs(taylor.megno[regular] - si.megno[regular])) < 0.05
+
+
+def test_a_function_with_no_recurrence_is_named():
+    system = eplab.model(p**2 / 2 + sp.tanh(q), [q], [p], name="tanh")
+    with pytest.raises(eplab.EplabError, match="tanh has no Taylor recurrence here"):
+        eplab.integrate("taylor", [0.1, 0.0], 1.0, model=system)
