@@ -83,6 +83,7 @@ def test_a_hamiltonian_that_cannot_be_split_names_its_term_and_still_runs_runge_
 UNSPLITTABLE = sp.symbols("q p", real=True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("method", "order"), [("gauss4", 4), ("gauss6", 6)])
 def test_gauss_legendre_keeps_its_order_and_the_energy_where_no_splitting_fits(method, order):
     q, p = UNSPLITTABLE
@@ -155,6 +156,7 @@ def test_henon_heiles_turns_chaotic_as_the_energy_rises_and_its_separable_cousin
     assert separable == 0.0 and points >= 30
 
 
+@pytest.mark.slow
 def test_the_toda_lattice_keeps_its_integrals_and_reads_regular():
     toda = models.get("toda")
     assert [p.name for p in toda.splitting.parts] == ["drift", "kick"]
@@ -172,6 +174,7 @@ def test_the_toda_lattice_keeps_its_integrals_and_reads_regular():
     assert np.all(np.abs(found.megno - 2) < 0.5), found.megno  # a torus: <Y> -> 2
 
 
+@pytest.mark.slow
 def test_the_swinging_spring_keeps_its_angular_momentum_and_its_plane_and_matches_polar_coordinates():
     spring = models.get("swinging-spring")
     assert [p.name for p in spring.splitting.parts] == ["rotation", "kick"]
@@ -268,3 +271,20 @@ def test_a_recipe_names_a_system_and_its_study_records_and_draws(tmp_path):
         eplab.run("henon-heiles-section", eps=0.1)
     with pytest.raises(eplab.EplabError, match="'x0' is a parameter of a system"):
         eplab.run("work-precision", x0=[0.0, 0.1, 0.2, 0.3])
+
+
+@pytest.mark.slow
+def test_a_section_of_its_own_is_crossed_in_its_direction():
+    """y = 0 crossed downward: every crossing on y = 0 with p_y < 0, the same crossings whichever
+    method locates them."""
+    down = eplab.model(HH.hamiltonian, list(HH.q), list(HH.p), section=y, direction=-1, name="henon-heiles-y")
+    assert down.digest != HH.digest  # the section is part of what the code follows from
+    located = {}
+    for name, options in (("si", {"dt": 0.01}), ("rk78", {"rtol": 1e-13, "atol": 1e-13})):
+        run = engine.Engine(down, get_method(name)).integrate(np.array([X0]), 100.0, crossings=64, **options)
+        rows = run.crossings[0][: run.orbit[0]["crossings"]]
+        assert len(rows) > 10 and np.max(np.abs(rows["state"][:, 1])) < 1e-12 and np.all(rows["state"][:, 3] < 0)
+        located[name] = rows["t"]
+    assert len(located["si"]) == len(located["rk78"]) and np.max(np.abs(located["si"] - located["rk78"])) < 1e-6
+    with pytest.raises(eplab.EplabError, match="points lift onto the default section"):
+        eplab.section("si", [[0.1, 0.0]], 5, dt=0.02, E0=0.1, model=down)
