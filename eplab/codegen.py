@@ -16,10 +16,7 @@ sympy, numba and llvmlite.
 
 from __future__ import annotations
 
-import hashlib
-import importlib.metadata
 import re
-from functools import cache
 from pathlib import Path
 
 import sympy as sp
@@ -32,20 +29,13 @@ from eplab.system import ROTATION, SplitError, System
 OPTIONS = 'nogil=True, fastmath={"contract"}'
 INLINE = f'{OPTIONS}, inline="always"'
 ENTRY = f"cache=True, {OPTIONS}"
-GENERATORS = ("codegen.py", "orbits.py", "drivers.py", "flows.py", "system.py")
+GENERATORS = ("codegen.py", "orbits.py", "drivers.py", "flows.py", "system.py", "methods/taylor.py",
+              "methods/gauss_legendre.py")
 METHOD_PARTS = {"H3": 0, "H1": 1, "H2": 2}  # a composition's parts: A, then the perturbation's B_1, B_2
 
 
-@cache
 def _code_digest() -> str:
-    here = Path(__file__).parent
-    parts = [(here / name).read_text() for name in GENERATORS]
-    parts += [importlib.metadata.version(p) for p in ("sympy", "numba", "llvmlite")]
-    return _digest(*parts)
-
-
-def _digest(*parts: str) -> str:
-    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
+    return kernels._code_digest(GENERATORS)
 
 
 class _Names:
@@ -297,7 +287,7 @@ def _loaded(key: tuple, name: str, source):
 
 
 def system_module(system: System):
-    name = f"eplab_system_{_slug(system.name)}_{_digest(_code_digest(), system.digest)}"
+    name = f"eplab_system_{_slug(system.name)}_{kernels._digest(_code_digest(), system.digest)}"
     return _loaded((system.digest,), name, lambda: system_source(system))
 
 
@@ -375,7 +365,7 @@ def method_source(system: System, method) -> str:
 def _own_module(system: System, method):
     system_module(system)  # imported first: the method's module imports it by name
     data = repr(sorted(vars(method).items()))
-    name = f"eplab_{_slug(method.name)}_{_slug(system.name)}_{_digest(_code_digest(), system.digest, data)}"
+    name = f"eplab_{_slug(method.name)}_{_slug(system.name)}_{kernels._digest(_code_digest(), system.digest, data)}"
     return _loaded((system.digest, data), name, lambda: method_source(system, method))
 
 

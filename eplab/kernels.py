@@ -52,10 +52,11 @@ def cache_dir() -> Path:
 
 
 @cache
-def _code_digest() -> str:
-    """What every generated text follows from, besides its own inputs."""
+def _code_digest(generators: tuple[str, ...] = GENERATORS) -> str:
+    """What every generated text follows from, besides its own inputs: the generating files of
+    eplab and the versions of sympy, numba and llvmlite."""
     here = Path(__file__).parent
-    parts = [(here / name).read_text() for name in GENERATORS]
+    parts = [(here / name).read_text() for name in generators]
     parts += [importlib.metadata.version(p) for p in ("sympy", "numba", "llvmlite")]
     return _digest(*parts)
 

@@ -281,6 +281,20 @@ def returns_orbit(step, fill_table, surface, load, i, n_returns, patience, run, 
     store(buf.X, i, s)
 
 
+@njit(inline="always")
+def renormalised(V, i, w) -> float:
+    """The tangent vector w into row i of V at unit length; |w|^2, for its growth. A value that
+    is not finite stays so, and Python reads it off."""
+    n2 = 0.0
+    for x in w:
+        n2 += x * x
+    store(V, i, w)
+    r = 1.0 / math.sqrt(n2)
+    for k in range(len(w)):
+        V[i, k] *= r
+    return n2
+
+
 @njit(**INLINE)
 def tangent_orbit(tangent_step, load, i, n1, run, buf, tangents):
     """Orbit i and its tangent vector at fixed steps to n1, the vector renormalised each step
@@ -290,14 +304,8 @@ def tangent_orbit(tangent_step, load, i, n1, run, buf, tangents):
     L, S, M, F = g.log_growth, g.weighted, g.megno_sum, g.fli
     h = run.h
     for n in range(record.accepted, n1):
-        s, v = tangent_step(s, v, h, run.table, run.c)
-        n2 = 0.0
-        for x in v:
-            n2 += x * x
-        r = 1.0 / math.sqrt(n2)
-        store(tangents.V, i, v)
-        for k in range(len(v)):
-            tangents.V[i, k] *= r
+        s, w = tangent_step(s, v, h, run.table, run.c)
+        n2 = renormalised(tangents.V, i, w)
         v = load(tangents.V, i)
         L, S, M, F = folded(L, S, M, F, n2, (n + 1) * h, h)
     record.accepted = max(record.accepted, n1)
@@ -325,13 +333,7 @@ def adaptive_tangent_orbit(tangent_pair, load, i, t_stop, t_end, run, buf, tange
                 break
             continue
         t, comp = accepted(t, comp, h_try, t_end, landing, record, record)
-        n2 = 0.0
-        for x in w:
-            n2 += x * x
-        store(tangents.V, i, w)
-        r = 1.0 / math.sqrt(n2)
-        for k in range(len(w)):
-            tangents.V[i, k] *= r
+        n2 = renormalised(tangents.V, i, w)
         s, v = new, load(tangents.V, i)
         L, S, M, F = folded(L, S, M, F, n2, t, h_try)
         if not landing:
@@ -439,13 +441,7 @@ def taylor_tangent_orbit(tangent_taylor, dense_tangent, load, rows_n, i, t_stop,
             record.failed_at = t
             break
         t, comp = accepted(t, comp, h_try, t_end, landing, record, record)
-        n2 = 0.0
-        for x in w:
-            n2 += x * x
-        store(tangents.V, i, w)
-        r = 1.0 / math.sqrt(n2)
-        for k in range(len(w)):
-            tangents.V[i, k] *= r
+        n2 = renormalised(tangents.V, i, w)
         s, v = new, load(tangents.V, i)
         L, S, M, F = folded(L, S, M, F, n2, t, h_try)
         if t >= t_end:

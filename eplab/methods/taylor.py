@@ -141,9 +141,15 @@ def _series(name: str, system, variables, field, watched: int) -> list[str]:
     params = {s: sp.Symbol(f"c[{i}]") for i, s in enumerate(system.symbols)}
     shared, outputs = sp.cse([sp.sympify(f).subs(params, simultaneous=True) for f in field],
                              symbols=sp.numbered_symbols("__t"))  # fmt: skip
-    tree = _Decomposition(variables, [*variables, *(s for s, _ in shared)])
+    tree = _Decomposition(variables, variables)
+    prelude = []  # the shared constants of the parameters, computed once a step
     for symbol, e in shared:
-        tree.rows[symbol] = tree.row(e)
+        r = tree.row(e)
+        if isinstance(r, int):
+            tree.rows[symbol] = r
+            tree.moving.add(symbol)
+        else:
+            prelude.append(f"    {symbol} = {r}")
     out = [tree.row(e) for e in outputs]
     derivative = [f"W[{k}, i + 1] = W[{o}, i] / (i + 1)" if isinstance(o, int) else
                   f"W[{k}, i + 1] = (({o}) if i == 0 else 0.0) / (i + 1)" for k, o in enumerate(out)]  # fmt: skip
@@ -155,6 +161,7 @@ def _series(name: str, system, variables, field, watched: int) -> list[str]:
         f"def {name}({args}):",
         '    """The series to `order` in the rows of W, and the step they allow."""',
         *load,
+        *prelude,
         "    for i in range(order):",
         *(f"        {line}" for op in tree.ops for line in _recurrence(op)),
         *(f"        {line}" for line in derivative),
