@@ -139,7 +139,9 @@ def _series(name: str, system, variables, field, watched: int) -> list[str]:
 
     D = len(variables)
     params = {s: sp.Symbol(f"c[{i}]") for i, s in enumerate(system.symbols)}
-    shared, outputs = sp.cse([sp.sympify(f).subs(params, simultaneous=True) for f in field],
+    # a polynomial component in Horner form: fewer products, each a convolution of series
+    horner = lambda f: sp.horner(f, *variables) if f.is_polynomial(*variables) and f != 0 else f
+    shared, outputs = sp.cse([horner(sp.expand(sp.sympify(f))).subs(params, simultaneous=True) for f in field],
                              symbols=sp.numbered_symbols("__t"))  # fmt: skip
     tree = _Decomposition(variables, variables)
     prelude = []  # the shared constants of the parameters, computed once a step
