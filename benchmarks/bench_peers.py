@@ -111,31 +111,6 @@ def heyoka_runs(model, x0, t_end, ref, repeat) -> list[dict] | str:
     return runs
 
 
-def taylor_runs(model, x0, t_end, ref, repeat) -> list[dict]:
-    """eplab's Taylor method, on the same Hamiltonian given to eplab.model (the pendulum's own
-    kernels run compositions and tableaus; a system's run every kind)."""
-    import eplab
-    from eplab.engine import Engine
-    from eplab.methods import get_method
-
-    wz, wp = model.frequencies
-    system = eplab.model(symbolic.truncated_hamiltonian(model.degree), list(symbolic.STATE[:2]),
-                         list(symbolic.STATE[2:]), name="elastic-pendulum",
-                         parameters={"omega_z": float(wz), "omega_phi": float(wp), "epsilon": model.eps})  # fmt: skip
-    engine = Engine(system, get_method("taylor"))
-    X = np.array([x0], dtype=float)
-    runs = []
-    for tol in (1e-6, 1e-8, 1e-10, 1e-12, 1e-14, 1e-15):
-        plain = lambda tol=tol: engine.integrate(X, t_end, rtol=tol, atol=tol, watch=False)
-        plain()  # compiled outside the clock
-        wall = timed(plain, repeat)
-        observed = engine.integrate(X, t_end, rtol=tol, atol=tol, bins=1)
-        runs.append({"method": "taylor", "value": tol, "steps": int(observed.orbit[0]["accepted"]), "wall_s": wall,
-                     "final_error": float(np.abs(observed.X[0] - ref).max()),
-                     "energy_error": observed.max_energy_error(0)})  # fmt: skip
-    return runs
-
-
 def pyhamsys_runs(model, x0, t_end, ref, dts, repeat) -> list[dict] | str:
     try:
         from pyhamsys import Parameters, solve_ivp_symp
@@ -212,7 +187,7 @@ def main() -> None:
           f"{ref['rk78_difference']:.1e} {ref['rk78_how']}")  # fmt: skip
     model = model_of(params)
     x0, ref_state = np.array(orbit["x0"]), np.array(ref["state"])
-    runs = list(orbit["runs"]) + taylor_runs(model, x0, args.t_end, ref_state, args.repeat)
+    runs = list(orbit["runs"])  # taylor's among them: the recipe runs it on the system of the same H
     peers = {"heyoka": heyoka_runs(model, x0, args.t_end, ref_state, args.repeat),
              "pyhamsys": pyhamsys_runs(model, x0, args.t_end, ref_state, [0.1, 0.05, 0.025], args.repeat)}  # fmt: skip
     for name, got in peers.items():
@@ -226,7 +201,7 @@ def main() -> None:
     for r in runs:
         print(f"{r['method']:<16} {r['value']:>8.3g} {r['steps']:>8} {r['wall_s'] * 1e3:>9.3g} "
               f"{r['final_error']:>12.2e} {r['energy_error']:>10.2e}")  # fmt: skip
-    ours = [m for m in params["methods"] if m != "dop853"] + ["taylor"]
+    ours = [m for m in params["methods"] if m != "dop853"]
     # the issue's targets
     print("\n## rk78 against scipy DOP853 at the same final-state error (target: >= 50x)")
     for target in FINAL_TARGETS + (1e-5, 1e-7):

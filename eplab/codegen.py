@@ -17,6 +17,7 @@ sympy, numba and llvmlite.
 from __future__ import annotations
 
 import re
+import threading
 from pathlib import Path
 
 import sympy as sp
@@ -277,13 +278,15 @@ def system_source(system: System) -> str:
     return text
 
 
+_LOADING = threading.RLock()  # a tableau's module loads its system's inside
 _LOADED: dict = {}  # modules by what their text follows from: one import per process, whatever the instance
 
 
 def _loaded(key: tuple, name: str, source):
-    if key not in _LOADED:
-        _LOADED[key] = kernels._load(name, source)
-    return _LOADED[key]
+    with _LOADING:  # the methods of a study run on threads: one import of a module, whichever asks first
+        if key not in _LOADED:
+            _LOADED[key] = kernels._load(name, source)
+        return _LOADED[key]
 
 
 def system_module(system: System):

@@ -39,6 +39,7 @@ class Ensemble:
     sampled: np.ndarray  # (n, len(sample_t), 2 d); NaN where an orbit never got there
     crossings: np.ndarray  # (n, capacity) crossing rows, orbit[i]["crossings"] of them kept
     envelope: np.ndarray  # (n, bins, 2): min and max of H - H(0) per time bin; NaN where not reached
+    tail: np.ndarray  # (n, rows, 2 d + 2): t, state, H - H(0) at every step of the tail, orbit[i]["tail"] of them
 
     def max_energy_error(self, i: int) -> float:
         reached = self.envelope[i][np.isfinite(self.envelope[i])]
@@ -116,27 +117,28 @@ class Engine:
         return orbits.Adaptive(self.flows, table, self.c, control, watch)
 
     def _buffers(self, X0, sample_t=(), crossings: int = 0, h0: float = 0.01, t_end: float = 1.0,
-                 bins: int = 1) -> orbits.Buffers:  # fmt: skip
+                 bins: int = 1, tail: tuple[float, int] = (np.inf, 0)) -> orbits.Buffers:  # fmt: skip
         X = np.array(X0, dtype=float).reshape(-1, self.system.dimension)
         n = X.shape[0]
         record = np.zeros(n, dtype=orbits.ORBIT)
         record["h"], record["h_min"], record["failed_at"] = h0, np.inf, np.nan
-        record["h0"], record["bin_width"] = self.energy(X), t_end / bins
+        record["h0"], record["bin_width"], record["tail_from"] = self.energy(X), t_end / bins, tail[0]
         sample_t = np.asarray(sample_t, dtype=float)
         sampled = np.full((n, sample_t.size, self.system.dimension), np.nan)
         rows = np.zeros((n, crossings), dtype=orbits.crossing_row(self.system.dimension))
         envelope = np.full((n, bins, 2), [np.inf, -np.inf])
-        return orbits.Buffers(X, record, sample_t, sampled, rows, envelope)
+        return orbits.Buffers(X, record, sample_t, sampled, rows, envelope, np.empty((n, tail[1], self.system.dimension + 2)))
 
     def integrate(self, X0, t_end: float, *, dt: float | None = None, rtol: float = 1e-12, atol: float = 1e-12,
                   h0: float = 0.01, h_max: float = np.inf, times=(), crossings: int = 0, bins: int = 1,
-                  watch: bool = True, progress: Progress | None = None,
+                  watch: bool = True, tail: tuple[float, int] = (np.inf, 0), progress: Progress | None = None,
                   stop: threading.Event | None = None) -> Ensemble:  # fmt: skip
         """Every row of X0 from t = 0 to t_end: at the fixed step dt, or an embedded pair under
         rtol and atol (first step h0, at most h_max); the states at `times` (sorted, within
         [0, t_end]); with room for `crossings` crossings of the section per orbit. With `watch`,
-        H - H(0) at every step, folded into `bins` min/max bins over [0, t_end]."""
-        buf = self._buffers(X0, times, crossings, h0, t_end, bins)
+        H - H(0) at every step, folded into `bins` min/max bins over [0, t_end], and with
+        tail = (from, rows) every step's row from that time on, up to that many rows."""
+        buf = self._buffers(X0, times, crossings, h0, t_end, bins, tail)
         report = progress or (lambda fraction: None)
         running = lambda: bool(np.any(buf.orbit["status"] == RUNNING))
         if self.method.adaptive:
@@ -166,7 +168,7 @@ class Engine:
     @staticmethod
     def _ensemble(buf: orbits.Buffers) -> Ensemble:
         envelope = np.where(np.isfinite(buf.envelope), buf.envelope, np.nan)
-        return Ensemble(buf.X, buf.orbit, buf.sample_t, buf.sampled, buf.crossings, envelope)
+        return Ensemble(buf.X, buf.orbit, buf.sample_t, buf.sampled, buf.crossings, envelope, buf.tail)
 
     def returns(self, X, n_returns: int, dt: float) -> Ensemble:
         """Fixed steps of dt from the states X until each has crossed the section n_returns

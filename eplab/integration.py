@@ -210,6 +210,8 @@ def integrate_ensemble(
 
     For an ensemble each Trajectory's cpu_s is its share of the process CPU time.
     """
+    if isinstance(model, Model) and not isinstance(method, (Composition, RungeKutta, Scipy)):
+        model = model.system  # a method of a kind the pendulum's kernels do not take: on its system twin
     if not isinstance(model, Model):  # a system of eplab.model: its engine
         return _integrate_system(model, method, X0, t_end, dt, rtol, atol, h0, h_max, probe, progress, stop)
     X = np.array(X0, dtype=float).reshape(-1, 4)
@@ -289,9 +291,8 @@ def _integrate_system(system, method, X0, t_end, dt, rtol, atol, h0, h_max, prob
     X = np.array(X0, dtype=float).reshape(-1, system.dimension)
     check_run(method, t_end, dt, h_max)
     if probe.observable not in ("energy", "none"):
-        raise EplabError(f"observable {probe.observable!r} is the elastic pendulum's; a system watches energy or none")
-    if probe.observable == "energy" and probe.tail > 0:
-        raise EplabError("a system's runs keep no tail: the probe's tail must be 0")
+        raise EplabError(f"observable {probe.observable!r} is the elastic pendulum's own, which {method.name} "
+                         "(run on the system of its Hamiltonian) does not watch: energy or none")  # fmt: skip
     if isinstance(method, Scipy):
         raise EplabError(f"{method.name} is scipy's; on a system, take rk78 or dop853's eplab twin")
     engine = Engine(system, method)
@@ -299,9 +300,10 @@ def _integrate_system(system, method, X0, t_end, dt, rtol, atol, h0, h_max, prob
     clock_of = time.thread_time if len(X) == 1 else time.process_time
     engine.integrate(X, min(t_end, 2 * (dt or 1e-3)), dt=dt, crossings=int(probe.section))  # compiled outside the clock
     cpu0, wall0 = clock_of(), time.perf_counter()
+    rows = (int(np.ceil(min(probe.tail, t_end) / dt)) + 2 if dt else ADAPTIVE_TAIL_ROWS) if probe.tail > 0 else 0
     run = engine.integrate(X, t_end, dt=dt, rtol=rtol, atol=atol, h0=h0, h_max=h_max, times=probe.samples,
                            crossings=capacity, bins=probe.bins, watch=probe.observable == "energy",
-                           progress=progress, stop=stop)  # fmt: skip
+                           tail=(t_end - probe.tail, rows), progress=progress, stop=stop)  # fmt: skip
     n = len(X)
     cpu, wall = (clock_of() - cpu0) / n, (time.perf_counter() - wall0) / n
     d = system.degrees
@@ -318,7 +320,7 @@ def _integrate_system(system, method, X0, t_end, dt, rtol, atol, h0, h_max, prob
             method=method.name, status=status, t=run.t(i), state=run.X[i].copy(), steps=steps,
             rejected=int(record["rejected"]), step_min=float(record["h_min"]) if method.adaptive else dt,
             step_max=float(record["h_max"]) if method.adaptive else dt, cpu_s=cpu, wall_s=wall,
-            bin_width=t_end / probe.bins, envelope=run.envelope[i], tail=np.empty((0, system.dimension + 2)),
+            bin_width=t_end / probe.bins, envelope=run.envelope[i], tail=run.tail[i][: record["tail"]].copy(),
             sample_t=run.sample_t, sampled=run.sampled[i], crossings=crossings,
             failed_at=float(record["failed_at"]) if status in ("nonfinite", "step_underflow") else None,
             evaluations=evaluations_per_step(method) * (steps + int(record["rejected"])),

@@ -28,6 +28,7 @@ import logging
 import os
 import re
 import sys
+import threading
 from functools import cache
 from pathlib import Path
 
@@ -376,14 +377,15 @@ def _drivers(kernels: set) -> list[str]:
 def _load(name: str, source):
     """Import the module `name` from the cache, writing it first from source() if absent.
 
-    The text is written to a private file and linked into place, never replacing one that
-    is there: concurrent first runs each write their own and one wins, whole.
+    The text is written to a private file (of this process and thread) and linked into place,
+    never replacing one that is there: concurrent first runs each write their own and one wins,
+    whole.
     """
     path = cache_dir() / f"{name}.py"
     if not path.exists():
         text = source()
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{name}.{os.getpid()}.tmp")
+        tmp = path.with_name(f".{name}.{os.getpid()}.{threading.get_ident()}.tmp")  # a writer of its own
         tmp.write_text(text)
         try:
             os.link(tmp, path)

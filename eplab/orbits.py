@@ -16,10 +16,11 @@ parameters' values, then the constants derived from them):
 The drivers below take the kernels they call first, then a few typed records:
 
 - Fixed (flows, table, h, c, watch) or Adaptive (c, control, watch): a run's constants;
-- Buffers (X, orbit, sample_t, sampled, crossings, envelope): the orbits' states, one ORBIT
-  record per orbit (status, clock and counters by name), the requested output times and
-  states, the crossings of the section as crossing rows (t, state), and the min/max envelope
-  of H - H(0) in time bins (orbits, bins, 2);
+- Buffers (X, orbit, sample_t, sampled, crossings, envelope, tail): the orbits' states, one
+  ORBIT record per orbit (status, clock and counters by name), the requested output times and
+  states, the crossings of the section as crossing rows (t, state), the min/max envelope of
+  H - H(0) in time bins (orbits, bins, 2), and the tail: every step's (t, state, H - H(0))
+  from tail_from on;
 - Tangents (V, growth): tangent vectors and their growth (eplab.drivers.GROWTH).
 
 The entry table ENTRIES says which kernels each entry point binds; eplab.codegen writes one
@@ -54,10 +55,10 @@ __all__ = ["GROWTH", "Control"]
 
 ORBIT = np.dtype([
     ("status", np.int64), ("accepted", np.int64), ("rejected", np.int64), ("samples", np.int64),
-    ("crossings", np.int64),  # counters
+    ("crossings", np.int64), ("tail", np.int64),  # counters
     ("t", np.float64), ("compensation", np.float64), ("h", np.float64),  # an adaptive orbit's clock
     ("h_min", np.float64), ("h_max", np.float64), ("failed_at", np.float64),
-    ("h0", np.float64), ("bin_width", np.float64),  # the energy watch: H(0), the envelope's bins
+    ("h0", np.float64), ("bin_width", np.float64), ("tail_from", np.float64),  # the energy watch
 ])  # fmt: skip
 # |g| at which a crossing counts as located on a method's own partial steps (each a step of the
 # method: 1e-13 is far inside any method's error); on a Taylor series, which costs a sum to
@@ -80,7 +81,7 @@ def crossing_row(dimension: int) -> np.dtype:
 
 Fixed = namedtuple("Fixed", "flows table h c watch")
 Adaptive = namedtuple("Adaptive", "flows table c control watch")
-Buffers = namedtuple("Buffers", "X orbit sample_t sampled crossings envelope")
+Buffers = namedtuple("Buffers", "X orbit sample_t sampled crossings envelope tail")
 Tangents = namedtuple("Tangents", "V growth")
 
 
@@ -91,12 +92,20 @@ def store(X, i, s):
 
 
 @njit(**INLINE)
-def watched(energy, t, s, c, record, envelope):
-    """Fold H(s) - H(0) at time t into the orbit's min/max envelope."""
+def watched(energy, t, s, c, record, envelope, tail):
+    """Fold H(s) - H(0) at time t into the orbit's min/max envelope; from record.tail_from on,
+    keep the row (t, state, H - H(0)) in its tail while there is room."""
     v = energy(s, c) - record.h0
     b = min(int(t / record.bin_width), envelope.shape[0] - 1)
     envelope[b, 0] = min(envelope[b, 0], v)
     envelope[b, 1] = max(envelope[b, 1], v)
+    n = record.tail
+    if t >= record.tail_from and n < tail.shape[0]:
+        tail[n, 0] = t
+        for k in range(len(s)):
+            tail[n, k + 1] = s[k]
+        tail[n, len(s) + 1] = v
+        record.tail = n + 1
 
 
 # ---------------------------------------------------------------- the section g = 0, going up
@@ -212,7 +221,7 @@ def fixed_orbit(step, fill_table, energy, surface, load, i, n1, run, buf):
         s = new
         record.accepted = n + 1
         if run.watch:
-            watched(energy, (n + 1) * h, s, run.c, record, buf.envelope[i])
+            watched(energy, (n + 1) * h, s, run.c, record, buf.envelope[i], buf.tail[i])
     store(buf.X, i, s)
     record.samples = k
 
@@ -249,7 +258,7 @@ def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_e
                 buf.sampled[i, k, q] = s[q]
             record.samples = k + 1
         if run.watch:
-            watched(energy, t, s, run.c, record, buf.envelope[i])
+            watched(energy, t, s, run.c, record, buf.envelope[i], buf.tail[i])
         if not landing:
             h = h_try * grown(control, norm)
         if t >= t_end:
@@ -417,7 +426,7 @@ def taylor_orbit(taylor, dense, fill_table, energy, surface, load, rows_n, i, t_
                 buf.sampled[i, k, q] = s[q]
             record.samples = k + 1
         if run.watch:
-            watched(energy, t, s, run.c, record, buf.envelope[i])
+            watched(energy, t, s, run.c, record, buf.envelope[i], buf.tail[i])
         if t >= t_end:
             break
     store(buf.X, i, s)

@@ -14,7 +14,7 @@ import numpy as np
 
 from eplab.arguments import shown
 from eplab.errors import EplabError
-from eplab.kernels import model_module
+from eplab.kernels import describe, model_module
 
 MODELS = ("truncated", "full")
 
@@ -107,6 +107,19 @@ class Model:
     def structure(self) -> int | str:
         """What the compiled kernels depend on: the truncation degree, or "full"."""
         return "full" if self.full else self.degree
+
+    @cached_property
+    def system(self):
+        """This model as a system of eplab.model: the same Hamiltonian (truncated, or the full
+        one in closed form), state and section, on the engine of systems; the methods the
+        pendulum's own kernels do not take (Taylor's, Gauss-Legendre) run on it."""
+        from eplab import hamiltonian as ham
+        from eplab.system import System
+
+        H = ham.full_splitting().total if self.full else ham.truncated_hamiltonian(self.degree)
+        wz, wp = map(float, self.frequencies)
+        parameters = ((ham.eps, float(self.eps)), (ham.w_phi, wp), (ham.w_z, wz))  # by name, as eplab.model orders them
+        return System(f"elastic-pendulum-{describe(self.structure)}", H, ham.STATE[:2], ham.STATE[2:], parameters)
 
     @cached_property
     def kernels(self):

@@ -80,3 +80,25 @@ def test_a_function_with_no_recurrence_is_named():
     system = eplab.model(p**2 / 2 + sp.tanh(q), [q], [p], name="tanh")
     with pytest.raises(eplab.EplabError, match="tanh has no Taylor recurrence here"):
         eplab.integrate("taylor", [0.1, 0.0], 1.0, model=system)
+
+
+@pytest.mark.parametrize("full", [False, True])
+def test_the_elastic_pendulum_runs_taylor_on_its_system_twin(full):
+    """A method the pendulum's kernels do not take runs on the system of the same H: the 4:1
+    energy-drift orbit against Yoshida 8 at dt = 0.005 (its own error about 6e-12), and its
+    section crossings against Yoshida 8's at dt = 0.0025."""
+    from eplab.integration import Probe, integrate_ensemble
+    from eplab.pendulum import Model, Resonance
+
+    model = Model(Resonance(4, 1), 0.05, 5, full=full)
+    x0 = model.on_h2_surface(5.0, 0.0, 1.55, 0.0)
+    taylor = eplab.integrate("taylor", x0, 1000.0, rtol=1e-15, atol=1e-15, model=model)
+    yoshida8 = eplab.integrate("yoshida8", x0, 1000.0, dt=0.005, model=model)
+    assert np.max(np.abs(taylor.final - yoshida8.final)) < 2e-11 and taylor.max_energy_error < 1e-13
+    probe = Probe("energy", bins=10, tail=0.0, section=True)
+    X = np.array([model.in_section(5.0, phi, 0.0) for phi in (1.0, 1.8)])
+    series, steps = (integrate_ensemble(model, get_method(m), X, 200.0, probe=probe, **kw)
+                     for m, kw in (("taylor", {"rtol": 1e-15, "atol": 1e-15}), ("yoshida8", {"dt": 0.0025})))  # fmt: skip
+    for a, b in zip(series, steps):
+        assert len(a.crossings) == len(b.crossings) > 100
+        assert np.max(np.abs(a.crossings[:, :3] - b.crossings[:, :3])) < 1e-11  # t, Phi, P_phi

@@ -181,6 +181,8 @@ def indicators(model: Model, method, X0, t_end: float, dt: float | None = None, 
     fixed step dt, or for an embedded pair under error control (rtol, atol)."""
     if not method.adaptive:
         steps_of(t_end, dt)
+    if isinstance(model, Model) and not isinstance(method, (Composition, RungeKutta)):
+        model = model.system  # a method of a kind the pendulum's kernels do not take: on its system twin
     if not isinstance(model, Model):
         return _system_indicators(model, method, X0, t_end, dt, direction, rtol, atol, progress, stop)
     X0 = np.array(X0, dtype=float).reshape(-1, 4)
