@@ -197,6 +197,12 @@ def _splitting(system: System, names: _Names) -> list[str]:
     out.append(_function("tangent_step", "s, v, h, table, c",
                          _dispatch(len(parts), lambda k: f"s, v = flow_{k}_tangent(s, v, row, c)"), "s, v", INLINE,
                          "the step and its tangent map: the product of the flows' Jacobians"))  # fmt: skip
+    column = "(" + ", ".join(f"W[{k}, i]" for k in range(D)) + ",)"
+    out.append(_function("column", "W, i", [], column, INLINE, "column i of a block (coordinates, orbits) as a state"))
+    each = lambda k: (f"for i in range(W.shape[1]):\n                orbits.store_column(W, i, flow_{k}(column(W, i), row, c))")
+    out.append(_function("step_block", "W, h, table, c", _dispatch(len(parts), each), "W", INLINE,
+                         "the step on a block of orbits, a column each, in place: each flow one loop over "
+                         "them, which the compiler turns into SIMD lanes"))  # fmt: skip
     return out
 
 
@@ -267,7 +273,7 @@ def system_source(system: System) -> str:
     available = {"load", "energy", "field", "field_tangent", "surface"}
     try:
         functions += _splitting(system, names)
-        available |= {"step", "tangent_step", "fill_table"}
+        available |= {"step", "tangent_step", "fill_table", "step_block", "column"}
         parts = {name: code for name, code in METHOD_PARTS.items() if code < len(system.splitting.parts)}
     except SplitError as e:
         parts = {}

@@ -154,10 +154,13 @@ class Engine:
         else:
             n_end = round(t_end / dt)
             run = self._fixed(dt, watch)
+            # an ensemble of a composition in blocks, a SIMD loop per flow; samples need one by one
+            entry = self.module.run_blocks if len(buf.X) > 1 and isinstance(self.method, Composition) and not len(
+                buf.sample_t) else self.module.run_fixed  # fmt: skip
             n1 = 0
             while n1 < n_end and running() and not (stop and stop.is_set()):
                 n1 = min(n_end, n1 + max(1, FIXED_CHUNK // len(buf.X)))
-                on_cores(self.module.run_fixed, len(buf.X), n1, run, buf)
+                on_cores(entry, len(buf.X), n1, run, buf)
                 report(n1 / n_end)
             buf.orbit["t"] = buf.orbit["accepted"] * dt
             at_end = buf.orbit["status"] == RUNNING

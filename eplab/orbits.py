@@ -91,6 +91,12 @@ def store(X, i, s):
         X[i, k] = s[k]
 
 
+@njit(inline="always")
+def store_column(W, i, s):
+    for k in range(len(s)):
+        W[k, i] = s[k]
+
+
 @njit(**INLINE)
 def watched(energy, t, s, c, record, envelope, tail):
     """Fold H(s) - H(0) at time t into the orbit's min/max envelope; from record.tail_from on,
@@ -224,6 +230,52 @@ def fixed_orbit(step, fill_table, energy, surface, load, i, n1, run, buf):
             watched(energy, (n + 1) * h, s, run.c, record, buf.envelope[i], buf.tail[i])
     store(buf.X, i, s)
     record.samples = k
+
+
+@njit(**INLINE)
+def block_orbits(step_block, step, fill_table, energy, surface, load, column, lo, hi, n1, run, buf):
+    """Orbits lo..hi-1 at fixed steps to n1 together, as the columns of a block (coordinates,
+    orbits): a composition's flows each one SIMD loop over them; then each orbit's checks,
+    crossings and energy watch. No samples (fixed_orbit takes those). The running orbits of a
+    block share their step count."""
+    m, D = hi - lo, buf.X.shape[1]
+    W, before = np.empty((D, m)), np.empty((D, m))
+    running = np.empty(m, dtype=np.bool_)
+    for i in range(m):
+        store_column(W, i, load(buf.X, lo + i))
+        running[i] = buf.orbit[lo + i].status == RUNNING
+    before[:] = W
+    alive = running.sum()
+    scratch = np.empty_like(run.table)
+    h = run.h
+    sectioning = buf.crossings.shape[1] > 0
+    steps = buf.orbit[lo].accepted
+    for n in range(steps, n1):
+        if alive == 0:
+            break
+        step_block(W, h, run.table, run.c)
+        for i in range(m):
+            if not running[i]:
+                continue
+            o = lo + i
+            record = buf.orbit[o]
+            s, new = column(before, i), column(W, i)
+            if not finite(new):
+                running[i] = False
+                alive -= 1
+                record.status, record.failed_at, record.accepted = NONFINITE, (n + 1) * h, n
+                store(buf.X, o, s)
+                continue
+            if sectioning:
+                kept(step, fill_table, surface, n * h, s, new, h, run, scratch, buf.crossings[o], record)
+            if run.watch:
+                watched(energy, (n + 1) * h, new, run.c, record, buf.envelope[o], buf.tail[o])
+            store_column(before, i, new)
+        steps = n + 1
+    for i in range(m):
+        if running[i]:
+            buf.orbit[lo + i].accepted = steps
+            store(buf.X, lo + i, column(W, i))
 
 
 @njit(**INLINE)
@@ -501,6 +553,8 @@ Entry = namedtuple("Entry", "name driver kernels arguments")
 # what each entry point of a system's module binds, in the driver's order, and what Python passes it
 ENTRIES = (
     Entry("run_fixed", run_fixed, ("step", "fill_table", "energy", "surface", "load"), "lo, hi, n1, run, buf"),
+    Entry("run_blocks", block_orbits, ("step_block", "step", "fill_table", "energy", "surface", "load", "column"),
+          "lo, hi, n1, run, buf"),
     Entry("run_adaptive", run_adaptive, ("pair", "step", "fill_table", "energy", "surface", "load"),
           "lo, hi, t_stop, t_end, run, buf"),
     Entry("run_returns", run_returns, ("step", "fill_table", "surface", "load"), "lo, hi, n_returns, patience, run, buf"),

@@ -288,3 +288,15 @@ def test_a_section_of_its_own_is_crossed_in_its_direction():
     assert len(located["si"]) == len(located["rk78"]) and np.max(np.abs(located["si"] - located["rk78"])) < 1e-6
     with pytest.raises(eplab.EplabError, match="points lift onto the default section"):
         eplab.section("si", [[0.1, 0.0]], 5, dt=0.02, E0=0.1, model=down)
+
+
+def test_a_compositions_ensemble_in_blocks_is_its_orbits_one_by_one_bit_for_bit():
+    rng = np.random.default_rng(0)
+    X = HH.lift(rng.uniform(-0.2, 0.2, (40, 2)), 0.1)
+    X = X[np.all(np.isfinite(X), axis=1)]
+    si = engine.Engine(HH, get_method("si"))
+    blocks = si.integrate(X, 50.0, dt=0.02, crossings=32, bins=10)  # in blocks: no samples asked
+    alone = si.integrate(X, 50.0, dt=0.02, crossings=32, bins=10, times=[50.0])  # one by one
+    assert len(X) > 20 and np.array_equal(blocks.X, alone.X)
+    assert np.array_equal(blocks.orbit["crossings"], alone.orbit["crossings"]) and blocks.orbit["crossings"].min() > 5
+    assert np.array_equal(blocks.crossings, alone.crossings) and np.array_equal(blocks.envelope, alone.envelope)
