@@ -102,3 +102,26 @@ def test_the_elastic_pendulum_runs_taylor_on_its_system_twin(full):
     for a, b in zip(series, steps):
         assert len(a.crossings) == len(b.crossings) > 100
         assert np.max(np.abs(a.crossings[:, :3] - b.crossings[:, :3])) < 1e-11  # t, Phi, P_phi
+
+
+def test_symmetric_shooting_finds_henon_heiles_axis_orbit_with_its_quadrature_period():
+    """Shooting along Fix(R) of the reversor (q, p) -> (q, -p) at E = 1/12 finds the oscillation
+    along the y axis (x = p_x = 0, y'' = -y + y^2) and its two images under the system's 120-degree
+    turns. Its half period against the quadrature of dt = dy / sqrt(2 (E - V(y))) between the
+    turning points. It starts on y = 1/2, an inflection of V, where the last orders' coefficients
+    vanish and the step rule once took the whole half period in one step."""
+    from scipy.integrate import quad
+
+    from eplab.analysis.shooting import symmetric_orbits
+
+    hh, E = models.get("henon-heiles"), 1 / 12
+    y1, y2, y3 = np.sort(np.roots([1 / 3, -1 / 2, 0, E]).real)  # E - V(y) on x = 0, times 3
+    exact = quad(lambda y: 1 / np.sqrt(2 / 3 * (y3 - y)), y1, y2, weight="alg", wvar=(-0.5, -0.5), epsabs=1e-13,
+                 epsrel=1e-13)[0]  # fmt: skip
+    found = symmetric_orbits(hh, "taylor", E, (1, 1, -1, -1), t_max=8.0, angles=72, samples=1600)
+    axis = [o for o in found if abs(o.start[0]) < 1e-9]  # from y = 1/2 and from y = y1
+    assert sorted(round(o.start[1], 9) for o in axis) == [round(y1, 9), round(y2, 9)]
+    assert all(abs(o.half_period - exact) < 1e-11 for o in axis), [o.half_period - exact for o in axis]
+    turned = [o for o in found if abs(o.half_period - exact) < 1e-9]  # the axis orbit turned by 120 degrees
+    radii = sorted({round(float(np.hypot(*o.start[:2])), 8) for o in turned})
+    assert len(turned) == 6 and radii == [round(-y1, 8), round(y2, 8)]

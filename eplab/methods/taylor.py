@@ -13,7 +13,10 @@ derivative u^[k] = u^(k)(0) / k! (Jorba & Zou, Exp. Math. 14 (2005) 99, sec. 3):
 and x^[k+1] = f(x)^[k] / (k + 1). The order is p = ceil(-ln(tol) / 2 + 1) and the step
 h = rho / e^2 exp(-0.7 / (p - 1)), rho = min over m = p - 1, p of (scale / |x^[m]|)^(1/m), the
 scale max(1, |x|) so that tol is relative for a large state (Jorba & Zou sec. 3.2; the same rule
-in heyoka, Biscani & Izzo, MNRAS 504 (2021) 2614). No step is rejected.
+in heyoka, Biscani & Izzo, MNRAS 504 (2021) 2614), but over the last ORDERS_READ orders, not
+two: at a turning point on an inflection of the potential (Henon-Heiles' y = 1/2 on x = 0) the
+coefficients of two orders in a row vanish, or nearly, and two orders would allow one step
+across the whole run (measured: 3.45 in one step, y off by 0.03). No step is rejected.
 
 Dense output is the series itself: a section crossing is located on it to round-off with no
 further evaluation of the field. The variational equations dv/dt = Df(x) v are decomposed with
@@ -29,6 +32,8 @@ import math
 from dataclasses import dataclass
 
 from eplab.errors import EplabError
+
+ORDERS_READ = 3  # the orders whose coefficients bound the step (module docstring)
 
 
 def order_for(tolerance: float) -> int:
@@ -171,7 +176,7 @@ def _series(name: str, system, variables, field, watched: int) -> list[str]:
         f"    for k in range({watched}):",
         "        scale = max(scale, abs(W[k, 0]))",
         "    rho = math.inf",
-        "    for m in (order - 1, order):",
+        f"    for m in range(max(1, order - {ORDERS_READ - 1}), order + 1):",
         "        top = 0.0",
         f"        for k in range({watched}):",
         "            top = max(top, abs(W[k, m]))",
