@@ -149,6 +149,8 @@ def resolve(recipe: Recipe, overrides: dict[str, Any] | None = None) -> dict[str
     """The recipe's parameters with overrides applied, typed and checked; degree 0 -> N."""
     raw = {**recipe.parameters, **(overrides or {})}
     schema = recipe.study.parameters
+    if "model" in raw and "model" in schema:  # which model decides which parameters apply: checked first
+        schema["model"].coerce("model", raw["model"])
     model, other = ("system", "pendulum") if is_system(raw) else ("pendulum", "system")
     foreign = sorted(name for name in raw if name in schema and schema[name].belongs == other)
     if foreign:  # the elastic pendulum's own parameters mean nothing to another system, and back

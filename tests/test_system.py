@@ -300,3 +300,12 @@ def test_a_compositions_ensemble_in_blocks_is_its_orbits_one_by_one_bit_for_bit(
     assert len(X) > 20 and np.array_equal(blocks.X, alone.X)
     assert np.array_equal(blocks.orbit["crossings"], alone.orbit["crossings"]) and blocks.orbit["crossings"].min() > 5
     assert np.array_equal(blocks.crossings, alone.crossings) and np.array_equal(blocks.envelope, alone.envelope)
+
+
+def test_a_model_that_is_no_name_is_one_line():
+    from helpers import eplab as cli
+
+    for value in ("[1, 2]", "{a = 1}", "3"):
+        refused = cli("run", "henon-heiles-section", "--set", f"model={value}")
+        assert refused.returncode == 2 and len(refused.stderr.splitlines()) == 1, refused.stderr
+        assert "model" in refused.stderr and "Traceback" not in refused.stderr

@@ -175,7 +175,8 @@ def is_system(params: dict[str, Any]) -> bool:
     """Whether the recipe's model is a system of eplab.models, not the elastic pendulum."""
     from eplab.models import MODELS as SYSTEMS
 
-    return params.get("model") in SYSTEMS
+    model = params.get("model")
+    return isinstance(model, str) and model in SYSTEMS  # any other value is refused by its type later
 
 
 def model_of(params: dict[str, Any]) -> Model | System:
