@@ -154,7 +154,7 @@ def _splitting(system: System, names: _Names) -> list[str]:
     """The parts' exact flows, the flow table and the compositions' step, on one orbit and
     its tangent vector."""
     parts = system.splitting.parts
-    _d, D = system.degrees, system.dimension
+    D = system.dimension
     out = []
     for code, part in enumerate(parts):
         if part.kind == ROTATION:
