@@ -7,8 +7,10 @@ unwinds (no temporary file or folder left, worker processes ended); the command 
 one line and exit code 128 + the signal's number, never a traceback.
 """
 
+import os
 import signal
 import sys
+import threading
 
 
 class Interrupted(BaseException):
@@ -17,15 +19,31 @@ class Interrupted(BaseException):
     so on import) as unhandled, and then ends the process by SIGINT whatever exit code it chose."""
 
 
-def main() -> None:
-    received: list[int] = []
+def handle_signals(received: list[int]) -> None:
+    """Ctrl-C and SIGTERM raise Interrupted, each noted in `received`. Where one lands inside a
+    callback that swallows exceptions (importlib's module-lock weakref callback, a destructor:
+    CPython prints those as "Exception ignored" and goes on), the signal is sent again a
+    millisecond later, to unwind at the next point that can."""
 
     def interrupted(signum, frame):
         received.append(signum)
         raise Interrupted
 
+    def swallowed(unraisable) -> None:
+        if isinstance(unraisable.exc_value, Interrupted):  # again, from a thread: after the callback
+            threading.Timer(0.001, os.kill, (os.getpid(), received[-1])).start()
+            return
+        previous(unraisable)
+
+    previous = sys.unraisablehook
+    sys.unraisablehook = swallowed
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, interrupted)
+
+
+def main() -> None:
+    received: list[int] = []
+    handle_signals(received)
     try:
         from eplab import cli
 

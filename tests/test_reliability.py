@@ -345,3 +345,34 @@ def test_sigterm_keeps_what_was_computed_and_leaves_nothing_behind(command, dela
             assert review.check_recording(f).recordings()
         else:
             assert review.read(f).summary["status"] in ("complete", "partial")
+
+
+SWALLOWING_CALLBACK = """
+import os, signal, weakref
+import eplab.__main__ as entry
+received = []
+entry.handle_signals(received)
+class Held:
+    pass
+def callback(ref):  # a weakref callback, as importlib's module locks have: CPython swallows what it raises
+    os.kill(os.getpid(), signal.SIGTERM)
+    for _ in range(100000):
+        pass
+held = Held()
+ref = weakref.ref(held, callback)
+try:
+    del held
+    for _ in range(10**8):
+        pass
+    print("not interrupted")
+except entry.Interrupted:
+    print("interrupted", received[0])
+"""
+
+
+def test_a_signal_inside_a_callback_that_swallows_it_still_interrupts():
+    """CI met it once in 24 SIGTERMs: the signal landed in importlib's module-lock callback,
+    whose exception CPython prints as "Exception ignored" with a traceback, and goes on."""
+    p = subprocess.run([sys.executable, "-c", SWALLOWING_CALLBACK], check=False, capture_output=True, text=True,
+                       timeout=60)
+    assert p.stdout.strip() == f"interrupted {int(signal.SIGTERM)}" and p.stderr == "", (p.stdout, p.stderr)
