@@ -278,6 +278,23 @@ def block_orbits(step_block, step, fill_table, energy, surface, load, column, lo
             store(buf.X, lo + i, column(W, i))
 
 
+@njit(inline="always")
+def landing_target(buf, record, t_end):
+    """Where a step of an orbit that picks its steps must land next: its next sample time, or t_end."""
+    k = record.samples
+    return min(t_end, buf.sample_t[k]) if k < buf.sample_t.size else t_end
+
+
+@njit(inline="always")
+def landed(buf, i, record, t, s):
+    """Keep s as orbit i's next sample if a step has just landed on its time."""
+    k = record.samples
+    if k < buf.sample_t.size and t == buf.sample_t[k]:
+        for q in range(len(s)):
+            buf.sampled[i, k, q] = s[q]
+        record.samples = k + 1
+
+
 @njit(**INLINE)
 def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_end, run, buf):
     """Orbit i with an embedded pair's steps under error control until t_stop, landing on the
@@ -289,9 +306,7 @@ def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_e
     s = load(buf.X, i)
     t, comp, h = record.t, record.compensation, record.h
     while t < t_stop:
-        target = t_end
-        if record.samples < buf.sample_t.size:
-            target = min(target, buf.sample_t[record.samples])
+        target = landing_target(buf, record, t_end)
         h_try, landing = trial(control, h, t, target)
         new, err = pair(s, h_try, run.c)
         norm = error_norm(control, s, new, err)
@@ -304,11 +319,8 @@ def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_e
             kept(step, fill_table, surface, t, s, new, h_try, run, scratch, rows, record)
         t, comp = accepted(t, comp, h_try, target, landing, record, record)
         s = new
-        k = record.samples
-        if landing and k < buf.sample_t.size and t == buf.sample_t[k]:
-            for q in range(len(s)):
-                buf.sampled[i, k, q] = s[q]
-            record.samples = k + 1
+        if landing:
+            landed(buf, i, record, t, s)
         if run.watch:
             watched(energy, t, s, run.c, record, buf.envelope[i], buf.tail[i])
         if not landing:
@@ -459,9 +471,7 @@ def taylor_orbit(taylor, dense, fill_table, energy, surface, load, rows_n, i, t_
     s = load(buf.X, i)
     t, comp = record.t, record.compensation
     while t < t_stop:
-        target = t_end
-        if record.samples < buf.sample_t.size:
-            target = min(target, buf.sample_t[record.samples])
+        target = landing_target(buf, record, t_end)
         h_try, landing = trial(run.control, taylor(s, order, W, run.c), t, target)
         new = dense(s, h_try, W, run.c)
         if not finite(new):
@@ -472,11 +482,8 @@ def taylor_orbit(taylor, dense, fill_table, energy, surface, load, rows_n, i, t_
             kept(dense, fill_table, surface, t, s, new, h_try, run, W, rows, record, 0.0)  # on the series: to round-off
         t, comp = accepted(t, comp, h_try, target, landing, record, record)
         s = new
-        k = record.samples
-        if landing and k < buf.sample_t.size and t == buf.sample_t[k]:
-            for q in range(len(s)):
-                buf.sampled[i, k, q] = s[q]
-            record.samples = k + 1
+        if landing:
+            landed(buf, i, record, t, s)
         if run.watch:
             watched(energy, t, s, run.c, record, buf.envelope[i], buf.tail[i])
         if t >= t_end:
