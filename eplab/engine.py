@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import math
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -24,7 +25,8 @@ from eplab.methods.base import Composition
 from eplab.system import System
 
 FIXED_CHUNK = 1 << 19  # orbit-steps per call: tens of milliseconds
-ADAPTIVE_CHUNKS = 100
+ADAPTIVE_CHUNKS = 100  # the first chunk's share of an adaptive run; one quicker than CHUNK_S doubles the next
+CHUNK_S = 0.02
 STATUS = {RUNNING: "complete", NONFINITE: "nonfinite", STEP_UNDERFLOW: "step_underflow"}
 Progress = Callable[[float], None]
 
@@ -143,14 +145,17 @@ class Engine:
         running = lambda: bool(np.any(buf.orbit["status"] == RUNNING))
         if self.method.adaptive:
             run = self._adaptive(t_end, rtol, atol, watch, h_max)
-            t_stop = 0.0
+            t_stop, span = 0.0, t_end / ADAPTIVE_CHUNKS
             while t_stop < t_end and running() and not (stop and stop.is_set()):
-                t_stop = min(t_end, t_stop + t_end / ADAPTIVE_CHUNKS)
+                t_stop = min(t_end, t_stop + span)
+                chunk0 = time.perf_counter()
                 if self.self_stepping:
                     on_cores(self.module.run_taylor, len(buf.X), t_stop, t_end, self.order(rtol), run, buf)
                 else:
                     on_cores(self.module.run_adaptive, len(buf.X), t_stop, t_end, run, buf)
                 report(float(buf.orbit["t"].min()) / t_end)
+                if time.perf_counter() - chunk0 < CHUNK_S:  # each call returns to Python, which may wait
+                    span *= 2  # for the GIL (rerun importing on a thread): short chunks grow
         else:
             n_end = round(t_end / dt)
             run = self._fixed(dt, watch)
