@@ -285,19 +285,21 @@ def system_source(system: System) -> str:
 
 
 _LOADING = threading.RLock()  # a tableau's module loads its system's inside
-_LOADED: dict = {}  # modules by what their text follows from: one import per process, whatever the instance
+_LOADED: dict = {}  # modules by name: one import per process, whatever the instance
 
 
-def _loaded(key: tuple, name: str, source):
+def _loaded(name: str, source):
+    """The module `name`, imported once a process. Keyed by its whole name, which holds the
+    system's name as well as the digests: a tableau's module imports its system's by that name."""
     with _LOADING:  # the methods of a study run on threads: one import of a module, whichever asks first
-        if key not in _LOADED:
-            _LOADED[key] = kernels._load(name, source)
-        return _LOADED[key]
+        if name not in _LOADED:
+            _LOADED[name] = kernels._load(name, source)
+        return _LOADED[name]
 
 
 def system_module(system: System):
     name = f"eplab_system_{_slug(system.name)}_{kernels._digest(_code_digest(), system.digest)}"
-    return _loaded((system.digest,), name, lambda: system_source(system))
+    return _loaded(name, lambda: system_source(system))
 
 
 def _slug(name: str) -> str:
@@ -375,7 +377,7 @@ def _own_module(system: System, method):
     system_module(system)  # imported first: the method's module imports it by name
     data = repr(sorted(vars(method).items()))
     name = f"eplab_{_slug(method.name)}_{_slug(system.name)}_{kernels._digest(_code_digest(), system.digest, data)}"
-    return _loaded((system.digest, data), name, lambda: method_source(system, method))
+    return _loaded(name, lambda: method_source(system, method))
 
 
 def method_module(system: System, method):

@@ -309,3 +309,32 @@ def test_a_model_that_is_no_name_is_one_line():
         refused = cli("run", "henon-heiles-section", "--set", f"model={value}")
         assert refused.returncode == 2 and len(refused.stderr.splitlines()) == 1, refused.stderr
         assert "model" in refused.stderr and "Traceback" not in refused.stderr
+
+
+LOAD_ONE = """
+import sys
+import eplab
+from eplab import codegen, models
+from eplab.methods import get_method
+hh = models.get("henon-heiles")
+twins = [eplab.model(hh.hamiltonian, list(hh.q), list(hh.p), name=name) for name in sys.argv[1:]]
+for twin in twins:
+    codegen.method_module(twin, get_method("rk4"))
+print(codegen.method_module(twins[-1], get_method("rk4")).__name__)
+"""
+
+
+def test_a_tableaus_module_imports_its_own_systems_whatever_was_loaded_before(tmp_path):
+    """Two systems of one H under two names: a tableau's module written after the first was loaded
+    must name its own system's module, which a fresh process finds alone."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "EPLAB_CACHE_DIR": str(tmp_path)}
+    first = subprocess.run([sys.executable, "-c", LOAD_ONE, "one", "two"], capture_output=True, text=True, env=env,
+                           check=False)  # fmt: skip
+    alone = subprocess.run([sys.executable, "-c", LOAD_ONE, "two"], capture_output=True, text=True, env=env,
+                           check=False)  # fmt: skip
+    assert first.returncode == 0 and alone.returncode == 0, (first.stderr[-300:], alone.stderr[-300:])
+    assert first.stdout == alone.stdout and "_two_" in first.stdout
