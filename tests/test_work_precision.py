@@ -15,7 +15,7 @@ from eplab.style import colour
 
 SHORT = ["--set", "t_end=100", "--set", 'methods=["strang", "si", "saba2", "yoshida6", "rk4", "rk78", "dop853"]',
          "--set", "dts=[0.1, 0.05]", "--set", "tolerances=[1e-8, 1e-11]", "--set", "scipy_tolerances=[1e-7]",
-         "--set", "repeats=1", "--set", "reference_dt=0.01"]  # fmt: skip
+         "--set", "repeats=1", "--set", "reference_tol=1e-18"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +52,9 @@ def test_every_method_runs_at_every_setting(short):
 
 def test_the_reference_reports_its_own_error(short):
     ref = short["orbits"]["energy-drift"]["reference"]
-    assert ref["error"] < 1e-11 and ref["rk78_difference"] < 1e-10  # Yoshida 8 at 0.01 over 100 s
+    # Taylor in long double over 100 s, checked at a thousandth of its tolerance: round-off to
+    # double; rk78 at 1e-15 is the best double-precision run, some 1e-13 off
+    assert ref["error"] <= 4.5e-16 and "long double" in ref["how"] and 1e-15 < ref["rk78_difference"] < 1e-11
     assert short["orbits"]["normal-mode"]["reference"]["error"] == 0.0  # exact
 
 
@@ -102,7 +104,7 @@ def test_the_recording_shows_the_log_log_figure_of_its_numbers(short):
     assert all(pixels_of(image, colour(m, k)) > 50 for k, m in enumerate(methods))
     store = RrdReader(short["recording"]).store().stream().collect()
     text = store.reader(index=None, contents="/manifest").to_arrow_table()["/manifest:TextDocument:text"][0][0].as_py()
-    assert "reference yoshida8 at dt = 0.01" in text  # the reference's provenance
+    assert "reference Taylor's method in long double" in text and "tolerance 1e-18" in text  # its provenance
 
 
 def test_a_work_precision_recording_replays_its_numbers(short):

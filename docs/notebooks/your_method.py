@@ -32,7 +32,7 @@ assert abs(order - 4) < 0.3
 
 # %%
 wp = eplab.run("work-precision", methods=["si", suzuki4], orbits=["energy-drift"], dts=[0.1, 0.05, 0.025],
-               tolerances=[1e-10], scipy_tolerances=[1e-7], repeats=1, reference_dt=0.005)
+               tolerances=[1e-10], scipy_tolerances=[1e-7], repeats=1, reference_tol=1e-20)
 runs = wp.summary["orbits"]["energy-drift"]["runs"]
 for run in runs:
     print(f"{run['method']:<8} dt = {run['value']:<6} evaluations {run['evaluations']:>7}  final error {run['final_error']:.3e}")

@@ -137,9 +137,11 @@ class _Decomposition:
         return result
 
 
-def _series(name: str, system, variables, field, watched: int) -> list[str]:
+def _series(name: str, system, variables, field, watched: int, compiled: bool = True) -> list[str]:
     """The kernel name(s, [v,] order, W, c) -> h: the series of the variables to `order` in the
-    rows of W, and the step they allow (from the first `watched` variables' coefficients)."""
+    rows of W, and the step they allow (from the first `watched` variables' coefficients).
+    Compiled, for numba; or not, for plain Python on any number type (eplab.extended), the
+    convolutions then as `dot` over slices of W."""
     import sympy as sp
 
     D = len(variables)
@@ -164,13 +166,13 @@ def _series(name: str, system, variables, field, watched: int) -> list[str]:
     args = ", ".join(["s", *(["v"] if D > d else []), "order", "W", "c"])
     load = [f"    W[{k}, 0] = s[{k}]" for k in range(d)] + [f"    W[{d + k}, 0] = v[{k}]" for k in range(D - d)]
     lines = [
-        '@njit(nogil=True, fastmath={"contract"})',
+        *(['@njit(nogil=True, fastmath={"contract"})'] if compiled else []),
         f"def {name}({args}):",
         '    """The series to `order` in the rows of W, and the step they allow."""',
         *load,
         *prelude,
         "    for i in range(order):",
-        *(f"        {line}" for op in tree.ops for line in _recurrence(op)),
+        *(f"        {line}" for op in tree.ops for line in _recurrence(op, compiled)),
         *(f"        {line}" for line in derivative),
         "    scale = 1.0",
         f"    for k in range({watched}):",
@@ -187,7 +189,7 @@ def _series(name: str, system, variables, field, watched: int) -> list[str]:
     return [f"{name.upper()}_ROWS = {tree.size}", "\n".join(lines)]
 
 
-def _recurrence(op: tuple) -> list[str]:
+def _recurrence(op: tuple, compiled: bool = True) -> list[str]:
     """The i-th coefficient of one node, from the coefficients 0..i of its operands."""
     kind, w = op[0], op[1]
     if kind == "add":
@@ -198,6 +200,8 @@ def _recurrence(op: tuple) -> list[str]:
         return [f"W[{w}, i] = ({op[3]}) * W[{op[2]}, i]"]
     if kind == "mul":
         u, v = op[2], op[3]
+        if not compiled:
+            return [f"W[{w}, i] = dot(W[{u}, :i + 1], W[{v}, i::-1])"]
         return ["acc = 0.0", "for j in range(i + 1):", f"    acc += W[{u}, j] * W[{v}, i - j]", f"W[{w}, i] = acc"]
     if kind == "pow":
         u, a = op[2], op[3]

@@ -6,8 +6,9 @@ the final-state error against a reference and the largest energy error over the 
 
 The reference is eplab's own: the normal mode's exact solution (the H2 flow of x0: phi =
 p_phi = 0 is invariant and linear, for the truncated and the full model alike), and for the
-other orbits Yoshida 8 at reference_dt, whose own error is estimated by the same run at
-reference_dt / 2 and, independently, by RKF7(8) at tolerance 1e-15. scipy's
+other orbits Taylor's method in extended precision (eplab.extended) at reference_tol, whose
+own error is estimated by the same run at reference_tol / 1000; RKF7(8) at tolerance 1e-15
+is reported beside it, the best a double-precision run does. scipy's
 solve_ivp(DOP853) runs with eplab's compiled vector field (the kindest baseline for scipy);
 its wall time is solve_ivp's alone.
 """
@@ -19,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from eplab import tables
+from eplab import extended, tables
 from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.integration import Probe, check_run, integrate
@@ -50,13 +51,13 @@ PARAMETERS = {
     "tolerances": Parameter("rtol = atol of the adaptive methods", list, item=float),
     "scipy_tolerances": Parameter("rtol = atol of scipy's methods (a Python loop: keep them loose)", list, item=float),
     "repeats": Parameter("timed runs per point; the median wall time is the cost", int, positive=True),
-    "reference_dt": Parameter("step of the Yoshida 8 reference (checked at half of it)", positive=True),
+    "reference_tol": Parameter("tolerance of the extended-precision Taylor reference (checked at a thousandth of it)",
+                               positive=True),
     "cost": Parameter("x axis of the figure: wall_s, evaluations or steps", str),
 }
 ORBITS = ("energy-drift", "normal-mode")
 COSTS = {"wall_s": "wall s", "evaluations": "force evaluations", "steps": "steps"}
 MEASURES = {"final_error": "final-state error", "energy_error": "max |H - H(0)|"}
-REFERENCE = "yoshida8"
 CHECK_TOL = 1e-15
 TARGETS = (1e-4, 1e-6, 1e-8, 1e-10)
 
@@ -77,7 +78,9 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
     for method in map(get_method, params["methods"]):
         for setting in settings(method, params):
             check_run(method, params["t_end"], setting if not method.adaptive else None, params["h_max"])
-    check_run(get_method(REFERENCE), params["t_end"], params["reference_dt"] / 2)
+    if not 1e-30 <= params["reference_tol"] <= 1e-16:
+        raise EplabError(f"reference_tol = {params['reference_tol']:g} must lie in [1e-30, 1e-16]: the reference "
+                         "must be better than double precision")  # fmt: skip
     return params
 
 
@@ -96,22 +99,25 @@ def start(model, name: str, params) -> np.ndarray:
     return model.on_surface(params["E0"], params["z0"], params["phi0"], params["p_phi0"], params["surface"])
 
 
-def reference(model, name: str, x0: np.ndarray, params) -> dict[str, Any]:
-    """The state at t_end every run is measured against, and how good it is."""
+def reference(model, name: str, x0: np.ndarray, params, stop=None) -> dict[str, Any] | None:
+    """The state at t_end every run is measured against, and how good it is; None if stopped."""
     t_end = params["t_end"]
     if name == "normal-mode":
         c, s = math.cos(model.frequencies[0] * t_end), math.sin(model.frequencies[0] * t_end)
         state = np.array([c * x0[0] + s * x0[2], 0.0, c * x0[2] - s * x0[0], 0.0])
         return {"state": state, "how": "exact: the H2 flow of x0 (the normal mode)", "error": 0.0}
-    dt = params["reference_dt"]
-    runs = [integrate(model, get_method(REFERENCE), x0, t_end, dt=h, probe=Probe("none")) for h in (dt, dt / 2)]
+    system = model.system if isinstance(model, Model) else model
+    estimated = extended.estimate(system, x0, t_end, params["reference_tol"], stop)
+    if estimated is None:
+        return None
+    ref, error, error_how = estimated
     check = integrate(model, get_method("rk78"), x0, t_end, rtol=CHECK_TOL, atol=CHECK_TOL, probe=Probe("none"))
     return {
-        "state": runs[0].state,
-        "how": f"{REFERENCE} at dt = {dt:g}",
-        "error": float(np.abs(runs[0].state - runs[1].state).max()),
-        "error_how": f"against {REFERENCE} at dt = {dt / 2:g}",
-        "rk78_difference": float(np.abs(runs[0].state - check.state).max()),
+        "state": ref.state,
+        "how": ref.how,
+        "error": error,
+        "error_how": error_how,
+        "rk78_difference": float(np.abs(ref.state - check.state).max()),
         "rk78_how": f"against rk78 at rtol = atol = {CHECK_TOL:g}",
     }
 
@@ -151,7 +157,10 @@ def run(params, progress=None, stop=None) -> StudyResult:
     interrupted = False
     for name in params["orbits"]:
         x0 = start(model, name, params)
-        ref = reference(model, name, x0, params)
+        ref = reference(model, name, x0, params, stop)
+        if ref is None:
+            interrupted = True
+            break
         progress("reference", (params["orbits"].index(name) + 1) / len(params["orbits"]))
         runs = []
         for method in methods:
