@@ -1,18 +1,25 @@
 """eplab against its peers on one problem, at matched accuracy, measured in one run.
 
-    python benchmarks/bench_peers.py [--t-end 1000] [--repeat 3]
+    python benchmarks/bench_peers.py [--t-end 1000] [--repeat 3] [--skip-cold]
 
-The problem: the energy-drift orbit of the 4:1 resonance (eps = 0.05, phi(0) = 1.55, H2 = 5),
-truncated at degree 5, to t_end. Every run is measured against the reference of the
-work-precision study (Yoshida 8 at dt = 0.005, its own error printed). Peers:
+The problem: the 4:1 resonance (eps = 0.05, H2 = 5), truncated at degree 5, to t_end, from the
+energy-drift start (phi(0) = 1.55) and from the normal mode. Every run is measured against the
+reference of the work-precision study: Taylor's method in long double (eplab.extended) on the
+energy-drift orbit, the exact solution on the normal mode; their own errors are printed. Peers:
 
 - scipy's solve_ivp(DOP853): the work-precision study's baseline, given eplab's compiled
   vector field (what a Python user would reach for, at its fastest);
 - heyoka (Taylor's method, LLVM-compiled; the strongest integrator for smooth polynomial
-  systems), on the same polynomial vector field built from eplab's sympy Hamiltonian;
+  systems), on the same polynomial vector field built from eplab's sympy Hamiltonian, at
+  tolerances 1e-6 to 1e-16, and in its batch mode;
 - pyhamsys (splitting integrators in Python) with its BM4 and ABA864, given eplab's own
   compiled exact flows as its chi and chi* maps: the same methods as eplab's bm4 and aba864
   (their errors agree, a check of both), stepped by pyhamsys's Python loop.
+
+Then a batch: 64 orbits near the energy-drift start to t_end at tolerance 1e-12, eplab's Taylor
+method in its SIMD lanes against heyoka's batch mode, per orbit and on one core. And, unless
+--skip-cold, the first Taylor run in a fresh process with empty caches (its compile) and again
+with the caches full.
 
 A peer that is not installed is said so and skipped (pip install heyoka pyhamsys). Wall
 times are medians of --repeat runs of the integration alone (compiling, building and
@@ -36,12 +43,16 @@ import sympy as sp
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_core import machine
 
-from eplab import flows, recipes
+from eplab import flows, orbits, recipes
 from eplab import hamiltonian as symbolic
 from eplab.studies.base import model_of
 
-ENERGY_TARGETS = (1e-6, 1e-8, 1e-10, 1e-12, 1e-14)
-FINAL_TARGETS = (1e-4, 1e-6, 1e-8, 1e-10, 1e-11)
+ENERGY_TARGETS = (1e-6, 1e-8, 1e-10, 1e-12, 1e-13, 1e-14)
+FINAL_TARGETS = (1e-4, 1e-6, 1e-8, 1e-10, 1e-11, 1e-12, 1e-13, 1e-14)
+METHODS = ["si", "yoshida8", "bm4", "sabac4", "sabac8", "aba864", "aba1064", "bm6", "plf764", "extrap8", "extrap12", "rk78",
+           "dop853", "taylor"]  # fmt: skip
+DTS = [0.4, 0.2, 0.1, 0.05, 0.025, 0.0125]
+TOLERANCES = [1e-6, 1e-8, 1e-10, 1e-12, 1e-14, 1e-15, 1e-16]
 
 
 def wall_at(runs: list[dict], measure: str, target: float) -> float | None:
@@ -66,11 +77,10 @@ def timed(run, repeat: int) -> float:
     return statistics.median(times)
 
 
-def heyoka_runs(model, x0, t_end, ref, repeat) -> list[dict] | str:
-    try:
-        import heyoka as hy
-    except ImportError:
-        return "not installed (pip install heyoka)"
+def heyoka_system(model):
+    """The model's polynomial vector field as heyoka's (variables, expression) pairs."""
+    import heyoka as hy
+
     wz, wp = model.frequencies
     H = symbolic.truncated_hamiltonian(model.degree).subs({symbolic.w_z: wz, symbolic.w_phi: wp, symbolic.eps: model.eps})
     variables = hy.make_vars("Z", "Phi", "P_z", "P_phi")
@@ -87,10 +97,18 @@ def heyoka_runs(model, x0, t_end, ref, repeat) -> list[dict] | str:
 
     S = symbolic.STATE
     field = [sp.diff(H, S[2]), sp.diff(H, S[3]), -sp.diff(H, S[0]), -sp.diff(H, S[1])]
-    system = list(zip(variables, map(polynomial, field)))
+    return list(zip(variables, map(polynomial, field)))
+
+
+def heyoka_runs(model, x0, t_end, ref, repeat) -> list[dict] | str:
+    try:
+        import heyoka as hy
+    except ImportError:
+        return "not installed (pip install heyoka)"
+    system = heyoka_system(model)
     h0 = float(model.energy(x0)[0])
     runs = []
-    for tol in (1e-6, 1e-8, 1e-10, 1e-12, 1e-14, 1e-15):
+    for tol in TOLERANCES:
         ta = hy.taylor_adaptive(system, [float(v) for v in x0], tol=tol)
 
         def again(ta=ta):
@@ -169,30 +187,114 @@ def comparison(title, curves, measure, targets, ours, theirs) -> None:
         print(f"{target:8.0e}  {best:<24} {mine[best] * 1e3:9.3g}  " + "  ".join(cells))
 
 
+def batch(model, t_end: float, repeat: int) -> None:
+    """64 orbits to t_end at tolerance 1e-12: eplab's Taylor lanes against heyoka's batch mode."""
+    import numba
+
+    from eplab.engine import Engine
+    from eplab.methods import get_method
+
+    print("\n## a batch of 64 orbits at tolerance 1e-12 (ms an orbit, one core)")
+    X = np.array([model.on_surface(5.0, 0.0, phi, 0.0, "H2") for phi in np.linspace(1.53, 1.57, 64)])
+    engine = Engine(model.system, get_method("taylor"))
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    engine.integrate(X[:2], 1.0, rtol=1e-12, atol=1e-12, watch=False)  # compiled outside the clock
+    lanes = timed(lambda: engine.integrate(X, t_end, rtol=1e-12, atol=1e-12, watch=False), repeat) / 64
+    alone = timed(lambda: [engine.integrate(X[i : i + 1], t_end, rtol=1e-12, atol=1e-12, watch=False) for i in range(8)],
+                  repeat) / 8  # fmt: skip
+    numba.set_num_threads(threads)
+    both = timed(lambda: engine.integrate(X, t_end, rtol=1e-12, atol=1e-12, watch=False), repeat) / 64
+    print(f"  eplab taylor, one orbit at a time: {alone * 1e3:.3g}; in lanes of {orbits.LANES}: {lanes * 1e3:.3g} "
+          f"({alone / lanes:.2f}x); in lanes on {threads} cores: {both * 1e3:.3g} wall")  # fmt: skip
+    try:
+        import heyoka as hy
+    except ImportError:
+        print("  heyoka: not installed (pip install heyoka)")
+        return
+    system = heyoka_system(model)
+    ta = hy.taylor_adaptive(system, [float(v) for v in X[0]], tol=1e-12)
+
+    def scalar():
+        for x in X[:8]:
+            ta.time, ta.state[:] = 0.0, x
+            ta.propagate_until(t_end)
+
+    print(f"  heyoka one orbit at a time: {timed(scalar, repeat) / 8 * 1e3:.3g}")
+    for size in (4, 8):
+        tb = hy.taylor_adaptive_batch(system, np.ascontiguousarray(X[:size].T), tol=1e-12)
+
+        def batched(tb=tb, size=size):
+            for b in range(0, 64, size):
+                tb.set_time(np.zeros(size))
+                tb.state[:] = X[b : b + size].T
+                tb.propagate_until(t_end)
+
+        wall = timed(batched, repeat) / 64
+        print(f"  heyoka batch of {size}: {wall * 1e3:.3g} (eplab's lanes {wall / lanes:.2f}x as fast)")
+
+
+COLD = """
+import time, numpy as np
+from eplab import recipes
+from eplab.studies.base import model_of
+from eplab.engine import Engine
+from eplab.methods import get_method
+model = model_of(recipes.resolve(recipes.load("work-precision"), {}))
+x0 = model.on_surface(5.0, 0.0, 1.55, 0.0, "H2")
+t0 = time.perf_counter()
+Engine(model.system, get_method("taylor")).integrate(x0[None], 10.0, rtol=1e-12, atol=1e-12)
+print(time.perf_counter() - t0)
+"""
+
+
+def first_run() -> None:
+    """The first Taylor run (tolerance 1e-12, t = 10) in a fresh process: with empty caches,
+    then with the caches it filled."""
+    import os
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "EPLAB_CACHE_DIR": f"{cache}/eplab", "NUMBA_CACHE_DIR": f"{cache}/numba"}
+        walls = [float(subprocess.run([sys.executable, "-c", COLD], env=env, capture_output=True, text=True,
+                                      check=True).stdout) for _ in range(2)]  # fmt: skip
+    print(f"\n## the first Taylor run in a fresh process: {walls[0]:.1f} s with empty caches (its compile), "
+          f"{walls[1]:.2f} s with them full")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--t-end", type=float, default=1000.0)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--skip-cold", action="store_true", help="leave out the first run with empty caches")
     args = ap.parse_args()
     print(f"# eplab against its peers: {machine()}")
     recipe = recipes.load("work-precision")
-    params = recipes.resolve(recipe, {"t_end": args.t_end, "orbits": ["energy-drift"], "repeats": args.repeat,
-                                      "dts": [0.4, 0.2, 0.1, 0.05, 0.025, 0.0125],
-                                      "scipy_tolerances": [1e-6, 1e-8, 1e-10, 1e-12]})  # fmt: skip
+    params = recipes.resolve(recipe, {"t_end": args.t_end, "repeats": args.repeat, "methods": METHODS, "dts": DTS,
+                                      "tolerances": TOLERANCES[:-1], "scipy_tolerances": [1e-6, 1e-8, 1e-10, 1e-12]})  # fmt: skip
     result = recipe.study.run(params)
-    orbit = result.report["orbits"]["energy-drift"]
-    ref = orbit["reference"]
-    print(f"problem: 4:1, eps = 0.05, degree 5, energy-drift start, t_end = {args.t_end:g}; "
-          f"reference {ref['how']}, its error {ref['error']:.1e} ({ref['error_how']}), "
-          f"{ref['rk78_difference']:.1e} {ref['rk78_how']}")  # fmt: skip
     model = model_of(params)
+    for name, orbit in result.report["orbits"].items():
+        compare(name, orbit, model, params, args)
+    batch(model, args.t_end, args.repeat)
+    if not args.skip_cold:
+        first_run()
+
+
+def compare(name: str, orbit: dict, model, params, args) -> None:
+    """Every run on one orbit, then the comparisons at matched accuracy."""
+    ref = orbit["reference"]
+    print(f"\n# {name}: 4:1, eps = 0.05, degree 5, t_end = {args.t_end:g}; reference {ref['how']}, its error "
+          f"{ref['error']:.1e}" + (f" ({ref['error_how']}), rk78 at 1e-15 {ref['rk78_difference']:.1e} off it"
+                                   if "error_how" in ref else ""))  # fmt: skip
     x0, ref_state = np.array(orbit["x0"]), np.array(ref["state"])
-    runs = list(orbit["runs"])  # taylor's among them: the recipe runs it on the system of the same H
+    runs = [r for r in orbit["runs"] if "failed" not in r]
     peers = {"heyoka": heyoka_runs(model, x0, args.t_end, ref_state, args.repeat),
              "pyhamsys": pyhamsys_runs(model, x0, args.t_end, ref_state, [0.1, 0.05, 0.025], args.repeat)}  # fmt: skip
-    for name, got in peers.items():
+    for peer, got in peers.items():
         if isinstance(got, str):
-            print(f"{name}: {got}; its rows are skipped")
+            print(f"{peer}: {got}; its rows are skipped")
         else:
             runs += got
     curves = by_method(runs)
@@ -202,9 +304,8 @@ def main() -> None:
         print(f"{r['method']:<16} {r['value']:>8.3g} {r['steps']:>8} {r['wall_s'] * 1e3:>9.3g} "
               f"{r['final_error']:>12.2e} {r['energy_error']:>10.2e}")  # fmt: skip
     ours = [m for m in params["methods"] if m != "dop853"]
-    # the issue's targets
-    print("\n## rk78 against scipy DOP853 at the same final-state error (target: >= 50x)")
-    for target in FINAL_TARGETS + (1e-5, 1e-7):
+    print("\n## rk78 against scipy DOP853 at the same final-state error")
+    for target in FINAL_TARGETS:
         a, b = wall_at(curves["rk78"], "final_error", target), wall_at(curves["dop853"], "final_error", target)
         if a is not None and b is not None:
             print(f"  {target:8.0e}: rk78 {a * 1e3:.3g} ms, dop853 {b * 1e3:.3g} ms: {b / a:.0f}x")
@@ -215,7 +316,7 @@ def main() -> None:
     print("\n## the same methods, eplab's loop against pyhamsys's (BM4, ABA864; final-state error)")
     for mine, peer in (("bm4", "pyhamsys BM4"), ("aba864", "pyhamsys ABA864")):
         for r in curves.get(peer, []):
-            ours_ = next((x for x in curves[mine] if x["value"] == r["value"]), None)
+            ours_ = next((x for x in curves.get(mine, []) if x["value"] == r["value"]), None)
             if ours_ is not None:
                 print(f"  {mine} dt = {r['value']:g}: final error eplab {ours_['final_error']:.3e}, pyhamsys "
                       f"{r['final_error']:.3e}; wall {r['wall_s'] / ours_['wall_s']:.0f}x eplab's")  # fmt: skip

@@ -26,6 +26,11 @@ def _stages(method) -> str:
         return f"{method.stages} implicit stages, iterated"
     if method.family == "taylor":
         return "its series, order and step from the tolerance"
+    if method.family == "processed":
+        kicks = sum(1 for part, _ in method.flows if part == "H1")
+        return f"a kernel of {kicks} kicks; its processor at the start and at every output"
+    if method.family == "extrapolated":
+        return f"{sum(method.substeps)} steps of {method.base.name} ({', '.join(map(str, method.substeps))} substeps)"
     return "scipy's own"
 
 

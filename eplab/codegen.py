@@ -25,6 +25,7 @@ import sympy as sp
 from eplab import kernels, orbits
 from eplab.errors import EplabError
 from eplab.methods.base import Composition, RungeKutta, merged
+from eplab.methods.processed import Processed
 from eplab.system import ROTATION, SplitError, System
 
 OPTIONS = 'nogil=True, fastmath={"contract"}'
@@ -131,9 +132,11 @@ def _header(system: System, what: str, imports: list[str]) -> list[str]:
 
 
 def _kernels(system: System, names: _Names) -> list[str]:
-    """load, energy, field, field_tangent and surface."""
+    """load, column, energy, field, field_tangent and surface."""
     D = system.dimension
     out = [_function("load", "X, i", [], "(" + ", ".join(f"X[i, {k}]" for k in range(D)) + ",)", INLINE)]
+    column = "(" + ", ".join(f"W[{k}, i]" for k in range(D)) + ",)"
+    out.append(_function("column", "W, i", [], column, INLINE, "column i of a block (coordinates, orbits) as a state"))
     body, result = names.code([system.hamiltonian])
     out.append(_function("energy", "s, c", [names.unpack(), *body], result, doc="H(s)"))
     body, result = names.code(system.field)
@@ -194,11 +197,12 @@ def _splitting(system: System, names: _Names) -> list[str]:
                          "the flow table of a composition's flows at step h"))  # fmt: skip
     out.append(_function("step", "s, h, table, c", _dispatch(len(parts), lambda k: f"s = flow_{k}(s, row, c)"), "s",
                          INLINE, "one step of the composition whose flow table this is"))  # fmt: skip
+    out.append(_function("output", "s, h, table, c", [], "step(s, h, table, c)", INLINE,
+                         "a run's state as it is read: through the flows of `table`, a processed method's P^-1 "
+                         "(eplab.methods.processed); no flows for any other"))  # fmt: skip
     out.append(_function("tangent_step", "s, v, h, table, c",
                          _dispatch(len(parts), lambda k: f"s, v = flow_{k}_tangent(s, v, row, c)"), "s, v", INLINE,
                          "the step and its tangent map: the product of the flows' Jacobians"))  # fmt: skip
-    column = "(" + ", ".join(f"W[{k}, i]" for k in range(D)) + ",)"
-    out.append(_function("column", "W, i", [], column, INLINE, "column i of a block (coordinates, orbits) as a state"))
     each = lambda k: (f"for i in range(W.shape[1]):\n                orbits.store_column(W, i, flow_{k}(column(W, i), row, c))")
     out.append(_function("step_block", "W, h, table, c", _dispatch(len(parts), each), "W", INLINE,
                          "the step on a block of orbits, a column each, in place: each flow one loop over "
@@ -270,10 +274,10 @@ def system_source(system: System) -> str:
     """The system module's text: its kernels, its splitting's flows if it has one, its entries."""
     names = _Names(system)
     functions = _kernels(system, names)
-    available = {"load", "energy", "field", "field_tangent", "surface"}
+    available = {"load", "column", "energy", "field", "field_tangent", "surface"}
     try:
         functions += _splitting(system, names)
-        available |= {"step", "tangent_step", "fill_table", "step_block", "column"}
+        available |= {"step", "output", "tangent_step", "fill_table", "step_block"}
         parts = {name: code for name, code in METHOD_PARTS.items() if code < len(system.splitting.parts)}
     except SplitError as e:
         parts = {}
@@ -364,11 +368,20 @@ def method_source(system: System, method) -> str:
     """The module of a method that is not a composition on this system: its step kernels on
     the system module's, and the entry points they make."""
     model = system_module(system).__name__
-    functions = [_function("fill_table", "table, rows, h, c", [], "table", INLINE, "no flow table: the method is not a composition"),
+    composes = hasattr(method, "segments")  # it steps the system's own flows (eplab.methods.extrapolated)
+    functions = [_function("output", "s, h, table, c", [], "s", INLINE, "a run's state as it is read: itself"),
                  *step_kernels(method, system)]  # fmt: skip
+    if not composes:
+        functions.insert(0, _function("fill_table", "table, rows, h, c", [], "table", INLINE,
+                                      "no flow table: the method is not a composition"))  # fmt: skip
     defined = {re.match(r"(?:@njit\(.*\)\ndef )?(\w+)", f).group(1) for f in functions}  # functions and constants
-    available = {"load", "energy", "field", "field_tangent", "surface"} | defined
-    imports = [f"from {model} import coefficients, energy, field, field_tangent, load, surface"]
+    available = {"load", "column", "energy", "field", "field_tangent", "surface"} | defined
+    imports = [f"from {model} import coefficients, column, energy, field, field_tangent, load, surface"]
+    if composes:
+        if not system_module(system).PARTS:
+            raise SplitError(f"{method.name} needs a splitting of H: {system_module(system).SPLIT_ERROR}")
+        available.add("fill_table")
+        imports.append(f"from {model} import fill_table, step as composition, tangent_step as composition_tangent")
     header = _header(system, f"{method.name} on the system {system.name} ({method.source})", imports)
     return "\n\n\n".join(["\n".join(header), *functions, *_entries(available)]) + "\n"
 
@@ -383,7 +396,7 @@ def _own_module(system: System, method):
 def method_module(system: System, method):
     """The module a method runs on: the system's own for a composition (its flows are data),
     one of its own for a tableau."""
-    if isinstance(method, Composition):
+    if isinstance(method, (Composition, Processed)):
         module = system_module(system)
         if not module.PARTS:
             raise SplitError(f"{method.name} needs a splitting of H: {module.SPLIT_ERROR}")
@@ -393,16 +406,30 @@ def method_module(system: System, method):
     raise EplabError(f"method {method.name!r} does not run on a system given by its Hamiltonian")
 
 
-def flow_rows(system: System, method: Composition):
-    """A composition's flows on this system's parts, as FLOW rows; a part the system does not
-    have (H2 of a system with one perturbation part) is no flow, and its neighbours join."""
+def method_flows(system: System, method):
+    """The FLOW rows a method's flow table is filled from: a composition's (or a processed
+    method's kernel), one segment after another for a method of segments, none for the rest."""
     import numpy as np
 
+    if isinstance(method, (Composition, Processed)):
+        return flow_rows(system, method)
+    if hasattr(method, "segments"):
+        return np.concatenate([flow_rows(system, method, segment) for segment in method.segments])
+    return np.zeros(0, dtype=orbits.FLOW)
+
+
+def flow_rows(system: System, method, flows=None):
+    """A composition's flows (or the method's other `flows`) on this system's parts, as FLOW
+    rows; a part the system does not have (H2 of a system with one perturbation part) is no
+    flow, and its neighbours join."""
+    import numpy as np
+
+    flows = method.flows if flows is None else flows
     parts = system_module(system).PARTS
-    unknown = {p for p, _ in method.flows} - set(METHOD_PARTS)
+    unknown = {p for p, _ in flows} - set(METHOD_PARTS)
     if unknown:
         raise EplabError(f"method {method.name}: unknown parts {sorted(unknown)} (the parts are H1, H2, H3)")
-    rows = merged((p, a) for p, a in method.flows if p in parts)
+    rows = merged((p, a) for p, a in flows if p in parts)
     out = np.zeros(len(rows), dtype=orbits.FLOW)
     out["part"] = [parts[p] for p, _ in rows]
     out["fraction"] = [a for _, a in rows]

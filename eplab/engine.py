@@ -7,6 +7,7 @@ honoured between them; what the chunks computed is kept, so a stopped run return
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import threading
@@ -22,6 +23,7 @@ from eplab import codegen, orbits
 from eplab.drivers import NONFINITE, RUNNING, STEP_UNDERFLOW
 from eplab.errors import EplabError
 from eplab.methods.base import Composition
+from eplab.methods.processed import Processed
 from eplab.system import System
 
 FIXED_CHUNK = 1 << 19  # orbit-steps per call: tens of milliseconds
@@ -89,8 +91,11 @@ class Engine:
         self.system, self.method = system, method
         self.module = codegen.method_module(system, method)
         self.c = codegen.system_module(system).coefficients(*system.values)
-        self.flows = (codegen.flow_rows(system, method) if isinstance(method, Composition)
-                      else np.zeros(0, dtype=orbits.FLOW))  # fmt: skip
+        self._series: dict = {}  # a self-stepping method's modules by order
+        self.flows = codegen.method_flows(system, method)
+        # a processed method's P^-1, which every state read passes through; no flows for any other
+        self.post = (codegen.flow_rows(system, method, method.output) if isinstance(method, Processed)
+                     else np.zeros(0, dtype=orbits.FLOW))  # fmt: skip
 
     def energy(self, X) -> np.ndarray:
         return energy(self.system, X)
@@ -106,10 +111,28 @@ class Engine:
 
         return min(order_for(tolerance), self.method.max_order)
 
+    def series(self, tolerance: float):
+        """A self-stepping method's module at the order of this tolerance (its kernels are
+        written out for that order, as heyoka's are), and the order."""
+        order = self.order(tolerance)
+        if order not in self._series:
+            self._series[order] = codegen.method_module(self.system, dataclasses.replace(self.method, series_order=order))
+        return self._series[order], order
+
+    def _table(self, flows, h: float) -> np.ndarray:
+        table = np.zeros(len(flows), dtype=orbits.table_row(self.system.degrees))
+        if len(flows):
+            self.module.flow_table(table, flows, h, self.c)
+        return table
+
     def _fixed(self, h: float, watch: bool) -> orbits.Fixed:
-        table = np.zeros(len(self.flows), dtype=orbits.table_row(self.system.degrees))
-        self.module.flow_table(table, self.flows, h, self.c)
-        return orbits.Fixed(self.flows, table, float(h), self.c, watch)
+        return orbits.Fixed(self.flows, self._table(self.flows, h), self._table(self.post, h), float(h), self.c, watch)
+
+    def _processed(self, X, h: float, inverse: bool) -> None:
+        """A processed method's states, in place: into the kernel's variables by P, or back by P^-1."""
+        if isinstance(self.method, Processed):
+            flows = self.post if inverse else codegen.flow_rows(self.system, self.method, self.method.processor)
+            self.module.flowed(X, self._table(flows, h), float(h), self.c)
 
     def _adaptive(self, t_end: float, rtol: float, atol: float, watch: bool, h_max: float = np.inf) -> orbits.Adaptive:
         control = orbits.Control(rtol=float(rtol), atol=float(atol), h_min=1e-12 * t_end, h_max=float(h_max),
@@ -140,6 +163,9 @@ class Engine:
         [0, t_end]); with room for `crossings` crossings of the section per orbit. With `watch`,
         H - H(0) at every step, folded into `bins` min/max bins over [0, t_end], and with
         tail = (from, rows) every step's row from that time on, up to that many rows."""
+        if crossings and isinstance(self.method, Processed):
+            raise EplabError(f"{self.method.name} is a processed method: it finds no section crossings (take its "
+                             "kernel's peers, such as aba864 or yoshida8)")  # fmt: skip
         buf = self._buffers(X0, times, crossings, h0, t_end, bins, tail)
         report = progress or (lambda fraction: None)
         running = lambda: bool(np.any(buf.orbit["status"] == RUNNING))
@@ -149,8 +175,10 @@ class Engine:
             while t_stop < t_end and running() and not (stop and stop.is_set()):
                 t_stop = min(t_end, t_stop + span)
                 chunk0 = time.perf_counter()
-                if self.self_stepping:
-                    on_cores(self.module.run_taylor, len(buf.X), t_stop, t_end, self.order(rtol), run, buf)
+                if self.self_stepping:  # an ensemble in blocks of SIMD lanes; samples need one by one
+                    module, order = self.series(rtol)
+                    entry = module.run_taylor_blocks if len(buf.X) > 1 and not len(buf.sample_t) else module.run_taylor
+                    on_cores(entry, len(buf.X), t_stop, t_end, order, run, buf)
                 else:
                     on_cores(self.module.run_adaptive, len(buf.X), t_stop, t_end, run, buf)
                 report(float(buf.orbit["t"].min()) / t_end)
@@ -159,8 +187,9 @@ class Engine:
         else:
             n_end = round(t_end / dt)
             run = self._fixed(dt, watch)
+            self._processed(buf.X, dt, inverse=False)
             # an ensemble of a composition in blocks, a SIMD loop per flow; samples need one by one
-            entry = self.module.run_blocks if len(buf.X) > 1 and isinstance(self.method, Composition) and not len(
+            entry = self.module.run_blocks if len(buf.X) > 1 and isinstance(self.method, (Composition, Processed)) and not len(
                 buf.sample_t) else self.module.run_fixed  # fmt: skip
             n1 = 0
             while n1 < n_end and running() and not (stop and stop.is_set()):
@@ -168,6 +197,7 @@ class Engine:
                 on_cores(entry, len(buf.X), n1, run, buf)
                 report(n1 / n_end)
             buf.orbit["t"] = buf.orbit["accepted"] * dt
+            self._processed(buf.X, dt, inverse=True)
             at_end = buf.orbit["status"] == RUNNING
             last = np.abs(buf.sample_t - n_end * dt) <= 1e-9 * max(t_end, 1.0)
             buf.sampled[np.ix_(at_end, last)] = buf.X[at_end][:, None, :]  # a sample at t_end is the final state
@@ -181,6 +211,8 @@ class Engine:
     def returns(self, X, n_returns: int, dt: float) -> Ensemble:
         """Fixed steps of dt from the states X until each has crossed the section n_returns
         times, or it stops returning (a hundred thousand steps without a crossing)."""
+        if isinstance(self.method, Processed):
+            raise EplabError(f"{self.method.name} is a processed method: it finds no section crossings")
         buf = self._buffers(X, crossings=n_returns)
         on_cores(self.module.run_returns, len(buf.X), n_returns, 100_000, self._fixed(dt, False), buf)
         return self._ensemble(buf)
@@ -199,8 +231,9 @@ class Engine:
             if self.method.adaptive:
                 run = self._adaptive(t_end, rtol, atol, False)
                 if self.self_stepping:
-                    on_cores(self.module.run_taylor_tangents, len(buf.X), t_end * k / chunks, t_end, self.order(rtol), run,
-                             buf, tangents)  # fmt: skip
+                    module, order = self.series(rtol)
+                    on_cores(module.run_taylor_tangents, len(buf.X), t_end * k / chunks, t_end, order, run, buf,
+                             tangents)  # fmt: skip
                 else:
                     on_cores(self.module.run_adaptive_tangents, len(buf.X), t_end * k / chunks, t_end, run, buf,
                              tangents)  # fmt: skip

@@ -76,7 +76,7 @@ class Reference:
 def series(system: System, arithmetic: Arithmetic):
     """The function (s, order, W, c) -> h of the system's series in this arithmetic, and the
     rows of W it fills."""
-    rows, source = _series("taylor", system, list(system.state), list(system.field), system.dimension, compiled=False)
+    rows, source = _series("taylor", system, list(system.state), list(system.field), system.dimension, form="python")
     namespace = {"math": arithmetic.math, "dot": np.dot}
     exec(rows + "\n" + source, namespace)  # noqa: S102 -- source written from the system's sympy field
     return namespace["taylor"], namespace["TAYLOR_ROWS"]

@@ -9,13 +9,17 @@ parameters' values, then the constants derived from them):
     surface(s, c) -> (g, dg/dt)          the section function, signed so that crossings go up
     fill_table(table, flows, h, c)       a composition's flow table at step h (none for a tableau)
     step(s, h, table, c) -> s            one step of the method
+    output(s, h, table, c) -> s          the state as a run reads it: through the flows of the
+                                         run's `post` table (a processed method's P^-1), else s
     pair(s, h, c) -> (s, error)          an embedded pair's step and its error estimate
     tangent_step(s, v, h, table, c) -> (s, v)     the step and its exact tangent map on v
     tangent_pair(s, v, h, c) -> (s, v, error)
 
 The drivers below take the kernels they call first, then a few typed records:
 
-- Fixed (flows, table, h, c, watch) or Adaptive (c, control, watch): a run's constants;
+- Fixed (flows, table, post, h, c, watch) or Adaptive (c, control, watch): a run's constants,
+  post the flow table the states pass through as they are read (empty but for a processed
+  method);
 - Buffers (X, orbit, sample_t, sampled, crossings, envelope, tail): the orbits' states, one
   ORBIT record per orbit (status, clock and counters by name), the requested output times and
   states, the crossings of the section as crossing rows (t, state), the min/max envelope of
@@ -65,6 +69,7 @@ ORBIT = np.dtype([
 # evaluate, the search goes on to round-off
 STEP_TOLERANCE = 1e-13
 FLOW = np.dtype([("part", np.int64), ("fraction", np.float64)])  # a composition's flows, as data
+LANES = 8  # orbits in a block of Taylor's method (eplab.methods.taylor): two AVX2 vectors of doubles
 
 
 def table_row(degrees: int) -> np.dtype:
@@ -79,7 +84,7 @@ def crossing_row(dimension: int) -> np.dtype:
     return np.dtype([("t", np.float64), ("state", np.float64, (dimension,))])
 
 
-Fixed = namedtuple("Fixed", "flows table h c watch")
+Fixed = namedtuple("Fixed", "flows table post h c watch")
 Adaptive = namedtuple("Adaptive", "flows table c control watch")
 Buffers = namedtuple("Buffers", "X orbit sample_t sampled crossings envelope tail")
 Tangents = namedtuple("Tangents", "V growth")
@@ -198,7 +203,7 @@ def kept(step, fill_table, surface, t, s, new, h, run, scratch, rows, record, to
 
 
 @njit(**INLINE)
-def fixed_orbit(step, fill_table, energy, surface, load, i, n1, run, buf):
+def fixed_orbit(step, output, fill_table, energy, surface, load, i, n1, run, buf):
     """Orbit i from its step record.accepted to n1 at t = n h; samples by partial steps from
     the grid point before them; the section's crossings if buf has room for them."""
     record, rows = buf.orbit[i], buf.crossings[i]
@@ -212,7 +217,7 @@ def fixed_orbit(step, fill_table, energy, surface, load, i, n1, run, buf):
         t = n * h
         while next_sample < t + h * (1.0 - 1e-9):
             tau = next_sample - t
-            y = partial(step, fill_table, s, tau, run, scratch) if tau > 1e-9 * h else s
+            y = output(partial(step, fill_table, s, tau, run, scratch) if tau > 1e-9 * h else s, h, run.post, run.c)
             for q in range(len(y)):
                 buf.sampled[i, k, q] = y[q]
             k += 1
@@ -227,13 +232,13 @@ def fixed_orbit(step, fill_table, energy, surface, load, i, n1, run, buf):
         s = new
         record.accepted = n + 1
         if run.watch:
-            watched(energy, (n + 1) * h, s, run.c, record, buf.envelope[i], buf.tail[i])
+            watched(energy, (n + 1) * h, output(s, h, run.post, run.c), run.c, record, buf.envelope[i], buf.tail[i])
     store(buf.X, i, s)
     record.samples = k
 
 
 @njit(**INLINE)
-def block_orbits(step_block, step, fill_table, energy, surface, load, column, lo, hi, n1, run, buf):
+def block_orbits(step_block, step, output, fill_table, energy, surface, load, column, lo, hi, n1, run, buf):
     """Orbits lo..hi-1 at fixed steps to n1 together, as the columns of a block (coordinates,
     orbits): a composition's flows each one SIMD loop over them; then each orbit's checks,
     crossings and energy watch. No samples (fixed_orbit takes those). The running orbits of a
@@ -269,7 +274,7 @@ def block_orbits(step_block, step, fill_table, energy, surface, load, column, lo
             if sectioning:
                 kept(step, fill_table, surface, n * h, s, new, h, run, scratch, buf.crossings[o], record)
             if run.watch:
-                watched(energy, (n + 1) * h, new, run.c, record, buf.envelope[o], buf.tail[o])
+                watched(energy, (n + 1) * h, output(new, h, run.post, run.c), run.c, record, buf.envelope[o], buf.tail[o])
             store_column(before, i, new)
         steps = n + 1
     for i in range(m):
@@ -424,10 +429,10 @@ def adaptive_tangent_orbit(tangent_pair, load, i, t_stop, t_end, run, buf, tange
 
 
 @njit(**INLINE)
-def run_fixed(step, fill_table, energy, surface, load, lo, hi, n1, run, buf):
+def run_fixed(step, output, fill_table, energy, surface, load, lo, hi, n1, run, buf):
     for i in range(lo, hi):
         if buf.orbit[i].status == RUNNING:
-            fixed_orbit(step, fill_table, energy, surface, load, i, n1, run, buf)
+            fixed_orbit(step, output, fill_table, energy, surface, load, i, n1, run, buf)
 
 
 @njit(**INLINE)
@@ -520,6 +525,81 @@ def taylor_tangent_orbit(tangent_taylor, dense_tangent, load, rows_n, i, t_stop,
     g.log_growth, g.weighted, g.megno_sum, g.fli = L, S, M, F
 
 
+@njit(inline="always")
+def summed(W, h, S):
+    """Each lane's series summed at its own step: column l of S becomes sum_i W[k, i, l] h[l]^i
+    (Horner, as `dense` sums one orbit's), the lanes innermost."""
+    order = W.shape[1] - 1
+    for k in range(S.shape[0]):
+        for l in range(S.shape[1]):
+            S[k, l] = W[k, order, l]
+        for i in range(order - 1, -1, -1):
+            for l in range(S.shape[1]):
+                S[k, l] = S[k, l] * h[l] + W[k, i, l]
+
+
+@njit(**INLINE)
+def taylor_lanes(taylor_block, dense, fill_table, energy, surface, load, column, rows_n, lo, hi, t_stop, t_end, order, run,
+                 buf):  # fmt: skip
+    """Orbits lo..hi-1 by Taylor's method together, as the lanes of one block (heyoka's batch
+    mode): every recurrence one SIMD loop over them, each lane its own step from its own
+    coefficients. Then each orbit's checks, crossings (on its series) and energy watch; a lane
+    that has reached t_stop idles at a step of 0, and so do the lanes a block of fewer than
+    LANES orbits leaves empty (holding the first orbit's state). No samples (taylor_orbit takes
+    those)."""
+    m, D = hi - lo, buf.X.shape[1]
+    S, before = np.empty((D, LANES)), np.empty((D, LANES))
+    W = np.empty((rows_n, order + 1, LANES))
+    h, t, comp = np.zeros(LANES), np.empty(m), np.empty(m)
+    active = np.empty(m, dtype=np.bool_)
+    landing = np.zeros(m, dtype=np.bool_)
+    for i in range(LANES):
+        store_column(S, i, load(buf.X, lo + min(i, m - 1)))
+    for i in range(m):
+        t[i], comp[i] = buf.orbit[lo + i].t, buf.orbit[lo + i].compensation
+    before[:] = S
+    sectioning = buf.crossings.shape[1] > 0
+    while True:
+        alive = 0
+        for i in range(m):
+            active[i] = buf.orbit[lo + i].status == RUNNING and t[i] < t_stop
+            alive += active[i]
+        if alive == 0:
+            break
+        taylor_block(S, order, W, run.c, h)
+        for i in range(m):
+            h[i], landing[i] = trial(run.control, h[i], t[i], t_end) if active[i] else (0.0, False)
+        summed(W, h, S)
+        for i in range(m):
+            if not active[i]:
+                continue
+            o = lo + i
+            record = buf.orbit[o]
+            s, new = column(before, i), column(S, i)
+            if not finite(new):  # the orbit keeps its last finite state; its lane idles
+                record.status, record.failed_at = NONFINITE, t[i]
+                store(buf.X, o, s)
+                continue
+            if sectioning:
+                kept(dense, fill_table, surface, t[i], s, new, h[i], run, W[:, :, i], buf.crossings[o], record, 0.0)
+            t[i], comp[i] = accepted(t[i], comp[i], h[i], t_end, landing[i], record, record)
+            if run.watch:
+                watched(energy, t[i], new, run.c, record, buf.envelope[o], buf.tail[o])
+            store_column(before, i, new)
+    for i in range(m):
+        if buf.orbit[lo + i].status == RUNNING:
+            store(buf.X, lo + i, column(S, i))
+        buf.orbit[lo + i].t, buf.orbit[lo + i].compensation = t[i], comp[i]
+
+
+@njit(**INLINE)
+def run_taylor_blocks(taylor_block, dense, fill_table, energy, surface, load, column, rows_n, lo, hi, t_stop, t_end, order,
+                      run, buf):  # fmt: skip
+    for b in range(lo, hi, LANES):
+        taylor_lanes(taylor_block, dense, fill_table, energy, surface, load, column, rows_n, b, min(b + LANES, hi), t_stop,
+                     t_end, order, run, buf)  # fmt: skip
+
+
 @njit(**INLINE)
 def run_taylor(taylor, dense, fill_table, energy, surface, load, rows_n, lo, hi, t_stop, t_end, order, run, buf):
     for i in range(lo, hi):
@@ -541,6 +621,13 @@ def flow_table(fill_table, table, rows, h, c):
 
 
 @njit(**INLINE)
+def flowed(output, load, X, table, h, c):
+    """Every row of X through the flows of `table` at step h, in place (a processor's, once)."""
+    for i in range(X.shape[0]):
+        store(X, i, output(load(X, i), h, table, c))
+
+
+@njit(**INLINE)
 def energies(energy, load, X, c):
     out = np.empty(X.shape[0])
     for i in range(X.shape[0]):
@@ -559,8 +646,8 @@ def fields(field, load, X, c):
 Entry = namedtuple("Entry", "name driver kernels arguments")
 # what each entry point of a system's module binds, in the driver's order, and what Python passes it
 ENTRIES = (
-    Entry("run_fixed", run_fixed, ("step", "fill_table", "energy", "surface", "load"), "lo, hi, n1, run, buf"),
-    Entry("run_blocks", block_orbits, ("step_block", "step", "fill_table", "energy", "surface", "load", "column"),
+    Entry("run_fixed", run_fixed, ("step", "output", "fill_table", "energy", "surface", "load"), "lo, hi, n1, run, buf"),
+    Entry("run_blocks", block_orbits, ("step_block", "step", "output", "fill_table", "energy", "surface", "load", "column"),
           "lo, hi, n1, run, buf"),
     Entry("run_adaptive", run_adaptive, ("pair", "step", "fill_table", "energy", "surface", "load"),
           "lo, hi, t_stop, t_end, run, buf"),
@@ -569,9 +656,12 @@ ENTRIES = (
     Entry("run_adaptive_tangents", run_adaptive_tangents, ("tangent_pair", "load"), "lo, hi, t_stop, t_end, run, buf, tangents"),
     Entry("run_taylor", run_taylor, ("taylor", "dense", "fill_table", "energy", "surface", "load", "TAYLOR_ROWS"),
           "lo, hi, t_stop, t_end, order, run, buf"),
+    Entry("run_taylor_blocks", run_taylor_blocks, ("taylor_block", "dense", "fill_table", "energy", "surface", "load",
+                                                   "column", "TAYLOR_BLOCK_ROWS"), "lo, hi, t_stop, t_end, order, run, buf"),
     Entry("run_taylor_tangents", run_taylor_tangents, ("tangent_taylor", "dense_tangent", "load", "TANGENT_TAYLOR_ROWS"),
           "lo, hi, t_stop, t_end, order, run, buf, tangents"),
     Entry("flow_table", flow_table, ("fill_table",), "table, rows, h, c"),
+    Entry("flowed", flowed, ("output", "load"), "X, table, h, c"),
     Entry("energies", energies, ("energy", "load"), "X, c"),
     Entry("fields", fields, ("field", "load"), "X, c"),
 )

@@ -66,6 +66,27 @@ def test_crossings_are_located_on_the_series_to_round_off():
     assert np.max(np.abs(located["taylor"]["t"] - located["yoshida8"]["t"])) < 1e-10
 
 
+def test_an_ensemble_in_simd_lanes_is_the_orbits_one_by_one_bit_for_bit():
+    # 11 orbits: a full block of LANES and one of 3 whose empty lanes idle; one orbit escapes
+    # (E > 1/6 past the saddle) and leaves finite values, the others keep their crossings
+    hh = models.get("henon-heiles")
+    rng = np.random.default_rng(3)
+    X = np.column_stack([np.zeros(11), rng.uniform(-0.2, 0.2, 11), rng.uniform(0.2, 0.35, 11), rng.uniform(-0.1, 0.1, 11)])
+    X[5] = [0.0, 0.0, 0.2, 0.9]  # H = 0.425: gone to infinity
+    engine = Engine(hh, get_method("taylor"))
+    options = {"rtol": 1e-12, "atol": 1e-12, "crossings": 40, "bins": 4}
+    lanes = engine.integrate(X, 300.0, **options)
+    for i in range(11):
+        one = engine.integrate(X[i : i + 1], 300.0, **options)
+        assert lanes.status(i, 300.0) == one.status(0, 300.0) == ("nonfinite" if i == 5 else "complete")
+        assert np.array_equal(lanes.X[i], one.X[0]) and lanes.t(i) == one.t(0)
+        n = one.orbit[0]["crossings"]
+        assert lanes.orbit[i]["crossings"] == n and (n > 20 or i == 5)
+        assert np.array_equal(lanes.crossings[i][:n], one.crossings[0][:n])
+        assert np.array_equal(lanes.envelope[i], one.envelope[0], equal_nan=True)
+        assert lanes.orbit[i]["accepted"] == one.orbit[0]["accepted"]
+
+
 def test_its_variational_equations_read_chaos_as_si_does():
     hh = models.get("henon-heiles")
     points = [[0.1, 0.0], [0.2, 0.1], [0.5, 0.0], [0.0, 0.3]]

@@ -6,7 +6,9 @@ from eplab.methods.base import Composition, RungeKutta
 from eplab.methods.blanes2013 import ABA864, ABA1064
 from eplab.methods.blanes_moan import BM4, BM6
 from eplab.methods.dop853 import DOP853
+from eplab.methods.extrapolated import EXTRAP8, EXTRAP12
 from eplab.methods.gauss_legendre import GAUSS4, GAUSS6
+from eplab.methods.processed import PLF764
 from eplab.methods.rk4 import RK4
 from eplab.methods.rkf78 import RKF78
 from eplab.methods.saba import SABA, SABAC, SBAB
@@ -19,7 +21,7 @@ from eplab.methods.yoshida8 import YOSHIDA8_METHOD
 METHODS = {
     m.name: m
     for m in (SI, STRANG, YOSHIDA6_METHOD, YOSHIDA8_METHOD, *SABA, *SABAC, *SBAB, ABA864, ABA1064, BM4, BM6, RK4, RKF78, DOP853,
-              GAUSS4, GAUSS6, TAYLOR)
+              GAUSS4, GAUSS6, TAYLOR, PLF764, EXTRAP8, EXTRAP12)
 }
 
 

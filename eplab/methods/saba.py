@@ -1,4 +1,5 @@
-"""Laskar & Robutel's SABA_n, SBAB_n and the corrected SABAC_n for H = A + eps B (n = 1..4).
+"""Laskar & Robutel's SABA_n, SBAB_n and the corrected SABAC_n for H = A + eps B (n = 1..4;
+SABAC_n to n = 8).
 
 SABA_n kicks by eps B at the Gauss-Legendre nodes of the step with their weights and moves
 by A across the gaps; SBAB_n does the same at the Gauss-Lobatto nodes, so it kicks first and
@@ -101,4 +102,6 @@ def sabac(n: int) -> Composition:
 
 SABA = tuple(saba(n) for n in range(1, 5))
 SBAB = tuple(sbab(n) for n in range(1, 5))
-SABAC = tuple(sabac(n) for n in range(1, 5))
+# the rules hold for every n, and so does the corrector's g: beyond the paper's and REBOUND's
+# n = 4, SABAC_n's eps h^(2n) falls further below its eps^2 h^4 (measured in docs/work-precision.md)
+SABAC = tuple(sabac(n) for n in range(1, 9))

@@ -22,8 +22,17 @@ Dense output is the series itself: a section crossing is located on it to round-
 further evaluation of the field. The variational equations dv/dt = Df(x) v are decomposed with
 the field, so MEGNO, FLI and Lyapunov exponents run on the same series.
 
+The state's series is written out for one order, as heyoka writes its kernels: every
+coefficient a local variable, every convolution a sum with its indices fixed, a square's cross
+terms once and doubled. So a tolerance of another order is another module (eplab.engine keeps
+one per order it runs), each compiled once and cached. Its batch form (taylor_block) runs
+eplab.orbits.LANES orbits at once, the whole series in one loop over them that the compiler
+vectorises; each lane keeps its own step, as in heyoka's batch mode. The variational series
+keeps loops over the orders, for any order.
+
 This file is the method: its data (Taylor) and the writer of its kernels on the contract of
-eplab.orbits, whose self-stepping drivers (run_taylor, run_taylor_tangents) call them.
+eplab.orbits, whose self-stepping drivers (run_taylor, run_taylor_blocks, run_taylor_tangents)
+call them.
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ import math
 from dataclasses import dataclass
 
 from eplab.errors import EplabError
+from eplab.orbits import LANES
 
 ORDERS_READ = 3  # the orders whose coefficients bound the step (module docstring)
 
@@ -51,6 +61,9 @@ class Taylor:
     adaptive: bool = True
     self_stepping: bool = True  # picks its own step: eplab.orbits runs it by run_taylor
     max_order: int = 40  # tolerances down to e^-78
+    # the order its state's kernels are written out for (eplab.engine asks for one module per
+    # order it runs); None: the order at the default tolerance 1e-12
+    series_order: int | None = None
 
     @property
     def order(self) -> int:  # the order at the default tolerance 1e-12, for catalogues
@@ -63,15 +76,18 @@ class Taylor:
         return 1
 
     def step_kernels(self, system) -> list[str]:
-        """taylor, dense, tangent_taylor and dense_tangent as Python source for this system."""
+        """taylor and taylor_block written out to series_order, tangent_taylor (any order), dense
+        and dense_tangent, as Python source for this system."""
         import sympy as sp
 
         D = system.dimension
+        order = self.series_order or self.order
         v = sp.symbols(f"__v0:{D}", real=True)
         J = system.jacobian
         tangent = [sp.Add(*(J[i, j] * v[j] for j in range(D) if J[i, j] != 0)) for i in range(D)]
         return [
-            *_series("taylor", system, list(system.state), list(system.field), watched=D),
+            *_written_out("taylor", system, order, lanes=False),
+            *_written_out("taylor_block", system, order, lanes=True),
             *_series("tangent_taylor", system, [*system.state, *v], [*system.field, *tangent], watched=D),
             _dense("dense", D, "s, tau, table, c", "table"),
             _dense("dense_tangent", 2 * D, "tau, table", "table", split=D),
@@ -137,21 +153,18 @@ class _Decomposition:
         return result
 
 
-def _series(name: str, system, variables, field, watched: int, compiled: bool = True) -> list[str]:
-    """The kernel name(s, [v,] order, W, c) -> h: the series of the variables to `order` in the
-    rows of W, and the step they allow (from the first `watched` variables' coefficients).
-    Compiled, for numba; or not, for plain Python on any number type (eplab.extended), the
-    convolutions then as `dot` over slices of W."""
+def _decomposed(system, variables, field):
+    """The field's decomposition: its nodes, the prelude of constants computed once a step, and
+    each component's row (or constant value)."""
     import sympy as sp
 
-    D = len(variables)
     params = {s: sp.Symbol(f"c[{i}]") for i, s in enumerate(system.symbols)}
     # a polynomial component in Horner form: fewer products, each a convolution of series
     horner = lambda f: sp.horner(f, *variables) if f.is_polynomial(*variables) and f != 0 else f
     shared, outputs = sp.cse([horner(sp.expand(sp.sympify(f))).subs(params, simultaneous=True) for f in field],
                              symbols=sp.numbered_symbols("__t"))  # fmt: skip
     tree = _Decomposition(variables, variables)
-    prelude = []  # the shared constants of the parameters, computed once a step
+    prelude = []
     for symbol, e in shared:
         r = tree.row(e)
         if isinstance(r, int):
@@ -159,34 +172,127 @@ def _series(name: str, system, variables, field, watched: int, compiled: bool = 
             tree.moving.add(symbol)
         else:
             prelude.append(f"    {symbol} = {r}")
-    out = [tree.row(e) for e in outputs]
-    derivative = [f"W[{k}, i + 1] = W[{o}, i] / (i + 1)" if isinstance(o, int) else
-                  f"W[{k}, i + 1] = (({o}) if i == 0 else 0.0) / (i + 1)" for k, o in enumerate(out)]  # fmt: skip
-    d = system.dimension
+    return tree, prelude, [tree.row(e) for e in outputs]
+
+
+def _series(name: str, system, variables, field, watched: int, form: str = "compiled") -> list[str]:
+    """The kernel name(s, [v,] order, W, c) -> h: the series of the variables to any `order` in
+    the rows of W, by loops over the orders, and the step they allow (from the first `watched`
+    variables' coefficients). Compiled, for numba; or "python", plain Python on any number type
+    (eplab.extended), its convolutions `dot` over slices of W."""
+    tree, prelude, out = _decomposed(system, variables, field)
+    # x^[i+1] = f^[i] / (i + 1): compiled, a product with the reciprocal, one division an order;
+    # in Python the division itself, since the reciprocal would be a double's
+    r = "r" if form == "compiled" else "(i + 1)"
+    op = " * " if form == "compiled" else " / "
+    derivative = ["r = 1.0 / (i + 1)"] * (form == "compiled") + [
+        f"W[{k}, i + 1] = W[{o}, i]{op}{r}" if isinstance(o, int) else f"W[{k}, i + 1] = (({o}) if i == 0 else 0.0){op}{r}"
+        for k, o in enumerate(out)]  # fmt: skip
+    D, d = len(variables), system.dimension
     args = ", ".join(["s", *(["v"] if D > d else []), "order", "W", "c"])
     load = [f"    W[{k}, 0] = s[{k}]" for k in range(d)] + [f"    W[{d + k}, 0] = v[{k}]" for k in range(D - d)]
     lines = [
-        *(['@njit(nogil=True, fastmath={"contract"})'] if compiled else []),
+        *(['@njit(nogil=True, fastmath={"contract"})'] if form == "compiled" else []),
         f"def {name}({args}):",
         '    """The series to `order` in the rows of W, and the step they allow."""',
         *load,
         *prelude,
         "    for i in range(order):",
-        *(f"        {line}" for op in tree.ops for line in _recurrence(op, compiled)),
+        *(f"        {line}" for op in tree.ops for line in _recurrence(op, form == "compiled")),
         *(f"        {line}" for line in derivative),
-        "    scale = 1.0",
-        f"    for k in range({watched}):",
-        "        scale = max(scale, abs(W[k, 0]))",
-        "    rho = math.inf",
-        f"    for m in range(max(1, order - {ORDERS_READ - 1}), order + 1):",
-        "        top = 0.0",
-        f"        for k in range({watched}):",
-        "            top = max(top, abs(W[k, m]))",
-        "        if top > 0.0:",
-        "            rho = min(rho, (scale / top) ** (1.0 / m))",
-        "    return rho / math.e**2 * math.exp(-0.7 / (order - 1))",
+        *_step_rule(watched, "", "return"),
     ]
     return [f"{name.upper()}_ROWS = {tree.size}", "\n".join(lines)]
+
+
+def _written_out(name: str, system, order: int, lanes: bool) -> list[str]:
+    """The state's series to `order` written out, every coefficient a local variable w{row}_{i}
+    (registers, not memory), as heyoka writes its Taylor kernels; the state's coefficients then
+    stored in W for the step rule and the sums. taylor(s, order, W, c) -> h on one orbit, or with
+    lanes taylor_block(S, order, W, c, h) on the LANES columns of S, all of it in one loop over
+    the lanes, which the compiler vectorises (W is (rows, order + 1, LANES))."""
+    d = system.dimension
+    tree, prelude, out = _decomposed(system, list(system.state), list(system.field))
+    load = (lambda k: f"S_[{k * LANES} + l]") if lanes else (lambda k: f"s[{k}]")
+    body = [f"w{k}_0 = {load(k)}" for k in range(d)]
+    for i in range(order):
+        body += [line for op in tree.ops for line in _written_recurrence(op, i)]
+        r = repr(1.0 / (i + 1))
+        body += [f"w{k}_{i + 1} = w{o}_{i} * {r}" if isinstance(o, int) else
+                 f"w{k}_{i + 1} = {f'({o}) * {r}' if i == 0 else '0.0'}" for k, o in enumerate(out)]  # fmt: skip
+    if lanes:
+        # flat views, so that every access is a constant distance from one base: the vectoriser's
+        # alias checks are then one per array, not one per row; the lanes' count read at run
+        # time, for a constant one is unrolled before it can be vectorised
+        body += [f"W_[{(k * (order + 1) + i) * LANES} + l] = w{k}_{i}" for i in range(order + 1) for k in range(d)]
+        lines = [*prelude, "    S_, W_ = S.reshape(S.size), W.reshape(W.size)", "    for l in range(S.shape[1]):",
+                 *(f"        {x}" for x in body),
+                 "    for l in range(S.shape[1]):", *(f"    {x}" for x in _step_rule(d, ", l", "h[l] ="))]  # fmt: skip
+    else:
+        body += [f"W[{k}, {i}] = w{k}_{i}" for i in range(order + 1) for k in range(d)]
+        lines = [*prelude, *(f"    {x}" for x in body), *_step_rule(d, "", "return")]
+    args = "S, order, W, c, h" if lanes else "s, order, W, c"
+    head = ['@njit(nogil=True, fastmath={"contract"})', f"def {name}({args}):",
+            f'    """The series to order {order} written out (`order` is {order}), and the step{"s" * lanes} they allow."""']  # fmt: skip
+    return [f"{name.upper()}_ROWS = {d}", "\n".join(head + lines)]
+
+
+def _written_recurrence(op: tuple, i: int) -> list[str]:
+    """One node's coefficient of order i, as a sum written out over the coefficients 0..i of its
+    operands (the recurrences of the module docstring)."""
+    kind, w = op[0], op[1]
+    at = lambda row, k: f"w{row}_{k}"
+    if kind == "add":
+        return [f"{at(w, i)} = {at(op[2], i)} + {at(op[3], i)}"]
+    if kind == "add_scalar":
+        return [f"{at(w, i)} = {at(op[2], i)}" + (f" + ({op[3]})" if i == 0 else "")]
+    if kind == "mul_scalar":
+        return [f"{at(w, i)} = ({op[3]}) * {at(op[2], i)}"]
+    if kind == "mul":
+        u, v = op[2], op[3]
+        if u == v:  # a square: each cross term twice
+            cross = [f"{at(u, j)} * {at(u, i - j)}" for j in range((i + 1) // 2)]
+            middle = [f"{at(u, i // 2)} * {at(u, i // 2)}"] if i % 2 == 0 else []
+            return [f"{at(w, i)} = " + " + ".join(([f"2.0 * ({' + '.join(cross)})"] if cross else []) + middle)]
+        return [f"{at(w, i)} = " + " + ".join(f"{at(u, j)} * {at(v, i - j)}" for j in range(i + 1))]
+    if kind == "pow":
+        u, a = op[2], op[3]
+        if i == 0:
+            return [f"{at(w, 0)} = {at(u, 0)} ** ({a})"]
+        terms = " + ".join(f"(({a}) * {i - j} - {j}) * {at(u, i - j)} * {at(w, j)}" for j in range(i))
+        return [f"{at(w, i)} = ({terms}) / ({i} * {at(u, 0)})"]
+    if kind == "exp":
+        u = op[2]
+        if i == 0:
+            return [f"{at(w, 0)} = math.exp({at(u, 0)})"]
+        return [f"{at(w, i)} = (" + " + ".join(f"{j} * {at(u, j)} * {at(w, i - j)}" for j in range(1, i + 1)) + f") / {i}"]
+    if kind == "sincos":
+        u, c = op[2], w + 1
+        if i == 0:
+            return [f"{at(w, 0)} = math.sin({at(u, 0)})", f"{at(c, 0)} = math.cos({at(u, 0)})"]
+        sine = " + ".join(f"{j} * {at(u, j)} * {at(c, i - j)}" for j in range(1, i + 1))
+        cosine = " + ".join(f"{j} * {at(u, j)} * {at(w, i - j)}" for j in range(1, i + 1))
+        return [f"{at(w, i)} = ({sine}) / {i}", f"{at(c, i)} = -({cosine}) / {i}"]
+    raise AssertionError(kind)
+
+
+def _step_rule(watched: int, lane: str, result: str) -> list[str]:
+    """rho = min over the last ORDERS_READ orders m of (scale / max_k |x_k^[m]|)^(1/m), the
+    step rho / e^2 exp(-0.7 / (order - 1)) (the module docstring), for one orbit or a lane; in
+    logarithms, a log an order and one exp, cheaper than a power an order."""
+    return [
+        "    scale = 1.0",
+        f"    for k in range({watched}):",
+        f"        scale = max(scale, abs(W[k, 0{lane}]))",
+        "    log_rho = math.inf",
+        f"    for m_ in range(max(1, order - {ORDERS_READ - 1}), order + 1):",
+        "        top = 0.0",
+        f"        for k in range({watched}):",
+        f"            top = max(top, abs(W[k, m_{lane}]))",
+        "        if top > 0.0:",
+        "            log_rho = min(log_rho, (math.log(scale) - math.log(top)) / m_)",
+        f"    {result} math.exp(log_rho - 2.0 - 0.7 / (order - 1))",
+    ]
 
 
 def _recurrence(op: tuple, compiled: bool = True) -> list[str]:
