@@ -4,8 +4,10 @@
 
 The problem: the 4:1 resonance (eps = 0.05, H2 = 5), truncated at degree 5, to t_end, from the
 energy-drift start (phi(0) = 1.55) and from the normal mode. Every run is measured against the
-reference of the work-precision study: Taylor's method in long double (eplab.extended) on the
-energy-drift orbit, the exact solution on the normal mode; their own errors are printed. Peers:
+reference of the work-precision study: on the energy-drift orbit Taylor's method in mpmath at
+--reference-digits (34: good to 1e-20 and more, where long double's is good to 6e-15 on this
+orbit, which amplifies its rounding near t = 600), the exact solution on the normal mode; their
+own errors are printed. Peers:
 
 - scipy's solve_ivp(DOP853): the work-precision study's baseline, given eplab's compiled
   vector field (what a Python user would reach for, at its fastest);
@@ -56,16 +58,16 @@ TOLERANCES = [1e-6, 1e-8, 1e-10, 1e-12, 1e-14, 1e-15, 1e-16]
 
 
 def wall_at(runs: list[dict], measure: str, target: float) -> float | None:
-    """The wall time at which a method's curve reaches `target`, log-log between the measured
-    runs on either side of it (None outside the curve)."""
+    """The wall time at which a method reaches `target`: the cheapest of its measured runs that
+    reach it and of the log-log interpolations between runs on either side of it (None if no
+    run reaches it). A curve that flattens at round-off is not monotone, hence the cheapest."""
     pts = sorted((r[measure], r["wall_s"]) for r in runs if r.get(measure, 0) > 0)
+    found = [w for e, w in pts if e <= target]
     for (e0, w0), (e1, w1) in itertools.pairwise(pts):
-        if e0 <= target <= e1:
-            if e0 == e1:
-                return min(w0, w1)
+        if e0 <= target <= e1 and e0 < e1:
             f = (math.log(target) - math.log(e1)) / (math.log(e0) - math.log(e1))
-            return math.exp(math.log(w1) + f * (math.log(w0) - math.log(w1)))
-    return None
+            found.append(math.exp(math.log(w1) + f * (math.log(w0) - math.log(w1))))
+    return min(found, default=None)
 
 
 def timed(run, repeat: int) -> float:
@@ -268,11 +270,15 @@ def main() -> None:
     ap.add_argument("--t-end", type=float, default=1000.0)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--skip-cold", action="store_true", help="leave out the first run with empty caches")
+    ap.add_argument("--reference-digits", type=int, default=34,
+                    help="the energy-drift reference in mpmath at these digits (minutes); 0: in long double (seconds)")  # fmt: skip
     args = ap.parse_args()
     print(f"# eplab against its peers: {machine()}")
     recipe = recipes.load("work-precision")
     params = recipes.resolve(recipe, {"t_end": args.t_end, "repeats": args.repeat, "methods": METHODS, "dts": DTS,
-                                      "tolerances": TOLERANCES[:-1], "scipy_tolerances": [1e-6, 1e-8, 1e-10, 1e-12]})  # fmt: skip
+                                      "tolerances": TOLERANCES[:-1], "scipy_tolerances": [1e-6, 1e-8, 1e-10, 1e-12],
+                                      "reference_digits": args.reference_digits,
+                                      "reference_tol": 10.0 ** -(args.reference_digits - 4) if args.reference_digits else 1e-20})  # fmt: skip
     result = recipe.study.run(params)
     model = model_of(params)
     for name, orbit in result.report["orbits"].items():

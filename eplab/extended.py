@@ -50,14 +50,15 @@ def long_double() -> Arithmetic:
 
 
 def multiple_precision(digits: int) -> Arithmetic:
-    """mpmath's floats at `digits` decimal digits (mpmath's working precision is set for the process)."""
+    """mpmath's floats at `digits` decimal digits, in a context of their own (mpmath's global
+    precision, which sympy shares, is left alone)."""
     import mpmath
 
-    mpmath.mp.dps = digits
-    functions = types.SimpleNamespace(exp=mpmath.exp, sin=mpmath.sin, cos=mpmath.cos, sqrt=mpmath.sqrt, log=mpmath.log,
-                                      e=math.e, pi=mpmath.pi, inf=math.inf)  # fmt: skip
-    return Arithmetic(f"mpmath at {digits} digits", mpmath.mpf, functions,
-                      lambda shape: np.full(shape, mpmath.mpf(0), dtype=object))  # fmt: skip
+    ctx = mpmath.MPContext()
+    ctx.dps = digits
+    functions = types.SimpleNamespace(exp=ctx.exp, sin=ctx.sin, cos=ctx.cos, sqrt=ctx.sqrt, log=ctx.log, e=math.e,
+                                      pi=ctx.pi, inf=math.inf)  # fmt: skip
+    return Arithmetic(f"mpmath at {digits} digits", ctx.mpf, functions, lambda shape: np.full(shape, ctx.mpf(0), dtype=object))
 
 
 def default_arithmetic() -> Arithmetic:
@@ -68,6 +69,7 @@ def default_arithmetic() -> Arithmetic:
 class Reference:
     state: np.ndarray  # at t_end, rounded to double
     wide: tuple  # the same in the arithmetic's own numbers
+    samples: np.ndarray  # (len(times), dimension): the states at the times asked for, on the series
     steps: int
     order: int
     how: str
@@ -82,10 +84,11 @@ def series(system: System, arithmetic: Arithmetic):
     return namespace["taylor"], namespace["TAYLOR_ROWS"]
 
 
-def integrate(system: System, x0, t_end: float, *, tolerance: float = TOLERANCE, arithmetic: Arithmetic | None = None,
-              stop=None) -> Reference | None:  # fmt: skip
-    """The state at t_end from x0 by Taylor's method in extended precision; None if `stop`
-    (a threading.Event) is set on the way."""
+def integrate(system: System, x0, t_end: float, *, times=(), tolerance: float = TOLERANCE,
+              arithmetic: Arithmetic | None = None, stop=None) -> Reference | None:  # fmt: skip
+    """The state at t_end from x0 by Taylor's method in extended precision, and at `times`
+    (sorted, within [0, t_end]) on the series of the step that holds each; None if `stop` (a
+    threading.Event) is set on the way."""
     from eplab import codegen
 
     arithmetic = arithmetic or default_arithmetic()
@@ -96,6 +99,11 @@ def integrate(system: System, x0, t_end: float, *, tolerance: float = TOLERANCE,
     W = arithmetic.array((rows, order + 1))
     s = [kind(float(v)) for v in np.asarray(x0, dtype=float)]
     t, end = kind(0.0), kind(float(t_end))
+    wanted = [kind(float(x)) for x in np.sort(np.asarray(times, dtype=float))]
+    samples = np.full((len(wanted), system.dimension), np.nan)
+    k = 0
+    while k < len(wanted) and wanted[k] <= t:
+        samples[k], k = np.asarray(x0, dtype=float), k + 1
     steps = 0
     while t < end:
         if stop is not None and stop.is_set():
@@ -106,11 +114,14 @@ def integrate(system: System, x0, t_end: float, *, tolerance: float = TOLERANCE,
         last = t + h >= end
         if last:
             h = end - t
-        s = [_horner(W[k], h) for k in range(system.dimension)]
+        while k < len(wanted) and wanted[k] <= t + h:
+            samples[k] = [float(_horner(W[q], wanted[k] - t)) for q in range(system.dimension)]
+            k += 1
+        s = [_horner(W[q], h) for q in range(system.dimension)]
         t = end if last else t + h
         steps += 1
     state = np.array([float(x) for x in s])
-    return Reference(state, tuple(s), steps, order, f"Taylor's method in {arithmetic.name}, order {order}, "
+    return Reference(state, tuple(s), samples, steps, order, f"Taylor's method in {arithmetic.name}, order {order}, "
                                           f"tolerance {tolerance:.0e}, {steps} steps")  # fmt: skip
 
 
@@ -121,10 +132,14 @@ def _horner(row, h):
     return y
 
 
-def estimate(system: System, x0, t_end: float, tolerance: float = TOLERANCE, stop=None):
-    """The reference, its error estimated by a run at tolerance / 1000, and how; None if stopped."""
-    ref = integrate(system, x0, t_end, tolerance=tolerance, stop=stop)
-    finer = ref and integrate(system, x0, t_end, tolerance=tolerance / 1000, stop=stop)
+def estimate(system: System, x0, t_end: float, tolerance: float = TOLERANCE, stop=None, digits: int = 0):
+    """The reference, its error estimated by a run at tolerance / 1000, and how; None if
+    stopped. digits = 0: in long double (or mpmath at 24 digits where that is double); else in
+    mpmath at that many digits, for an orbit that amplifies long double's rounding (minutes
+    where long double takes seconds)."""
+    arithmetic = multiple_precision(digits) if digits else None
+    ref = integrate(system, x0, t_end, tolerance=tolerance, arithmetic=arithmetic, stop=stop)
+    finer = ref and integrate(system, x0, t_end, tolerance=tolerance / 1000, arithmetic=arithmetic, stop=stop)
     if finer is None:
         return None
     error = float(np.abs(ref.state - finer.state).max())

@@ -56,3 +56,23 @@ def test_a_double_precision_run_is_what_the_reference_judges():
     ref, error, _ = extended.estimate(hh, x0, 200.0)
     double = eplab.integrate("taylor", x0, 200.0, rtol=1e-16, atol=1e-16, model=hh).final
     assert error <= 4.5e-16 < np.abs(double - ref.state).max() < 1e-12
+
+
+def test_taylors_crossings_of_the_3_1_section_hold_to_round_off_where_rk78s_do_not():
+    # the section Z = 0 of the 3:1 resonance to t = 200 (95 crossings): each method's crossing
+    # times, and the reference's state there, read on its long-double series
+    from eplab.integration import Probe, integrate_ensemble
+    from eplab.methods import get_method
+
+    model = Model(Resonance(3, 1), 0.05, 4)
+    x0 = model.in_section(5.0, 1.0, 0.0)
+    probe = Probe("energy", bins=10, tail=0.0, section=True)
+    found = {}
+    for name in ("taylor", "rk78"):
+        C = integrate_ensemble(model, get_method(name), x0[None], 200.0, probe=probe, rtol=1e-12, atol=1e-12)[0].crossings
+        ref = extended.integrate(model.system, x0, 200.0, times=C[:, 0]).samples
+        found[name] = (np.abs(ref[:, 0]).max(), np.abs(ref[:, [1, 3]] - C[:, 1:3]).max(), len(C))
+    assert found["taylor"][2] == found["rk78"][2] == 95
+    # Z at Taylor's crossing times: the time's own rounding (ulp(200) = 2.8e-14) times dZ/dt ~ 3
+    assert found["taylor"][0] < 5e-13 and found["taylor"][1] < 1e-12  # measured 1.7e-13 and 1.3e-13
+    assert found["rk78"][1] > 1e-10  # its trajectory's error at tolerance 1e-12: measured 1.7e-9

@@ -115,7 +115,8 @@ def test_a_work_precision_recording_replays_its_numbers(short):
 @pytest.mark.parametrize(
     "setting, message",
     [("orbits=[\"halo\"]", "orbit 'halo'"), ("cost=cpu", "cost = 'cpu'"), ("dts=[0.3]", "whole number of steps"),
-     ("model=exact", "model = 'exact'"), ("scipy_tolerances=[-1]", "must all be positive")],
+     ("model=exact", "model = 'exact'"), ("scipy_tolerances=[-1]", "must all be positive"),
+     ("reference_digits=12", "reference_digits = 12 must be 0"), ("reference_tol=1e-12", "better than double")],
 )  # fmt: skip
 def test_bad_input_is_one_line_and_exit_2(tmp_path, setting, message):
     p = eplab("run", "work-precision", "--set", setting, "--out", str(tmp_path))

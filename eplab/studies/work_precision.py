@@ -53,6 +53,8 @@ PARAMETERS = {
     "repeats": Parameter("timed runs per point; the median wall time is the cost", int, positive=True),
     "reference_tol": Parameter("tolerance of the extended-precision Taylor reference (checked at a thousandth of it)",
                                positive=True),
+    "reference_digits": Parameter("0: the reference in long double; 20 to 60: in mpmath at that many digits (minutes)",
+                                  int),
     "cost": Parameter("x axis of the figure: wall_s, evaluations or steps", str),
 }
 ORBITS = ("energy-drift", "normal-mode")
@@ -78,9 +80,13 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
     for method in map(get_method, params["methods"]):
         for setting in settings(method, params):
             check_run(method, params["t_end"], setting if not method.adaptive else None, params["h_max"])
-    if not 1e-30 <= params["reference_tol"] <= 1e-16:
-        raise EplabError(f"reference_tol = {params['reference_tol']:g} must lie in [1e-30, 1e-16]: the reference "
-                         "must be better than double precision")  # fmt: skip
+    digits = params["reference_digits"]
+    if digits != 0 and not 20 <= digits <= 60:
+        raise EplabError(f"reference_digits = {digits} must be 0 (long double) or 20 to 60 (mpmath)")
+    floor = 10.0 ** -(digits - 2) if digits else 1e-30
+    if not floor <= params["reference_tol"] <= 1e-16:
+        raise EplabError(f"reference_tol = {params['reference_tol']:g} must lie in [{floor:g}, 1e-16]: better than "
+                         "double precision, within the reference's own")  # fmt: skip
     return params
 
 
@@ -107,7 +113,7 @@ def reference(model, name: str, x0: np.ndarray, params, stop=None) -> dict[str, 
         state = np.array([c * x0[0] + s * x0[2], 0.0, c * x0[2] - s * x0[0], 0.0])
         return {"state": state, "how": "exact: the H2 flow of x0 (the normal mode)", "error": 0.0}
     system = model.system if isinstance(model, Model) else model
-    estimated = extended.estimate(system, x0, t_end, params["reference_tol"], stop)
+    estimated = extended.estimate(system, x0, t_end, params["reference_tol"], stop, params["reference_digits"])
     if estimated is None:
         return None
     ref, error, error_how = estimated
