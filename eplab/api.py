@@ -22,7 +22,7 @@ from eplab.methods import get_method, register
 from eplab.methods.base import Composition, RungeKutta
 from eplab.pendulum import Model, Resonance
 from eplab.provenance import provenance
-from eplab.studies import report_table
+from eplab.studies import STUDIES, report_table
 from eplab.studies.base import Progress, StudyResult, summary
 
 if TYPE_CHECKING:  # a system's layer loads sympy: only when one is made or run
@@ -122,7 +122,8 @@ class Result:
         which may have vanished since (WriteError, as every failed write)."""
         from eplab import recording  # rerun loads here: computing needs none of it
 
-        target = Path(folder) / f"{outputs.recording_stem(self.recipe, self.overrides)}.rrd"
+        paths = frozenset(k for k, p in STUDIES[self.computed.study].parameters.items() if p.path)
+        target = Path(folder) / f"{outputs.recording_stem(self.recipe, self.overrides, paths)}.rrd"
         command = command or " ".join(["eplab", "run", self.recipe,
                                        *(f"--set '{k}={_toml(v)}'" for k, v in self.overrides.items())])  # fmt: skip
         return recording.write(self.computed, target, self.summary, command)

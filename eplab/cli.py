@@ -226,7 +226,7 @@ def sweep(
         from eplab import recording
 
         command = shlex.join(["eplab", *sys.argv[1:]])
-        path = recording.write_sweep(result, out / f"{sweeps.stem(r.name, grids, overrides)}.rrd", command)
+        path = recording.write_sweep(result, out / f"{sweeps.stem(r, grids, overrides)}.rrd", command)
     summary = {**result.summary(), "recording": str(path)}
     if as_json:
         typer.echo(json.dumps(summary))

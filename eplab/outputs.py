@@ -27,9 +27,11 @@ PART = ".part"
 STALE_S = 10.0  # a temporary is a killed writer's only if unlocked and untouched this long
 
 
-def recording_stem(recipe: str, overrides: dict) -> str:
-    """<recipe>[_<key>=<value>...], in characters every file system takes."""
-    parts = [recipe] + [f"{k}={'+'.join(map(str, v)) if isinstance(v, list) else v}" for k, v in overrides.items()]
+def recording_stem(recipe: str, overrides: dict, paths: frozenset = frozenset()) -> str:
+    """<recipe>[_<key>=<value>...], in characters every file system takes; the parameters named
+    in `paths` (folders a run keeps things in) are left out: a name says what was computed."""
+    parts = [recipe] + [f"{k}={'+'.join(map(str, v)) if isinstance(v, list) else v}" for k, v in overrides.items()
+                        if k not in paths]  # fmt: skip
     return re.sub(r"[^A-Za-z0-9.=+_-]", "-", "_".join(parts))
 
 

@@ -214,8 +214,9 @@ def powers(result: SweepResult) -> dict[str, dict[str, dict[str, Any]]]:
     return out
 
 
-def stem(result_recipe: str, grid: dict[str, list], overrides: dict[str, Any]) -> str:
-    return "sweep_" + outputs.recording_stem(result_recipe, {**grid, **overrides})
+def stem(recipe, grid: dict[str, list], overrides: dict[str, Any]) -> str:
+    paths = frozenset(k for k, p in recipe.study.parameters.items() if p.path)
+    return "sweep_" + outputs.recording_stem(recipe.name, {**grid, **overrides}, paths)
 
 def table(summary: dict[str, Any]) -> str:
     """One row per point: the swept values, its status, each method's first headline metric;

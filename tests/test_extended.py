@@ -14,10 +14,16 @@ from eplab.pendulum import Model, Resonance
 pytestmark = pytest.mark.skipif(not extended.WIDE, reason="long double is double on this platform")
 
 
-def exact(x) -> mpmath.mpf:
-    """A long double as an mpmath float, every bit of it."""
-    n, d = x.as_integer_ratio()
-    return mpmath.mpf(n) / d
+MP = mpmath.MPContext()  # the test's own arithmetic, at 50 digits: wider than anything it judges
+MP.dps = 50
+
+
+def exact(x):
+    """A long double, or an mpmath float of another context, at 50 digits: every bit of it."""
+    if isinstance(x, np.longdouble):
+        n, d = x.as_integer_ratio()
+        return MP.mpf(n) / d
+    return MP.mpf(x)
 
 
 @pytest.mark.parametrize("system, t_end", [("henon-heiles", 10.0), ("pendulum-full", 3.0)])
@@ -31,7 +37,7 @@ def test_long_double_agrees_with_mpmath_at_40_digits(system, t_end):
         sys_, x0 = models.get(system), [0.0, 0.1, 0.4, 0.05]
     wide = extended.integrate(sys_, x0, t_end)
     digits = extended.integrate(sys_, x0, t_end, tolerance=1e-36, arithmetic=extended.multiple_precision(40))
-    gap = max(abs(exact(a) - b) for a, b in zip(wide.wide, digits.wide))
+    gap = max(abs(exact(a) - exact(b)) for a, b in zip(wide.wide, digits.wide))
     # long double rounds at 1.1e-19 a step, over some 20-60 steps: 1e-17 is far above that and far
     # below what a double-precision run reaches (1e-16 and more)
     assert gap < 1e-17, gap
@@ -43,8 +49,8 @@ def test_the_oscillator_comes_back_to_the_last_bit():
     oscillator = eplab.model(p**2 / 2 + w**2 * q**2 / 2, [q], [p], parameters={w: 2.0}, name="oscillator")
     t_end = 100 * np.pi  # a double, near 100 periods: the exact solution there, from mpmath
     ref, error, how = extended.estimate(oscillator, [1.0, 0.0], t_end)
-    T = mpmath.mpf(t_end)
-    gap = max(abs(exact(ref.wide[0]) - mpmath.cos(2 * T)), abs(exact(ref.wide[1]) + 2 * mpmath.sin(2 * T)))
+    T = MP.mpf(t_end)
+    gap = max(abs(exact(ref.wide[0]) - MP.cos(2 * T)), abs(exact(ref.wide[1]) + 2 * MP.sin(2 * T)))
     assert gap < 1e-17, gap  # long double's rounding over a few hundred steps
     assert error <= 2.3e-16 and "1e-23" in how
 

@@ -141,3 +141,12 @@ def test_a_failed_output_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+
+
+def test_a_recordings_name_holds_parameters_not_paths():
+    from eplab.studies import STUDIES
+
+    paths = frozenset(k for k, p in STUDIES["deps-fit"].parameters.items() if p.path)
+    assert paths == {"cache"}
+    stem = outputs.recording_stem("deps-fit", {"cache": "/tmp/tasks", "resonances": ["4:1"]}, paths)
+    assert stem == "deps-fit_resonances=4-1"

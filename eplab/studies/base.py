@@ -39,6 +39,8 @@ class Parameter:
     at_most: float | None = None  # a count's bound: what fits in memory and on a screen
     # whose it is: "pendulum" (resonance, eps, ...: no system of eplab.models has it), "system", or "any"
     belongs: str = "any"
+    # where the run keeps things (a cache's folder), not what it computes: left out of its recording's name
+    path: bool = False
 
     def coerce(self, name: str, value: Any) -> Any:
         if self.kind is list and self.item is str:

@@ -62,7 +62,7 @@ PARAMETERS = {
     "layer_t": Parameter("time of MEGNO <Y> along the line through a saddle (the chaotic layer)", positive=True),
     "layer_threshold": Parameter("<Y> above which a point of that line counts as chaotic", positive=True),
     "workers": Parameter("worker processes of the local cluster (0: one per core)", int, at_most=512),
-    "cache": Parameter("directory of finished tasks (empty: no cache)", str),
+    "cache": Parameter("directory of finished tasks (empty: no cache)", str, path=True),
 }
 
 METRICS: dict[str, str] = {}
