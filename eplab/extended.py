@@ -85,10 +85,11 @@ def series(system: System, arithmetic: Arithmetic):
 
 
 def integrate(system: System, x0, t_end: float, *, times=(), tolerance: float = TOLERANCE,
-              arithmetic: Arithmetic | None = None, stop=None) -> Reference | None:  # fmt: skip
+              arithmetic: Arithmetic | None = None, stop=None, progress=None) -> Reference | None:  # fmt: skip
     """The state at t_end from x0 by Taylor's method in extended precision, and at `times`
     (sorted, within [0, t_end]) on the series of the step that holds each; None if `stop` (a
-    threading.Event) is set on the way."""
+    threading.Event) is set on the way. progress(fraction of t_end) is called every hundred
+    steps."""
     from eplab import codegen
 
     arithmetic = arithmetic or default_arithmetic()
@@ -120,6 +121,8 @@ def integrate(system: System, x0, t_end: float, *, times=(), tolerance: float = 
         s = [_horner(W[q], h) for q in range(system.dimension)]
         t = end if last else t + h
         steps += 1
+        if progress is not None and steps % 100 == 0:
+            progress(float(t / end))
     state = np.array([float(x) for x in s])
     return Reference(state, tuple(s), samples, steps, order, f"Taylor's method in {arithmetic.name}, order {order}, "
                                           f"tolerance {tolerance:.0e}, {steps} steps")  # fmt: skip
@@ -132,14 +135,17 @@ def _horner(row, h):
     return y
 
 
-def estimate(system: System, x0, t_end: float, tolerance: float = TOLERANCE, stop=None, digits: int = 0):
+def estimate(system: System, x0, t_end: float, tolerance: float = TOLERANCE, stop=None, digits: int = 0, progress=None):
     """The reference, its error estimated by a run at tolerance / 1000, and how; None if
     stopped. digits = 0: in long double (or mpmath at 24 digits where that is double); else in
     mpmath at that many digits, for an orbit that amplifies long double's rounding (minutes
-    where long double takes seconds)."""
+    where long double takes seconds). progress(fraction) over both runs."""
     arithmetic = multiple_precision(digits) if digits else None
-    ref = integrate(system, x0, t_end, tolerance=tolerance, arithmetic=arithmetic, stop=stop)
-    finer = ref and integrate(system, x0, t_end, tolerance=tolerance / 1000, arithmetic=arithmetic, stop=stop)
+    report = progress or (lambda fraction: None)
+    ref = integrate(system, x0, t_end, tolerance=tolerance, arithmetic=arithmetic, stop=stop,
+                    progress=lambda f: report(f / 2))  # fmt: skip
+    finer = ref and integrate(system, x0, t_end, tolerance=tolerance / 1000, arithmetic=arithmetic, stop=stop,
+                              progress=lambda f: report((1 + f) / 2))  # fmt: skip
     if finer is None:
         return None
     error = float(np.abs(ref.state - finer.state).max())

@@ -105,15 +105,16 @@ def start(model, name: str, params) -> np.ndarray:
     return model.on_surface(params["E0"], params["z0"], params["phi0"], params["p_phi0"], params["surface"])
 
 
-def reference(model, name: str, x0: np.ndarray, params, stop=None) -> dict[str, Any] | None:
-    """The state at t_end every run is measured against, and how good it is; None if stopped."""
+def reference(model, name: str, x0: np.ndarray, params, stop=None, progress=None) -> dict[str, Any] | None:
+    """The state at t_end every run is measured against, and how good it is; None if stopped.
+    progress(fraction) as it goes (an mpmath reference takes minutes)."""
     t_end = params["t_end"]
     if name == "normal-mode":
         c, s = math.cos(model.frequencies[0] * t_end), math.sin(model.frequencies[0] * t_end)
         state = np.array([c * x0[0] + s * x0[2], 0.0, c * x0[2] - s * x0[0], 0.0])
         return {"state": state, "how": "exact: the H2 flow of x0 (the normal mode)", "error": 0.0}
     system = model.system if isinstance(model, Model) else model
-    estimated = extended.estimate(system, x0, t_end, params["reference_tol"], stop, params["reference_digits"])
+    estimated = extended.estimate(system, x0, t_end, params["reference_tol"], stop, params["reference_digits"], progress)
     if estimated is None:
         return None
     ref, error, error_how = estimated
@@ -163,11 +164,12 @@ def run(params, progress=None, stop=None) -> StudyResult:
     interrupted = False
     for name in params["orbits"]:
         x0 = start(model, name, params)
-        ref = reference(model, name, x0, params, stop)
+        k = params["orbits"].index(name)
+        ref = reference(model, name, x0, params, stop, lambda f, k=k: progress("reference", (k + f) / len(params["orbits"])))
         if ref is None:
             interrupted = True
             break
-        progress("reference", (params["orbits"].index(name) + 1) / len(params["orbits"]))
+        progress("reference", (k + 1) / len(params["orbits"]))
         runs = []
         for method in methods:
             points = settings(method, params)
