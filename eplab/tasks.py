@@ -194,15 +194,31 @@ def _run(function, task, topic: str):
     return function(task, lambda fraction: worker.log_event(topic, (task.label, fraction)))
 
 
+def _succeeded(value) -> bool:
+    return value.get("error") is None
+
+
+def _run_checked(function, task, topic: str, succeeded: bool):
+    """A check, which the scheduler starts once the task it checks has finished: run if that
+    task succeeded, else not (its result says why, and is not cached)."""
+    return _run(function, task, topic) if succeeded else _skipped(task)
+
+
 def _failure(task, message: str) -> dict[str, Any]:
     return {"task": asdict(task), "error": message, "crashed": True}
 
 
+def _skipped(task) -> dict[str, Any]:
+    return {**_failure(task, "not run: the task it checks failed"), "skipped": True}
+
+
 def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, scheduler: str | None = None,
-              progress=None, stop=None, keep=None) -> tuple[dict, str | None]:  # fmt: skip
+              progress=None, stop=None, keep=None, checks: dict | None = None) -> tuple[dict, str | None]:  # fmt: skip
     """Every task's result, from the cache or computed on the cluster, and why the run ended
     early if the cluster was lost (None otherwise). On stop, the running tasks are abandoned
-    and the finished ones returned."""
+    and the finished ones returned. checks: {task: the task that checks it}; a check starts
+    only once its task has finished, and runs only if that task succeeded (a value with no
+    "error"), so no worker spends time on the check of a failure."""
     from concurrent.futures import CancelledError
 
     from distributed import KilledWorker, wait
@@ -211,6 +227,8 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
     keep = keep or (lambda task, value: value)
     done: dict = {}
     todo = []
+    checks = checks or {}
+    checked = {c: t for t, c in checks.items()}  # a check -> the task it checks
     for t in tasks:
         cached = cache.get(t)
         if cached is not None:
@@ -218,6 +236,10 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
             progress(t.label, 1.0)
         else:
             todo.append(t)
+    for c in [c for c in todo if c in checked and checked[c] in done and not _succeeded(done[checked[c]])]:
+        todo.remove(c)
+        done[c] = _skipped(c)
+        progress(c.label, 1.0)
     if not todo:
         return done, None
     lost = None
@@ -225,8 +247,19 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
     with cluster(min(workers, len(todo)), scheduler) as client:
         client.subscribe_topic(topic, lambda event: progress(*event[1]))
         order = sorted(todo, key=lambda t: -t.cost)
-        futures = {client.submit(_run, function, t, topic, key=f"{t.label} {task_id(t)}", priority=len(order) - i): t
-                   for i, t in enumerate(order)}  # fmt: skip
+        waits = {t for t in order if t in checked and checked[t] in todo}  # checks of tasks still to run
+        futures, submitted = {}, {}
+        for i, t in enumerate(order):
+            if t not in waits:
+                submitted[t] = client.submit(_run, function, t, topic, key=f"{t.label} {task_id(t)}",
+                                             priority=len(order) - i)  # fmt: skip
+                futures[submitted[t]] = t
+        for i, t in enumerate(order):
+            if t in waits:
+                task = submitted[checked[t]]
+                ok = client.submit(_succeeded, task, key=f"succeeded {task_id(checked[t])}")
+                futures[client.submit(_run_checked, function, t, topic, ok, key=f"{t.label} {task_id(t)}",
+                                      priority=len(order) - i)] = t  # fmt: skip
         pending = set(futures)
         try:
             while pending and not (stop is not None and stop.is_set()):

@@ -223,3 +223,37 @@ def test_a_tls_scheduler_runs_the_sweep_with_dasks_own_tls_settings(tls_schedule
     bare = {k: v for k, v in env.items() if not k.startswith("DASK_DISTRIBUTED__COMM__TLS")}
     p = eplab_process(*args, "--scheduler", address, "--out", str(tmp_path / "bare"), env=bare)
     assert p.returncode == 2 and "missing: distributed.comm.tls.ca-file" in p.stderr and len(p.stderr.splitlines()) == 1
+
+
+def test_the_check_of_a_failed_task_never_runs(scheduler, tmp_path):
+    # A fails at once, its check would sleep 60 s (costliest, so first in line); B's check runs.
+    # (The task and its function are defined here, so that dask sends them by value.)
+    address, _ = scheduler
+
+    @dataclass(frozen=True)
+    class Pair:
+        label: str
+        fails: bool
+        sleep: float
+        cost: float = 1.0
+
+        def key(self) -> str:
+            return self.label
+
+    def pair_task(task, report) -> dict:
+        if task.fails:
+            return {"task": task.label, "error": "it failed"}
+        time.sleep(task.sleep)
+        return {"task": task.label, "error": None}
+
+    a, a_check = Pair("a", True, 0.0), Pair("a at dt/2", False, 60.0, cost=3.0)
+    b, b_check = Pair("b", False, 0.5), Pair("b at dt/2", False, 0.5, cost=2.0)
+    checks = {a: a_check, b: b_check}
+    for cached in (False, True):  # computed, then with a's failure from the cache
+        t0 = time.perf_counter()
+        done, lost = run_tasks(pair_task, [a, a_check, b, b_check], TaskCache(str(tmp_path)), workers=2,
+                               scheduler=address, checks=checks)  # fmt: skip
+        assert time.perf_counter() - t0 < 30 and lost is None
+        assert done[a]["error"] == "it failed" and bool(done[a].get("cached")) == cached
+        assert done[a_check]["error"] == "not run: the task it checks failed" and done[a_check]["skipped"]
+        assert done[b_check]["error"] is None and done[b]["error"] is None

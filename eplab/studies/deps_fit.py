@@ -273,7 +273,7 @@ def run(params, progress=None, stop=None, scheduler: str | None = None) -> Study
     compile_tasks(tasks)
     workers = params["workers"] or len(os.sched_getaffinity(0))
     results, lost = run_tasks(measure, tasks, TaskCache(params["cache"]), workers=workers, scheduler=scheduler,
-                              progress=progress, stop=stop)  # fmt: skip
+                              progress=progress, stop=stop, checks=dict(pairs(params)))  # fmt: skip
     points = {a: point(results[a], results[b]) for a, b in pairs(params) if a in results and b in results}
     report: dict[str, Any] = {"resonances": {}, "E0": params["E0"], "tasks": len(tasks), "finished": len(results),
                               "layer": {"t": params["layer_t"], "threshold": params["layer_threshold"],
