@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from eplab import recipes
+from eplab.errors import EplabError
 from eplab.studies.error_vs_time import sample_times
 
 
@@ -96,3 +97,18 @@ def test_each_study_reports_the_metrics_it_declares(error_run):
     _params, result = error_run
     declared = recipes.load("error-vs-time").study.metrics
     assert all(set(row) == set(declared) for row in result.metrics.values())
+
+
+def test_deps_fit_floors_leave_out_the_costly_small_eps_points():
+    from eplab.studies import deps_fit
+
+    recipe = recipes.load("deps-fit-deep")
+    params = recipes.resolve(recipe, {})
+    measured = {(a.resonance, a.eps) for a, _ in deps_fit.pairs(params)}
+    assert {eps for r, eps in measured if r == "4:1"} == set(params["eps"])  # 4:1 down to e^-4
+    for r in ("6:1", "4:3", "3:1"):
+        assert min(eps for name, eps in measured if name == r) == 0.0301974  # the others to e^-3.5
+    for floors, message in ((["7:2=0.1"], "7:2 is not one of the resonances"), (["3:1"], "is not m:n=eps"),
+                            (["3:1=0.1", "3:1=0.2"], "3:1 has two floors")):  # fmt: skip
+        with pytest.raises(EplabError, match=message):
+            recipes.resolve(recipe, {"floors": floors})

@@ -41,10 +41,13 @@ class Parameter:
     belongs: str = "any"
     # where the run keeps things (a cache's folder), not what it computes: left out of its recording's name
     path: bool = False
+    empty: bool = False  # a list that may be empty (deps-fit's floors)
 
     def coerce(self, name: str, value: Any) -> Any:
         if self.kind is list and self.item is str:
-            items = value.split(",") if isinstance(value, str) else value
+            items = (value.split(",") if value else []) if isinstance(value, str) else value
+            if self.empty and items == []:
+                return []
             if not isinstance(items, list) or not items or not all(isinstance(v, str) and v.strip() for v in items):
                 raise EplabError(f"{name} must be a non-empty list of names, got {shown(value)}")
             return [v.strip() for v in items]

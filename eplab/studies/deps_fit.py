@@ -51,6 +51,8 @@ PAPER_EXPONENT = {"4:1": 0.5091568, "6:1": 1.5079998, "4:3": 1.4478968, "3:1": 2
 PARAMETERS = {
     "resonances": Parameter("resonances m:n to measure", list),
     "eps": Parameter("the eps grid, every value in (0, 1)", list, item=float),
+    "floors": Parameter("m:n=eps: no point of that resonance below that eps (its cost grows like eps^(-N/2))",
+                        list, empty=True),
     "model": Parameter("truncated: the expansion to `degree` (the paper); full: the untruncated H; both: each, "
                        "side by side", str),
     "degree": Parameter("truncation degree; 0 means each resonance's order N", int, at_most=24),
@@ -86,7 +88,29 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
         raise EplabError(f"fit_points = {params['fit_points']} must be at least 3 (ln A, p and c are fitted)")
     params["resonances"] = [str(r) for r in resonances]
     params["eps"] = sorted(set(params["eps"]))
+    params["floors"] = floors(params)
     return params
+
+
+def floors(params: dict[str, Any]) -> list[str]:
+    """The floors as m:n=eps, each resonance one of the study's, at most one floor each."""
+    out: dict[str, float] = {}
+    for item in params["floors"]:
+        name, _, value = item.partition("=")
+        try:
+            r, eps = str(Resonance.parse(name.strip())), float(value)
+        except (EplabError, ValueError):
+            raise EplabError(f"floors: {shown(item)} is not m:n=eps, such as 3:1=0.03") from None
+        if r not in params["resonances"]:
+            raise EplabError(f"floors: {r} is not one of the resonances ({', '.join(params['resonances'])})")
+        if r in out:
+            raise EplabError(f"floors: {r} has two floors")
+        out[r] = eps
+    return [f"{r}={eps:g}" for r, eps in out.items()]
+
+
+def floor_of(params: dict[str, Any], resonance: str) -> float:
+    return next((float(f.split("=")[1]) for f in params["floors"] if f.split("=")[0] == resonance), 0.0)
 
 
 @dataclass(frozen=True)
@@ -128,7 +152,7 @@ def pairs(params: dict[str, Any]) -> list[tuple[Task, Task]]:
     for model in models(params):
         for m in params["methods"]:
             for r in params["resonances"]:
-                for eps in params["eps"]:
+                for eps in (e for e in params["eps"] if e >= floor_of(params, r) * (1 - 1e-12)):
                     task = Task(r, eps, model, params["degree"] or Resonance.parse(r).degree, params["E0"],
                                 params["dt"], m, params["k_max"], params["layer_t"], params["layer_threshold"])  # fmt: skip
                     out.append((task, replace(task, dt=task.dt / 2, layer_t=0.0)))  # the check: no layer
