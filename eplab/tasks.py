@@ -187,21 +187,35 @@ def cluster(workers: int, scheduler: str | None = None):
         yield client
 
 
-def _run(function, task, topic: str):
-    from distributed import get_worker
+class _Called(Exception):
+    """Raised in a check's report once the task it checks has failed: the check stops there."""
+
+
+def _run(function, task, topic: str, called: str | None = None):
+    """function(task, report) on a worker. A check has the name of an event that the client
+    sets when the task it checks fails: the check then does not start, or stops at its next
+    report (at most one look a second)."""
+    import time
+
+    from distributed import Event, get_worker
 
     worker = get_worker()
-    return function(task, lambda fraction: worker.log_event(topic, (task.label, fraction)))
+    off = Event(called) if called else None
+    looked = [time.monotonic()]
 
+    def report(fraction):
+        worker.log_event(topic, (task.label, fraction))
+        if off is not None and time.monotonic() - looked[0] > 1.0:
+            looked[0] = time.monotonic()
+            if off.is_set():
+                raise _Called
 
-def _succeeded(value) -> bool:
-    return value.get("error") is None
-
-
-def _run_checked(function, task, topic: str, succeeded: bool):
-    """A check, which the scheduler starts once the task it checks has finished: run if that
-    task succeeded, else not (its result says why, and is not cached)."""
-    return _run(function, task, topic) if succeeded else _skipped(task)
+    if off is not None and off.is_set():
+        return _skipped(task)
+    try:
+        return function(task, report)
+    except _Called:
+        return _skipped(task)
 
 
 def _failure(task, message: str) -> dict[str, Any]:
@@ -216,12 +230,13 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
               progress=None, stop=None, keep=None, checks: dict | None = None) -> tuple[dict, str | None]:  # fmt: skip
     """Every task's result, from the cache or computed on the cluster, and why the run ended
     early if the cluster was lost (None otherwise). On stop, the running tasks are abandoned
-    and the finished ones returned. checks: {task: the task that checks it}; a check starts
-    only once its task has finished, and runs only if that task succeeded (a value with no
-    "error"), so no worker spends time on the check of a failure."""
+    and the finished ones returned. checks: {task: the task that checks it}. Both run side by
+    side; once the task has failed (a value with "error" set), its check does not start, or
+    stops at its next report, and says so (not cached). A failure from the cache calls its
+    check off before it is submitted."""
     from concurrent.futures import CancelledError
 
-    from distributed import KilledWorker, wait
+    from distributed import Event, KilledWorker, wait
 
     progress = progress or (lambda label, fraction: None)
     keep = keep or (lambda task, value: value)
@@ -236,7 +251,7 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
             progress(t.label, 1.0)
         else:
             todo.append(t)
-    for c in [c for c in todo if c in checked and checked[c] in done and not _succeeded(done[checked[c]])]:
+    for c in [c for c in todo if c in checked and checked[c] in done and done[checked[c]].get("error") is not None]:
         todo.remove(c)
         done[c] = _skipped(c)
         progress(c.label, 1.0)
@@ -247,19 +262,10 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
     with cluster(min(workers, len(todo)), scheduler) as client:
         client.subscribe_topic(topic, lambda event: progress(*event[1]))
         order = sorted(todo, key=lambda t: -t.cost)
-        waits = {t for t in order if t in checked and checked[t] in todo}  # checks of tasks still to run
-        futures, submitted = {}, {}
-        for i, t in enumerate(order):
-            if t not in waits:
-                submitted[t] = client.submit(_run, function, t, topic, key=f"{t.label} {task_id(t)}",
-                                             priority=len(order) - i)  # fmt: skip
-                futures[submitted[t]] = t
-        for i, t in enumerate(order):
-            if t in waits:
-                task = submitted[checked[t]]
-                ok = client.submit(_succeeded, task, key=f"succeeded {task_id(checked[t])}")
-                futures[client.submit(_run_checked, function, t, topic, ok, key=f"{t.label} {task_id(t)}",
-                                      priority=len(order) - i)] = t  # fmt: skip
+        # the event that calls a check off, named for this run and the check
+        called = {c: f"{topic}-called-off-{task_id(c)}" for c in order if c in checked}
+        futures = {client.submit(_run, function, t, topic, called.get(t), key=f"{t.label} {task_id(t)}",
+                                 priority=len(order) - i): t for i, t in enumerate(order)}  # fmt: skip
         pending = set(futures)
         try:
             while pending and not (stop is not None and stop.is_set()):
@@ -283,6 +289,8 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
                         cache.put(t, value)
                     done[t] = value
                     progress(t.label, 1.0)
+                    if value.get("error") is not None and checks.get(t) in called:
+                        Event(called[checks[t]], client=client).set()
         except (CancelledError, OSError) as e:
             lost = f"lost the scheduler ({type(e).__name__}); {len(done)} of {len(tasks)} tasks finished and kept"
         if pending and lost is None:

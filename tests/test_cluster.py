@@ -225,8 +225,9 @@ def test_a_tls_scheduler_runs_the_sweep_with_dasks_own_tls_settings(tls_schedule
     assert p.returncode == 2 and "missing: distributed.comm.tls.ca-file" in p.stderr and len(p.stderr.splitlines()) == 1
 
 
-def test_the_check_of_a_failed_task_never_runs(scheduler, tmp_path):
-    # A fails at once, its check would sleep 60 s (costliest, so first in line); B's check runs.
+def test_the_check_of_a_failed_task_is_called_off(scheduler, tmp_path):
+    # A fails after 2 s, while its check (costliest, so first in line) has started: a minute of
+    # work reported every 0.1 s, which stops at the next look after A's failure. B's check runs.
     # (The task and its function are defined here, so that dask sends them by value.)
     address, _ = scheduler
 
@@ -242,8 +243,11 @@ def test_the_check_of_a_failed_task_never_runs(scheduler, tmp_path):
 
     def pair_task(task, report) -> dict:
         if task.fails:
+            time.sleep(2.0)
             return {"task": task.label, "error": "it failed"}
-        time.sleep(task.sleep)
+        for k in range(round(task.sleep * 10)):
+            time.sleep(0.1)
+            report(k / (task.sleep * 10))
         return {"task": task.label, "error": None}
 
     a, a_check = Pair("a", True, 0.0), Pair("a at dt/2", False, 60.0, cost=3.0)
@@ -253,7 +257,7 @@ def test_the_check_of_a_failed_task_never_runs(scheduler, tmp_path):
         t0 = time.perf_counter()
         done, lost = run_tasks(pair_task, [a, a_check, b, b_check], TaskCache(str(tmp_path)), workers=2,
                                scheduler=address, checks=checks)  # fmt: skip
-        assert time.perf_counter() - t0 < 30 and lost is None
+        assert time.perf_counter() - t0 < 20 and lost is None
         assert done[a]["error"] == "it failed" and bool(done[a].get("cached")) == cached
         assert done[a_check]["error"] == "not run: the task it checks failed" and done[a_check]["skipped"]
         assert done[b_check]["error"] is None and done[b]["error"] is None
