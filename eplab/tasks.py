@@ -197,20 +197,23 @@ def _run(function, task, topic: str, called: str | None = None):
     report (at most one look a second)."""
     import time
 
-    from distributed import Event, get_worker
+    from distributed import get_worker
+    from distributed.utils import sync
 
     worker = get_worker()
-    off = Event(called) if called else None
+    # the scheduler's event extension asked over the worker's own connection: a distributed.Event
+    # here would open a client on the worker, which a worker shut down mid-run leaves to die noisily
+    off = (lambda: sync(worker.loop, worker.scheduler.event_is_set, name=called)) if called else None
     looked = [time.monotonic()]
 
     def report(fraction):
         worker.log_event(topic, (task.label, fraction))
         if off is not None and time.monotonic() - looked[0] > 1.0:
             looked[0] = time.monotonic()
-            if off.is_set():
+            if off():
                 raise _Called
 
-    if off is not None and off.is_set():
+    if off is not None and off():
         return _skipped(task)
     try:
         return function(task, report)
