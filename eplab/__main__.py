@@ -31,7 +31,10 @@ def handle_signals(received: list[int]) -> None:
 
     def swallowed(unraisable) -> None:
         if isinstance(unraisable.exc_value, Interrupted):  # again, from a thread: after the callback
-            threading.Timer(0.001, os.kill, (os.getpid(), received[-1])).start()
+            try:
+                threading.Timer(0.001, os.kill, (os.getpid(), received[-1])).start()
+            except Interrupted:  # a signal while start() waits for the timer's thread, which runs all the same
+                pass
             return
         previous(unraisable)
 
