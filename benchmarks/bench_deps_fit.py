@@ -1,6 +1,6 @@
 """deps-fit and sweeps on the dask cluster, measured in one run:
 
-    python benchmarks/bench_deps_fit.py [--quick]
+    python benchmarks/bench_deps_fit.py [--quick] [--only overhead|sweep|fit] [--workers 2 1]
 
 - the scheduler's overhead per task: 200 tasks that do nothing, through eplab.tasks on a
   LocalCluster of 2 workers (the cluster's start timed apart);
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -82,11 +83,16 @@ def sweep() -> None:
           f"2 workers {walls[2]:.1f} s wall: speedup {walls[1] / walls[2]:.2f}")
 
 
-def fit(quick: bool) -> None:
+def load() -> str:
+    return "/".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def fit(quick: bool, workers_list: tuple[int, ...]) -> None:
     sets = ["--set", "resonances=4:1,3:1"] if quick else []
     eplab("run", "deps-fit", *sets, "--set", "eps=[0.3]", "--set", "cache=", "--out", tempfile.mkdtemp())  # compile
-    for workers in (2, 1):
+    for workers in workers_list:
         out = tempfile.mkdtemp()
+        before = load()
         summary, wall = eplab("run", "deps-fit", *sets, "--set", f"workers={workers}", "--set", f"cache={out}/cache",
                               "--out", out)  # fmt: skip
         tasks = summary["task_wall_s"]
@@ -98,7 +104,8 @@ def fit(quick: bool) -> None:
             pairs[point] = pairs.get(point, 0.0) + s
         pair, pair_s = max(pairs.items(), key=lambda kv: kv[1])
         print(f"\ndefault deps-fit ({'4:1, 3:1' if quick else 'every resonance'}), {workers} worker(s), empty cache: "
-              f"{wall:.0f} s wall; {len(tasks)} tasks summing to {total:.0f} s")
+              f"{wall:.0f} s wall; {len(tasks)} tasks summing to {total:.0f} s; load average (1/5/15 min) "
+              f"{before} before, {load()} after")  # fmt: skip
         print(f"  costliest task {label}: {top:.0f} s (as one task with its dt/2 check, before the split: {pair} "
               f"{pair_s:.0f} s)")
         print("  N machines of this kind would take about: " + ", ".join(
@@ -111,11 +118,17 @@ def fit(quick: bool) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="deps-fit of 4:1 and 3:1 only")
+    ap.add_argument("--only", choices=["overhead", "sweep", "fit"], help="one part")
+    ap.add_argument("--workers", type=int, nargs="+", default=[2, 1], help="the fit's worker counts (default 2 1)")
     args = ap.parse_args()
-    print(f"# cluster benchmark on {machine()}; two busy processes get {parallel_capacity(3):.2f} cores' worth")
-    overhead()
-    sweep()
-    fit(args.quick)
+    print(f"# cluster benchmark on {machine()}; two busy processes get {parallel_capacity(3):.2f} cores' worth; "
+          f"load average (1/5/15 min) {load()}")
+    if args.only in (None, "overhead"):
+        overhead()
+    if args.only in (None, "sweep"):
+        sweep()
+    if args.only in (None, "fit"):
+        fit(args.quick, tuple(args.workers))
 
 
 if __name__ == "__main__":

@@ -109,6 +109,33 @@ def test_deps_fit_floors_leave_out_the_costly_small_eps_points():
     for r in ("6:1", "4:3", "3:1"):
         assert min(eps for name, eps in measured if name == r) == 0.0301974  # the others to e^-3.5
     for floors, message in ((["7:2=0.1"], "7:2 is not one of the resonances"), (["3:1"], "is not m:n=eps"),
-                            (["3:1=0.1", "3:1=0.2"], "3:1 has two floors")):  # fmt: skip
+                            (["3:1=0.1", "3:1=0.2"], "3:1 is given twice")):  # fmt: skip
         with pytest.raises(EplabError, match=message):
             recipes.resolve(recipe, {"floors": floors})
+
+
+def test_deps_law_measures_8_1_and_4_5_with_their_own_method():
+    from eplab.studies import deps_fit
+
+    recipe = recipes.load("deps-law")
+    params = recipes.resolve(recipe, {})
+    by_resonance: dict[str, set] = {}
+    for task, check in deps_fit.pairs(params):
+        assert check.method == task.method and check.dt == task.dt / 2
+        by_resonance.setdefault(task.resonance, set()).add(task.method)
+    assert by_resonance.pop("8:1") == by_resonance.pop("4:5") == {"bm6"}
+    assert all(m == {"si"} for m in by_resonance.values()) and len(by_resonance) == 9
+    for methods, message in ((["8:1=bm7"], "unknown method 'bm7'"), (["8:1=rk78"], "rk78: the section map needs a fixed"),
+                             (["7:2=bm6"], "7:2 is not one of"), (["8:1=bm6", "8:1=si"], "8:1 is given twice")):  # fmt: skip
+        with pytest.raises(EplabError, match=message):
+            recipes.resolve(recipe, {"resonance_methods": methods})
+    # the table names each fit's method once the resonances' methods differ, and not otherwise
+    fits = {"4:1": {"method": "si"}, "8:1": {"method": "bm6"}}
+    for fit in fits.values():
+        fit.update(exponent=None, reason="measured at 2 of 5 eps, 3 needed", resonant_part="H_5", analytic=0.5,
+                   paper=None, points=[], failures=[], local_slopes=[])  # fmt: skip
+    report = {"resonances": fits, "layer": {"threshold": 4.0, "t": 1e4}}
+    assert deps_fit.table(report).splitlines()[0].split()[:2] == ["resonance", "method"]
+    assert "bm6" in deps_fit.table(report).splitlines()[2]
+    fits["8:1"]["method"] = "si"
+    assert deps_fit.table(report).splitlines()[0].split()[:2] == ["resonance", "part"]

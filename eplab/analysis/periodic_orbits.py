@@ -262,7 +262,8 @@ def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: fl
     within CHAIN_REACH of the twist's (a wide chain is no circle: 4:3 at e^-0.5 spans r = 0.75
     to 1.33 about 0.85), with their images under the point reflection for odd m, classified at the
     k where k omega_0 is TARGET_LIBRATION. omega_0 comes from tr DM at the first k of 1, 2, 4,
-    ... where some |tr DM - 2| reaches FORESEEN (MEASURABLE where it foretells a k just beyond k_max)."""
+    ... where some |tr DM - 2| reaches FORESEEN and some orbit reads elliptic (MEASURABLE where it
+    foretells a k just beyond k_max)."""
     orbits = [o for o in symmetric_orbits(P, resonance)
               if abs(np.mean(np.hypot(*o.points.T)) - twist.radius) < CHAIN_REACH * radius_max]  # fmt: skip
     orbits = distinct_orbits(orbits, 1e-4 * radius_max)
@@ -276,7 +277,10 @@ def find_chain(P: SectionMap, resonance: Resonance, twist: Twist, radius_max: fl
         spread = np.nanmax(np.abs(trace - 2.0))
         if spread >= MEASURABLE or 2 * k > k_max:
             break
-        if spread >= FORESEEN and not k_max < libration(resonance, trace, k)[0] <= 2 * k_max:
+        # the finite differences' jitter grows with k (1e-6 for 8:1 at e^-2.1 at k = 1024, where
+        # both orbits read tr DM > 2): the libration is read once an orbit reads elliptic
+        elliptic = bool(np.any(np.abs(trace) < 2.0))
+        if spread >= FORESEEN and elliptic and not k_max < libration(resonance, trace, k)[0] <= 2 * k_max:
             break
         k *= 2
     target = within_k_max(resonance, *libration(resonance, trace, k), k_max)

@@ -59,6 +59,8 @@ PARAMETERS = {
     "E0": Parameter("the energy level H = E0 of the section map", positive=True),
     "dt": Parameter("step of the section map's method (the check reruns at dt/2)", positive=True),
     "methods": Parameter("fixed-step methods to measure with", list),
+    "resonance_methods": Parameter("m:n=method: that resonance measured with this method in place of `methods` "
+                                   "(one whose libration SI's step spoils)", list, empty=True),
     "fit_points": Parameter("the headline fit uses this many of the smallest eps measured", int, positive=True),
     "k_max": Parameter("largest k of M = P^(k q) a task may need (cost ~ k ~ eps^(-N/2))", int, positive=True),
     "layer_t": Parameter("time of MEGNO <Y> along the line through a saddle (the chaotic layer)", positive=True),
@@ -79,38 +81,55 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
             for m in models(params):
                 model = Model(r, eps, params["degree"] or r.degree, full=is_full(m))  # checks eps, degree
                 model.check_energy(params["E0"])
-    for name in params["methods"]:
+    params["resonances"] = [str(r) for r in resonances]
+    params["floors"] = [f"{r}={float(eps):g}" for r, eps in per_resonance(params, "floors", "eps, such as 3:1=0.03",
+                                                                             float).items()]  # fmt: skip
+    params["resonance_methods"] = [f"{r}={m}" for r, m in per_resonance(params, "resonance_methods",
+                                                                        "method, such as 8:1=bm6", get_method).items()]  # fmt: skip
+    for name in {m for r in params["resonances"] for m in methods_of(params, r)}:
         if get_method(name).adaptive:
             raise EplabError(f"method {name}: the section map needs a fixed-step method")
     if params["workers"] < 0:
         raise EplabError(f"workers = {params['workers']} must be 0 (one per core) or more")
     if params["fit_points"] < 3:
         raise EplabError(f"fit_points = {params['fit_points']} must be at least 3 (ln A, p and c are fitted)")
-    params["resonances"] = [str(r) for r in resonances]
     params["eps"] = sorted(set(params["eps"]))
-    params["floors"] = floors(params)
     return params
 
 
-def floors(params: dict[str, Any]) -> list[str]:
-    """The floors as m:n=eps, each resonance one of the study's, at most one floor each."""
-    out: dict[str, float] = {}
-    for item in params["floors"]:
+def per_resonance(params: dict[str, Any], key: str, what: str, parse) -> dict[str, Any]:
+    """A list of m:n=value (floors, resonance_methods) by resonance: each one of the study's
+    resonances, at most once, its value one that parse reads."""
+    out: dict[str, Any] = {}
+    for item in params[key]:
         name, _, value = item.partition("=")
         try:
-            r, eps = str(Resonance.parse(name.strip())), float(value)
-        except (EplabError, ValueError):
-            raise EplabError(f"floors: {shown(item)} is not m:n=eps, such as 3:1=0.03") from None
+            r = str(Resonance.parse(name.strip()))
+            parse(value.strip())
+        except ValueError:
+            raise EplabError(f"{key}: {shown(item)} is not m:n={what}") from None
+        except EplabError as e:
+            raise EplabError(f"{key}: {shown(item)} is not m:n={what}: {e}") from None
         if r not in params["resonances"]:
-            raise EplabError(f"floors: {r} is not one of the resonances ({', '.join(params['resonances'])})")
+            raise EplabError(f"{key}: {r} is not one of the resonances ({', '.join(params['resonances'])})")
         if r in out:
-            raise EplabError(f"floors: {r} has two floors")
-        out[r] = eps
-    return [f"{r}={eps:g}" for r, eps in out.items()]
+            raise EplabError(f"{key}: {r} is given twice")
+        out[r] = value.strip()
+    return out
+
+
+def given_for(params: dict[str, Any], key: str, resonance: str) -> str | None:
+    return next((item.split("=")[1] for item in params[key] if item.split("=")[0] == resonance), None)
 
 
 def floor_of(params: dict[str, Any], resonance: str) -> float:
-    return next((float(f.split("=")[1]) for f in params["floors"] if f.split("=")[0] == resonance), 0.0)
+    return float(given_for(params, "floors", resonance) or 0.0)
+
+
+def methods_of(params: dict[str, Any], resonance: str) -> list[str]:
+    """The methods a resonance is measured with: its own from resonance_methods, else `methods`."""
+    own = given_for(params, "resonance_methods", resonance)
+    return [own] if own else params["methods"]
 
 
 @dataclass(frozen=True)
@@ -150,8 +169,8 @@ def pairs(params: dict[str, Any]) -> list[tuple[Task, Task]]:
     """Per (model, method, resonance, eps): its task at dt and its check at dt/2."""
     out = []
     for model in models(params):
-        for m in params["methods"]:
-            for r in params["resonances"]:
+        for r in params["resonances"]:
+            for m in methods_of(params, r):
                 for eps in (e for e in params["eps"] if e >= floor_of(params, r) * (1 - 1e-12)):
                     task = Task(r, eps, model, params["degree"] or Resonance.parse(r).degree, params["E0"],
                                 params["dt"], m, params["k_max"], params["layer_t"], params["layer_threshold"])  # fmt: skip
@@ -224,7 +243,7 @@ def point(measured: dict[str, Any], check: dict[str, Any]) -> dict[str, Any]:
 # ------------------------------------------------------------------------------ the fit
 
 
-def fit_resonance(resonance: str, rows: list[dict], fit_points: int) -> dict[str, Any]:
+def fit_resonance(resonance: str, method: str, rows: list[dict], fit_points: int) -> dict[str, Any]:
     measured = sorted((r for r in rows if r.get("error") is None), key=lambda r: r["task"]["eps"])
     points = [
         {"eps": r["task"]["eps"], "d_eps": r["d_eps"], "d_eps_check": r["d_eps_check"],
@@ -233,6 +252,7 @@ def fit_resonance(resonance: str, rows: list[dict], fit_points: int) -> dict[str
         for r in measured
     ]  # fmt: skip
     out: dict[str, Any] = {
+        "method": method,
         "analytic": Resonance.parse(resonance).analytic_exponent,
         "paper": PAPER_EXPONENT.get(resonance),
         "resonant_part": f"H_{Resonance.parse(resonance).order}",
@@ -309,16 +329,16 @@ def run(params, progress=None, stop=None, scheduler: str | None = None) -> Study
     if lost is not None:
         report["cluster_lost"] = lost
     for model in models(params):
-        for method in params["methods"]:
-            for name in params["resonances"]:
+        for name in params["resonances"]:
+            for method in methods_of(params, name):
                 rows = [row for t, row in points.items() if (t.resonance, t.method, t.model) == (name, method, model)]
-                report["resonances"][fit_key(name, method, params, model)] = fit_resonance(name, rows,
+                report["resonances"][fit_key(name, method, params, model)] = fit_resonance(name, method, rows,
                                                                                           params["fit_points"])  # fmt: skip
     if params["model"] == "both":
         fits = report["resonances"]
         report["truncation"] = {fit_key(name, method, params): truncation(fits[fit_key(name, method, params, "truncated")],
                                                                           fits[fit_key(name, method, params, "full")])
-                                for method in params["methods"] for name in params["resonances"]}  # fmt: skip
+                                for name in params["resonances"] for method in methods_of(params, name)}  # fmt: skip
     figure, shapes = drawing(params, points)
     return StudyResult("deps-fit", dict(params), {}, {}, figure, report=report, shapes=shapes,
                        interrupted=len(results) < len(tasks))  # fmt: skip
@@ -420,17 +440,20 @@ def drawing(params, results: dict[Task, dict]) -> tuple[list[Panel], list[Shape]
 
 def table(report: dict[str, Any]) -> str:
     """Table 1 of the paper beside eplab's fit, then d_eps per eps."""
-    head = ("resonance", "part", "analytic", "paper", "eplab", "+-", "eplab - analytic", "window ln eps",
-            "power law there", "whole grid")  # fmt: skip
+    # the method beside each fit where the resonances were measured with different ones (resonance_methods)
+    mixed = len({r.get("method") for r in report["resonances"].values()}) > 1
+    method = lambda r: (r["method"],) if mixed else ()
+    head = ("resonance", *(("method",) if mixed else ()), "part", "analytic", "paper", "eplab", "+-",
+            "eplab - analytic", "window ln eps", "power law there", "whole grid")  # fmt: skip
     rows = [head]
     reasons = []
     for name, r in report["resonances"].items():
         if r["exponent"] is None:
-            rows.append((name, r["resonant_part"], f"{r['analytic']:g}", tables.fixed(r["paper"]), *["-"] * 6))
+            rows.append((name, *method(r), r["resonant_part"], f"{r['analytic']:g}", tables.fixed(r["paper"]), *["-"] * 6))
             reasons.append(f"{name}: not fitted: {r['reason']}")
             continue
-        rows.append((name, r["resonant_part"], f"{r['analytic']:g}", tables.fixed(r["paper"]), tables.fixed(r["exponent"]),
-                     tables.fixed(r["stderr"]), f"{r['exponent'] - r['analytic']:+.4f}",
+        rows.append((name, *method(r), r["resonant_part"], f"{r['analytic']:g}", tables.fixed(r["paper"]),
+                     tables.fixed(r["exponent"]), tables.fixed(r["stderr"]), f"{r['exponent'] - r['analytic']:+.4f}",
                      f"{r['window'][0]:.2f}..{r['window'][1]:.2f}", tables.fixed(r["power_law"]["exponent"]),
                      tables.fixed(r["whole_grid"]["exponent"])))  # fmt: skip
     lines = [tables.columns(rows), *reasons, ""]
