@@ -493,6 +493,43 @@ def test_2_3s_coupling_changes_sign_between_e_minus_3_5_and_e_minus_2_5():
         assert min(abs(np.angle(np.exp(1j * (e.angle - h.angle)))) for h in deep.hyperbolic) < 0.1
 
 
+def test_2_3s_coupling_vanishes_near_e_minus_2_77():
+    """The two couplings of 2:3 cancel where A / eps^(N - 2) = alpha + beta eps^2 has its root: the
+    chain's signed coupling A = omega_0^2 / (n^2 nu), read at five eps around it, changes sign
+    between e^-2.8 and e^-2.7, and A / eps^3 lies on one line in eps^2 across the change (measured
+    at ln eps = -3.5 .. -2.6: within 1% of it), so the root is the crossover's location."""
+    rows = []
+    for log_eps in (-3.0, -2.9, -2.8, -2.7, -2.6):
+        P = SectionMap(Model(Resonance.parse("2:3"), float(np.exp(log_eps)), 5), get_method("si"), 0.025, 5.0)
+        r_max = float(np.sqrt(2 * P.energy / P.model.frequencies[1]))
+        twist = locate_resonance(P, P.model.resonance, r_max, 1000, exclude=0.1 * r_max)
+        chain = find_chain(P, P.model.resonance, twist, r_max)
+        rows.append({"task": {"eps": float(np.exp(log_eps))}, "libration": chain.libration, "twist_slope": twist.slope,
+                     "periodic_points": [{"kind": p.kind, "xy": p.xy.tolist()} for p in chain.elliptic + chain.hyperbolic]})  # fmt: skip
+    A = deps_fit.couplings(Resonance.parse("2:3"), rows)
+    assert [np.sign(a) for a in A] == [1, 1, 1, -1, -1], A
+    eps = np.array([r["task"]["eps"] for r in rows])
+    c = deps_fit.crossover(Resonance.parse("2:3"), eps, A)
+    assert c["between"] == [eps[2], eps[3]] and c["window"] == list(eps[1:5])
+    assert -2.8 < c["ln_eps"] < -2.7, c
+    line = c["alpha"] + c["beta"] * eps**2
+    assert np.allclose(np.array(A) / eps**3, line, rtol=0.03, atol=0.01 * abs(c["alpha"])), (np.array(A) / eps**3, line)
+
+
+def test_a_coupling_that_keeps_its_sign_has_no_crossover():
+    rows = [{"task": {"eps": e}, "libration": 0.1 * e**2, "twist_slope": 0.3,
+             "periodic_points": [{"kind": "elliptic", "xy": [1.0, 0.0]}, {"kind": "hyperbolic", "xy": [0.0, 1.0]}]}
+            for e in (0.05, 0.08, 0.12)]  # fmt: skip
+    A = deps_fit.couplings(Resonance.parse("4:1"), rows)
+    assert all(a > 0 for a in A) and deps_fit.crossover(Resonance.parse("4:1"), np.array([0.05, 0.08, 0.12]), A) is None
+    # the same chains with the elliptic and hyperbolic points traded from the second eps on
+    for r in rows[1:]:
+        r["periodic_points"] = [{"kind": "elliptic", "xy": [0.0, 1.0]}, {"kind": "hyperbolic", "xy": [1.0, 0.0]}]
+    A = deps_fit.couplings(Resonance.parse("4:1"), rows)
+    assert [np.sign(a) for a in A] == [1, -1, -1]
+    assert A[0] == pytest.approx(0.1**2 * 0.05**4 / (4**2 * 2 * np.pi * 4 * 0.3))  # n = q = 4
+
+
 def test_a_deps_fit_task_calls_only_what_compile_tasks_made_ready():
     """compile_tasks compiles, or loads, every driver a task calls before the workers start,
     so the workers only load them (each used to compile the symmetric orbits' sampled
@@ -505,3 +542,17 @@ def test_a_deps_fit_task_calls_only_what_compile_tasks_made_ready():
     measured = measure(task)
     assert measured["error"] is None and "layer" in measured
     assert helpers.signatures(module) == before
+
+
+@pytest.mark.slow
+def test_3_1s_seed_error_lies_below_its_step_error_at_e_minus_3_5(monkeypatch):
+    """3:1 at e^-3.5, deps-fit-deep's smallest eps for it: seeds at SEED_DISTANCE and at a quarter
+    of it give d_eps closer together than the step's change from dt = 0.025 to dt/2 does (measured:
+    4.3e-7 against 6.9e-6 with a fifth of it at 0.002; seeds at 0.02 island lengths were 2.6e-5 off)."""
+    r = Resonance.parse("3:1")
+    model = Model(r, 0.0301974, r.degree)
+    at = lambda dt: resonance_domain(SectionMap(model, get_method("si"), dt, 5.0), r, k_max=300000).d_eps
+    d, half = at(0.025), at(0.0125)
+    monkeypatch.setattr(domains, "SEED_DISTANCE", SEED_DISTANCE / 4)
+    near = at(0.025)
+    assert abs(d / near - 1) < 0.25 * abs(half / d - 1), (d / near - 1, half / d - 1)

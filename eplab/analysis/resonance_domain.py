@@ -39,10 +39,10 @@ from eplab.pendulum import Resonance
 
 # The first seed's distance from the saddle: the smaller of SEED_DISTANCE island lengths and the
 # distance at which its offset across the chain is SEED_WIDTHS widths. Seeds on the manifold to
-# second order (bends) are off it by O(s^3), which moves d_eps by O(s^4): at 0.02 island lengths
-# by at most 1.4e-5 of itself against 0.002 (3:1 at e^-3; README). A separatrix's time grows like
-# ln(1/s): at 0.02 a measurement evaluates M a third fewer times than at 1e-3 (4:3 at e^-2.5).
-SEED_DISTANCE = 2e-2
+# second order (bends) are off it by O(s^3), which moves d_eps by O(s^4). 3:1's error at 0.02 grew
+# as eps fell, to 2.6e-5 of d_eps at e^-3.5 against 0.002, four times its change from dt = 0.025
+# to dt/2; at 0.005 it is 4.3e-7 there (docs/deps-fit.md). A separatrix's time grows only like ln(1/s).
+SEED_DISTANCE = 5e-3
 SEED_WIDTHS = 0.15
 BEND_STEP = 1e-3  # island lengths: the step of M's second difference along v (its error ~ step^2)
 SEED_SPACING = 1.03  # growth factor between neighbouring seeds (and P^q images) along a branch

@@ -243,13 +243,54 @@ def point(measured: dict[str, Any], check: dict[str, Any]) -> dict[str, Any]:
 # ------------------------------------------------------------------------------ the fit
 
 
+def couplings(resonance: Resonance, rows: list[dict]) -> list[float]:
+    """The pendulum model's resonant coupling per measured eps (ascending), A = omega_0^2 / (n^2 nu)
+    for M's H = nu J^2 / 2 + A cos(n theta) (so that d = 4 sqrt(A / nu)), signed against the
+    smallest eps: negative where the chain's elliptic points stand where that chain's saddles
+    stood, the coupling having changed sign between them (2:3, whose two couplings cancel)."""
+    if not rows:
+        return []
+    angles = lambda r, kind: np.array([np.arctan2(p["xy"][1], p["xy"][0]) for p in r["periodic_points"]
+                                       if p["kind"] == kind])  # fmt: skip
+    near = lambda a, b: float(np.min(np.abs(wrap(a - b))))
+    ref = rows[0]
+    out = []
+    for r in rows:
+        e = angles(r, "elliptic")[0]
+        same = near(e, angles(ref, "elliptic")) < near(e, angles(ref, "hyperbolic"))
+        nu = 2 * np.pi * resonance.period * r["twist_slope"]
+        sign = (1 if same else -1) * np.sign(nu) * np.sign(ref["twist_slope"])
+        out.append(float(sign * r["libration"] ** 2 / (resonance.islands**2 * abs(nu))))
+    return out
+
+
+def crossover(resonance: Resonance, eps: np.ndarray, coupling: list[float]) -> dict[str, Any] | None:
+    """Where the coupling changes sign: the root of A / eps^(N - 2) = alpha + beta eps^2 (the law's
+    term, and the one two degrees up that the Phi^2 resonances keep alone), fitted over the two
+    measured eps on either side of the first change of sign."""
+    A = np.array(coupling)
+    change = np.flatnonzero(np.sign(A[:-1]) != np.sign(A[1:]))
+    if change.size == 0:
+        return None
+    i = int(change[0])
+    window = slice(max(0, i - 1), i + 3)
+    (alpha, beta), err = fit_line(eps[window] ** 2, A[window] / eps[window] ** (resonance.order - 2))
+    root = -alpha / beta
+    at = float(np.sqrt(root)) if root > 0 else None
+    return {"between": [float(eps[i]), float(eps[i + 1])], "eps": at, "ln_eps": None if at is None else math.log(at),
+            "alpha": float(alpha), "beta": float(beta), "stderr": [float(e) for e in err],
+            "window": [float(e) for e in eps[window]]}  # fmt: skip
+
+
 def fit_resonance(resonance: str, method: str, rows: list[dict], fit_points: int) -> dict[str, Any]:
     measured = sorted((r for r in rows if r.get("error") is None), key=lambda r: r["task"]["eps"])
+    A = couplings(Resonance.parse(resonance), measured)
     points = [
         {"eps": r["task"]["eps"], "d_eps": r["d_eps"], "d_eps_check": r["d_eps_check"],
          "d_eps_half_dt": r["d_eps_half_dt"], "flags": r["flags"], "k": r["k"], "wall_s": r["wall_s"],
-         "layer": {k: r["layer"][k] for k in ("fraction", "inward", "outward")}, "periodic_points": r["periodic_points"]}
-        for r in measured
+         "coupling": a, "layer": {k: r["layer"][k] for k in ("fraction", "inward", "outward")},
+         "periodic_points": r["periodic_points"]}
+        for r, a in zip(measured, A)
     ]  # fmt: skip
     out: dict[str, Any] = {
         "method": method,
@@ -260,6 +301,7 @@ def fit_resonance(resonance: str, method: str, rows: list[dict], fit_points: int
         "failures": [{"eps": r["task"]["eps"], "error": r["error"]} for r in rows if r.get("error") is not None],
     }
     eps = np.array([p["eps"] for p in points])
+    out["crossover"] = crossover(Resonance.parse(resonance), eps, A)
     x, y = np.log(eps), np.log([p["d_eps"] for p in points])
     out["local_slopes"] = [
         {"log_eps": [float(x[i]), float(x[i + 1])], "slope": float((y[i + 1] - y[i]) / (x[i + 1] - x[i]))}
@@ -456,16 +498,26 @@ def table(report: dict[str, Any]) -> str:
                      tables.fixed(r["exponent"]), tables.fixed(r["stderr"]), f"{r['exponent'] - r['analytic']:+.4f}",
                      f"{r['window'][0]:.2f}..{r['window'][1]:.2f}", tables.fixed(r["power_law"]["exponent"]),
                      tables.fixed(r["whole_grid"]["exponent"])))  # fmt: skip
+    for name, r in report["resonances"].items():
+        c = r.get("crossover")
+        if c is not None:
+            where = "no root" if c["eps"] is None else f"eps = {c['eps']:.4g} (ln eps = {c['ln_eps']:.3f})"
+            reasons.append(f"{name}: the coupling A changes sign between eps = {c['between'][0]:.4g} and "
+                           f"{c['between'][1]:.4g}; A / eps^(N - 2) = {c['alpha']:.4g} + {c['beta']:.4g} eps^2 "
+                           f"vanishes at {where}")  # fmt: skip
     lines = [tables.columns(rows), *reasons, ""]
-    detail = [("resonance", "eps", "d_eps", "pendulum", "d at dt/2", "local slope", "layer/d", "k", "s", "flags")]
+    detail = [("resonance", "eps", "d_eps", "pendulum", "d at dt/2", "local slope", "coupling A", "layer/d", "k", "s",
+               "flags")]  # fmt: skip
     for name, r in report["resonances"].items():
         slopes = [s["slope"] for s in r["local_slopes"]] + [None]
         for p, s in zip(r["points"], slopes):
+            A = p.get("coupling")  # recordings made before it have none
             detail.append((name, f"{p['eps']:.5g}", f"{p['d_eps']:.6g}", f"{p['d_eps_check']:.6g}",
-                           f"{p['d_eps_half_dt']:.6g}", "" if s is None else f"{s:.3f}", f"{p['layer']['fraction']:.2g}",
+                           f"{p['d_eps_half_dt']:.6g}", "" if s is None else f"{s:.3f}",
+                           "" if A is None else f"{A:+.4g}", f"{p['layer']['fraction']:.2g}",
                            str(p["k"]), f"{p['wall_s']:.0f}", "; ".join(p["flags"])))  # fmt: skip
         for f in r["failures"]:
-            detail.append((name, f"{f['eps']:.5g}", "failed", "", "", "", "", "", "", f["error"]))
+            detail.append((name, f"{f['eps']:.5g}", "failed", "", "", "", "", "", "", "", f["error"]))
     lines.append(tables.columns(detail))
     if "truncation" in report:
         title = "truncated against full: d_eps, (full - truncated) / truncated, and the power q of eps it grows with"
