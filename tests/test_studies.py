@@ -108,10 +108,12 @@ def test_deps_fit_floors_leave_out_the_costly_small_eps_points():
     assert {eps for r, eps in measured if r == "4:1"} == set(params["eps"])  # 4:1 down to e^-4
     for r in ("6:1", "4:3", "3:1"):
         assert min(eps for name, eps in measured if name == r) == 0.0301974  # the others to e^-3.5
-    for floors, message in ((["7:2=0.1"], "7:2 is not one of the resonances"), (["3:1"], "is not m:n=eps"),
-                            (["3:1=0.1", "3:1=0.2"], "3:1 is given twice")):  # fmt: skip
+    for floors, message in ((["3:1"], "is not m:n=eps"), (["3:1=0.1", "3:1=0.2"], "3:1 is given twice"),
+                            (["4:2=0.1"], "4:2=0.1. is not m:n=eps.*coprime")):  # fmt: skip
         with pytest.raises(EplabError, match=message):
             recipes.resolve(recipe, {"floors": floors})
+    # a floor of a resonance the run leaves out sets nothing
+    assert recipes.resolve(recipe, {"resonances": ["4:1", "3:1"]})["floors"] == ["3:1=0.0301974"]
 
 
 def test_deps_law_measures_8_1_and_4_5_with_their_own_method():
@@ -126,9 +128,12 @@ def test_deps_law_measures_8_1_and_4_5_with_their_own_method():
     assert by_resonance.pop("8:1") == by_resonance.pop("4:5") == {"bm6"}
     assert all(m == {"si"} for m in by_resonance.values()) and len(by_resonance) == 9
     for methods, message in ((["8:1=bm7"], "unknown method 'bm7'"), (["8:1=rk78"], "rk78: the section map needs a fixed"),
-                             (["7:2=bm6"], "7:2 is not one of"), (["8:1=bm6", "8:1=si"], "8:1 is given twice")):  # fmt: skip
+                             (["8:1=bm6", "8:1=si"], "8:1 is given twice")):  # fmt: skip
         with pytest.raises(EplabError, match=message):
             recipes.resolve(recipe, {"resonance_methods": methods})
+    cut = recipes.resolve(recipe, {"resonances": ["2:3", "8:1"]})
+    assert cut["resonance_methods"] == ["8:1=bm6"]
+    assert {(t.resonance, t.method) for t, _ in deps_fit.pairs(cut)} == {("2:3", "si"), ("8:1", "bm6")}
     # the table names each fit's method once the resonances' methods differ, and not otherwise
     fits = {"4:1": {"method": "si"}, "8:1": {"method": "bm6"}}
     for fit in fits.values():

@@ -98,8 +98,9 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
 
 
 def per_resonance(params: dict[str, Any], key: str, what: str, parse) -> dict[str, Any]:
-    """A list of m:n=value (floors, resonance_methods) by resonance: each one of the study's
-    resonances, at most once, its value one that parse reads."""
+    """A list of m:n=value (floors, resonance_methods) by resonance, each at most once, its value
+    one that parse reads. A resonance the run does not measure has nothing to set: its entry is
+    left out (`--set resonances=4:1` on a recipe that sets 6:1's floor)."""
     out: dict[str, Any] = {}
     for item in params[key]:
         name, _, value = item.partition("=")
@@ -110,12 +111,10 @@ def per_resonance(params: dict[str, Any], key: str, what: str, parse) -> dict[st
             raise EplabError(f"{key}: {shown(item)} is not m:n={what}") from None
         except EplabError as e:
             raise EplabError(f"{key}: {shown(item)} is not m:n={what}: {e}") from None
-        if r not in params["resonances"]:
-            raise EplabError(f"{key}: {r} is not one of the resonances ({', '.join(params['resonances'])})")
         if r in out:
             raise EplabError(f"{key}: {r} is given twice")
         out[r] = value.strip()
-    return out
+    return {r: v for r, v in out.items() if r in params["resonances"]}
 
 
 def given_for(params: dict[str, Any], key: str, resonance: str) -> str | None:
