@@ -188,13 +188,13 @@ def cluster(workers: int, scheduler: str | None = None):
 
 
 class _Called(Exception):
-    """Raised in a check's report once the task it checks has failed: the check stops there."""
+    """Raised in a report once the other of its pair has failed: the task stops there."""
 
 
-def _run(function, task, topic: str, called: str | None = None):
-    """function(task, report) on a worker. A check has the name of an event that the client
-    sets when the task it checks fails: the check then does not start, or stops at its next
-    report (at most one look a second)."""
+def _run(function, task, topic: str, called: str | None = None, why: str = ""):
+    """function(task, report) on a worker. A task of a pair (a task and its check) has the name
+    of an event that the client sets when the other one fails: it then does not start, or stops
+    at its next report (at most one look a second), and returns a failure that says why."""
     import time
 
     from distributed import get_worker
@@ -214,19 +214,19 @@ def _run(function, task, topic: str, called: str | None = None):
                 raise _Called
 
     if off is not None and off():
-        return _skipped(task)
+        return _skipped(task, why)
     try:
         return function(task, report)
     except _Called:
-        return _skipped(task)
+        return _skipped(task, why)
 
 
 def _failure(task, message: str) -> dict[str, Any]:
     return {"task": asdict(task), "error": message, "crashed": True}
 
 
-def _skipped(task) -> dict[str, Any]:
-    return {**_failure(task, "not run: the task it checks failed"), "skipped": True}
+def _skipped(task, why: str) -> dict[str, Any]:
+    return {**_failure(task, f"not run: {why} failed"), "skipped": True}
 
 
 def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, scheduler: str | None = None,
@@ -234,9 +234,9 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
     """Every task's result, from the cache or computed on the cluster, and why the run ended
     early if the cluster was lost (None otherwise). On stop, the running tasks are abandoned
     and the finished ones returned. checks: {task: the task that checks it}. Both run side by
-    side; once the task has failed (a value with "error" set), its check does not start, or
-    stops at its next report, and says so (not cached). A failure from the cache calls its
-    check off before it is submitted."""
+    side; once one of the two has failed (a value with "error" set), the other does not start,
+    or stops at its next report, and says so (not cached): a pair's point needs both. A failure
+    from the cache calls the other off before it is submitted."""
     from concurrent.futures import CancelledError
 
     from distributed import Event, KilledWorker, wait
@@ -246,7 +246,8 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
     done: dict = {}
     todo = []
     checks = checks or {}
-    checked = {c: t for t, c in checks.items()}  # a check -> the task it checks
+    partner = {**checks, **{c: t for t, c in checks.items()}}  # each of a pair -> the other
+    why = {**{t: "its check" for t in checks}, **{c: "the task it checks" for c in checks.values()}}
     for t in tasks:
         cached = cache.get(t)
         if cached is not None:
@@ -254,10 +255,10 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
             progress(t.label, 1.0)
         else:
             todo.append(t)
-    for c in [c for c in todo if c in checked and checked[c] in done and done[checked[c]].get("error") is not None]:
-        todo.remove(c)
-        done[c] = _skipped(c)
-        progress(c.label, 1.0)
+    for t in [t for t in todo if t in partner and partner[t] in done and done[partner[t]].get("error") is not None]:
+        todo.remove(t)
+        done[t] = _skipped(t, why[t])
+        progress(t.label, 1.0)
     if not todo:
         return done, None
     lost = None
@@ -265,10 +266,11 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
     with cluster(min(workers, len(todo)), scheduler) as client:
         client.subscribe_topic(topic, lambda event: progress(*event[1]))
         order = sorted(todo, key=lambda t: -t.cost)
-        # the event that calls a check off, named for this run and the check
-        called = {c: f"{topic}-called-off-{task_id(c)}" for c in order if c in checked}
-        futures = {client.submit(_run, function, t, topic, called.get(t), key=f"{t.label} {task_id(t)}",
-                                 priority=len(order) - i): t for i, t in enumerate(order)}  # fmt: skip
+        # the event that calls a task of a pair off, named for this run and the task
+        called = {t: f"{topic}-called-off-{task_id(t)}" for t in order if t in partner}
+        futures = {client.submit(_run, function, t, topic, called.get(t), why.get(t, ""),
+                                 key=f"{t.label} {task_id(t)}", priority=len(order) - i): t
+                   for i, t in enumerate(order)}  # fmt: skip
         pending = set(futures)
         try:
             while pending and not (stop is not None and stop.is_set()):
@@ -292,8 +294,8 @@ def run_tasks(function, tasks: list, cache: TaskCache, *, workers: int, schedule
                         cache.put(t, value)
                     done[t] = value
                     progress(t.label, 1.0)
-                    if value.get("error") is not None and checks.get(t) in called:
-                        Event(called[checks[t]], client=client).set()
+                    if value.get("error") is not None and partner.get(t) in called:
+                        Event(called[partner[t]], client=client).set()
         except (CancelledError, OSError) as e:
             lost = f"lost the scheduler ({type(e).__name__}); {len(done)} of {len(tasks)} tasks finished and kept"
         if pending and lost is None:

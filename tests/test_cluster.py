@@ -225,7 +225,7 @@ def test_a_tls_scheduler_runs_the_sweep_with_dasks_own_tls_settings(tls_schedule
     assert p.returncode == 2 and "missing: distributed.comm.tls.ca-file" in p.stderr and len(p.stderr.splitlines()) == 1
 
 
-def test_the_check_of_a_failed_task_is_called_off(scheduler, tmp_path):
+def test_the_check_of_a_failed_task_is_called_off_and_the_other_way_round(scheduler, tmp_path):
     # A fails after 2 s, while its check (costliest, so first in line) has started: a minute of
     # work reported every 0.1 s, which stops at the next look after A's failure. B's check runs.
     # (The task and its function are defined here, so that dask sends them by value.)
@@ -261,3 +261,12 @@ def test_the_check_of_a_failed_task_is_called_off(scheduler, tmp_path):
         assert done[a]["error"] == "it failed" and bool(done[a].get("cached")) == cached
         assert done[a_check]["error"] == "not run: the task it checks failed" and done[a_check]["skipped"]
         assert done[b_check]["error"] is None and done[b]["error"] is None
+    # and the other way round: a check that fails calls its task off, whose point is lost with it
+    c, c_check = Pair("c", False, 60.0, cost=3.0), Pair("c at dt/2", True, 0.0)
+    for cached in (False, True):
+        t0 = time.perf_counter()
+        done, lost = run_tasks(pair_task, [c, c_check], TaskCache(str(tmp_path)), workers=2, scheduler=address,
+                               checks={c: c_check})  # fmt: skip
+        assert time.perf_counter() - t0 < 20 and lost is None
+        assert done[c_check]["error"] == "it failed" and bool(done[c_check].get("cached")) == cached
+        assert done[c]["error"] == "not run: its check failed" and done[c]["skipped"]

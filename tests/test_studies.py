@@ -144,3 +144,15 @@ def test_deps_law_measures_8_1_and_4_5_with_their_own_method():
     assert "bm6" in deps_fit.table(report).splitlines()[2]
     fits["8:1"]["method"] = "si"
     assert deps_fit.table(report).splitlines()[0].split()[:2] == ["resonance", "part"]
+
+
+def test_a_deps_fit_point_reports_the_failure_that_stopped_its_pair():
+    from eplab.studies import deps_fit
+
+    task = {"resonance": "8:1", "eps": 0.12}
+    failed = {"task": task, "error": "8:1: the chain needs M = P^(k q) with k = 211909 > k_max = 100000", "wall_s": 2.0}
+    called_off = {"task": task, "error": "not run: its check failed", "skipped": True, "crashed": True}
+    assert deps_fit.point(called_off, failed)["error"] == failed["error"]
+    assert deps_fit.point({**failed, "task": task}, {**called_off, "error": "not run: the task it checks failed"}
+                          )["error"] == failed["error"]  # fmt: skip
+    assert deps_fit.point(called_off, failed)["wall_s"] == 2.0

@@ -231,9 +231,10 @@ def point(measured: dict[str, Any], check: dict[str, Any]) -> dict[str, Any]:
     """One (resonance, eps): the measurement at dt with its check at dt/2 (flagged where they
     differ by more than CONVERGENCE); a failure of either is the point's."""
     wall = measured.get("wall_s", 0.0) + check.get("wall_s", 0.0)  # a task lost with its worker has no clock
-    failed = measured if measured["error"] is not None else check
-    if failed["error"] is not None:
-        return {"task": measured["task"], "error": failed["error"], "wall_s": wall}
+    # the failure that stopped the pair, not the "not run" of the one it called off
+    failed = sorted((r for r in (measured, check) if r["error"] is not None), key=lambda r: bool(r.get("skipped")))
+    if failed:
+        return {"task": measured["task"], "error": failed[0]["error"], "wall_s": wall}
     change = check["d_eps"] / measured["d_eps"] - 1
     flags = measured["flags"] + ([f"d_eps at dt/2 differs by {100 * change:+.2f}%"] if abs(change) > CONVERGENCE else [])
     return {**measured, "d_eps_half_dt": check["d_eps"], "flags": flags, "wall_s": wall}
