@@ -165,8 +165,8 @@ def test_the_second_half_of_a_branch_traced_on_lies_on_the_reflection_of_the_fir
 
 def test_d_eps_does_not_depend_on_how_far_out_its_seeds_start(monkeypatch):
     """Seeds on the unstable manifold to second order (the bend from M's second difference) are
-    off it by O(s^3), which moves d_eps by O(s^4). 3:1 at e^-2.5: seeds at SEED_DISTANCE and at a
-    tenth of it give d_eps 7.4e-6 apart; on the tangent line (no bend) 4.4e-3."""
+    off it by O(s^3), which moves d_eps by O(s^4). 3:1 at e^-2.5: seeds at 0.02 island lengths and
+    at a tenth of it gave d_eps 7.4e-6 apart; on the tangent line (no bend) 4.4e-3."""
     r = Resonance.parse("3:1")
     P = SectionMap(Model(r, 0.0820850, r.degree), get_method("si"), 0.05, 5.0)
     far = resonance_domain(P, r).d_eps
