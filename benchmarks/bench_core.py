@@ -6,7 +6,7 @@ Prints the cold compile time of the model and of each method with the driver it 
 in a fresh process with an empty kernel cache), ns/step per method on the 4:1 degree-5 model
 (pure stepping, and with the energy probe a study uses), each study's CPU seconds per method
 next to the paper's, orbit-steps per second of section ensembles and the 4:1 section
-figure's wall time, the section map's returns in blocks against one by one, SI with its tangent vector against the plain ensemble and the default
+figure's wall time, the section map's returns, SI with its tangent vector against the plain ensemble and the default
 chaos map's wall time, and the wall time of `eplab run` end to end with a cold and a warm
 kernel cache (energy-drift, section-4-1, section-3-1).
 Medians over --repeat runs; the machine is named at the top, since absolute numbers mean
@@ -197,7 +197,7 @@ def sections(repeat: int) -> None:
 
 
 def section_map(repeat: int) -> None:
-    print("\n## The section map P: returns of n orbits in blocks against one by one (2 threads)")
+    print("\n## The section map P: returns of n orbits, on every core")
     from eplab.analysis.section_map import SectionMap
 
     for resonance, eps, dt in (("4:1", 0.05, 0.05), ("6:1", 0.082085, 0.025)):
@@ -208,18 +208,14 @@ def section_map(repeat: int) -> None:
         steps = returns * 2 * np.pi / model.frequencies[0] / dt
         for n in (2, 10, 40):
             xy = np.column_stack([np.linspace(0.9, 1.1, n), np.zeros(n)])
-            ns = {}
-            for blocks in (False, True):
-                walls = []
-                for _ in range(repeat):
-                    X = P.lift(xy)
-                    points, counts = np.full((n, returns, 2), np.nan), np.zeros(n, dtype=np.int64)
-                    t0 = time.perf_counter()
-                    P._returns(X, returns, 1, points, counts, blocks)
-                    walls.append(time.perf_counter() - t0)
-                ns[blocks] = statistics.median(walls) / (steps * n) * 1e9
-            print(f"  si {resonance} (degree {model.degree}), {n:2d} orbits: one by one {ns[False]:5.1f}, in blocks "
-                  f"{ns[True]:5.1f} ns per orbit-step (wall), ratio {ns[False] / ns[True]:.2f}")
+            walls = []
+            for _ in range(repeat):
+                X = P.lift(xy)
+                t0 = time.perf_counter()
+                P.advance(X, returns)
+                walls.append(time.perf_counter() - t0)
+            ns = statistics.median(walls) / (steps * n) * 1e9
+            print(f"  si {resonance} (degree {model.degree}), {n:2d} orbits: {ns:5.1f} ns per orbit-step (wall)")
 
 
 def tangents(repeat: int) -> None:

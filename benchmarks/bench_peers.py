@@ -45,7 +45,7 @@ import sympy as sp
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_core import machine
 
-from eplab import flows, orbits, recipes
+from eplab import codegen, orbits, recipes
 from eplab import hamiltonian as symbolic
 from eplab.studies.base import model_of
 
@@ -136,18 +136,24 @@ def pyhamsys_runs(model, x0, t_end, ref, dts, repeat) -> list[dict] | str:
         from pyhamsys import Parameters, solve_ivp_symp
     except ImportError:
         return "not installed (pip install pyhamsys)"
-    k, c, w = model.kernels, model.coefficients, model.frequencies
-    table = {}
+    system = model.system
+    module = codegen.system_module(system)
+    c = module.coefficients(*system.values)
+    parts = module.PARTS
+    tables = {}
 
-    def rotate(h, y):
-        if h not in table:
-            table[h] = flows.flow_table(np.array([[flows.ROTATION, 1.0]]), h, w)
-        return flows.rotation_flow(table[h], 0, y)
+    def flowed(order, h, y):
+        """y through the flows of the parts in `order`, each for time h: one step of the system's module."""
+        if (order, h) not in tables:
+            rows = np.array([(parts[p], 1.0) for p in order], dtype=orbits.FLOW)
+            tables[order, h] = np.zeros(len(rows), dtype=orbits.table_row(2))
+            module.flow_table(tables[order, h], rows, h, c)
+        return np.array(module.step(tuple(y), h, tables[order, h], c))
 
     # chi(h) = exp(h X_n) ... exp(h X_1) with X_1, X_2, X_3 the flows of H^3, H^2, H^1: eplab's
     # chi (eplab.methods.base), so that both step the same method; chi* the reverse
-    chi = lambda h, t, y: np.array(flows.kick_flow(k.kick, h, flows.coupling_flow(k.coupling, h, rotate(h, tuple(y)), c), c))
-    chi_star = lambda h, t, y: np.array(rotate(h, flows.coupling_flow(k.coupling, h, flows.kick_flow(k.kick, h, tuple(y), c), c)))
+    chi = lambda h, t, y: flowed(("H3", "H2", "H1"), h, y)
+    chi_star = lambda h, t, y: flowed(("H1", "H2", "H3"), h, y)
     h0 = float(model.energy(x0)[0])
     runs = []
     for solver in ("BM4", "ABA864"):

@@ -289,15 +289,8 @@ def integrate(method, x0, t_end: float, *, dt: float | None = None, model: Model
     times = _times(times, t_end)
     check_run(method, t_end, dt, math.inf)  # a step count that fits, before anything compiles
     samples = np.unique(np.append(np.asarray(times, dtype=float), t_end))
-    if not isinstance(model, Model):  # a system of eplab.model
-        from eplab.engine import Engine
-
-        run = Engine(model, method).integrate(X, t_end, dt=dt, rtol=rtol, atol=atol, times=samples)
-        out = [Orbit(samples, run.sampled[i], run.X[i].copy(), run.t(i), run.status(i, t_end),
-                     int(run.orbit[i]["accepted"]), run.max_energy_error(i)) for i in range(len(X))]  # fmt: skip
-        return out[0] if np.ndim(x0) == 1 else out
     orbits = integrate_ensemble(model, method, X, t_end, dt=dt, rtol=rtol, atol=atol,
-                                probe=Probe("energy", bins=1, samples=samples))  # fmt: skip
+                                probe=Probe("energy", bins=1, tail=0.0, samples=samples))  # fmt: skip
     out = [Orbit(samples, tr.sampled, tr.state, tr.t, tr.status, tr.steps, float(np.nanmax(np.abs(tr.envelope))))
            for tr in orbits]  # fmt: skip
     return out[0] if np.ndim(x0) == 1 else out

@@ -374,19 +374,19 @@ def kernels_show(
     full: Annotated[bool, typer.Option(help=f"{PENDULUM}: the untruncated H")] = False,
 ) -> None:
     """Print the module a method runs on a model, as eplab wrote it into the kernel cache."""
+    from eplab import codegen, models
     from eplab.methods import get_method
 
     chosen = get_method(method)
     if model == PENDULUM:
-        from eplab import kernels
+        from eplab.pendulum import Model, Resonance
 
         if not 3 <= degree <= 24:
             raise EplabError(f"degree = {degree} must be between 3 and 24")
-        path = Path(kernels.method_module("full" if full else degree, chosen).__file__)
+        system = Model(Resonance(4, 1), 0.05, degree, full=full).system  # the module is the same at every resonance and eps
     else:
-        from eplab import codegen, models
-
-        path = Path(codegen.method_module(models.get(model), chosen).__file__)
+        system = models.get(model)
+    path = Path(codegen.method_module(system, chosen).__file__)
     typer.echo(f"# {path}")
     typer.echo(path.read_text(), nl=False)
 

@@ -31,13 +31,13 @@ from eplab.system import ROTATION, SplitError, System
 OPTIONS = 'nogil=True, fastmath={"contract"}'
 INLINE = f'{OPTIONS}, inline="always"'
 ENTRY = f"cache=True, {OPTIONS}"
-GENERATORS = ("codegen.py", "orbits.py", "drivers.py", "flows.py", "system.py", "methods/taylor.py",
+GENERATORS = ("codegen.py", "orbits.py", "flows.py", "system.py", "methods/taylor.py",
               "methods/gauss_legendre.py")
 METHOD_PARTS = {"H3": 0, "H1": 1, "H2": 2}  # a composition's parts: A, then the perturbation's B_1, B_2
 
 
 def _code_digest() -> str:
-    return kernels._code_digest(GENERATORS)
+    return kernels.code_digest(GENERATORS)
 
 
 class _Names:
@@ -297,12 +297,12 @@ def _loaded(name: str, source):
     system's name as well as the digests: a tableau's module imports its system's by that name."""
     with _LOADING:  # the methods of a study run on threads: one import of a module, whichever asks first
         if name not in _LOADED:
-            _LOADED[name] = kernels._load(name, source)
+            _LOADED[name] = kernels.load(name, source)
         return _LOADED[name]
 
 
 def system_module(system: System):
-    name = f"eplab_system_{_slug(system.name)}_{kernels._digest(_code_digest(), system.digest)}"
+    name = f"eplab_system_{_slug(system.name)}_{kernels.digest(_code_digest(), system.digest)}"
     return _loaded(name, lambda: system_source(system))
 
 
@@ -313,18 +313,29 @@ def _slug(name: str) -> str:
 # ---------------------------------------------------------------- Runge-Kutta tableaus
 
 
+def _weighted(weights, q: int) -> str:
+    """sum_i w_i k_i[q] over the non-zero weights, with each rational as its nearest double."""
+    return " + ".join(f"{float(a)!r} * k{j + 1}[{q}]" for j, a in enumerate(weights) if a != 0) or "0.0"
+
+
+def _advanced(weights, q: int) -> str:
+    """y_q + sum_i (h w_i) k_i[q], the latest stage added last: after it is known, one fused
+    multiply-add to go (h w_i is the same for every q and, inside a fixed-step loop, hoisted)."""
+    return " + ".join([f"y{q}", *(f"h * {float(a)!r} * k{j + 1}[{q}]" for j, a in enumerate(weights) if a != 0)])
+
+
 def _stages(method: RungeKutta, size: int, tangent: bool) -> list[str]:
     """k_i = f(y + h sum_j a_ij k_j) over the state (and with the tangent, the vector beside it:
     y{D}.. and Df v, one tuple of 2 D entries, so the state's stages are the step's own)."""
     lines = []
     for i, row in enumerate(method.A, start=1):
-        y = ", ".join(kernels._advanced(row, q) for q in range(size))
+        y = ", ".join(_advanced(row, q) for q in range(size))
         if not tangent:
             lines.append(f"    k{i} = field(({y},), c)")
             continue
         half = size // 2
-        x = ", ".join(kernels._advanced(row, q) for q in range(half))
-        v = ", ".join(kernels._advanced(row, q) for q in range(half, size))
+        x = ", ".join(_advanced(row, q) for q in range(half))
+        v = ", ".join(_advanced(row, q) for q in range(half, size))
         lines += [f"    x{i} = ({x},)", f"    k{i} = field(x{i}, c) + field_tangent(x{i}, ({v},), c)"]
     return lines
 
@@ -332,8 +343,8 @@ def _stages(method: RungeKutta, size: int, tangent: bool) -> list[str]:
 def runge_kutta_kernels(method: RungeKutta, D: int) -> list[str]:
     """A tableau's step kernels: step, or pair and step; tangent_step, and tangent_pair."""
     unpack = f"    {', '.join(f'y{q}' for q in range(D))}{',' * (D == 1)} = s"
-    new = ", ".join(kernels._advanced(method.b, q) for q in range(D))
-    error = ", ".join(f"h * ({kernels._weighted([x - y for x, y in zip(method.b, method.b_hat)], q)})"
+    new = ", ".join(_advanced(method.b, q) for q in range(D))
+    error = ", ".join(f"h * ({_weighted([x - y for x, y in zip(method.b, method.b_hat)], q)})"
                       for q in range(D)) if method.adaptive else ""  # fmt: skip
     functions = []
     stages = _stages(method, D, tangent=False)
@@ -345,8 +356,8 @@ def runge_kutta_kernels(method: RungeKutta, D: int) -> list[str]:
         functions.append(_function("step", "s, h, table, c", [unpack, *stages], f"({new},)", INLINE))
     tangent_unpack = [unpack, f"    {', '.join(f'y{q}' for q in range(D, 2 * D))}{',' * (D == 1)} = v"]
     stages = _stages(method, 2 * D, tangent=True)
-    state = ", ".join(kernels._advanced(method.b, q) for q in range(D))
-    vector = ", ".join(kernels._advanced(method.b, q) for q in range(D, 2 * D))
+    state = ", ".join(_advanced(method.b, q) for q in range(D))
+    vector = ", ".join(_advanced(method.b, q) for q in range(D, 2 * D))
     functions.append(_function("tangent_step", "s, v, h, table, c", [*tangent_unpack, *stages], f"({state},), ({vector},)",
                                OPTIONS if method.adaptive else INLINE, "the tableau on (y, v) with dv/dt = Df v"))  # fmt: skip
     if method.adaptive:
@@ -389,7 +400,7 @@ def method_source(system: System, method) -> str:
 def _own_module(system: System, method):
     system_module(system)  # imported first: the method's module imports it by name
     data = repr(sorted(vars(method).items()))
-    name = f"eplab_{_slug(method.name)}_{_slug(system.name)}_{kernels._digest(_code_digest(), system.digest, data)}"
+    name = f"eplab_{_slug(method.name)}_{_slug(system.name)}_{kernels.digest(_code_digest(), system.digest, data)}"
     return _loaded(name, lambda: method_source(system, method))
 
 

@@ -20,16 +20,18 @@ import numba
 import numpy as np
 
 from eplab import codegen, orbits
-from eplab.drivers import NONFINITE, RUNNING, STEP_UNDERFLOW
 from eplab.errors import EplabError
 from eplab.methods.base import Composition
 from eplab.methods.processed import Processed
+from eplab.orbits import NONFINITE, RUNNING, STEP_UNDERFLOW
 from eplab.system import System
 
 FIXED_CHUNK = 1 << 19  # orbit-steps per call: tens of milliseconds
 ADAPTIVE_CHUNKS = 100  # the first chunk's share of an adaptive run; one quicker than CHUNK_S doubles the next
 CHUNK_S = 0.02
 STATUS = {RUNNING: "complete", NONFINITE: "nonfinite", STEP_UNDERFLOW: "step_underflow"}
+WATCHES = {"none": orbits.UNWATCHED, "energy": orbits.ENERGY, "mode": orbits.MODE}  # what a run watches every step
+PATIENCE = 100_000  # steps without a crossing after which an orbit counts as no longer returning
 Progress = Callable[[float], None]
 
 
@@ -44,10 +46,6 @@ class Ensemble:
     crossings: np.ndarray  # (n, capacity) crossing rows, orbit[i]["crossings"] of them kept
     envelope: np.ndarray  # (n, bins, 2): min and max of H - H(0) per time bin; NaN where not reached
     tail: np.ndarray  # (n, rows, 2 d + 2): t, state, H - H(0) at every step of the tail, orbit[i]["tail"] of them
-
-    def max_energy_error(self, i: int) -> float:
-        reached = self.envelope[i][np.isfinite(self.envelope[i])]
-        return float(np.max(np.abs(reached))) if reached.size else float("nan")
 
     def status(self, i: int, t_end: float) -> str:
         status = STATUS[int(self.orbit[i]["status"])]
@@ -119,14 +117,25 @@ class Engine:
             self._series[order] = codegen.method_module(self.system, dataclasses.replace(self.method, series_order=order))
         return self._series[order], order
 
+    def step(self, x, h: float) -> np.ndarray:
+        """One step of size h (negative h steps backwards) from the state x."""
+        s = tuple(float(v) for v in np.asarray(x, dtype=float).reshape(self.system.dimension))
+        return np.array(self.module.step(s, float(h), self._table(self.flows, h), self.c))
+
     def _table(self, flows, h: float) -> np.ndarray:
         table = np.zeros(len(flows), dtype=orbits.table_row(self.system.degrees))
         if len(flows):
             self.module.flow_table(table, flows, h, self.c)
         return table
 
-    def _fixed(self, h: float, watch: bool) -> orbits.Fixed:
-        return orbits.Fixed(self.flows, self._table(self.flows, h), self._table(self.post, h), float(h), self.c, watch)
+    def _fixed(self, h: float, watch: str) -> orbits.Fixed:
+        return orbits.Fixed(self.flows, self._table(self.flows, h), self._table(self.post, h), float(h), self.c,
+                            WATCHES[watch], self._omega(watch))  # fmt: skip
+
+    def _omega(self, watch: str) -> float:
+        """The angular frequency of q[0]'s oscillation in the rotation part of H, for the watch
+        "mode"; 0 for any other watch."""
+        return self.system.mode[0] if watch == "mode" else 0.0
 
     def _processed(self, X, h: float, inverse: bool) -> None:
         """A processed method's states, in place: into the kernel's variables by P, or back by P^-1."""
@@ -134,20 +143,22 @@ class Engine:
             flows = self.post if inverse else codegen.flow_rows(self.system, self.method, self.method.processor)
             self.module.flowed(X, self._table(flows, h), float(h), self.c)
 
-    def _adaptive(self, t_end: float, rtol: float, atol: float, watch: bool, h_max: float = np.inf) -> orbits.Adaptive:
+    def _adaptive(self, t_end: float, rtol: float, atol: float, watch: str, h_max: float = np.inf) -> orbits.Adaptive:
         control = orbits.Control(rtol=float(rtol), atol=float(atol), h_min=1e-12 * t_end, h_max=float(h_max),
                                  safety=0.9, factor_min=0.2, factor_max=5.0,
                                  exponent=1.0 / (self.method.order + 1))  # fmt: skip
         table = np.zeros(0, dtype=orbits.table_row(self.system.degrees))
-        return orbits.Adaptive(self.flows, table, self.c, control, watch)
+        return orbits.Adaptive(self.flows, table, self.c, control, WATCHES[watch], self._omega(watch))
 
     def _buffers(self, X0, sample_t=(), crossings: int = 0, h0: float = 0.01, t_end: float = 1.0,
-                 bins: int = 1, tail: tuple[float, int] = (np.inf, 0)) -> orbits.Buffers:  # fmt: skip
+                 bins: int = 1, tail: tuple[float, int] = (np.inf, 0), watch: str = "none") -> orbits.Buffers:  # fmt: skip
         X = np.array(X0, dtype=float).reshape(-1, self.system.dimension)
         n = X.shape[0]
         record = np.zeros(n, dtype=orbits.ORBIT)
         record["h"], record["h_min"], record["failed_at"] = h0, np.inf, np.nan
         record["h0"], record["bin_width"], record["tail_from"] = self.energy(X), t_end / bins, tail[0]
+        if watch == "mode":
+            record["mode_cos"], record["mode_sin"] = X[:, 0], self.system.mode[1] * X[:, self.system.degrees]
         sample_t = np.asarray(sample_t, dtype=float)
         sampled = np.full((n, sample_t.size, self.system.dimension), np.nan)
         rows = np.zeros((n, crossings), dtype=orbits.crossing_row(self.system.dimension))
@@ -156,17 +167,21 @@ class Engine:
 
     def integrate(self, X0, t_end: float, *, dt: float | None = None, rtol: float = 1e-12, atol: float = 1e-12,
                   h0: float = 0.01, h_max: float = np.inf, times=(), crossings: int = 0, bins: int = 1,
-                  watch: bool = True, tail: tuple[float, int] = (np.inf, 0), progress: Progress | None = None,
+                  watch: str = "energy", tail: tuple[float, int] = (np.inf, 0), progress: Progress | None = None,
                   stop: threading.Event | None = None) -> Ensemble:  # fmt: skip
         """Every row of X0 from t = 0 to t_end: at the fixed step dt, or an embedded pair under
         rtol and atol (first step h0, at most h_max); the states at `times` (sorted, within
-        [0, t_end]); with room for `crossings` crossings of the section per orbit. With `watch`,
-        H - H(0) at every step, folded into `bins` min/max bins over [0, t_end], and with
-        tail = (from, rows) every step's row from that time on, up to that many rows."""
+        [0, t_end]); with room for `crossings` crossings of the section per orbit. At every
+        step the watched value (`watch`: "energy", H - H(0); "mode", q[0] against its linear
+        oscillation, the error on a normal mode; or "none") is folded into `bins` min/max bins
+        over [0, t_end], and with tail = (from, rows) every step's row from that time on is
+        kept, up to that many rows."""
+        if watch not in WATCHES:
+            raise EplabError(f"watch = {watch!r} must be one of {', '.join(WATCHES)}")
         if crossings and isinstance(self.method, Processed):
             raise EplabError(f"{self.method.name} is a processed method: it finds no section crossings (take its "
                              "kernel's peers, such as aba864 or yoshida8)")  # fmt: skip
-        buf = self._buffers(X0, times, crossings, h0, t_end, bins, tail)
+        buf = self._buffers(X0, times, crossings, h0, t_end, bins, tail, watch)
         report = progress or (lambda fraction: None)
         running = lambda: bool(np.any(buf.orbit["status"] == RUNNING))
         if self.method.adaptive:
@@ -208,44 +223,52 @@ class Engine:
         envelope = np.where(np.isfinite(buf.envelope), buf.envelope, np.nan)
         return Ensemble(buf.X, buf.orbit, buf.sample_t, buf.sampled, buf.crossings, envelope, buf.tail)
 
-    def returns(self, X, n_returns: int, dt: float) -> Ensemble:
+    def returns(self, X, n_returns: int, dt: float, stride: int = 1, patience: int = PATIENCE) -> Ensemble:
         """Fixed steps of dt from the states X until each has crossed the section n_returns
-        times, or it stops returning (a hundred thousand steps without a crossing)."""
+        times (orbit["returns"]), every stride-th crossing kept, or it stops returning
+        (`patience` steps without a crossing) or leaves finite values."""
         if isinstance(self.method, Processed):
             raise EplabError(f"{self.method.name} is a processed method: it finds no section crossings")
-        buf = self._buffers(X, crossings=n_returns)
-        on_cores(self.module.run_returns, len(buf.X), n_returns, 100_000, self._fixed(dt, False), buf)
+        buf = self._buffers(X, crossings=n_returns // stride)
+        on_cores(self.module.run_returns, len(buf.X), n_returns, stride, patience, self._fixed(dt, "none"), buf)
         return self._ensemble(buf)
 
     def tangents(self, X, V, t_end: float, *, dt: float | None = None, rtol: float = 1e-12, atol: float = 1e-12,
-                 progress: Progress | None = None, stop: threading.Event | None = None):  # fmt: skip
+                 progress: Progress | None = None, stop: threading.Event | None = None, resume=None):  # fmt: skip
         """Orbits and their unit tangent vectors V to t_end: the growth records (GROWTH) of
-        the vectors, renormalised every step, with the ORBIT records and the final states."""
-        buf = self._buffers(X)
-        tangents = orbits.Tangents(np.array(V, dtype=float).reshape(buf.X.shape), np.zeros(len(buf.X), orbits.GROWTH))
+        the vectors, renormalised every step, with the ORBIT records and the final states.
+        resume: the (buffers, tangents) of an earlier call, continued from where they are (X and
+        V are then not read). Returns the buffers, the tangents and the times reached."""
+        if resume is None:
+            buf = self._buffers(X)
+            tangents = orbits.Tangents(np.array(V, dtype=float).reshape(buf.X.shape), np.zeros(len(buf.X), orbits.GROWTH))
+        else:
+            buf, tangents = resume
+        reached = lambda: buf.orbit["t"].copy() if self.method.adaptive else buf.orbit["accepted"] * dt
+        t0 = float(reached().min(initial=0.0))
+        if not t_end > t0:
+            raise EplabError(f"t_end = {t_end:g} must lie beyond the time the orbits reached, {t0:g}")
+        n_end = None if self.method.adaptive else check_fixed(t_end, dt)
         report = progress or (lambda fraction: None)
-        chunks = int(np.clip(math.ceil(len(buf.X) * t_end / (dt or 0.01) / FIXED_CHUNK), 1, 1000))
+        chunks = int(np.clip(math.ceil(len(buf.X) * (t_end - t0) / (dt or 0.01) / FIXED_CHUNK), 1, 1000))
         for k in range(1, chunks + 1):
             if stop and stop.is_set():
                 break
+            t_stop = t_end if k == chunks else t0 + (t_end - t0) * k / chunks
             if self.method.adaptive:
-                run = self._adaptive(t_end, rtol, atol, False)
+                run = self._adaptive(t_end, rtol, atol, "none")
                 if self.self_stepping:
                     module, order = self.series(rtol)
-                    on_cores(module.run_taylor_tangents, len(buf.X), t_end * k / chunks, t_end, order, run, buf,
-                             tangents)  # fmt: skip
+                    on_cores(module.run_taylor_tangents, len(buf.X), t_stop, t_end, order, run, buf, tangents)
                 else:
-                    on_cores(self.module.run_adaptive_tangents, len(buf.X), t_end * k / chunks, t_end, run, buf,
-                             tangents)  # fmt: skip
-                reached = buf.orbit["t"]
+                    on_cores(self.module.run_adaptive_tangents, len(buf.X), t_stop, t_end, run, buf, tangents)
             else:
-                n1 = round(t_end / dt * k / chunks)
-                on_cores(self.module.run_tangents, len(buf.X), n1, self._fixed(dt, False), buf, tangents)
-                reached = buf.orbit["accepted"] * dt
-            report(k / chunks)
+                n1 = n_end if k == chunks else round(t_stop / dt)
+                on_cores(self.module.run_tangents, len(buf.X), n1, self._fixed(dt, "none"), buf, tangents)
+            report((float(reached().min()) - t0) / (t_end - t0))
         if not self.method.adaptive:
             buf.orbit["t"] = buf.orbit["accepted"] * dt
-        return buf, tangents, reached
+        return buf, tangents, reached()
 
 
 def check_fixed(t_end: float, dt: float) -> int:

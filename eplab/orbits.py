@@ -17,15 +17,16 @@ parameters' values, then the constants derived from them):
 
 The drivers below take the kernels they call first, then a few typed records:
 
-- Fixed (flows, table, post, h, c, watch) or Adaptive (c, control, watch): a run's constants,
-  post the flow table the states pass through as they are read (empty but for a processed
-  method);
+- Fixed (flows, table, post, h, c, watch, omega) or Adaptive (flows, table, c, control, watch,
+  omega): a run's constants, post the flow table the states pass through as they are read
+  (empty but for a processed method), watch what each step folds into the envelope (UNWATCHED,
+  ENERGY or MODE; omega the mode's angular frequency);
 - Buffers (X, orbit, sample_t, sampled, crossings, envelope, tail): the orbits' states, one
   ORBIT record per orbit (status, clock and counters by name), the requested output times and
   states, the crossings of the section as crossing rows (t, state), the min/max envelope of
-  H - H(0) in time bins (orbits, bins, 2), and the tail: every step's (t, state, H - H(0))
-  from tail_from on;
-- Tangents (V, growth): tangent vectors and their growth (eplab.drivers.GROWTH).
+  the watched value in time bins (orbits, bins, 2), and the tail: every step's (t, state,
+  value) from tail_from on;
+- Tangents (V, growth): tangent vectors and their growth (GROWTH).
 
 The entry table ENTRIES says which kernels each entry point binds; eplab.codegen writes one
 function per entry into a system's module, so the binding is declared, and readable there.
@@ -39,31 +40,26 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from eplab.drivers import (
-    GROWTH,
-    NONFINITE,
-    RUNNING,
-    Control,
-    accepted,
-    error_norm,
-    finite,
-    folded,
-    grown,
-    hermite,
-    rejected,
-    trial,
-)
 from eplab.flows import INLINE
 
-__all__ = ["GROWTH", "Control"]
-
+# an orbit's status
+RUNNING, NONFINITE, STEP_UNDERFLOW = 0, 1, 2
+# a tangent vector's growth, folded in step by step (see folded)
+GROWTH = np.dtype([(name, np.float64) for name in ("log_growth", "weighted", "megno_sum", "fli")])
+# an embedded pair's step-size controller
+Control = namedtuple("Control", "rtol atol h_min h_max safety factor_min factor_max exponent")
 ORBIT = np.dtype([
     ("status", np.int64), ("accepted", np.int64), ("rejected", np.int64), ("samples", np.int64),
-    ("crossings", np.int64), ("tail", np.int64),  # counters
+    ("crossings", np.int64), ("returns", np.int64), ("tail", np.int64),  # counters
     ("t", np.float64), ("compensation", np.float64), ("h", np.float64),  # an adaptive orbit's clock
     ("h_min", np.float64), ("h_max", np.float64), ("failed_at", np.float64),
-    ("h0", np.float64), ("bin_width", np.float64), ("tail_from", np.float64),  # the energy watch
+    ("h0", np.float64), ("bin_width", np.float64), ("tail_from", np.float64),  # the watch
+    ("mode_cos", np.float64), ("mode_sin", np.float64),  # q[0]'s linear oscillation, for MODE
 ])  # fmt: skip
+# what a run watches at every step (Fixed.watch, Adaptive.watch): nothing, H - H(0), or q[0]
+# against its degree of freedom's linear oscillation mode_cos cos(omega t) + mode_sin sin(omega t)
+# (the error on a normal mode, where that oscillation is the exact solution)
+UNWATCHED, ENERGY, MODE = 0, 1, 2
 # |g| at which a crossing counts as located on a method's own partial steps (each a step of the
 # method: 1e-13 is far inside any method's error); on a Taylor series, which costs a sum to
 # evaluate, the search goes on to round-off
@@ -84,10 +80,98 @@ def crossing_row(dimension: int) -> np.dtype:
     return np.dtype([("t", np.float64), ("state", np.float64, (dimension,))])
 
 
-Fixed = namedtuple("Fixed", "flows table post h c watch")
-Adaptive = namedtuple("Adaptive", "flows table c control watch")
+Fixed = namedtuple("Fixed", "flows table post h c watch omega")
+Adaptive = namedtuple("Adaptive", "flows table c control watch omega")
 Buffers = namedtuple("Buffers", "X orbit sample_t sampled crossings envelope tail")
 Tangents = namedtuple("Tangents", "V growth")
+
+
+@njit(inline="always")
+def finite(s):
+    """Whether every entry of a state tuple is finite: one test of their sum."""
+    total = 0.0
+    for x in s:
+        total += x
+    return math.isfinite(total)
+
+
+@njit(inline="always")
+def hermite(z0, m0, z1, m1, u):
+    """The cubic through (0, z0) and (1, z1) with slopes m0, m1, and its slope, at u."""
+    p = z0 * (2 * u**3 - 3 * u**2 + 1) + m0 * (u**3 - 2 * u**2 + u) + z1 * (3 * u**2 - 2 * u**3) + m1 * (u**3 - u**2)
+    dp = (z1 - z0) * (6 * u - 6 * u**2) + m0 * (3 * u**2 - 4 * u + 1) + m1 * (3 * u**2 - 2 * u)
+    return p, dp
+
+
+# ---------------------------------------------------------------- an embedded pair's step control
+
+
+@njit(inline="always")
+def trial(control, h, t, target):
+    """The step to try from t: the controller's, or the one that lands on target if it would
+    reach it; and whether it lands."""
+    h_try = min(h, control.h_max)
+    landing = t + h_try >= target - 1e-12 * abs(target)
+    return (target - t if landing else h_try), landing
+
+
+@njit(inline="always")
+def error_norm(control, s, new, err):
+    """The largest error component over its tolerance atol + rtol |y|."""
+    norm = 0.0
+    for q in range(len(s)):
+        e = abs(err[q]) / (control.atol + control.rtol * max(abs(s[q]), abs(new[q])))
+        if not e <= norm:  # a NaN too: max() would drop it and call the step exact
+            norm = e
+    return norm
+
+
+@njit(inline="always")
+def rejected(control, norm, new, h_try, t, record):
+    """The next step after a rejected one (the status set when it falls below h_min)."""
+    record.rejected += 1
+    factor = control.factor_min  # a step that left finite values shrinks the most
+    if math.isfinite(norm) and finite(new):
+        factor = max(factor, control.safety * norm ** (-control.exponent))
+    h = h_try * factor
+    if h < control.h_min:
+        record.status = STEP_UNDERFLOW if finite(new) else NONFINITE
+        record.failed_at = t
+    return h
+
+
+@njit(inline="always")
+def accepted(t, comp, h_try, target, landing, record):
+    """Time after an accepted step: a compensated sum, or the target it landed on."""
+    if landing:
+        t, comp = target, 0.0
+    else:
+        y = h_try - comp
+        tn = t + y
+        comp = (tn - t) - y
+        t = tn
+        if record.accepted > 0:  # the first step is the starting guess, not the controller's
+            record.h_min = min(record.h_min, h_try)
+            record.h_max = max(record.h_max, h_try)
+    record.accepted += 1
+    return t, comp
+
+
+@njit(inline="always")
+def grown(control, norm):
+    return control.factor_max if norm == 0.0 else min(control.factor_max, control.safety * norm ** (-control.exponent))
+
+
+@njit(inline="always")
+def folded(L, S, M, F, n2, t, h):
+    """A tangent vector's growth after a step of h to time t, over which |v|^2 grew by n2:
+    L = ln |v| / |v_0| (log_growth), S = sum_k t_k (L_k - L_(k-1)) (weighted), the integral of
+    MEGNO's Y = 2 S / t over the steps (megno_sum), max_k L_k (fli)."""
+    step = 0.5 * math.log(n2)
+    L += step
+    S += t * step
+    M += 2.0 * S / t * h
+    return L, S, M, max(F, L)
 
 
 @njit(inline="always")
@@ -103,10 +187,14 @@ def store_column(W, i, s):
 
 
 @njit(**INLINE)
-def watched(energy, t, s, c, record, envelope, tail):
-    """Fold H(s) - H(0) at time t into the orbit's min/max envelope; from record.tail_from on,
-    keep the row (t, state, H - H(0)) in its tail while there is room."""
-    v = energy(s, c) - record.h0
+def watched(energy, t, s, run, record, envelope, tail):
+    """Fold the watched value at time t (run.watch: H(s) - H(0), or q[0] against its linear
+    oscillation) into the orbit's min/max envelope; from record.tail_from on, keep the row
+    (t, state, value) in its tail while there is room."""
+    if run.watch == ENERGY:
+        v = energy(s, run.c) - record.h0
+    else:
+        v = s[0] - (math.cos(run.omega * t) * record.mode_cos + math.sin(run.omega * t) * record.mode_sin)
     b = min(int(t / record.bin_width), envelope.shape[0] - 1)
     envelope[b, 0] = min(envelope[b, 0], v)
     envelope[b, 1] = max(envelope[b, 1], v)
@@ -185,18 +273,25 @@ def may_cross(surface, s, new, c):
     return g0 < 0.0 and (g1 >= 0.0 or (r0 > 0.0 and r1 < 0.0))
 
 
+@njit(inline="always")
+def keep(rows, record, t, y):
+    """The crossing (t, y) as the orbit's next crossing row, while there is room."""
+    n = record.crossings
+    if n < rows.shape[0]:
+        rows[n].t = t
+        for k in range(len(y)):
+            rows[n].state[k] = y[k]
+        record.crossings = n + 1
+
+
 @njit(**INLINE)
 def kept(step, fill_table, surface, t, s, new, h, run, scratch, rows, record, tolerance=STEP_TOLERANCE):
     """Keep the upward crossing of the step from s (at time t) to new, if there is one and room."""
     if not may_cross(surface, s, new, run.c):
         return
     tau, y = crossing(step, fill_table, surface, s, new, h, run, scratch, tolerance)
-    n = record.crossings
-    if tau >= 0.0 and n < rows.shape[0]:
-        rows[n].t = t + tau
-        for k in range(len(y)):
-            rows[n].state[k] = y[k]
-        record.crossings = n + 1
+    if tau >= 0.0:
+        keep(rows, record, t + tau, y)
 
 
 # ---------------------------------------------------------------- orbits
@@ -231,8 +326,8 @@ def fixed_orbit(step, output, fill_table, energy, surface, load, i, n1, run, buf
             kept(step, fill_table, surface, t, s, new, h, run, scratch, rows, record)
         s = new
         record.accepted = n + 1
-        if run.watch:
-            watched(energy, (n + 1) * h, output(s, h, run.post, run.c), run.c, record, buf.envelope[i], buf.tail[i])
+        if run.watch != UNWATCHED:
+            watched(energy, (n + 1) * h, output(s, h, run.post, run.c), run, record, buf.envelope[i], buf.tail[i])
     store(buf.X, i, s)
     record.samples = k
 
@@ -273,8 +368,8 @@ def block_orbits(step_block, step, output, fill_table, energy, surface, load, co
                 continue
             if sectioning:
                 kept(step, fill_table, surface, n * h, s, new, h, run, scratch, buf.crossings[o], record)
-            if run.watch:
-                watched(energy, (n + 1) * h, output(new, h, run.post, run.c), run.c, record, buf.envelope[o], buf.tail[o])
+            if run.watch != UNWATCHED:
+                watched(energy, (n + 1) * h, output(new, h, run.post, run.c), run, record, buf.envelope[o], buf.tail[o])
             store_column(before, i, new)
         steps = n + 1
     for i in range(m):
@@ -316,18 +411,18 @@ def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_e
         new, err = pair(s, h_try, run.c)
         norm = error_norm(control, s, new, err)
         if not (norm <= 1.0 and finite(new)):
-            h = rejected(control, norm, new, h_try, t, record, record)
+            h = rejected(control, norm, new, h_try, t, record)
             if record.status != RUNNING:
                 break
             continue
         if rows.shape[0] > 0:
             kept(step, fill_table, surface, t, s, new, h_try, run, scratch, rows, record)
-        t, comp = accepted(t, comp, h_try, target, landing, record, record)
+        t, comp = accepted(t, comp, h_try, target, landing, record)
         s = new
         if landing:
             landed(buf, i, record, t, s)
-        if run.watch:
-            watched(energy, t, s, run.c, record, buf.envelope[i], buf.tail[i])
+        if run.watch != UNWATCHED:
+            watched(energy, t, s, run, record, buf.envelope[i], buf.tail[i])
         if not landing:
             h = h_try * grown(control, norm)
         if t >= t_end:
@@ -337,23 +432,29 @@ def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_e
 
 
 @njit(**INLINE)
-def returns_orbit(step, fill_table, surface, load, i, n_returns, patience, run, buf):
-    """Fixed steps of orbit i until its n_returns-th upward crossing (kept in buf.crossings[i]),
-    or until `patience` steps pass without one, or it leaves finite values. The orbit goes on
-    from where it is: a later call continues the same trajectory."""
+def returns_orbit(step, fill_table, surface, load, i, n_returns, stride, patience, run, buf):
+    """Fixed steps of orbit i until its n_returns-th upward crossing (record.returns counts
+    them), every stride-th of them kept in buf.crossings[i]; or until `patience` steps pass
+    without one, or it leaves finite values. The orbit goes on from where it is: a later call
+    continues the same trajectory, never restarted at a section point."""
     record, rows = buf.orbit[i], buf.crossings[i]
     scratch = np.empty_like(run.table)
     s = load(buf.X, i)
     quiet = 0
     h = run.h
-    while record.crossings < n_returns and quiet < patience:
+    while record.returns < n_returns and quiet < patience:
         new = step(s, h, run.table, run.c)
         if not finite(new):
             record.status = NONFINITE
             break
-        before = record.crossings
-        kept(step, fill_table, surface, record.accepted * h, s, new, h, run, scratch, rows, record)
-        quiet = 0 if record.crossings > before else quiet + 1
+        quiet += 1
+        if may_cross(surface, s, new, run.c):
+            tau, y = crossing(step, fill_table, surface, s, new, h, run, scratch, STEP_TOLERANCE)
+            if tau >= 0.0:
+                quiet = 0
+                record.returns += 1
+                if record.returns % stride == 0:
+                    keep(rows, record, record.accepted * h + tau, y)
         s = new
         record.accepted += 1
     store(buf.X, i, s)
@@ -376,7 +477,7 @@ def renormalised(V, i, w) -> float:
 @njit(**INLINE)
 def tangent_orbit(tangent_step, load, i, n1, run, buf, tangents):
     """Orbit i and its tangent vector at fixed steps to n1, the vector renormalised each step
-    and its growth folded in (eplab.drivers.folded: MEGNO, FLI, Lyapunov)."""
+    and its growth folded in (folded: MEGNO, FLI, Lyapunov)."""
     record, g = buf.orbit[i], tangents.growth[i]
     s, v = load(buf.X, i), load(tangents.V, i)
     L, S, M, F = g.log_growth, g.weighted, g.megno_sum, g.fli
@@ -406,11 +507,11 @@ def adaptive_tangent_orbit(tangent_pair, load, i, t_stop, t_end, run, buf, tange
         new, w, err = tangent_pair(s, v, h_try, run.c)
         norm = error_norm(control, s, new, err)
         if not (norm <= 1.0 and finite(new)):
-            h = rejected(control, norm, new, h_try, t, record, record)
+            h = rejected(control, norm, new, h_try, t, record)
             if record.status != RUNNING:
                 break
             continue
-        t, comp = accepted(t, comp, h_try, t_end, landing, record, record)
+        t, comp = accepted(t, comp, h_try, t_end, landing, record)
         n2 = renormalised(tangents.V, i, w)
         s, v = new, load(tangents.V, i)
         L, S, M, F = folded(L, S, M, F, n2, t, h_try)
@@ -443,10 +544,10 @@ def run_adaptive(pair, step, fill_table, energy, surface, load, lo, hi, t_stop, 
 
 
 @njit(**INLINE)
-def run_returns(step, fill_table, surface, load, lo, hi, n_returns, patience, run, buf):
+def run_returns(step, fill_table, surface, load, lo, hi, n_returns, stride, patience, run, buf):
     for i in range(lo, hi):
         if buf.orbit[i].status == RUNNING:
-            returns_orbit(step, fill_table, surface, load, i, n_returns, patience, run, buf)
+            returns_orbit(step, fill_table, surface, load, i, n_returns, stride, patience, run, buf)
 
 
 @njit(**INLINE)
@@ -485,12 +586,12 @@ def taylor_orbit(taylor, dense, fill_table, energy, surface, load, rows_n, i, t_
             break
         if rows.shape[0] > 0:
             kept(dense, fill_table, surface, t, s, new, h_try, run, W, rows, record, 0.0)  # on the series: to round-off
-        t, comp = accepted(t, comp, h_try, target, landing, record, record)
+        t, comp = accepted(t, comp, h_try, target, landing, record)
         s = new
         if landing:
             landed(buf, i, record, t, s)
-        if run.watch:
-            watched(energy, t, s, run.c, record, buf.envelope[i], buf.tail[i])
+        if run.watch != UNWATCHED:
+            watched(energy, t, s, run, record, buf.envelope[i], buf.tail[i])
         if t >= t_end:
             break
     store(buf.X, i, s)
@@ -513,7 +614,7 @@ def taylor_tangent_orbit(tangent_taylor, dense_tangent, load, rows_n, i, t_stop,
             record.status = NONFINITE
             record.failed_at = t
             break
-        t, comp = accepted(t, comp, h_try, t_end, landing, record, record)
+        t, comp = accepted(t, comp, h_try, t_end, landing, record)
         n2 = renormalised(tangents.V, i, w)
         s, v = new, load(tangents.V, i)
         L, S, M, F = folded(L, S, M, F, n2, t, h_try)
@@ -582,9 +683,9 @@ def taylor_lanes(taylor_block, dense, fill_table, energy, surface, load, column,
                 continue
             if sectioning:
                 kept(dense, fill_table, surface, t[i], s, new, h[i], run, W[:, :, i], buf.crossings[o], record, 0.0)
-            t[i], comp[i] = accepted(t[i], comp[i], h[i], t_end, landing[i], record, record)
-            if run.watch:
-                watched(energy, t[i], new, run.c, record, buf.envelope[o], buf.tail[o])
+            t[i], comp[i] = accepted(t[i], comp[i], h[i], t_end, landing[i], record)
+            if run.watch != UNWATCHED:
+                watched(energy, t[i], new, run, record, buf.envelope[o], buf.tail[o])
             store_column(before, i, new)
     for i in range(m):
         if buf.orbit[lo + i].status == RUNNING:
@@ -651,7 +752,7 @@ ENTRIES = (
           "lo, hi, n1, run, buf"),
     Entry("run_adaptive", run_adaptive, ("pair", "step", "fill_table", "energy", "surface", "load"),
           "lo, hi, t_stop, t_end, run, buf"),
-    Entry("run_returns", run_returns, ("step", "fill_table", "surface", "load"), "lo, hi, n_returns, patience, run, buf"),
+    Entry("run_returns", run_returns, ("step", "fill_table", "surface", "load"), "lo, hi, n_returns, stride, patience, run, buf"),
     Entry("run_tangents", run_tangents, ("tangent_step", "load"), "lo, hi, n1, run, buf, tangents"),
     Entry("run_adaptive_tangents", run_adaptive_tangents, ("tangent_pair", "load"), "lo, hi, t_stop, t_end, run, buf, tangents"),
     Entry("run_taylor", run_taylor, ("taylor", "dense", "fill_table", "energy", "surface", "load", "TAYLOR_ROWS"),

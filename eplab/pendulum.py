@@ -1,7 +1,8 @@
-"""The elastic pendulum at one resonance and one eps: the numbers the compiled kernels run on.
+"""The elastic pendulum at one resonance and one eps, and the system it runs on.
 
 The Hamiltonian itself, its expansion and its splitting are derived symbolically in
-eplab.hamiltonian; eplab.kernels turns them into compiled code, which Model loads.
+eplab.hamiltonian; Model.system gives it to the engine of systems (eplab.system, eplab.engine)
+as any Hamiltonian is given, its parameters eps, w_z and w_phi staying symbols there.
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ import numpy as np
 
 from eplab.arguments import shown
 from eplab.errors import EplabError
-from eplab.kernels import describe, model_module
 
 MODELS = ("truncated", "full")
 
@@ -105,38 +105,29 @@ class Model:
 
     @property
     def structure(self) -> int | str:
-        """What the compiled kernels depend on: the truncation degree, or "full"."""
+        """What the compiled code depends on: the truncation degree, or "full"."""
         return "full" if self.full else self.degree
 
     @cached_property
     def system(self):
-        """This model as a system of eplab.model: the same Hamiltonian (truncated, or the full
-        one in closed form), state and section, on the engine of systems; the methods the
-        pendulum's own kernels do not take (Taylor's, Gauss-Legendre) run on it."""
+        """This model as a system of eplab.model, which every method runs on: its Hamiltonian
+        (truncated, or the full one in closed form), the state (Z, Phi, P_z, P_phi) and the
+        section Z = 0 upward. The splitting it derives is the paper's: the rotations of H^3 = H2,
+        the kick of H^1 and the shear g(Z) P_phi^2 of H^2."""
         from eplab import hamiltonian as ham
         from eplab.system import System
 
         H = ham.full_splitting().total if self.full else ham.truncated_hamiltonian(self.degree)
         wz, wp = map(float, self.frequencies)
         parameters = ((ham.eps, float(self.eps)), (ham.w_phi, wp), (ham.w_z, wz))  # by name, as eplab.model orders them
-        return System(f"elastic-pendulum-{describe(self.structure)}", H, ham.STATE[:2], ham.STATE[2:], parameters)
-
-    @cached_property
-    def kernels(self):
-        """The compiled module of this model's structure: H, its field and flows (eplab.kernels)."""
-        return model_module(self.structure)
-
-    @cached_property
-    def coefficients(self) -> tuple[float, ...]:
-        """The kernels' coefficient vector c at this (w_z, w_phi, eps): a tuple, held in
-        registers by the compiled code and never aliased."""
-        wz, wp = self.frequencies
-        return self.kernels.coefficients(float(wz), float(wp), float(self.eps))
+        name = "elastic-pendulum-full" if self.full else f"elastic-pendulum-degree-{self.degree}"
+        return System(name, H, ham.STATE[:2], ham.STATE[2:], parameters)
 
     def energy(self, states: np.ndarray) -> np.ndarray:
         """Compiled H at each row of an (n, 4) array of states."""
-        states = np.ascontiguousarray(states, dtype=float).reshape(-1, 4)
-        return self.kernels.energy_rows(states, self.coefficients)
+        from eplab import engine
+
+        return engine.energy(self.system, states)
 
     def h2(self, state) -> float:
         wz, wp = self.frequencies

@@ -113,6 +113,10 @@ class System:
         if self.splitting_kind not in SPLITTINGS:
             raise ArgumentValueError(f"splitting = {shown(self.splitting_kind)} must be one of {', '.join(SPLITTINGS)}")
 
+    def __reduce__(self):  # pickled (to a compiling process, a dask worker) without its derived, cached parts
+        return System, (self.name, self.hamiltonian, self.q, self.p, self.parameters, self.section, self.direction,
+                        self.splitting_kind)  # fmt: skip
+
     # ------------------------------------------------------------ the state and its field
 
     @property
@@ -270,6 +274,17 @@ class System:
             a, b = A.coeff(q, 2), A.coeff(p, 2)
             out.append((k, sp.simplify(2 * sp.sqrt(a * b)), sp.simplify(sp.sqrt(b / a))))
         return out
+
+    @cached_property
+    def mode(self) -> tuple[float, float]:
+        """(omega, r) of q[0]'s degree of freedom in the rotation part a q0^2 + b p0^2, at the
+        parameters' values: on its own, q0(t) = q0(0) cos(omega t) + r p0(0) sin(omega t). The
+        exact solution on a normal mode along which H is its quadratic part (the watch "mode")."""
+        if self.splitting.a.kind != ROTATION:
+            raise EplabError(f"the system {self.name} has no oscillators in its quadratic part: no mode to watch")
+        _, omega, r = self.rotations()[0]
+        values = dict(self.parameters)
+        return float(omega.subs(values)), float(r.subs(values))
 
     # ------------------------------------------------------------ symmetries
 

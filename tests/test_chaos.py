@@ -16,12 +16,11 @@ import pytest
 from helpers import eplab, signatures
 from rerun.chunk import RrdReader
 
-from eplab import api, recipes, review
+from eplab import api, codegen, recipes, review
 from eplab.analysis.chaos import TangentRun, indicators, layer_across, tangent_directions, tangent_map
 from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap
 from eplab.integration import Probe, integrate, integrate_ensemble, step
-from eplab.kernels import method_module
 from eplab.methods import METHODS, get_method
 from eplab.methods.base import Composition, RungeKutta, strang_flows, tableau_rows
 from eplab.pendulum import Model, Resonance
@@ -71,7 +70,7 @@ def test_an_embedded_pairs_tangent_takes_the_states_steps(model41):
     J = (run.V * np.exp(run.growth["log_growth"])[:, None]).T
     plain = integrate(model41, METHODS["rk78"], x, 10.0, rtol=1e-13, atol=1e-13, probe=Probe("none", bins=1, tail=0.0))
     np.testing.assert_array_equal(run.X[0], plain.state)
-    assert run.counters["accepted"][0] == plain.steps
+    assert run.orbit["accepted"][0] == plain.steps
     _, fixed = tangent_map(model41, METHODS["rk78"], x, 0.01, 1000)
     assert np.max(np.abs(J - fixed)) < 1e-9 * np.max(np.abs(J))
 
@@ -228,7 +227,7 @@ def test_a_chaos_map_runs_only_what_it_compiled_before_it_started():
     the map's own clock, in silence): after that, no driver gains a signature while it runs."""
     params = recipes.resolve(recipes.load("chaos-map"), {"grid": [4, 4], "t_end": 10.0, "methods": ["si", "rk78"]})
     model = model_of(params)
-    modules = [method_module(model.structure, get_method(m)) for m in params["methods"]]
+    modules = [codegen.method_module(model.system, get_method(m)) for m in params["methods"]]
     compile_drivers(map_jobs(model, [get_method(m) for m in params["methods"]], params))
     before = signatures(*modules)
     result = chaos_map.run(params)

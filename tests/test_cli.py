@@ -158,7 +158,7 @@ def test_the_wheel_ships_the_recipes_and_the_driver_source(tmp_path):
     import zipfile
 
     names = zipfile.ZipFile(next(tmp_path.glob("*.whl"))).namelist()
-    assert {"eplab/recipes/energy-drift.toml", "eplab/recipes/error-vs-time.toml", "eplab/drivers.py"} <= set(names)
+    assert {"eplab/recipes/energy-drift.toml", "eplab/recipes/error-vs-time.toml", "eplab/orbits.py"} <= set(names)
 
 
 def test_every_shipped_recipe_resolves():

@@ -12,7 +12,7 @@ from fractions import Fraction as F
 import numpy as np
 import pytest
 
-from eplab import kernels
+from eplab import codegen
 from eplab.integration import Probe, integrate, on_every_core
 from eplab.methods import METHODS
 from eplab.methods.base import Composition, RungeKutta, compose, tableau_rows
@@ -71,8 +71,9 @@ def test_compositions_share_the_models_kernels_and_keep_their_own_flows(model41,
     """A composition is data: any number of them, a user's own with a registered name among
     them, run on the model's one compiled module, each with its own flows."""
     other = Composition("si", 4, compose(METHODS["strang"].flows, (0.5, 0.5)), "two half Strang steps")
-    module = kernels.method_module(5, METHODS["si"])
-    assert kernels.method_module(5, SUZUKI4) is module and kernels.method_module(5, other) is module
+    system = model41.system
+    module = codegen.method_module(system, METHODS["si"])
+    assert codegen.method_module(system, SUZUKI4) is module and codegen.method_module(system, other) is module
     integrate(model41, METHODS["si"], energy_start, 1.0, dt=0.05, probe=Probe("none"))
     compiled = len(module.run_fixed.overloads)
     runs = {m.flows: integrate(model41, m, energy_start, 1.0, dt=0.05, probe=Probe("none")).state
@@ -82,17 +83,17 @@ def test_compositions_share_the_models_kernels_and_keep_their_own_flows(model41,
     assert np.abs(si - halves).max() > 1e-9 and np.abs(si - suzuki).max() > 1e-9
 
 
-def test_a_tableau_is_keyed_by_its_data_not_its_name():
+def test_a_tableau_is_keyed_by_its_data_not_its_name(model41):
     renamed = dataclasses.replace(KUTTA3, b=(F(1, 4), F(1, 2), F(1, 4)))
-    a, b = kernels.method_module(5, KUTTA3), kernels.method_module(5, renamed)
-    assert a.__name__ != b.__name__ and a.__name__.startswith("eplab_kutta3_d5_")
+    a, b = codegen.method_module(model41.system, KUTTA3), codegen.method_module(model41.system, renamed)
+    assert a.__name__ != b.__name__ and a.__name__.startswith("eplab_kutta3_elastic_pendulum_degree_5_")
 
 
 # a fresh process: integrates with Strang and RK4 (quick to compile), then reports numba's
 # cache statistics of the entry points it called
 PROBE_RUN = textwrap.dedent("""
     import json, sys
-    from eplab import kernels
+    from eplab import codegen
     from eplab.integration import Probe, integrate
     from eplab.methods import METHODS
     from eplab.pendulum import Model, Resonance
@@ -100,7 +101,8 @@ PROBE_RUN = textwrap.dedent("""
     x0 = model.on_h2_surface(5.0, 0.0, 1.55, 0.0)
     si = integrate(model, METHODS["strang"], x0, 5.0, dt=0.05, probe=Probe("energy"))
     rk = integrate(model, METHODS["rk4"], x0, 5.0, dt=0.05, probe=Probe("energy"))
-    entries = [kernels.method_module(5, METHODS[m]).run_fixed for m in ("strang", "rk4")] + [model.kernels.energy_rows]
+    entries = [codegen.method_module(model.system, METHODS[m]).run_fixed for m in ("strang", "rk4")]
+    entries.append(codegen.system_module(model.system).energies)
     print(json.dumps({"state": [*si.state, *rk.state],
                       "hits": sum(sum(e.stats.cache_hits.values()) for e in entries),
                       "misses": sum(sum(e.stats.cache_misses.values()) for e in entries)}))
@@ -110,10 +112,11 @@ PROBE_RUN = textwrap.dedent("""
 # a fresh process that compiles only the model's energy (quicker still), with the same report
 PROBE_ENERGY = textwrap.dedent("""
     import json
+    from eplab import codegen
     from eplab.pendulum import Model, Resonance
     model = Model(Resonance.parse("4:1"), 0.05, 5)
     energy = model.energy(model.on_h2_surface(5.0, 0.0, 1.55, 0.0))
-    entry = model.kernels.energy_rows
+    entry = codegen.system_module(model.system).energies
     print(json.dumps({"state": energy.ravel().tolist(), "hits": sum(entry.stats.cache_hits.values()),
                       "misses": sum(entry.stats.cache_misses.values())}))
 """)
@@ -145,7 +148,7 @@ def test_two_cold_processes_at_once_then_a_warm_one(tmp_path):
     assert a["misses"] + a["hits"] == b["misses"] + b["hits"] == 3 and max(a["misses"], b["misses"]) == 3
     assert a["state"] == b["state"]
     root = tmp_path / "kernels"
-    assert sorted(p.name.split("_")[1] for p in root.glob("*.py")) == ["model", "rk4"]  # Strang runs on the model
+    assert sorted(p.name.split("_")[1] for p in root.glob("*.py")) == ["rk4", "system"]  # Strang runs on the system's
     assert not list(root.glob(".*.tmp"))
     assert list((root / "__pycache__").glob("*.nbi"))  # numba's code lives beside the modules
     warm = finish(fresh_run(tmp_path))
@@ -156,7 +159,7 @@ def test_two_cold_processes_at_once_then_a_warm_one(tmp_path):
 def test_numba_cache_dir_holds_the_machine_code_when_set(tmp_path):
     cold = finish(fresh_run(tmp_path / "eplab", tmp_path / "numba", PROBE_ENERGY))
     assert not (tmp_path / "eplab" / "kernels" / "__pycache__").exists()
-    assert list((tmp_path / "numba").rglob("eplab_model_d5_*.energy_rows-*.nbi"))
+    assert list((tmp_path / "numba").rglob("eplab_system_elastic_pendulum_degree_5_*.energies-*.nbi"))
     warm = finish(fresh_run(tmp_path / "eplab", tmp_path / "numba", PROBE_ENERGY))
     assert (cold["misses"], warm["hits"], warm["misses"], warm["state"]) == (1, 1, 0, cold["state"])
 

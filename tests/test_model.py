@@ -7,7 +7,7 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from eplab import flows, kernels
+from eplab import codegen, engine, orbits
 from eplab import hamiltonian as m
 from eplab.errors import EplabError
 from eplab.integration import Probe, integrate
@@ -95,32 +95,31 @@ def test_compiled_energy_and_field_equal_the_symbolic_ones(resonance, eps, state
     exact = float(H.subs(point))
     assert model.energy(np.array(state))[0] == pytest.approx(exact, rel=1e-13, abs=1e-13)
     grad = [float(sp.diff(H, s).subs(point)) for s in m.STATE]
-    field = model.kernels.field_array(np.array(state), model.coefficients)
+    field = engine.field(model.system, np.array(state))[0]
     np.testing.assert_allclose(field, [grad[2], grad[3], -grad[0], -grad[1]], rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("resonance, full", [(r, False) for r in NAMED_RESONANCES] + [(NAMED_RESONANCES[0], True)],
                          ids=[*map(str, NAMED_RESONANCES), "4:1-full"])  # fmt: skip
 def test_each_exact_subflow_conserves_its_own_part(resonance, full, rng):
+    """Every part of the splitting the system derives (the rotations of H2, the kick of H^1,
+    the shear g(Z) P_phi^2) is conserved by its own compiled flow, at any time, backwards too."""
     model = Model(resonance, 0.2, resonance.degree, full=full)
-    k, c, w = model.kernels, model.coefficients, model.frequencies
-    slots = kernels.slotted_splitting(model.structure)
-    values = dict(zip((kernels.slots()[i] for i in range(len(c))), c))
-    parts = {name: sp.lambdify(m.STATE, getattr(slots, name).subs(values)) for name in ("h1", "h2", "h3")}
-    exact = {
-        "h1": lambda t, x: flows.kick_flow(k.kick, t, x, c),
-        "h2": lambda t, x: flows.coupling_flow(k.coupling, t, x, c),
-        "h3": lambda t, x: flows.rotation_flow(flows.flow_table(np.array([[flows.ROTATION, 1.0]]), t, w), 0, x),
-    }
-    for part, flow in exact.items():
+    system, module = model.system, codegen.system_module(model.system)
+    c = module.coefficients(*system.values)
+    values = dict(system.parameters)
+    parts = [sp.lambdify(m.STATE, part.expression.subs(values)) for part in system.splitting.parts]
+    for code, H in enumerate(parts):
         for _ in range(20):
             x = tuple(rng.uniform(-1.5, 1.5, 4))
             t = rng.uniform(-3, 3)
-            before, after = parts[part](*x), parts[part](*flow(t, x))
-            assert abs(after - before) <= 1e-14 * max(1.0, abs(before)), (part, x, t)
-    # and the three parts add up to the compiled energy
+            table = np.zeros(1, dtype=orbits.table_row(2))
+            module.flow_table(table, np.array([(code, 1.0)], dtype=orbits.FLOW), t, c)
+            before, after = H(*x), H(*module.step(x, t, table, c))
+            assert abs(after - before) <= 1e-14 * max(1.0, abs(before)), (code, x, t)
+    # and the parts add up to the compiled energy
     x = rng.uniform(-1, 1, 4)
-    assert sum(p(*x) for p in parts.values()) == pytest.approx(model.energy(x)[0], rel=1e-14)
+    assert sum(p(*x) for p in parts) == pytest.approx(model.energy(x)[0], rel=1e-14)
 
 
 def test_model_refuses_eps_outside_the_unit_interval():

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from eplab import codegen
 from eplab.analysis import resonance_domain as domains
 from eplab.analysis.periodic_orbits import find_chain, jacobian, locate_resonance, pendulum_width
 from eplab.analysis.resonance_domain import FLAGGED_JOIN, SEED_DISTANCE, island_length, resonance_domain
 from eplab.analysis.section_map import SectionMap
 from eplab.errors import EplabError
-from eplab.kernels import method_module
 from eplab.methods import get_method
 from eplab.pendulum import Model, Resonance
 from eplab.studies import deps_fit
@@ -245,29 +245,23 @@ def test_fit_line_recovers_known_coefficients_and_their_errors(rng):
     assert np.isnan(none).all()  # no degree of freedom: no error bar
 
 
-def test_the_section_maps_blocks_return_what_its_orbits_do_one_by_one():
-    """A composition's orbits go in blocks (SIMD loops over each flow), one by one where a core
-    would get a single orbit; both give the same returns, to the round-off that contracting
-    multiply-adds in vector and scalar code may move (here bit for bit; 6:1 at degree 7 moved
-    by 2e-16 over 600 returns), and leave each orbit where a later call continues it."""
+def test_the_section_maps_returns_continue_and_are_each_orbits_alone():
+    """An ensemble's orbits run on every core, each on its own: their returns are what each
+    orbit makes alone, bit for bit; and a later call continues the same orbits, so 60 + 60
+    returns are the 120 of one call."""
     P = SectionMap(Model(R41, 0.05, 5), get_method("si"), 0.05, 5.0)
     xy = np.column_stack([np.linspace(0.3, 1.8, 7), np.zeros(7)])
-    runs = []
-    for blocks in (True, False):
-        X = P.lift(xy)
-        first, second = (np.full((7, 20, 2), np.nan) for _ in range(2))
-        counts = np.zeros(7, dtype=np.int64)
-        P._returns(X, 60, 3, first, counts, blocks)
-        P._returns(X, 60, 3, second, counts, blocks)
-        runs.append((first, second, X, counts))
-    for a, b in zip(*runs):
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
-    assert np.all(runs[0][3] == 60) and np.isfinite(runs[0][1]).all()
-    # the two calls are one orbit: 120 returns at once end where the two calls did
     X = P.lift(xy)
-    points, ok = P.advance(X, 120, stride=3)
+    (first, ok1), (second, ok2) = P.advance(X, 60, stride=3), P.advance(X, 60, stride=3)
+    assert ok1.all() and ok2.all() and first.shape == (7, 20, 2) and np.isfinite(second).all()
+    Y = P.lift(xy)
+    points, ok = P.advance(Y, 120, stride=3)
     assert ok.all()
-    np.testing.assert_allclose(points[:, 20:], runs[0][1], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(points, np.concatenate([first, second], axis=1))
+    np.testing.assert_array_equal(X, Y)
+    for i in (0, 6):
+        alone, _ = P.advance(P.lift(xy[i : i + 1]), 120, stride=3)
+        np.testing.assert_array_equal(alone[0], points[i])
 
 
 def test_the_section_map_refuses_adaptive_methods():
@@ -536,7 +530,7 @@ def test_a_deps_fit_task_calls_only_what_compile_tasks_made_ready():
     ensemble and MEGNO's tangents itself: 20 s each per model on the AMD EPYC). In one
     process: no driver of the model's module gains a signature while the task runs."""
     task = Task("4:1", 0.05, "truncated", 5, 5.0, 0.05, "si", 10000, 100.0, 4.0)
-    module = method_module(5, get_method("si"))
+    module = codegen.method_module(Model(Resonance(4, 1), 0.05, 5).system, get_method("si"))
     compile_tasks([task])
     before = helpers.signatures(module)
     measured = measure(task)

@@ -51,9 +51,9 @@ def test_the_splitting_is_derived_where_the_structure_allows():
 
 
 @pytest.mark.parametrize("full", [False, pytest.param(True, marks=pytest.mark.slow)])
-def test_the_elastic_pendulum_as_a_system_runs_as_its_own_kernels_do(full):
-    """The paper's Hamiltonian given to eplab.model: the same splitting derived, the same orbit
-    to round-off (the arithmetic differs: slots, Horner form, order of the sums)."""
+def test_the_elastic_pendulum_is_the_system_of_its_hamiltonian(full):
+    """The paper's Hamiltonian given to eplab.model by hand derives the paper's splitting and
+    runs as the pendulum's Model does, bit for bit: Model.system is that system."""
     from eplab import hamiltonian as ham
     from eplab.pendulum import Model, Resonance
 
@@ -65,8 +65,8 @@ def test_the_elastic_pendulum_as_a_system_runs_as_its_own_kernels_do(full):
     x0 = model.on_h2_surface(5.0, 0.0, 1.55, 0.0)
     for method in ("si", "rk4"):
         own, generic = (eplab.integrate(method, x0, 1000.0, dt=0.05, model=m) for m in (model, system))
-        assert np.max(np.abs(own.final - generic.final)) < 1e-12, method  # 20000 steps
-        assert abs(own.max_energy_error - generic.max_energy_error) < 1e-12 * max(1.0, own.max_energy_error)
+        np.testing.assert_array_equal(own.final, generic.final)  # 20000 steps
+        assert own.max_energy_error == generic.max_energy_error, method
 
 
 def test_a_hamiltonian_that_cannot_be_split_names_its_term_and_still_runs_runge_kutta():
@@ -238,11 +238,13 @@ def test_eplab_kernels_show_prints_the_module_a_method_runs_on():
     assert shown.stdout.split("\n", 1)[1] == path.read_text()
     assert path.name.startswith("eplab_rk4_henon_heiles_") and "def run_fixed(lo, hi, n1, run, buf):" in shown.stdout
     assert "x**2*y" in shown.stdout.splitlines()[3]  # the module says the H it was written from
+    pendulum = cli("kernels", "show", "elastic-pendulum", "gauss4", "--degree", "6")  # every method runs on every model
+    assert pendulum.returncode == 0 and "eplab_gauss4_elastic_pendulum_degree_6_" in pendulum.stdout.splitlines()[0]
     listed = cli("models")
     assert [line.split()[0] for line in listed.stdout.splitlines()] == ["elastic-pendulum", *models.MODELS]
     for args, message in ((("kernels", "show", "nope", "si"), "unknown model 'nope'"),
                           (("kernels", "show", "toda", "nope"), "unknown method 'nope'"),
-                          (("kernels", "show", "elastic-pendulum", "gauss4"), "gauss4 runs on systems of eplab.model only")):  # fmt: skip
+                          (("kernels", "show", "elastic-pendulum", "si", "--degree", "2"), "degree = 2 must be between 3")):  # fmt: skip
         refused = cli(*args)
         assert refused.returncode == 2 and message in refused.stderr and len(refused.stderr.splitlines()) == 1
 

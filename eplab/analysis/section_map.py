@@ -9,16 +9,14 @@ modified-energy levels and break area preservation.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
-import numba
 import numpy as np
 
 from eplab.errors import EplabError
-from eplab.integration import flow_rows
-from eplab.kernels import method_module
-from eplab.methods.base import Composition
+from eplab.integration import system_of
 from eplab.pendulum import Model
 
 
@@ -74,29 +72,32 @@ class SectionMap:
         return points, ok
 
     @cached_property
-    def flows(self) -> np.ndarray:
-        """The method's flow rows, as the drivers read them (made once, not per evaluation)."""
-        return flow_rows(self.method)
+    def engine(self):
+        """The method on the engine of the model's system (made once, not per evaluation)."""
+        from eplab.engine import Engine
+
+        return Engine(system_of(self.model), self.method)
+
+    @cached_property
+    def patience(self) -> int:
+        """Steps without a return after which an orbit counts as no longer returning: eight
+        periods of the spring (q[0]'s oscillation)."""
+        return 8 * int(2.0 * math.pi / (system_of(self.model).mode[0] * self.dt)) + 64
 
     def compile(self) -> None:
         """Compile, or load from the cache, what this map runs."""
-        self.model.energy(np.zeros(4))
-        for blocks in {False, isinstance(self.method, Composition)}:
-            self._returns(np.empty((0, 4)), 1, 1, np.empty((0, 1, 2)), np.empty(0, dtype=np.int64), blocks)
+        self.engine.returns(np.zeros((1, system_of(self.model).dimension)), 0, self.dt)
 
-    def _returns(self, X, returns, stride, points, counts, blocks: bool | None = None) -> None:
-        """A composition's orbits in blocks, one per core, where each holds two or more (its flows
-        SIMD loops over a block, which pays from a few orbits a core on; docs/performance.md);
-        otherwise one by one."""
-        kernel = method_module(self.model.structure, self.method)
-        c, w = self.model.coefficients, self.model.frequencies
-        size = -(-X.shape[0] // numba.get_num_threads())
-        if blocks is None:
-            blocks = isinstance(self.method, Composition) and size >= 2
-        if blocks:
-            kernel.run_block_returns_parallel(self.flows, X, returns, stride, self.dt, c, w, points, counts, max(size, 1))
-        else:
-            kernel.run_returns_parallel(self.flows, X, returns, stride, self.dt, c, w, points, counts)
+    def _returns(self, X, returns: int, stride: int, points, counts) -> None:
+        """X on by `returns` returns, in place; every stride-th return's point in `points`, the
+        returns made in `counts`."""
+        run = self.engine.returns(X, returns, self.dt, stride, self.patience)
+        others = [k for k in range(X.shape[1]) if k not in (0, X.shape[1] // 2)]
+        kept = run.crossings["state"][:, :, others]
+        made = np.arange(kept.shape[1])[None, :] < run.orbit["crossings"][:, None]
+        points[:] = np.where(made[:, :, None], kept, np.nan)
+        counts[:] = run.orbit["returns"]
+        X[:] = run.X
 
     def __call__(self, xy, returns: int) -> np.ndarray:
         """P^returns of points of Sigma (NaN where an orbit leaves the level or stops returning)."""

@@ -1,6 +1,6 @@
 """What a method is: data. A composition of exact flows, or a Runge-Kutta tableau.
 
-eplab/kernels.py writes each method out as compiled code and eplab/drivers.py runs it;
+eplab/codegen.py writes each method out as compiled code and eplab/orbits.py runs it;
 nothing here is compiled.
 """
 

@@ -15,10 +15,19 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from eplab import kernels
 from eplab.arguments import shown
 from eplab.errors import EplabError
-from eplab.integration import Probe, Trajectory, check_run, integrate, integrate_ensemble, on_every_core, prepare
+from eplab.integration import (
+    Probe,
+    Trajectory,
+    check_run,
+    integrate,
+    integrate_ensemble,
+    on_every_core,
+    prepare,
+    system_of,
+    uncompiled,
+)
 from eplab.methods import get_method
 from eplab.pendulum import MODELS, Model, Resonance
 
@@ -274,7 +283,7 @@ def compile_driver(job: tuple) -> str:
         indicators(model, method, X, short, None if method.adaptive else dt)
     else:
         integrate_ensemble(model, method, X, short, dt=None if method.adaptive else dt, probe=SECTION_PROBE)
-    return f"{method.name} {driver} for the {kernels.describe(model.structure)} model"
+    return f"{method.name} {driver} for {system_of(model).name}"
 
 
 def compile_drivers(jobs: list[tuple]) -> None:
@@ -283,10 +292,10 @@ def compile_drivers(jobs: list[tuple]) -> None:
     module lacks just that one."""
     fresh = {}
     for model, method, *_ in jobs:
-        key = (model.structure, method.name)
+        key = (system_of(model).name, method.name)
         if key not in fresh:
-            fresh[key] = bool(kernels.uncompiled(model.structure, [method]))
-    on_every_core(compile_driver, [j for j in jobs if fresh[(j[0].structure, j[1].name)]])
+            fresh[key] = bool(uncompiled(model, [method]))
+    on_every_core(compile_driver, [j for j in jobs if fresh[(system_of(j[0]).name, j[1].name)]])
     for job in jobs:
         compile_driver(job)
 

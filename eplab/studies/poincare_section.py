@@ -3,7 +3,7 @@
 Start points lie in Sigma on H2 = E0 (the paper's choice) or, with surface = "H", on the energy
 surface of the integrated Hamiltonian (the paper's open question). Every method integrates
 the same ensemble of orbits, in parallel over orbits; each crossing is located to the
-method's own accuracy (eplab/drivers.py: upward_crossing) and the orbit continues from its
+method's own accuracy (eplab/orbits.py: crossing) and the orbit continues from its
 full step. The paper: SI draws the 4:1 island chain as RK78 does, at half the cost; RK4
 fails everywhere, and RK78 fails for 4:3 and 3:1, whose slower dynamics need longer runs.
 """
