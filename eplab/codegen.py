@@ -207,6 +207,13 @@ def _splitting(system: System, names: _Names) -> list[str]:
     out.append(_function("step_block", "W, h, table, c", _dispatch(len(parts), each), "W", INLINE,
                          "the step on a block of orbits, a column each, in place: each flow one loop over "
                          "them, which the compiler turns into SIMD lanes"))  # fmt: skip
+    turned = lambda k: ("for i in range(W.shape[1]):\n"
+                        f"                s, v = flow_{k}_tangent(column(W, i), column(U, i), row, c)\n"
+                        "                orbits.store_column(W, i, s)\n"
+                        "                orbits.store_column(U, i, v)")  # fmt: skip
+    out.append(_function("tangent_step_block", "W, U, h, table, c", _dispatch(len(parts), turned), "W", INLINE,
+                         "the step and its tangent map on a block of orbits and their vectors (the columns "
+                         "of W and U), in place: each flow one loop over them"))  # fmt: skip
     return out
 
 
@@ -277,7 +284,7 @@ def system_source(system: System) -> str:
     available = {"load", "column", "energy", "field", "field_tangent", "surface"}
     try:
         functions += _splitting(system, names)
-        available |= {"step", "output", "tangent_step", "fill_table", "step_block"}
+        available |= {"step", "output", "tangent_step", "fill_table", "step_block", "tangent_step_block"}
         parts = {name: code for name, code in METHOD_PARTS.items() if code < len(system.splitting.parts)}
     except SplitError as e:
         parts = {}

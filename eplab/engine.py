@@ -230,7 +230,10 @@ class Engine:
         if isinstance(self.method, Processed):
             raise EplabError(f"{self.method.name} is a processed method: it finds no section crossings")
         buf = self._buffers(X, crossings=n_returns // stride)
-        on_cores(self.module.run_returns, len(buf.X), n_returns, stride, patience, self._fixed(dt, "none"), buf)
+        # a composition's orbits in blocks, a SIMD loop per flow, where a core gets two or more
+        blocks = isinstance(self.method, Composition) and -(-len(buf.X) // numba.get_num_threads()) >= 2
+        entry = self.module.run_block_returns if blocks else self.module.run_returns
+        on_cores(entry, len(buf.X), n_returns, stride, patience, self._fixed(dt, "none"), buf)
         return self._ensemble(buf)
 
     def tangents(self, X, V, t_end: float, *, dt: float | None = None, rtol: float = 1e-12, atol: float = 1e-12,
@@ -264,7 +267,9 @@ class Engine:
                     on_cores(self.module.run_adaptive_tangents, len(buf.X), t_stop, t_end, run, buf, tangents)
             else:
                 n1 = n_end if k == chunks else round(t_stop / dt)
-                on_cores(self.module.run_tangents, len(buf.X), n1, self._fixed(dt, "none"), buf, tangents)
+                # a composition's orbits in blocks, each flow and its Jacobian a SIMD loop over them
+                entry = self.module.run_tangent_blocks if isinstance(self.method, Composition) else self.module.run_tangents
+                on_cores(entry, len(buf.X), n1, self._fixed(dt, "none"), buf, tangents)
             report((float(reached().min()) - t0) / (t_end - t0))
         if not self.method.adaptive:
             buf.orbit["t"] = buf.orbit["accepted"] * dt

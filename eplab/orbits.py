@@ -432,6 +432,21 @@ def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_e
 
 
 @njit(**INLINE)
+def returned(step, fill_table, surface, s, new, h, run, scratch, rows, record, stride) -> bool:
+    """Whether the step from s to new crosses the section going up: counted in record.returns,
+    and kept as a crossing row if it is a stride-th one."""
+    if not may_cross(surface, s, new, run.c):
+        return False
+    tau, y = crossing(step, fill_table, surface, s, new, h, run, scratch, STEP_TOLERANCE)
+    if tau < 0.0:
+        return False
+    record.returns += 1
+    if record.returns % stride == 0:
+        keep(rows, record, record.accepted * h + tau, y)
+    return True
+
+
+@njit(**INLINE)
 def returns_orbit(step, fill_table, surface, load, i, n_returns, stride, patience, run, buf):
     """Fixed steps of orbit i until its n_returns-th upward crossing (record.returns counts
     them), every stride-th of them kept in buf.crossings[i]; or until `patience` steps pass
@@ -447,17 +462,50 @@ def returns_orbit(step, fill_table, surface, load, i, n_returns, stride, patienc
         if not finite(new):
             record.status = NONFINITE
             break
-        quiet += 1
-        if may_cross(surface, s, new, run.c):
-            tau, y = crossing(step, fill_table, surface, s, new, h, run, scratch, STEP_TOLERANCE)
-            if tau >= 0.0:
-                quiet = 0
-                record.returns += 1
-                if record.returns % stride == 0:
-                    keep(rows, record, record.accepted * h + tau, y)
+        quiet = 0 if returned(step, fill_table, surface, s, new, h, run, scratch, rows, record, stride) else quiet + 1
         s = new
         record.accepted += 1
     store(buf.X, i, s)
+
+
+@njit(**INLINE)
+def block_returns(step_block, step, fill_table, surface, load, column, lo, hi, n_returns, stride, patience, run, buf):
+    """returns_orbit for orbits lo..hi-1 together, as the columns of a block (see block_orbits):
+    an orbit that has made its returns, stopped returning or left finite values keeps its state
+    and drops out; its column goes on being stepped, unread, until the block is done."""
+    m, D = hi - lo, buf.X.shape[1]
+    W, before = np.empty((D, m)), np.empty((D, m))
+    running = np.empty(m, dtype=np.bool_)
+    quiet = np.zeros(m, dtype=np.int64)
+    for i in range(m):
+        store_column(W, i, load(buf.X, lo + i))
+        running[i] = buf.orbit[lo + i].status == RUNNING and buf.orbit[lo + i].returns < n_returns
+    before[:] = W
+    alive = running.sum()
+    scratch = np.empty_like(run.table)
+    h = run.h
+    while alive > 0:
+        step_block(W, h, run.table, run.c)
+        for i in range(m):
+            if not running[i]:
+                continue
+            o = lo + i
+            record = buf.orbit[o]
+            s, new = column(before, i), column(W, i)
+            if not finite(new):
+                record.status = NONFINITE
+                running[i] = False
+                alive -= 1
+                continue
+            made = returned(step, fill_table, surface, s, new, h, run, scratch, buf.crossings[o], record, stride)
+            quiet[i] = 0 if made else quiet[i] + 1
+            record.accepted += 1
+            store_column(before, i, new)
+            if record.returns >= n_returns or quiet[i] >= patience:
+                running[i] = False
+                alive -= 1
+    for i in range(m):
+        store(buf.X, lo + i, column(before, i))
 
 
 @njit(inline="always")
@@ -491,6 +539,38 @@ def tangent_orbit(tangent_step, load, i, n1, run, buf, tangents):
     store(buf.X, i, s)
     store(tangents.V, i, v)
     g.log_growth, g.weighted, g.megno_sum, g.fli = L, S, M, F
+
+
+@njit(**INLINE)
+def tangent_blocks(tangent_step_block, load, column, lo, hi, n1, run, buf, tangents):
+    """tangent_orbit for orbits lo..hi-1 together, as the columns of a block: each flow and its
+    Jacobian one SIMD loop over them, then each vector renormalised and its growth folded in.
+    The block's orbits share their step count."""
+    m, D = hi - lo, buf.X.shape[1]
+    W, U = np.empty((D, m)), np.empty((D, m))
+    L, S, M, F = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    for i in range(m):
+        store_column(W, i, load(buf.X, lo + i))
+        store_column(U, i, load(tangents.V, lo + i))
+        g = tangents.growth[lo + i]
+        L[i], S[i], M[i], F[i] = g.log_growth, g.weighted, g.megno_sum, g.fli
+    h = run.h
+    for n in range(buf.orbit[lo].accepted, n1):
+        tangent_step_block(W, U, h, run.table, run.c)
+        for i in range(m):
+            n2 = 0.0
+            for k in range(D):
+                n2 += U[k, i] * U[k, i]
+            r = 1.0 / math.sqrt(n2)
+            for k in range(D):
+                U[k, i] *= r
+            L[i], S[i], M[i], F[i] = folded(L[i], S[i], M[i], F[i], n2, (n + 1) * h, h)
+    for i in range(m):
+        record, g = buf.orbit[lo + i], tangents.growth[lo + i]
+        record.accepted = max(record.accepted, n1)
+        store(buf.X, lo + i, column(W, i))
+        store(tangents.V, lo + i, column(U, i))
+        g.log_growth, g.weighted, g.megno_sum, g.fli = L[i], S[i], M[i], F[i]
 
 
 @njit(**INLINE)
@@ -753,7 +833,10 @@ ENTRIES = (
     Entry("run_adaptive", run_adaptive, ("pair", "step", "fill_table", "energy", "surface", "load"),
           "lo, hi, t_stop, t_end, run, buf"),
     Entry("run_returns", run_returns, ("step", "fill_table", "surface", "load"), "lo, hi, n_returns, stride, patience, run, buf"),
+    Entry("run_block_returns", block_returns, ("step_block", "step", "fill_table", "surface", "load", "column"),
+          "lo, hi, n_returns, stride, patience, run, buf"),
     Entry("run_tangents", run_tangents, ("tangent_step", "load"), "lo, hi, n1, run, buf, tangents"),
+    Entry("run_tangent_blocks", tangent_blocks, ("tangent_step_block", "load", "column"), "lo, hi, n1, run, buf, tangents"),
     Entry("run_adaptive_tangents", run_adaptive_tangents, ("tangent_pair", "load"), "lo, hi, t_stop, t_end, run, buf, tangents"),
     Entry("run_taylor", run_taylor, ("taylor", "dense", "fill_table", "energy", "surface", "load", "TAYLOR_ROWS"),
           "lo, hi, t_stop, t_end, order, run, buf"),

@@ -246,9 +246,10 @@ def test_fit_line_recovers_known_coefficients_and_their_errors(rng):
 
 
 def test_the_section_maps_returns_continue_and_are_each_orbits_alone():
-    """An ensemble's orbits run on every core, each on its own: their returns are what each
-    orbit makes alone, bit for bit; and a later call continues the same orbits, so 60 + 60
-    returns are the 120 of one call."""
+    """A composition's ensemble goes in blocks (SIMD loops over each flow), a single orbit on its
+    own; both give the same returns, to the round-off that contracting multiply-adds in vector
+    and scalar code may move (6:1 at degree 7 moved by 2e-16 over 600 returns). A later call
+    continues the same orbits, so 60 + 60 returns are the 120 of one call, bit for bit."""
     P = SectionMap(Model(R41, 0.05, 5), get_method("si"), 0.05, 5.0)
     xy = np.column_stack([np.linspace(0.3, 1.8, 7), np.zeros(7)])
     X = P.lift(xy)
@@ -261,7 +262,7 @@ def test_the_section_maps_returns_continue_and_are_each_orbits_alone():
     np.testing.assert_array_equal(X, Y)
     for i in (0, 6):
         alone, _ = P.advance(P.lift(xy[i : i + 1]), 120, stride=3)
-        np.testing.assert_array_equal(alone[0], points[i])
+        np.testing.assert_allclose(alone[0], points[i], rtol=0, atol=1e-12)
 
 
 def test_the_section_map_refuses_adaptive_methods():
