@@ -208,6 +208,7 @@ def section_map(repeat: int) -> None:
         steps = returns * 2 * np.pi / model.frequencies[0] / dt
         for n in (2, 10, 40):
             xy = np.column_stack([np.linspace(0.9, 1.1, n), np.zeros(n)])
+            P.advance(P.lift(xy), 10)  # what this ensemble calls, loaded outside the timing
             walls = []
             for _ in range(repeat):
                 X = P.lift(xy)

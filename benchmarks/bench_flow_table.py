@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit
 
 sys.path.insert(0, str(Path(__file__).parent))
+import sympy as sp
 from bench_core import machine
 
 from eplab import codegen, orbits
@@ -28,17 +29,28 @@ from eplab.methods import METHODS
 from eplab.pendulum import Model, Resonance
 
 
-def written_out(method, module):
+def moved(system) -> dict[int, list[int]]:
+    """The coordinates each part's flow changes (a block stores back only those, as the
+    system's step_block does): all for a rotation, those of the part's field for a shear."""
+    out = {}
+    for code, part in enumerate(system.splitting.parts):
+        field = [*(sp.diff(part.expression, p) for p in system.p), *(-sp.diff(part.expression, q) for q in system.q)]
+        out[code] = [k for k, f in enumerate(field) if part.kind == "rotation" or f != 0]
+    return out
+
+
+def written_out(method, system, module):
     """The method's step as straight-line code, one call of the system's flow per flow of the
     method (for this comparison only): on one orbit, and on a block of orbits (a column each)."""
-    parts = module.PARTS
+    parts, moves = module.PARTS, moved(system)
     codes = [parts[p] for p, _ in method.flows]
     one = ["def step(s, table, c):", *(f"    s = flow_{code}(s, table[{k}], c)" for k, code in enumerate(codes)),
            "    return s"]  # fmt: skip
-    many = ["def block(W, table, c):", *(f"    for i in range(W.shape[1]):\n"
-                                         f"        orbits.store_column(W, i, flow_{code}(module.column(W, i), table[{k}], c))"
-                                         for k, code in enumerate(codes))]  # fmt: skip
-    space = {"orbits": orbits, "module": module, **{f"flow_{code}": getattr(module, f"flow_{code}") for code in set(codes)}}
+    many = ["def block(W, table, c):"]
+    for k, code in enumerate(codes):
+        many += ["    for i in range(W.shape[1]):", f"        y = flow_{code}(module.column(W, i), table[{k}], c)",
+                 *(f"        W[{q}, i] = y[{q}]" for q in moves[code])]  # fmt: skip
+    space = {"module": module, **{f"flow_{code}": getattr(module, f"flow_{code}") for code in set(codes)}}
     exec("\n".join(one) + "\n\n" + "\n".join(many), space)  # noqa: S102  a generated comparison, not a module
     return (njit(nogil=True, fastmath={"contract"}, inline="always")(space[f]) for f in ("step", "block"))
 
@@ -63,10 +75,10 @@ def block_runner(step):
     return run
 
 
-def loops(module, method):
+def loops(system, module, method):
     """(one orbit, a block) n steps: written out, and from the flow table (the system's step)."""
     inline = {"nogil": True, "fastmath": {"contract"}, "inline": "always"}
-    step, block = written_out(method, module)
+    step, block = written_out(method, system, module)
     table_step = njit(**inline)(lambda s, table, c: module.step(s, 0.0, table, c))
     table_block = njit(**inline)(lambda W, table, c: module.step_block(W, 0.0, table, c))
     return (orbit_runner(step), orbit_runner(table_step)), (block_runner(block), block_runner(table_block))
@@ -93,7 +105,7 @@ def main() -> None:
     rows = codegen.flow_rows(system, si)
     table = np.zeros(len(rows), dtype=orbits.table_row(system.degrees))
     module.flow_table(table, rows, h, c)
-    orbit, block = loops(module, si)
+    orbit, block = loops(system, module, si)
     x0 = tuple(model.on_h2_surface(5.0, 0.0, 1.55, 0.0))
     assert np.allclose(orbit[0](x0, 100, table, c), orbit[1](x0, 100, table, c), rtol=0, atol=1e-13)
     print(f"# SI on 4:1, degree 5, dt = {h}: written out against the flow table")

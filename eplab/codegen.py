@@ -159,12 +159,14 @@ def _splitting(system: System, names: _Names) -> list[str]:
     parts = system.splitting.parts
     D = system.dimension
     out = []
+    moves = {}  # the coordinates each part's flow changes: a block stores back only those
     for code, part in enumerate(parts):
         if part.kind == ROTATION:
             out += _rotation(system, names, code)
+            moves[code] = list(range(D))
             continue
         f = [*(sp.diff(part.expression, p) for p in system.p), *(-sp.diff(part.expression, q) for q in system.q)]
-        moved = [k for k in range(D) if f[k] != 0]
+        moved = moves[code] = [k for k in range(D) if f[k] != 0]
         body, result = names.code([f[k] for k in moved])
         new = [f"x{k}" for k in range(D)]
         for j, k in enumerate(moved):
@@ -203,14 +205,14 @@ def _splitting(system: System, names: _Names) -> list[str]:
     out.append(_function("tangent_step", "s, v, h, table, c",
                          _dispatch(len(parts), lambda k: f"s, v = flow_{k}_tangent(s, v, row, c)"), "s, v", INLINE,
                          "the step and its tangent map: the product of the flows' Jacobians"))  # fmt: skip
-    each = lambda k: (f"for i in range(W.shape[1]):\n                orbits.store_column(W, i, flow_{k}(column(W, i), row, c))")
+    each = lambda k: (f"for i in range(W.shape[1]):\n                y = flow_{k}(column(W, i), row, c)\n"
+                      + "\n".join(f"                W[{q}, i] = y[{q}]" for q in moves[k]))  # fmt: skip
     out.append(_function("step_block", "W, h, table, c", _dispatch(len(parts), each), "W", INLINE,
                          "the step on a block of orbits, a column each, in place: each flow one loop over "
                          "them, which the compiler turns into SIMD lanes"))  # fmt: skip
     turned = lambda k: ("for i in range(W.shape[1]):\n"
                         f"                s, v = flow_{k}_tangent(column(W, i), column(U, i), row, c)\n"
-                        "                orbits.store_column(W, i, s)\n"
-                        "                orbits.store_column(U, i, v)")  # fmt: skip
+                        + "\n".join(f"                W[{q}, i], U[{q}, i] = s[{q}], v[{q}]" for q in moves[k]))  # fmt: skip
     out.append(_function("tangent_step_block", "W, U, h, table, c", _dispatch(len(parts), turned), "W", INLINE,
                          "the step and its tangent map on a block of orbits and their vectors (the columns "
                          "of W and U), in place: each flow one loop over them"))  # fmt: skip

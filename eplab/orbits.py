@@ -187,23 +187,25 @@ def store_column(W, i, s):
 
 
 @njit(**INLINE)
-def watched(energy, t, s, run, record, envelope, tail):
-    """Fold the watched value at time t (run.watch: H(s) - H(0), or q[0] against its linear
-    oscillation) into the orbit's min/max envelope; from record.tail_from on, keep the row
-    (t, state, value) in its tail while there is room."""
+def watched(energy, t, s, run, record, buf, i):
+    """Fold orbit i's watched value at time t (run.watch: H(s) - H(0), or q[0] against its
+    linear oscillation) into its min/max envelope; from record.tail_from on, keep the row
+    (t, state, value) in its tail while there is room. (The arrays are indexed whole: a view of
+    an orbit's row would cost a reference count on every step.)"""
     if run.watch == ENERGY:
         v = energy(s, run.c) - record.h0
     else:
         v = s[0] - (math.cos(run.omega * t) * record.mode_cos + math.sin(run.omega * t) * record.mode_sin)
-    b = min(int(t / record.bin_width), envelope.shape[0] - 1)
-    envelope[b, 0] = min(envelope[b, 0], v)
-    envelope[b, 1] = max(envelope[b, 1], v)
+    envelope, tail = buf.envelope, buf.tail
+    b = min(int(t / record.bin_width), envelope.shape[1] - 1)
+    envelope[i, b, 0] = min(envelope[i, b, 0], v)
+    envelope[i, b, 1] = max(envelope[i, b, 1], v)
     n = record.tail
-    if t >= record.tail_from and n < tail.shape[0]:
-        tail[n, 0] = t
+    if t >= record.tail_from and n < tail.shape[1]:
+        tail[i, n, 0] = t
         for k in range(len(s)):
-            tail[n, k + 1] = s[k]
-        tail[n, len(s) + 1] = v
+            tail[i, n, k + 1] = s[k]
+        tail[i, n, len(s) + 1] = v
         record.tail = n + 1
 
 
@@ -274,24 +276,25 @@ def may_cross(surface, s, new, c):
 
 
 @njit(inline="always")
-def keep(rows, record, t, y):
-    """The crossing (t, y) as the orbit's next crossing row, while there is room."""
+def keep(crossings, i, record, t, y):
+    """The crossing (t, y) as orbit i's next crossing row, while there is room."""
     n = record.crossings
-    if n < rows.shape[0]:
-        rows[n].t = t
+    if n < crossings.shape[1]:
+        row = crossings[i, n]
+        row.t = t
         for k in range(len(y)):
-            rows[n].state[k] = y[k]
+            row.state[k] = y[k]
         record.crossings = n + 1
 
 
 @njit(**INLINE)
-def kept(step, fill_table, surface, t, s, new, h, run, scratch, rows, record, tolerance=STEP_TOLERANCE):
-    """Keep the upward crossing of the step from s (at time t) to new, if there is one and room."""
+def kept(step, fill_table, surface, t, s, new, h, run, scratch, crossings, i, record, tolerance=STEP_TOLERANCE):
+    """Keep orbit i's upward crossing in the step from s (at time t) to new, if there is one and room."""
     if not may_cross(surface, s, new, run.c):
         return
     tau, y = crossing(step, fill_table, surface, s, new, h, run, scratch, tolerance)
     if tau >= 0.0:
-        keep(rows, record, t + tau, y)
+        keep(crossings, i, record, t + tau, y)
 
 
 # ---------------------------------------------------------------- orbits
@@ -301,12 +304,12 @@ def kept(step, fill_table, surface, t, s, new, h, run, scratch, rows, record, to
 def fixed_orbit(step, output, fill_table, energy, surface, load, i, n1, run, buf):
     """Orbit i from its step record.accepted to n1 at t = n h; samples by partial steps from
     the grid point before them; the section's crossings if buf has room for them."""
-    record, rows = buf.orbit[i], buf.crossings[i]
+    record = buf.orbit[i]
     scratch = np.empty_like(run.table)
     s = load(buf.X, i)
     k = record.samples
     next_sample = buf.sample_t[k] if k < buf.sample_t.size else np.inf
-    sectioning = rows.shape[0] > 0
+    sectioning = buf.crossings.shape[1] > 0
     h = run.h
     for n in range(record.accepted, n1):
         t = n * h
@@ -323,11 +326,11 @@ def fixed_orbit(step, output, fill_table, energy, surface, load, i, n1, run, buf
             record.failed_at = t + h
             break
         if sectioning:
-            kept(step, fill_table, surface, t, s, new, h, run, scratch, rows, record)
+            kept(step, fill_table, surface, t, s, new, h, run, scratch, buf.crossings, i, record)
         s = new
         record.accepted = n + 1
         if run.watch != UNWATCHED:
-            watched(energy, (n + 1) * h, output(s, h, run.post, run.c), run, record, buf.envelope[i], buf.tail[i])
+            watched(energy, (n + 1) * h, output(s, h, run.post, run.c), run, record, buf, i)
     store(buf.X, i, s)
     record.samples = k
 
@@ -367,9 +370,9 @@ def block_orbits(step_block, step, output, fill_table, energy, surface, load, co
                 store(buf.X, o, s)
                 continue
             if sectioning:
-                kept(step, fill_table, surface, n * h, s, new, h, run, scratch, buf.crossings[o], record)
+                kept(step, fill_table, surface, n * h, s, new, h, run, scratch, buf.crossings, o, record)
             if run.watch != UNWATCHED:
-                watched(energy, (n + 1) * h, output(new, h, run.post, run.c), run, record, buf.envelope[o], buf.tail[o])
+                watched(energy, (n + 1) * h, output(new, h, run.post, run.c), run, record, buf, o)
             store_column(before, i, new)
         steps = n + 1
     for i in range(m):
@@ -400,7 +403,7 @@ def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_e
     """Orbit i with an embedded pair's steps under error control until t_stop, landing on the
     sample times and on t_end; time a compensated sum of the accepted steps; the section's
     crossings if buf has room for them."""
-    record, rows = buf.orbit[i], buf.crossings[i]
+    record = buf.orbit[i]
     scratch = np.empty_like(run.table)
     control = run.control
     s = load(buf.X, i)
@@ -415,14 +418,14 @@ def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_e
             if record.status != RUNNING:
                 break
             continue
-        if rows.shape[0] > 0:
-            kept(step, fill_table, surface, t, s, new, h_try, run, scratch, rows, record)
+        if buf.crossings.shape[1] > 0:
+            kept(step, fill_table, surface, t, s, new, h_try, run, scratch, buf.crossings, i, record)
         t, comp = accepted(t, comp, h_try, target, landing, record)
         s = new
         if landing:
             landed(buf, i, record, t, s)
         if run.watch != UNWATCHED:
-            watched(energy, t, s, run, record, buf.envelope[i], buf.tail[i])
+            watched(energy, t, s, run, record, buf, i)
         if not landing:
             h = h_try * grown(control, norm)
         if t >= t_end:
@@ -432,7 +435,7 @@ def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_e
 
 
 @njit(**INLINE)
-def returned(step, fill_table, surface, s, new, h, run, scratch, rows, record, stride) -> bool:
+def returned(step, fill_table, surface, s, new, h, run, scratch, crossings, i, record, stride) -> bool:
     """Whether the step from s to new crosses the section going up: counted in record.returns,
     and kept as a crossing row if it is a stride-th one."""
     if not may_cross(surface, s, new, run.c):
@@ -442,7 +445,7 @@ def returned(step, fill_table, surface, s, new, h, run, scratch, rows, record, s
         return False
     record.returns += 1
     if record.returns % stride == 0:
-        keep(rows, record, record.accepted * h + tau, y)
+        keep(crossings, i, record, record.accepted * h + tau, y)
     return True
 
 
@@ -452,7 +455,7 @@ def returns_orbit(step, fill_table, surface, load, i, n_returns, stride, patienc
     them), every stride-th of them kept in buf.crossings[i]; or until `patience` steps pass
     without one, or it leaves finite values. The orbit goes on from where it is: a later call
     continues the same trajectory, never restarted at a section point."""
-    record, rows = buf.orbit[i], buf.crossings[i]
+    record = buf.orbit[i]
     scratch = np.empty_like(run.table)
     s = load(buf.X, i)
     quiet = 0
@@ -462,7 +465,7 @@ def returns_orbit(step, fill_table, surface, load, i, n_returns, stride, patienc
         if not finite(new):
             record.status = NONFINITE
             break
-        quiet = 0 if returned(step, fill_table, surface, s, new, h, run, scratch, rows, record, stride) else quiet + 1
+        quiet = 0 if returned(step, fill_table, surface, s, new, h, run, scratch, buf.crossings, i, record, stride) else quiet + 1
         s = new
         record.accepted += 1
     store(buf.X, i, s)
@@ -497,7 +500,7 @@ def block_returns(step_block, step, fill_table, surface, load, column, lo, hi, n
                 running[i] = False
                 alive -= 1
                 continue
-            made = returned(step, fill_table, surface, s, new, h, run, scratch, buf.crossings[o], record, stride)
+            made = returned(step, fill_table, surface, s, new, h, run, scratch, buf.crossings, o, record, stride)
             quiet[i] = 0 if made else quiet[i] + 1
             record.accepted += 1
             store_column(before, i, new)
@@ -652,7 +655,7 @@ def run_adaptive_tangents(tangent_pair, load, lo, hi, t_stop, t_end, run, buf, t
 @njit(**INLINE)
 def taylor_orbit(taylor, dense, fill_table, energy, surface, load, rows_n, i, t_stop, t_end, order, run, buf):
     """Orbit i with the method's own steps until t_stop, landing on the sample times and t_end."""
-    record, rows = buf.orbit[i], buf.crossings[i]
+    record = buf.orbit[i]
     W = np.empty((rows_n, order + 1))
     s = load(buf.X, i)
     t, comp = record.t, record.compensation
@@ -664,14 +667,14 @@ def taylor_orbit(taylor, dense, fill_table, energy, surface, load, rows_n, i, t_
             record.status = NONFINITE
             record.failed_at = t
             break
-        if rows.shape[0] > 0:
-            kept(dense, fill_table, surface, t, s, new, h_try, run, W, rows, record, 0.0)  # on the series: to round-off
+        if buf.crossings.shape[1] > 0:
+            kept(dense, fill_table, surface, t, s, new, h_try, run, W, buf.crossings, i, record, 0.0)  # on the series: to round-off
         t, comp = accepted(t, comp, h_try, target, landing, record)
         s = new
         if landing:
             landed(buf, i, record, t, s)
         if run.watch != UNWATCHED:
-            watched(energy, t, s, run, record, buf.envelope[i], buf.tail[i])
+            watched(energy, t, s, run, record, buf, i)
         if t >= t_end:
             break
     store(buf.X, i, s)
@@ -762,10 +765,10 @@ def taylor_lanes(taylor_block, dense, fill_table, energy, surface, load, column,
                 store(buf.X, o, s)
                 continue
             if sectioning:
-                kept(dense, fill_table, surface, t[i], s, new, h[i], run, W[:, :, i], buf.crossings[o], record, 0.0)
+                kept(dense, fill_table, surface, t[i], s, new, h[i], run, W[:, :, i], buf.crossings, o, record, 0.0)
             t[i], comp[i] = accepted(t[i], comp[i], h[i], t_end, landing[i], record)
             if run.watch != UNWATCHED:
-                watched(energy, t[i], new, run, record, buf.envelope[o], buf.tail[o])
+                watched(energy, t[i], new, run, record, buf, o)
             store_column(before, i, new)
     for i in range(m):
         if buf.orbit[lo + i].status == RUNNING:
