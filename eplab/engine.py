@@ -44,8 +44,8 @@ class Ensemble:
     sample_t: np.ndarray
     sampled: np.ndarray  # (n, len(sample_t), 2 d); NaN where an orbit never got there
     crossings: np.ndarray  # (n, capacity) crossing rows, orbit[i]["crossings"] of them kept
-    envelope: np.ndarray  # (n, bins, 2): min and max of H - H(0) per time bin; NaN where not reached
-    tail: np.ndarray  # (n, rows, 2 d + 2): t, state, H - H(0) at every step of the tail, orbit[i]["tail"] of them
+    envelope: np.ndarray  # (n, bins, 2): min and max of the watched value per time bin; NaN where not reached
+    tail: np.ndarray  # (n, rows, 2 d + 2): t, state, watched value at every step of the tail, orbit[i]["tail"] of them
 
     def status(self, i: int, t_end: float) -> str:
         status = STATUS[int(self.orbit[i]["status"])]

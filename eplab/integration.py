@@ -39,13 +39,14 @@ ADAPTIVE_TAIL_ROWS = 1 << 18
 class Probe:
     """What a run keeps: an envelope of one observable, a full-resolution tail, samples.
 
-    observable: "energy" (H - H(0)), "normal_mode" (Z minus the exact normal mode), or
+    observable: "energy" (H - H(0)), "normal_mode" (q[0] against its linear oscillation: on
+        the pendulum Z minus the exact normal mode; eplab.system.System.mode), or
         "none" (only the final state and samples, as in benchmarks and convergence tests).
     bins: min/max envelope bins over the whole run.
     tail: the last `tail` seconds are kept at every step.
     samples: times at which the state is wanted exactly (sorted, within the run).
-    section: keep every upward crossing of Z = 0 (the paper's Sigma), located to the
-        method's own accuracy by root-finding on its partial step.
+    section: keep every crossing of the system's section (on the pendulum Z = 0 going up,
+        the paper's Sigma), located to the method's own accuracy on its partial steps.
     """
 
     observable: str = "energy"
@@ -69,10 +70,10 @@ class Trajectory:
     wall_s: float  # for an ensemble, this orbit's share of the ensemble's wall time
     bin_width: float
     envelope: np.ndarray  # (bins, 2): min, max of the observable per bin; NaN where not reached
-    tail: np.ndarray  # (n, 6): t, Z, Phi, P_z, P_phi, observable
+    tail: np.ndarray  # (n, 2 d + 2): t, state, observable
     sample_t: np.ndarray
-    sampled: np.ndarray  # (len(sample_t), 4); NaN rows where the run never got there
-    crossings: np.ndarray  # (n, 4): t, Phi, P_phi, H - H(0) at each upward crossing of Z = 0
+    sampled: np.ndarray  # (len(sample_t), 2 d); NaN rows where the run never got there
+    crossings: np.ndarray  # (n, 2 d): t, the coordinates but q[0] and p[0], H - H(0) at each crossing
     failed_at: float | None = None
     evaluations: int = 0  # of the force: vector fields (Runge-Kutta, scipy), H^1 kicks (splittings)
 
