@@ -82,6 +82,44 @@ def on_cores(entry, n: int, *arguments) -> None:
             done.result()
 
 
+def omega(system: System, watch: str) -> float:
+    """The angular frequency of q[0]'s oscillation in the rotation part of H, for the watch
+    "mode"; 0 for any other watch."""
+    return system.mode[0] if watch == "mode" else 0.0
+
+
+def buffers(system: System, X0, sample_t=(), crossings: int = 0, h0: float = 0.01, t_end: float = 1.0,
+            bins: int = 1, tail: tuple[float, int] = (np.inf, 0), watch: str = "none") -> orbits.Buffers:  # fmt: skip
+    """A run's Buffers for the orbits X0: their states and ORBIT records (the watch's start
+    values among them), `sample_t` and room for their samples, `crossings` crossing rows an
+    orbit, the envelope's `bins` and a tail of tail = (from, rows)."""
+    X = np.array(X0, dtype=float).reshape(-1, system.dimension)
+    n = X.shape[0]
+    record = np.zeros(n, dtype=orbits.ORBIT)
+    record["h"], record["h_min"], record["failed_at"] = h0, np.inf, np.nan
+    record["h0"], record["bin_width"], record["tail_from"] = energy(system, X), t_end / bins, tail[0]
+    if watch == "mode":
+        record["mode_cos"], record["mode_sin"] = X[:, 0], system.mode[1] * X[:, system.degrees]
+    sample_t = np.asarray(sample_t, dtype=float)
+    sampled = np.full((n, sample_t.size, system.dimension), np.nan)
+    rows = np.zeros((n, crossings), dtype=orbits.crossing_row(system.dimension))
+    envelope = np.full((n, bins, 2), [np.inf, -np.inf])
+    return orbits.Buffers(X, record, sample_t, sampled, rows, envelope, np.empty((n, tail[1], system.dimension + 2)))
+
+
+def watched(system: System, x0, t, X, t_end: float, *, bins: int, tail: tuple[float, int], watch: str) -> Ensemble:
+    """The watch of one orbit computed elsewhere (scipy's): its states X at the times t after the
+    start x0 folded into `bins` envelope bins and a tail of tail = (from, rows) by the compiled
+    watch, as a run of the engine folds its own steps."""
+    module = codegen.system_module(system)
+    c = module.coefficients(*system.values)
+    buf = buffers(system, x0, t_end=t_end, bins=bins, tail=tail, watch=watch)
+    none = np.zeros(0, dtype=orbits.table_row(system.degrees))
+    run = orbits.Fixed(np.zeros(0, dtype=orbits.FLOW), none, none, 0.0, c, WATCHES[watch], omega(system, watch))
+    module.watched_rows(np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(X, dtype=float), run, buf)
+    return Engine._ensemble(buf)
+
+
 class Engine:
     """One method on one system: the compiled module, the coefficients and the flow rows."""
 
@@ -130,12 +168,7 @@ class Engine:
 
     def _fixed(self, h: float, watch: str) -> orbits.Fixed:
         return orbits.Fixed(self.flows, self._table(self.flows, h), self._table(self.post, h), float(h), self.c,
-                            WATCHES[watch], self._omega(watch))  # fmt: skip
-
-    def _omega(self, watch: str) -> float:
-        """The angular frequency of q[0]'s oscillation in the rotation part of H, for the watch
-        "mode"; 0 for any other watch."""
-        return self.system.mode[0] if watch == "mode" else 0.0
+                            WATCHES[watch], omega(self.system, watch))  # fmt: skip
 
     def _processed(self, X, h: float, inverse: bool) -> None:
         """A processed method's states, in place: into the kernel's variables by P, or back by P^-1."""
@@ -148,22 +181,7 @@ class Engine:
                                  safety=0.9, factor_min=0.2, factor_max=5.0,
                                  exponent=1.0 / (self.method.order + 1))  # fmt: skip
         table = np.zeros(0, dtype=orbits.table_row(self.system.degrees))
-        return orbits.Adaptive(self.flows, table, self.c, control, WATCHES[watch], self._omega(watch))
-
-    def _buffers(self, X0, sample_t=(), crossings: int = 0, h0: float = 0.01, t_end: float = 1.0,
-                 bins: int = 1, tail: tuple[float, int] = (np.inf, 0), watch: str = "none") -> orbits.Buffers:  # fmt: skip
-        X = np.array(X0, dtype=float).reshape(-1, self.system.dimension)
-        n = X.shape[0]
-        record = np.zeros(n, dtype=orbits.ORBIT)
-        record["h"], record["h_min"], record["failed_at"] = h0, np.inf, np.nan
-        record["h0"], record["bin_width"], record["tail_from"] = self.energy(X), t_end / bins, tail[0]
-        if watch == "mode":
-            record["mode_cos"], record["mode_sin"] = X[:, 0], self.system.mode[1] * X[:, self.system.degrees]
-        sample_t = np.asarray(sample_t, dtype=float)
-        sampled = np.full((n, sample_t.size, self.system.dimension), np.nan)
-        rows = np.zeros((n, crossings), dtype=orbits.crossing_row(self.system.dimension))
-        envelope = np.full((n, bins, 2), [np.inf, -np.inf])
-        return orbits.Buffers(X, record, sample_t, sampled, rows, envelope, np.empty((n, tail[1], self.system.dimension + 2)))
+        return orbits.Adaptive(self.flows, table, self.c, control, WATCHES[watch], omega(self.system, watch))
 
     def integrate(self, X0, t_end: float, *, dt: float | None = None, rtol: float = 1e-12, atol: float = 1e-12,
                   h0: float = 0.01, h_max: float = np.inf, times=(), crossings: int = 0, bins: int = 1,
@@ -181,7 +199,7 @@ class Engine:
         if crossings and isinstance(self.method, Processed):
             raise EplabError(f"{self.method.name} is a processed method: it finds no section crossings (take its "
                              "kernel's peers, such as aba864 or yoshida8)")  # fmt: skip
-        buf = self._buffers(X0, times, crossings, h0, t_end, bins, tail, watch)
+        buf = buffers(self.system, X0, times, crossings, h0, t_end, bins, tail, watch)
         report = progress or (lambda fraction: None)
         running = lambda: bool(np.any(buf.orbit["status"] == RUNNING))
         if self.method.adaptive:
@@ -229,7 +247,7 @@ class Engine:
         (`patience` steps without a crossing) or leaves finite values."""
         if isinstance(self.method, Processed):
             raise EplabError(f"{self.method.name} is a processed method: it finds no section crossings")
-        buf = self._buffers(X, crossings=n_returns // stride)
+        buf = buffers(self.system, X, crossings=n_returns // stride)
         # a composition's orbits in blocks, a SIMD loop per flow, where a core gets two or more
         blocks = isinstance(self.method, Composition) and -(-len(buf.X) // numba.get_num_threads()) >= 2
         entry = self.module.run_block_returns if blocks else self.module.run_returns
@@ -243,7 +261,7 @@ class Engine:
         resume: the (buffers, tangents) of an earlier call, continued from where they are (X and
         V are then not read). Returns the buffers, the tangents and the times reached."""
         if resume is None:
-            buf = self._buffers(X)
+            buf = buffers(self.system, X)
             tangents = orbits.Tangents(np.array(V, dtype=float).reshape(buf.X.shape), np.zeros(len(buf.X), orbits.GROWTH))
         else:
             buf, tangents = resume

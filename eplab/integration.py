@@ -306,22 +306,11 @@ def _integrate_scipy(system, method, x0, t_end, rtol, atol, h0, h_max, probe, sa
                     rtol=rtol, atol=atol, first_step=h0, max_step=h_max, dense_output=samples.size > 0)  # fmt: skip
     cpu, wall = time.thread_time() - cpu0, time.perf_counter() - wall0  # scipy's own work, not the observing
     t, states = sol.t[1:], np.ascontiguousarray(sol.y[:, 1:].T)
-    envelope = np.full((probe.bins, 2), np.nan)
-    tail = np.empty((0, system.dimension + 2))
+    envelope, tail = np.full((probe.bins, 2), np.nan), np.empty((0, system.dimension + 2))
     if probe.observable != "none" and t.size:
-        if probe.observable == "energy":
-            value = engine.energy(system, states) - engine.energy(system, x0)[0]
-        else:
-            omega, r = system.mode
-            value = states[:, 0] - (np.cos(omega * t) * x0[0] + np.sin(omega * t) * (r * x0[system.degrees]))
-        bins = np.minimum((t / (t_end / probe.bins)).astype(int), probe.bins - 1)
-        low, high = np.full(probe.bins, np.inf), np.full(probe.bins, -np.inf)
-        np.minimum.at(low, bins, value)
-        np.maximum.at(high, bins, value)
-        reached = np.isfinite(low)
-        envelope[reached, 0], envelope[reached, 1] = low[reached], high[reached]
-        last = t >= t_end - probe.tail
-        tail = np.column_stack([t[last], states[last], value[last]])
+        seen = engine.watched(system, x0, t, states, t_end, bins=probe.bins, tail=(t_end - probe.tail, t.size),
+                              watch=WATCHES[probe.observable])  # fmt: skip
+        envelope, tail = seen.envelope[0], seen.tail[0][: seen.orbit[0]["tail"]].copy()
     steps = np.diff(sol.t)
     return Trajectory(
         method=method.name,

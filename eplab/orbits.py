@@ -812,6 +812,14 @@ def flowed(output, load, X, table, h, c):
 
 
 @njit(**INLINE)
+def watched_rows(energy, load, t, X, run, buf):
+    """watched() at each (t[k], X[k]) of orbit 0: a trajectory computed elsewhere (scipy's)."""
+    record = buf.orbit[0]
+    for k in range(t.size):
+        watched(energy, t[k], load(X, k), run, record, buf, 0)
+
+
+@njit(**INLINE)
 def energies(energy, load, X, c):
     out = np.empty(X.shape[0])
     for i in range(X.shape[0]):
@@ -850,5 +858,6 @@ ENTRIES = (
     Entry("flow_table", flow_table, ("fill_table",), "table, rows, h, c"),
     Entry("flowed", flowed, ("output", "load"), "X, table, h, c"),
     Entry("energies", energies, ("energy", "load"), "X, c"),
+    Entry("watched_rows", watched_rows, ("energy", "load"), "t, X, run, buf"),
     Entry("fields", fields, ("field", "load"), "X, c"),
 )
