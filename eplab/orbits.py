@@ -163,6 +163,18 @@ def grown(control, norm):
 
 
 @njit(inline="always")
+def controlled(control, s, new, err, h, h_try, landing, t, record):
+    """An embedded pair's verdict on the trial step h_try from s to new with error estimate err:
+    whether it is accepted, and the step to try next. A rejected step shrinks (the status set
+    if it falls below h_min); an accepted one grows, unless it was cut short to land on a
+    target, when the controller's step h is kept."""
+    norm = error_norm(control, s, new, err)
+    if not (norm <= 1.0 and finite(new)):
+        return False, rejected(control, norm, new, h_try, t, record)
+    return True, (h if landing else h_try * grown(control, norm))
+
+
+@njit(inline="always")
 def folded(L, S, M, F, n2, t, h):
     """A tangent vector's growth after a step of h to time t, over which |v|^2 grew by n2:
     L = ln |v| / |v_0| (log_growth), S = sum_k t_k (L_k - L_(k-1)) (weighted), the integral of
@@ -412,9 +424,8 @@ def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_e
         target = landing_target(buf, record, t_end)
         h_try, landing = trial(control, h, t, target)
         new, err = pair(s, h_try, run.c)
-        norm = error_norm(control, s, new, err)
-        if not (norm <= 1.0 and finite(new)):
-            h = rejected(control, norm, new, h_try, t, record)
+        ok, h = controlled(control, s, new, err, h, h_try, landing, t, record)
+        if not ok:
             if record.status != RUNNING:
                 break
             continue
@@ -426,8 +437,6 @@ def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_e
             landed(buf, i, record, t, s)
         if run.watch != UNWATCHED:
             watched(energy, t, s, run, record, buf, i)
-        if not landing:
-            h = h_try * grown(control, norm)
         if t >= t_end:
             break
     store(buf.X, i, s)
@@ -588,9 +597,8 @@ def adaptive_tangent_orbit(tangent_pair, load, i, t_stop, t_end, run, buf, tange
     while t < t_stop:
         h_try, landing = trial(control, h, t, t_end)
         new, w, err = tangent_pair(s, v, h_try, run.c)
-        norm = error_norm(control, s, new, err)
-        if not (norm <= 1.0 and finite(new)):
-            h = rejected(control, norm, new, h_try, t, record)
+        ok, h = controlled(control, s, new, err, h, h_try, landing, t, record)
+        if not ok:
             if record.status != RUNNING:
                 break
             continue
@@ -598,8 +606,6 @@ def adaptive_tangent_orbit(tangent_pair, load, i, t_stop, t_end, run, buf, tange
         n2 = renormalised(tangents.V, i, w)
         s, v = new, load(tangents.V, i)
         L, S, M, F = folded(L, S, M, F, n2, t, h_try)
-        if not landing:
-            h = h_try * grown(control, norm)
         if t >= t_end:
             break
     store(buf.X, i, s)
