@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import logging
 import math
+import multiprocessing
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -19,7 +22,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from eplab import codegen, orbits
+from eplab import codegen, kernels, orbits
 from eplab.errors import EplabError
 from eplab.methods.base import Composition
 from eplab.methods.processed import Processed
@@ -33,6 +36,8 @@ STATUS = {RUNNING: "complete", NONFINITE: "nonfinite", STEP_UNDERFLOW: "step_und
 WATCHES = {"none": orbits.UNWATCHED, "energy": orbits.ENERGY, "mode": orbits.MODE}  # what a run watches every step
 PATIENCE = 100_000  # steps without a crossing after which an orbit counts as no longer returning
 Progress = Callable[[float], None]
+USES = ("orbits", "returns", "tangents")  # what a run calls of a method's module (Engine.warm)
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -160,6 +165,53 @@ class Engine:
         s = tuple(float(v) for v in np.asarray(x, dtype=float).reshape(self.system.dimension))
         return np.array(self.module.step(s, float(h), self._table(self.flows, h), self.c))
 
+    def _entry(self, use: str, n: int = 1, samples: bool = False, tolerance: float = 1e-12):
+        """The entry point that `use` (one of USES) calls for n orbits, with samples or without,
+        and what it takes after its clock: a self-stepping method's series order at `tolerance`.
+        A composition's orbits run in blocks, a SIMD loop per flow (and its Jacobian): an ensemble
+        without samples, the section map's returns where a core gets two or more orbits, and
+        tangent vectors; Taylor's ensembles in blocks of SIMD lanes."""
+        adaptive, composition = self.method.adaptive, isinstance(self.method, Composition)
+        module, series = self.module, ()
+        if self.self_stepping:
+            module, order = self.series(tolerance)
+            series = (order,)
+            names = {"orbits": "run_taylor_blocks" if n > 1 and not samples else "run_taylor",
+                     "tangents": "run_taylor_tangents"}  # fmt: skip
+        else:
+            names = {
+                "orbits": "run_adaptive" if adaptive else "run_blocks" if n > 1 and not samples and isinstance(
+                    self.method, (Composition, Processed)) else "run_fixed",
+                "returns": "run_block_returns" if composition and -(-n // numba.get_num_threads()) >= 2 else "run_returns",
+                "tangents": "run_adaptive_tangents" if adaptive else "run_tangent_blocks" if composition else "run_tangents",
+            }  # fmt: skip
+        if use not in names or not hasattr(module, names[use]):
+            raise EplabError(f"{self.method.name} has no {use} on {self.system.name}")
+        return getattr(module, names[use]), series
+
+    def warm(self, uses=("orbits",), n: int = 1, samples: bool = False, tolerance: float = 1e-12) -> None:
+        """Compile, or load from the kernel cache, the entry points that these uses (of USES) call
+        for n orbits, with samples or without, at `tolerance` (see _entry); "returns" takes both
+        of a section map's entries. Each is called on no orbit: its argument types are those of
+        every run, so the one call compiles it for all of them."""
+        D = self.system.dimension
+        field(self.system, np.zeros((0, D)))  # the system's own kernels: its field, and its energy (buffers)
+        buf = buffers(self.system, np.zeros((0, D)), sample_t=[0.0] if samples else (), crossings=1)
+        tangents = orbits.Tangents(np.zeros((0, D)), np.zeros(0, orbits.GROWTH))
+        fixed = None if self.method.adaptive else self._fixed(1e-3, "none")
+        for use in uses:
+            for m in (1, 2 * numba.get_num_threads()) if use == "returns" else (n,):
+                entry, series = self._entry(use, m, samples, tolerance)
+                if use == "returns":
+                    entry(0, 0, 0, 1, PATIENCE, fixed, buf)
+                    continue
+                run, clock = (self._adaptive(1.0, tolerance, tolerance, "none"), (0.0, 1.0, *series)) if fixed is None else (
+                    fixed, (0,))  # fmt: skip
+                entry(0, 0, *clock, run, buf, *((tangents,) if use == "tangents" else ()))
+            if use == "orbits":
+                self._processed(buf.X, 1e-3, inverse=False)
+                self._processed(buf.X, 1e-3, inverse=True)
+
     def _table(self, flows, h: float) -> np.ndarray:
         table = np.zeros(len(flows), dtype=orbits.table_row(self.system.degrees))
         if len(flows):
@@ -202,18 +254,14 @@ class Engine:
         buf = buffers(self.system, X0, times, crossings, h0, t_end, bins, tail, watch)
         report = progress or (lambda fraction: None)
         running = lambda: bool(np.any(buf.orbit["status"] == RUNNING))
+        entry, series = self._entry("orbits", len(buf.X), len(buf.sample_t) > 0, rtol)
         if self.method.adaptive:
             run = self._adaptive(t_end, rtol, atol, watch, h_max)
             t_stop, span = 0.0, t_end / ADAPTIVE_CHUNKS
             while t_stop < t_end and running() and not (stop and stop.is_set()):
                 t_stop = min(t_end, t_stop + span)
                 chunk0 = time.perf_counter()
-                if self.self_stepping:  # an ensemble in blocks of SIMD lanes; samples need one by one
-                    module, order = self.series(rtol)
-                    entry = module.run_taylor_blocks if len(buf.X) > 1 and not len(buf.sample_t) else module.run_taylor
-                    on_cores(entry, len(buf.X), t_stop, t_end, order, run, buf)
-                else:
-                    on_cores(self.module.run_adaptive, len(buf.X), t_stop, t_end, run, buf)
+                on_cores(entry, len(buf.X), t_stop, t_end, *series, run, buf)
                 report(float(buf.orbit["t"].min()) / t_end)
                 if time.perf_counter() - chunk0 < CHUNK_S:  # each call returns to Python, which may wait
                     span *= 2  # for the GIL (rerun importing on a thread): short chunks grow
@@ -221,9 +269,6 @@ class Engine:
             n_end = round(t_end / dt)
             run = self._fixed(dt, watch)
             self._processed(buf.X, dt, inverse=False)
-            # an ensemble of a composition in blocks, a SIMD loop per flow; samples need one by one
-            entry = self.module.run_blocks if len(buf.X) > 1 and isinstance(self.method, (Composition, Processed)) and not len(
-                buf.sample_t) else self.module.run_fixed  # fmt: skip
             n1 = 0
             while n1 < n_end and running() and not (stop and stop.is_set()):
                 n1 = min(n_end, n1 + max(1, FIXED_CHUNK // len(buf.X)))
@@ -248,9 +293,7 @@ class Engine:
         if isinstance(self.method, Processed):
             raise EplabError(f"{self.method.name} is a processed method: it finds no section crossings")
         buf = buffers(self.system, X, crossings=n_returns // stride)
-        # a composition's orbits in blocks, a SIMD loop per flow, where a core gets two or more
-        blocks = isinstance(self.method, Composition) and -(-len(buf.X) // numba.get_num_threads()) >= 2
-        entry = self.module.run_block_returns if blocks else self.module.run_returns
+        entry, _ = self._entry("returns", len(buf.X))
         on_cores(entry, len(buf.X), n_returns, stride, patience, self._fixed(dt, "none"), buf)
         return self._ensemble(buf)
 
@@ -272,21 +315,15 @@ class Engine:
         n_end = None if self.method.adaptive else check_fixed(t_end, dt)
         report = progress or (lambda fraction: None)
         chunks = int(np.clip(math.ceil(len(buf.X) * (t_end - t0) / (dt or 0.01) / FIXED_CHUNK), 1, 1000))
+        entry, series = self._entry("tangents", tolerance=rtol)
         for k in range(1, chunks + 1):
             if stop and stop.is_set():
                 break
             t_stop = t_end if k == chunks else t0 + (t_end - t0) * k / chunks
             if self.method.adaptive:
-                run = self._adaptive(t_end, rtol, atol, "none")
-                if self.self_stepping:
-                    module, order = self.series(rtol)
-                    on_cores(module.run_taylor_tangents, len(buf.X), t_stop, t_end, order, run, buf, tangents)
-                else:
-                    on_cores(self.module.run_adaptive_tangents, len(buf.X), t_stop, t_end, run, buf, tangents)
+                on_cores(entry, len(buf.X), t_stop, t_end, *series, self._adaptive(t_end, rtol, atol, "none"), buf, tangents)
             else:
                 n1 = n_end if k == chunks else round(t_stop / dt)
-                # a composition's orbits in blocks, each flow and its Jacobian a SIMD loop over them
-                entry = self.module.run_tangent_blocks if isinstance(self.method, Composition) else self.module.run_tangents
                 on_cores(entry, len(buf.X), n1, self._fixed(dt, "none"), buf, tangents)
             report((float(reached().min()) - t0) / (t_end - t0))
         if not self.method.adaptive:
@@ -300,3 +337,70 @@ def check_fixed(t_end: float, dt: float) -> int:
     if n < 1 or abs(n * dt - t_end) > 1e-9 * t_end or n > 1 << 53:
         raise EplabError(f"t_end = {t_end:g} is not a whole number of steps of dt = {dt:g} (1 to 2^53 of them)")
     return n
+
+
+@dataclass(frozen=True)
+class Warm:
+    """What a run will call of one method's module, to compile before it starts (compile_ahead):
+    Engine.warm's uses, orbits, samples and tolerance."""
+
+    system: System
+    method: object
+    uses: tuple[str, ...] = ("orbits",)
+    n: int = 1
+    samples: bool = False
+    tolerance: float = 1e-12
+
+    def __call__(self) -> str:
+        Engine(self.system, self.method).warm(self.uses, self.n, self.samples, self.tolerance)
+        return f"{self.method.name} {', '.join(self.uses)} for {self.system.name}"
+
+
+def compile_ahead(warms: list[Warm]) -> None:
+    """Compile, or load from the kernel cache, what each Warm says a run will call, before the
+    run starts. The methods whose modules this machine has no machine code of are said in the
+    log ("first run on this machine") and compiled in spawned processes, each use a job, one
+    per core (numba compiles one function at a time in a process); then every Warm is loaded
+    here."""
+    fresh: dict = {}
+    for w in warms:
+        module = codegen.method_module(w.system, w.method)
+        if not kernels.is_compiled(module):
+            fresh.setdefault((w.system.name, module.__name__), []).append(w)
+    if fresh:
+        names: dict = {}
+        for (system, _), group in fresh.items():
+            names.setdefault(system, []).extend(dict.fromkeys(w.method.name for w in group))
+        said = "; ".join(f"{', '.join(methods)} for {system}" for system, methods in names.items())
+        log.info("compiling %s: first run on this machine", said)
+    on_every_core(Warm.__call__, [dataclasses.replace(w, uses=(use,)) for group in fresh.values() for w in group
+                                  for use in w.uses])  # fmt: skip
+    for w in warms:
+        w()
+
+
+def on_every_core(function, jobs: list) -> None:
+    """function(job) for every job in spawned processes, one per core: for compiling, which
+    numba does one function at a time in a process. In this process if one core or job, or
+    in a daemon process (a dask worker), which may have no children. A job whose function
+    returns a name is said in the log as it finishes, so a first run's wait shows progress."""
+    start = time.perf_counter()
+    cores = numba.config.NUMBA_NUM_THREADS
+
+    def finished(name) -> None:
+        if name:
+            log.info("compiled %s (%.1f s)", name, time.perf_counter() - start)
+
+    if len(jobs) < 2 or cores < 2 or multiprocessing.current_process().daemon:
+        for job in jobs:
+            finished(function(job))
+        return
+    context = multiprocessing.get_context("spawn")
+    # leaving the block terminates the processes: an interrupt stops their compiling at once
+    with context.Pool(min(cores, len(jobs)), initializer=_quiet) as pool:
+        for name in pool.imap_unordered(function, jobs):
+            finished(name)
+
+
+def _quiet() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt stops

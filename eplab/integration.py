@@ -11,17 +11,13 @@ cross-check on the same compiled field.
 from __future__ import annotations
 
 import logging
-import multiprocessing
-import signal
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
-from eplab import kernels
 from eplab.errors import EplabError
 from eplab.methods.base import Composition, Scipy
 from eplab.pendulum import Model
@@ -129,69 +125,15 @@ def system_of(model):
     return model.system if isinstance(model, Model) else model
 
 
-def uncompiled(model, methods) -> list:
-    """Of these methods, one for each module this machine has not compiled entry points of
-    (the compositions share their system's), said in the log."""
-    from eplab import codegen
+def prepare(model, methods, X0, probe: Probe, rtol: float = 1e-12) -> None:
+    """Before a run of these methods from the start points X0 with this probe: compile, or
+    load, what it calls (eplab.engine.compile_ahead: a first run compiles one method per core)."""
+    from eplab.engine import Warm, compile_ahead
 
     system = system_of(model)
-    todo: dict = {}
-    for m in methods:
-        module = codegen.method_module(system, m)
-        if not kernels.is_compiled(module):
-            todo.setdefault(module.__name__, []).append(m)
-    if todo:
-        names = ", ".join(m.name for group in todo.values() for m in group)
-        log.info("compiling %s for %s: first run on this machine", names, system.name)
-    return [group[0] for group in todo.values()]
-
-
-def prepare(model, methods, X0, t_end: float, dt: float | None, probe: Probe) -> None:
-    """Before a run of these methods from the start points X0 with this probe: say which
-    methods must compile, and compile what the run calls, one method per core (numba compiles
-    one function at a time in a process); a single one compiles at its first call."""
-    todo = uncompiled(model, [m for m in methods if not isinstance(m, Scipy)])
-    if len(todo) < 2:
-        return
-    X = np.array(X0, dtype=float).reshape(-1, system_of(model).dimension)
-    on_every_core(_compile, [(model, m, X, t_end, dt, probe) for m in todo])
-
-
-_CORES = numba.config.NUMBA_NUM_THREADS
-
-
-def on_every_core(function, jobs: list) -> None:
-    """function(job) for every job in spawned processes, one per core: for compiling, which
-    numba does one function at a time in a process. In this process if one core or job, or
-    in a daemon process (a dask worker), which may have no children. A job whose function
-    returns a name is said in the log as it finishes, so a first run's wait shows progress."""
-    start = time.perf_counter()
-
-    def finished(name) -> None:
-        if name:
-            log.info("compiled %s (%.1f s)", name, time.perf_counter() - start)
-
-    if len(jobs) < 2 or _CORES < 2 or multiprocessing.current_process().daemon:
-        for job in jobs:
-            finished(function(job))
-        return
-    context = multiprocessing.get_context("spawn")
-    # leaving the block terminates the processes: an interrupt stops their compiling at once
-    with context.Pool(min(_CORES, len(jobs)), initializer=_quiet) as pool:
-        for name in pool.imap_unordered(function, jobs):
-            finished(name)
-
-
-def _quiet() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt stops
-
-
-def _compile(job) -> str:
-    from eplab.engine import Engine
-
-    model, method, X, t_end, dt, probe = job
-    _warm_up(Engine(system_of(model), method), X, t_end, dt, 1e-12, probe)
-    return method.name
+    n = np.reshape(X0, (-1, system.dimension)).shape[0]
+    compile_ahead([Warm(system, m, ("orbits",), n, len(probe.samples) > 0, rtol) for m in methods
+                   if not isinstance(m, Scipy)])  # fmt: skip
 
 
 def integrate(model, method, x0, t_end: float, **options) -> Trajectory:
@@ -243,7 +185,7 @@ def integrate_ensemble(
         system.mode  # noqa: B018 -- a system without oscillators says so before anything runs
     capacity = crossing_capacity(model, t_end, dt) if probe.section else 0
     clock_of = time.thread_time if len(X) == 1 else time.process_time
-    _warm_up(engine, X, t_end, dt, rtol, probe)  # so that cpu_s never counts compiling
+    engine.warm(("orbits",), len(X), samples.size > 0, rtol)  # so that cpu_s never counts compiling
     cpu0, wall0 = clock_of(), time.perf_counter()
     rows = (int(np.ceil(min(probe.tail, t_end) / dt)) + 2 if dt else ADAPTIVE_TAIL_ROWS) if probe.tail > 0 else 0
     run = engine.integrate(X, t_end, dt=dt, rtol=rtol, atol=atol, h0=h0, h_max=h_max, times=samples, crossings=capacity,
@@ -271,15 +213,6 @@ def integrate_ensemble(
             evaluations=evaluations_per_step(method) * (steps + int(record["rejected"])),
         ))  # fmt: skip
     return out
-
-
-def _warm_up(engine, X, t_end: float, dt: float | None, rtol: float, probe: Probe) -> None:
-    """Compile, outside the clock, the entry point this run will call: two steps on the same
-    path (an ensemble or one orbit, with samples or without, crossings or none, and for a
-    self-stepping method the series order of its tolerance)."""
-    short = min(t_end, 2 * (dt or 1e-3))
-    engine.integrate(X, short, dt=dt, rtol=rtol, atol=rtol, times=[short] if len(probe.samples) else (),
-                     crossings=int(probe.section), watch="none")  # fmt: skip
 
 
 def step(model, method, x, h: float) -> np.ndarray:

@@ -69,6 +69,13 @@ class Splitting:
         return (self.a, *self.b)
 
 
+def _unpickled(name, texts, q, p, parameters, direction, splitting_kind) -> System:
+    # eval(srepr(e)) gives e back (sympy's promise for srepr); unevaluated, the trees as they were
+    with sp.evaluate(False):
+        hamiltonian, section = (None if t is None else eval(t, vars(sp)) for t in texts)
+    return System(name, hamiltonian, q, p, parameters, section, direction, splitting_kind)
+
+
 def _free_of(expr, symbols) -> bool:
     return not (expr.free_symbols & set(symbols))
 
@@ -113,9 +120,13 @@ class System:
         if self.splitting_kind not in SPLITTINGS:
             raise ArgumentValueError(f"splitting = {shown(self.splitting_kind)} must be one of {', '.join(SPLITTINGS)}")
 
-    def __reduce__(self):  # pickled (to a compiling process, a dask worker) without its derived, cached parts
-        return System, (self.name, self.hamiltonian, self.q, self.p, self.parameters, self.section, self.direction,
-                        self.splitting_kind)  # fmt: skip
+    def __reduce__(self):
+        """Pickled (to a compiling process, a dask worker) without its derived, cached parts. The
+        expressions go as their srepr, rebuilt unevaluated: sympy's own pickling evaluates them
+        again, which can reorder the terms of an expression built otherwise (an expansion), and
+        then the other process would write and look for another module."""
+        texts = (sp.srepr(self.hamiltonian), None if self.section is None else sp.srepr(self.section))
+        return _unpickled, (self.name, texts, self.q, self.p, self.parameters, self.direction, self.splitting_kind)
 
     # ------------------------------------------------------------ the state and its field
 

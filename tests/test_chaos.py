@@ -20,13 +20,14 @@ from eplab import api, codegen, recipes, review
 from eplab.analysis.chaos import TangentRun, indicators, layer_across, tangent_directions, tangent_map
 from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap
+from eplab.engine import compile_ahead
 from eplab.integration import Probe, integrate, integrate_ensemble, step
 from eplab.methods import METHODS, get_method
 from eplab.methods.base import Composition, RungeKutta, strang_flows, tableau_rows
 from eplab.pendulum import Model, Resonance
 from eplab.studies import chaos_map
-from eplab.studies.base import compile_drivers, model_of
-from eplab.studies.chaos_map import map_jobs
+from eplab.studies.base import model_of
+from eplab.studies.chaos_map import map_warms
 
 OMEGA = np.block([[np.zeros((2, 2)), np.eye(2)], [-np.eye(2), np.zeros((2, 2))]])
 # a user's own methods, built in Python and registered nowhere
@@ -228,7 +229,7 @@ def test_a_chaos_map_runs_only_what_it_compiled_before_it_started():
     params = recipes.resolve(recipes.load("chaos-map"), {"grid": [4, 4], "t_end": 10.0, "methods": ["si", "rk78"]})
     model = model_of(params)
     modules = [codegen.method_module(model.system, get_method(m)) for m in params["methods"]]
-    compile_drivers(map_jobs(model, [get_method(m) for m in params["methods"]], params))
+    compile_ahead(map_warms(model, [get_method(m) for m in params["methods"]], params))
     before = signatures(*modules)
     result = chaos_map.run(params)
     assert result.report["chaos"]["chains"]["si"]["found"] and len(result.trajectories["rk78"]) == 4

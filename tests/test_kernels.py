@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from eplab import codegen
-from eplab.integration import Probe, integrate, on_every_core
+from eplab.engine import on_every_core
+from eplab.integration import Probe, integrate
 from eplab.methods import METHODS
 from eplab.methods.base import Composition, RungeKutta, compose, tableau_rows
 from eplab.pendulum import Model, Resonance
@@ -167,7 +168,7 @@ def test_numba_cache_dir_holds_the_machine_code_when_set(tmp_path):
 def test_a_first_run_says_each_compile_as_it_finishes(caplog):
     """The wait before a first run's progress shows: each job that returns a name is logged as
     it finishes, from the spawned processes that compile one method per core."""
-    with caplog.at_level(logging.INFO, logger="eplab.integration"):
+    with caplog.at_level(logging.INFO, logger="eplab.engine"):
         on_every_core(os.path.basename, ["/kernels/si", "/kernels/rk4"])
     said = sorted(r.getMessage().split(" (")[0] for r in caplog.records)
     assert said == ["compiled rk4", "compiled si"]

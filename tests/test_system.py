@@ -3,6 +3,7 @@ contract, and numbers against exact solutions, conserved quantities, convergence
 an independent integrator and what is known of Henon-Heiles, the Toda lattice and the
 swinging spring."""
 
+import pickle
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from scipy.integrate import solve_ivp
 import eplab
 from eplab import codegen, engine, models
 from eplab.methods import get_method
+from eplab.pendulum import Model, Resonance
 from eplab.system import SplitError
 
 x, y, px, py = sp.symbols("x y p_x p_y", real=True)
@@ -197,6 +199,21 @@ def test_the_swinging_spring_keeps_its_angular_momentum_and_its_plane_and_matche
         assert abs(R * np.sin(TH) - planar.final[0]) < 1e-9 and abs(R * np.cos(TH) - planar.final[2]) < 1e-9, method
 
 
+def test_a_system_pickled_to_another_process_names_the_same_module():
+    """The compiling processes and dask workers get a system by pickle. The pendulum's truncated H
+    is an expansion whose terms sympy's own pickling would reorder (another srepr, another
+    digest, another module compiled in vain); the system keeps its trees term for term."""
+    for system in (Model(Resonance.parse("4:1"), 0.1, 5).system, eplab.model(HH.hamiltonian, list(HH.q), list(HH.p),
+                                                                           section=HH.q[1] - HH.p[0] / 3)):  # fmt: skip
+        again = pickle.loads(pickle.dumps(system))
+        assert sp.srepr(again.hamiltonian) == sp.srepr(system.hamiltonian)
+        assert sp.srepr(again.section) == sp.srepr(system.section)
+        assert again.digest == system.digest and again.values == system.values
+        assert codegen.method_module(again, get_method("si")) is codegen.method_module(system, get_method("si"))
+    expanded = Model(Resonance.parse("4:1"), 0.1, 5).system.hamiltonian
+    assert sp.srepr(pickle.loads(pickle.dumps(expanded))) != sp.srepr(expanded)  # sympy's pickling reorders it
+
+
 def test_the_cache_key_is_the_expressions_not_the_values():
     changed = eplab.model(HH.hamiltonian + x**4, list(HH.q), list(HH.p), name="henon-heiles")
     assert changed.digest != HH.digest
@@ -318,6 +335,7 @@ import sys
 import eplab
 from eplab import codegen, models
 from eplab.methods import get_method
+from eplab.pendulum import Model, Resonance
 hh = models.get("henon-heiles")
 twins = [eplab.model(hh.hamiltonian, list(hh.q), list(hh.p), name=name) for name in sys.argv[1:]]
 for twin in twins:

@@ -13,12 +13,10 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 
-import numba
 import numpy as np
 
 from eplab.errors import EplabError
 from eplab.integration import system_of
-from eplab.methods.base import Composition
 from eplab.pendulum import Model
 
 
@@ -88,10 +86,8 @@ class SectionMap:
 
     def compile(self) -> None:
         """Compile, or load from the cache, what this map runs: its orbits one by one, and a
-        composition's in blocks (two or more a core)."""
-        D = system_of(self.model).dimension
-        for n in {1, 2 * numba.get_num_threads() if isinstance(self.method, Composition) else 1}:
-            self.engine.returns(np.zeros((n, D)), 0, self.dt)
+        composition's in blocks."""
+        self.engine.warm(("returns",))
 
     def _returns(self, X, returns: int, stride: int, points, counts) -> None:
         """X on by `returns` returns, in place; every stride-th return's point in `points`, the

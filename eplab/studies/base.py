@@ -22,11 +22,7 @@ from eplab.integration import (
     Trajectory,
     check_run,
     integrate,
-    integrate_ensemble,
-    on_every_core,
     prepare,
-    system_of,
-    uncompiled,
 )
 from eplab.methods import get_method
 from eplab.pendulum import MODELS, Model, Resonance
@@ -253,51 +249,13 @@ def run_methods(
             h0=params["h0"], h_max=params["h_max"], probe=probe, progress=lambda f: progress(method.name, f), stop=stop,
         )  # fmt: skip
 
-    prepare(model, methods, x0, params["t_end"], params["dt"], probe)  # compile before the threads start
+    prepare(model, methods, x0, probe, params["rtol"])  # compile before the threads start
     with ThreadPoolExecutor(max_workers=2) as pool:  # adaptive methods first: they take longest
         futures = {m.name: pool.submit(one, m) for m in sorted(methods, key=lambda m: not m.adaptive)}
         return {m.name: [futures[m.name].result()] for m in methods}
 
 
 SECTION_PROBE = Probe("energy", bins=10, tail=0.0, section=True)  # an ensemble drawn by its section points
-
-
-def compile_driver(job: tuple) -> str:
-    """Compile, or load, one kind of driver the analysis runs on (model, method, dt, E0), by
-    running it a step or two: the section map's "returns", the symmetric orbits' sampled ensemble
-    ("samples"), MEGNO's "tangents", on two points of Sigma; or an ensemble that keeps its
-    section points ("sections"), on its own start points xy (their number picks the driver).
-    Named for the log."""
-    from eplab.analysis.chaos import indicators
-    from eplab.analysis.section_map import SectionMap, lift
-    from eplab.analysis.symmetric_orbits import sampled
-
-    model, method, dt, E0, driver, xy = job
-    X = lift(model, E0, xy if driver == "sections" else [[0.0, 0.0], [0.1, 0.0]])
-    short = 1e-3 if method.adaptive else 2 * dt
-    if driver == "returns":
-        SectionMap(model, method, dt, E0).compile()
-    elif driver == "samples":
-        sampled(SectionMap(model, method, dt, E0), X, np.array([dt]))
-    elif driver == "tangents":
-        indicators(model, method, X, short, None if method.adaptive else dt)
-    else:
-        integrate_ensemble(model, method, X, short, dt=None if method.adaptive else dt, probe=SECTION_PROBE)
-    return f"{method.name} {driver} for {system_of(model).name}"
-
-
-def compile_drivers(jobs: list[tuple]) -> None:
-    """Compile every job's driver (compile_driver), one per core, where a method's module has
-    none yet (a first run, said once a module); then load each here, or compile it where a
-    module lacks just that one."""
-    fresh = {}
-    for model, method, *_ in jobs:
-        key = (system_of(model).name, method.name)
-        if key not in fresh:
-            fresh[key] = bool(uncompiled(model, [method]))
-    on_every_core(compile_driver, [j for j in jobs if fresh[(system_of(j[0]).name, j[1].name)]])
-    for job in jobs:
-        compile_driver(job)
 
 
 def envelope_series(method: str, trajectory: Trajectory, quantity: str) -> list[Series]:

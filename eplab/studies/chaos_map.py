@@ -22,7 +22,7 @@ from eplab.analysis.chaos import indicators, steps_of
 from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap, lift
 from eplab.errors import EplabError
-from eplab.integration import integrate_ensemble
+from eplab.integration import integrate_ensemble, system_of
 from eplab.methods import get_method
 from eplab.methods.base import Scipy
 from eplab.pendulum import Model
@@ -36,7 +36,6 @@ from eplab.studies.base import (
     Study,
     StudyResult,
     check_model,
-    compile_drivers,
     model_of,
 )
 from eplab.studies.poincare_section import TEX, coordinates
@@ -120,14 +119,20 @@ def chain_shapes(view: str, domain) -> list[Shape]:
     return shapes
 
 
-def map_jobs(model, methods, params) -> list[tuple]:
-    """What each method's part of the map runs, as jobs of eplab.studies.base.compile_driver."""
-    jobs = []
+def map_warms(model, methods, params) -> list:
+    """What each method's part of the map calls (eplab.engine.Warm): its tangents, its drawn
+    orbits and, for a fixed-step method, the chain's section map and sampled symmetric orbits."""
+    from eplab.engine import Warm
+
+    system, warms = system_of(model), []
     for m in methods:
-        domain = ["returns", "samples"] if params["domain"] and not m.adaptive else []
-        drivers = ["tangents"] + (["sections"] if params["points"] else []) + domain
-        jobs += [(model, m, params["dt"], params["E0"], driver, params["points"]) for driver in drivers]
-    return jobs
+        uses = ("tangents", "returns") if params["domain"] and not m.adaptive else ("tangents",)
+        warms.append(Warm(system, m, uses, tolerance=params["rtol"]))
+        if params["points"]:
+            warms.append(Warm(system, m, ("orbits",), len(params["points"]), tolerance=params["rtol"]))
+        if params["domain"] and not m.adaptive:
+            warms.append(Warm(system, m, ("orbits",), samples=True))
+    return warms
 
 
 def run(params, progress=None, stop=None) -> StudyResult:
@@ -138,8 +143,9 @@ def run(params, progress=None, stop=None) -> StudyResult:
     trajectories, metrics, rasters, shapes, chains = {}, {}, [], [], {}
     interrupted = False
     methods = [get_method(name) for name in params["methods"]]
-    if isinstance(model, Model):  # a system compiles at its first call
-        compile_drivers(map_jobs(model, methods, params))
+    from eplab.engine import compile_ahead
+
+    compile_ahead(map_warms(model, methods, params))
     for method in methods:
         X = lift(model, params["E0"], xy)
         inside = np.all(np.isfinite(X), axis=1)

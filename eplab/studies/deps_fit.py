@@ -32,7 +32,7 @@ from eplab.arguments import shown
 from eplab.errors import EplabError
 from eplab.methods import get_method
 from eplab.pendulum import Model, Resonance
-from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, compile_drivers, fit_line, is_full
+from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, fit_line, is_full
 from eplab.style import CHAOTIC, ELLIPTIC, GREY, HYPERBOLIC
 from eplab.tasks import TaskCache, run_tasks
 
@@ -343,14 +343,18 @@ def truncation(truncated: dict[str, Any], full: dict[str, Any]) -> dict[str, Any
 
 
 def compile_tasks(tasks: list[Task]) -> None:
-    """Compile every driver the tasks run, one per core, before the workers start: then none
-    of them compiles (a cluster on other machines compiles once per machine)."""
-    jobs = {}
+    """Compile what the tasks call, one use per core, before the workers start: then none of
+    them compiles (a cluster on other machines compiles once per machine). A task's measure
+    runs the section map, the sampled symmetric orbits and, with a layer time, MEGNO's tangents."""
+    from eplab.engine import Warm, compile_ahead
+
+    warms = {}
     for t in tasks:
         model = Model(Resonance.parse(t.resonance), t.eps, t.degree, full=t.model == "full")
-        for driver in ("returns", "samples", "tangents")[: 3 if t.layer_t > 0 else 2]:  # what measure runs
-            jobs.setdefault((model.structure, t.method, driver), (model, get_method(t.method), t.dt, t.E0, driver, None))
-    compile_drivers(list(jobs.values()))
+        uses = ("returns", "tangents") if t.layer_t > 0 else ("returns",)
+        for use, samples in ((uses, False), (("orbits",), True)):
+            warms.setdefault((model.structure, t.method, use), Warm(model.system, get_method(t.method), use, samples=samples))
+    compile_ahead(list(warms.values()))
 
 
 def run(params, progress=None, stop=None, scheduler: str | None = None) -> StudyResult:

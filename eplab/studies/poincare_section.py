@@ -161,7 +161,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
     X0 = start_points(model, params)
     probe = Probe("energy", bins=params["bins"], tail=0.0, section=True)
     trajectories, metrics, series, points = {}, {}, [], []
-    prepare(model, methods, X0, params["t_end"], params["dt"], probe)  # compile before the clocks start
+    prepare(model, methods, X0, probe, params["rtol"])  # compile before the clocks start
     for method in methods:  # one after the other: each ensemble already uses every core
         orbits = integrate_ensemble(
             model, method, X0, params["t_end"], dt=params["dt"], rtol=params["rtol"], atol=params["atol"],
