@@ -7,11 +7,13 @@ from eplab.studies import (
     energy_drift,
     error_vs_time,
     poincare_section,
+    precession,
     work_precision,
 )
 
 STUDIES = {s.name: s for s in (error_vs_time.STUDY, energy_drift.STUDY, poincare_section.STUDY, deps_fit.STUDY,
-                               work_precision.STUDY, chaos_map.STUDY, continuation.STUDY)}
+                               work_precision.STUDY, chaos_map.STUDY, continuation.STUDY,
+                               precession.STUDY)}
 
 
 def report_table(summary: dict) -> str | None:
