@@ -9,10 +9,11 @@
   (M. Toda, J. Phys. Soc. Japan 22 (1967) 431), integrable with Henon's third integral
   (M. Henon, Phys. Rev. B 9 (1974) 1921), which `toda_integrals` gives;
 - swinging-spring: the three-dimensional elastic pendulum, a unit mass on a spring of
-  stiffness k and rest length l0 under gravity g (z downward), H = |p|^2/2 + k (r - l0)^2/2 - g z,
-  by default at its 2:1 resonance: hanging length l = l0 + g/k = 1, spring frequency
-  sqrt(k) = 2 sqrt(g / l) (Holm & Lynch, SIAM J. Appl. Dyn. Syst. 1 (2002) 44). The paper's
-  elastic pendulum is its planar restriction.
+  stiffness k and rest length l0 under gravity g (z downward), H = |p|^2/2 + k (r - l0)^2/2 - g z
+  + g l0 + g^2/(2k), the constant making H = 0 at the hanging equilibrium; by default at its 2:1
+  resonance: hanging length l = l0 + g/k = 1, spring frequency sqrt(k) = 2 sqrt(g / l) (Holm &
+  Lynch, SIAM J. Appl. Dyn. Syst. 1 (2002) 44). The paper's elastic pendulum is its planar
+  restriction.
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ def swinging_spring(k: float = 4.0, l0: float = 0.75, g: float = 1.0) -> System:
     x, y, z, px, py, pz = sp.symbols("x y z p_x p_y p_z", real=True)
     K, L0, G = sp.symbols("k l_0 g", positive=True)
     r = sp.sqrt(x**2 + y**2 + z**2)
-    H = (px**2 + py**2 + pz**2) / 2 + K * (r - L0) ** 2 / 2 - G * z
+    H = (px**2 + py**2 + pz**2) / 2 + K * (r - L0) ** 2 / 2 - G * z + G * L0 + G**2 / (2 * K)
     return System("swinging-spring", H, (x, y, z), (px, py, pz), ((G, g), (K, k), (L0, l0)))
 
 

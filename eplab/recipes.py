@@ -7,6 +7,7 @@ file works as a recipe too.
 
 from __future__ import annotations
 
+import difflib
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -74,7 +75,10 @@ def load(name_or_path: str) -> Recipe:
     if path.suffix != ".toml" and "/" not in name_or_path:
         known = available()
         if name_or_path not in known:
-            raise EplabError(f"unknown recipe {shown(name_or_path)}; known: {', '.join(known)} (or a path to a .toml file)")
+            near = difflib.get_close_matches(name_or_path, known, n=3)
+            hint = f"did you mean {' or '.join(near)}? " if near else ""
+            raise EplabError(f"unknown recipe {shown(name_or_path)}; {hint}`eplab list` shows all {len(known)} "
+                             "(or give a path to a .toml file)")  # fmt: skip
         path = known[name_or_path]
     try:
         if path.is_file() and path.stat().st_size > MAX_BYTES:

@@ -358,3 +358,60 @@ def test_a_tableaus_module_imports_its_own_systems_whatever_was_loaded_before(tm
                            check=False)  # fmt: skip
     assert first.returncode == 0 and alone.returncode == 0, (first.stderr[-300:], alone.stderr[-300:])
     assert first.stdout == alone.stdout and "_two_" in first.stdout
+
+
+@pytest.mark.slow
+def test_a_three_degree_of_freedom_section_keeps_the_angular_momentum_at_every_crossing():
+    """The swinging spring's section x = 0 is four-dimensional: its start points lie in the slice
+    (z, p_z) = (1, 0) and its crossings are drawn in (y, p_y). Every crossing keeps the start's
+    angular momentum L_z = -y p_x, p_x read off H = E0 + (H - H(0)) at the crossing: SI's flows
+    each commute with turns about the vertical (round-off), RKF7(8) drifts at its tolerance."""
+    spring = models.get("swinging-spring")
+    run = eplab.run("swinging-spring-section", t_end=500.0)
+    E0, points = run.parameters["E0"], run.parameters["points"]
+    assert run.summary["coordinates"] == ["y", "p_y"]
+    for method, tolerance in (("si", 1e-12), ("rk78", 1e-7)):
+        drawn = run.points[method]["section"]
+        assert len(drawn) == run.metrics[method]["crossings"] > 400
+        for k, tr in enumerate(run.computed.trajectories[method]):
+            y, z, p_y, p_z, dH = tr.crossings[:, 1:].T
+            zero = np.zeros_like(y)
+            p_x = np.sqrt(2 * (E0 + dH - spring.energy(np.column_stack([zero, y, z, zero, p_y, p_z]))))
+            x0 = spring.lift([[points[k][0], 1.0, points[k][1], 0.0]], E0)[0]
+            assert x0[2] == 1.0 and x0[5] == 0.0  # started in the slice
+            L0 = x0[0] * x0[4] - x0[1] * x0[3]
+            assert np.max(np.abs(-y * p_x - L0)) < tolerance, (method, k)
+
+
+@pytest.mark.slow
+def test_the_swinging_springs_chaos_grows_with_the_energy_and_lives_at_small_angular_momentum():
+    """Near the hanging point the map reads regular: there the spring is its three-wave
+    averaging, which is integrable (N, J and H_bar). Higher up, the chaotic share grows with the
+    energy, and it sits at small |y|, the near-planar swings of small L_z = -y p_x: the orbits
+    that circle the vertical keep to their tori."""
+    share = {}
+    for E0 in (0.1, 1.5, 2.5):
+        run = eplab.run("swinging-spring-chaos-map", E0=E0, grid=[30, 30], points=[[0.05, 0.1]])
+        share[E0] = run.metrics["si"]["chaotic_fraction"]
+        if E0 == 1.5:
+            (megno,) = [r.values for r in run.computed.rasters if r.path == "si/map/megno"]
+            x0, x1, _, _ = run.summary["chaos"]["box"]
+            y = x0 + (np.arange(30) + 0.5) * (x1 - x0) / 30
+            chaotic = megno > 4.0
+            inner, outer = np.abs(y) < 0.05 * x1, np.abs(y) > 0.4 * x1  # 0.73 and 0.03 of them measured
+            reached = np.isfinite(megno)
+            assert chaotic[:, inner].sum() / reached[:, inner].sum() > 0.5
+            assert chaotic[:, outer].sum() / reached[:, outer].sum() < 0.1
+    assert share[0.1] == 0.0 and 0.05 < share[1.5] < share[2.5]  # measured 0, 0.115, 0.159
+
+
+@pytest.mark.slow
+def test_the_swinging_spring_work_precision_recipe_keeps_the_orders_against_its_reference():
+    """On three degrees of freedom, against the long-double Taylor reference: SI's final-state
+    error falls as dt^4 and Yoshida 6's as dt^6 on the recipe's orbit out of the vertical plane."""
+    wp = eplab.run("swinging-spring-work-precision", methods=["si", "yoshida6", "rk78"], dts=[0.1, 0.05],
+                   tolerances=[1e-10], repeats=1, t_end=100.0)  # fmt: skip
+    runs = {(r["method"], r["value"]): r for r in wp.summary["orbits"]["x0"]["runs"]}
+    order = lambda m: np.log2(runs[m, 0.1]["final_error"] / runs[m, 0.05]["final_error"])
+    assert abs(order("si") - 4) < 0.4 and abs(order("yoshida6") - 6) < 0.6
+    assert runs["rk78", 1e-10]["final_error"] < 1e-7

@@ -60,9 +60,11 @@ class Parameter:
             number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
             fits = (lambda v: number(v)) if self.item is float else (lambda v: isinstance(v, list) and len(v) == 2
                                                                      and all(map(number, v)))  # fmt: skip
+            if self.empty and value == []:
+                return []
             if not isinstance(value, list) or not value or not all(map(fits, value)):
                 what = "numbers" if self.item is float else "[x, y] pairs"
-                raise EplabError(f"{name} must be a non-empty list of {what}, got {shown(value)}")
+                raise EplabError(f"{name} must be a{'' if self.empty else ' non-empty'} list of {what}, got {shown(value)}")
             return [float(v) if self.item is float else [float(v[0]), float(v[1])] for v in value]
         accepted = (int, float) if self.kind is float else self.kind  # TOML's 1 is a fine float
         if isinstance(value, bool) != (self.kind is bool) or not isinstance(value, accepted):

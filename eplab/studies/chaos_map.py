@@ -38,7 +38,7 @@ from eplab.studies.base import (
     check_model,
     model_of,
 )
-from eplab.studies.poincare_section import TEX, coordinates
+from eplab.studies.poincare_section import TEX, coordinates, drawn, in_slice
 from eplab.style import ELLIPTIC, GREY, HYPERBOLIC, orbit_colour
 
 if TYPE_CHECKING:  # the figure's types; matplotlib loads only when it is drawn
@@ -56,6 +56,9 @@ PARAMETERS = {
                            item=float),
     "threshold": Parameter("<Y> above which a point counts as chaotic", positive=True),
     "points": Parameter("start points [[phi, p_phi], ...] of orbits whose section points are drawn", list, item=list),
+    "slice": Parameter("a system's other section coordinates (q[2:], p[2:]), fixed over the grid and the points: [] "
+                       "on two degrees of freedom; on more, the map is of this 2-D slice of the section", list,
+                       item=float, belongs="system", empty=True),
     "domain": Parameter("find the chain with the resonance-domain code and draw it (true / false)", bool),
 }
 
@@ -86,10 +89,12 @@ def check(params):
     steps_of(params["t_end"], params["dt"])
     if pendulum:
         model.check_energy(params["E0"])
-    elif model.degrees != 2:
-        raise EplabError(f"{model.name} has {model.degrees} degrees of freedom: its section is not a plane")
-    elif params["domain"]:
-        raise EplabError("domain = true finds the elastic pendulum's resonance chains; a system has none to find")
+    else:
+        in_slice(model, np.zeros((0, 2)), params["slice"])  # a slice of the right length
+        if params["domain"]:
+            raise EplabError("domain = true finds the elastic pendulum's resonance chains; a system has none to find")
+    if not np.all(np.isfinite(lifted(model, params, np.array(params["points"])))):
+        raise EplabError(f"a start point of `points` is off the level H = {params['E0']}")
     return params
 
 
@@ -107,6 +112,12 @@ def grid_points(model, params) -> tuple[np.ndarray, tuple[float, float, float, f
     phi = x0 + (np.arange(nx) + 0.5) * (x1 - x0) / nx
     p_phi = y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny
     return np.stack(np.meshgrid(phi, p_phi), axis=-1).reshape(-1, 2), (x0, x1, y0, y1)
+
+
+def lifted(model, params, xy) -> np.ndarray:
+    """States on the level H = E0 above points (Phi, P_phi) of Sigma, or (q[1], p[1]) of a
+    system's section in its slice; NaN rows off the level."""
+    return lift(model, params["E0"], xy if isinstance(model, Model) else in_slice(model, xy, params["slice"]))
 
 
 def chain_shapes(view: str, domain) -> list[Shape]:
@@ -147,7 +158,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
 
     compile_ahead(map_warms(model, methods, params))
     for method in methods:
-        X = lift(model, params["E0"], xy)
+        X = lifted(model, params, xy)
         inside = np.all(np.isfinite(X), axis=1)
         t0 = time.perf_counter()
         found = indicators(model, method, X[inside], params["t_end"], params["dt"], direction=params["direction"],
@@ -171,14 +182,12 @@ def run(params, progress=None, stop=None) -> StudyResult:
                            (0.0, float(np.nanmax(fli)) if np.isfinite(fli).any() else 1.0))]  # fmt: skip
         orbits = []
         if params["points"] and not interrupted:
-            X0 = lift(model, params["E0"], np.array(params["points"]))
-            if not np.all(np.isfinite(X0)):
-                raise EplabError(f"a start point of `points` is off the level H = {params['E0']}")
+            X0 = lifted(model, params, np.array(params["points"]))
             orbits = integrate_ensemble(model, method, X0, params["t_end"], dt=params["dt"], rtol=params["rtol"],
                                         atol=params["atol"], stop=stop,
                                         probe=SECTION_PROBE)  # fmt: skip
             for k, tr in enumerate(orbits):
-                shapes += [Shape(f"{v}/orbit_{k}", "points", [tr.crossings[:, 1:3]], orbit_colour(k), 1.0)
+                shapes += [Shape(f"{v}/orbit_{k}", "points", [drawn(model, tr.crossings)], orbit_colour(k), 1.0)
                            for v in (view, f"{method.name}/fli")]  # fmt: skip
         trajectories[method.name] = orbits
         if params["domain"] and method.adaptive:

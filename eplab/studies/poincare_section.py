@@ -18,7 +18,7 @@ import numpy as np
 from eplab.analysis.mid_line import mid_line
 from eplab.arguments import shown
 from eplab.errors import EplabError
-from eplab.integration import Probe, integrate_ensemble, prepare
+from eplab.integration import Probe, integrate_ensemble, prepare, system_of
 from eplab.pendulum import Model
 from eplab.studies.base import (
     COMMON,
@@ -47,6 +47,9 @@ PARAMETERS = {
     "orbits": Parameter("number of orbits on the ray", int, positive=True, at_most=1e5),
     "ray": Parameter("[phi_lo, phi_hi] of the start points on p_phi = 0", list, item=float),
     "points": Parameter("start points [[phi, p_phi], ...] when start = points", list, item=list),
+    "slice": Parameter("a system's other section coordinates (q[2:], p[2:]), fixed for every start point: [] on two "
+                       "degrees of freedom; on more, the start points lie in this 2-D slice and the section is drawn "
+                       "projected onto (q[1], p[1])", list, item=float, belongs="system", empty=True),
     "zoom": Parameter("[phi_lo, phi_hi, p_phi_lo, p_phi_hi] of the zoom panel (the paper's blow-up)", list,
                       item=float),
 }
@@ -82,12 +85,29 @@ def start_points(model, params) -> np.ndarray:
     return np.array(X0)
 
 
+def in_slice(system, pairs, rest) -> np.ndarray:
+    """Points of a system's section in all its coordinates (q[1:], p[1:]): the pairs (q[1], p[1])
+    given, the others (q[2:], p[2:]) fixed at `rest` (the recipe's slice)."""
+    d = system.degrees
+    if len(rest) != 2 * d - 4:
+        others = ", ".join(map(str, (*system.q[2:], *system.p[2:])))
+        raise EplabError(f"slice = {list(rest)} must have {2 * d - 4} values" + (f" ({others})" if others else "")
+                         + f": {system.name} has {d} degrees of freedom")  # fmt: skip
+    xy = np.asarray(pairs, dtype=float).reshape(-1, 2)
+    rest = np.broadcast_to(np.asarray(rest, dtype=float), (len(xy), 2 * d - 4))
+    return np.column_stack([xy[:, :1], rest[:, : d - 2], xy[:, 1:], rest[:, d - 2 :]])
+
+
+def drawn(model, crossings: np.ndarray) -> np.ndarray:
+    """The crossing rows' (q[1], p[1]), the section's drawn plane: (Phi, P_phi) on the pendulum."""
+    d = system_of(model).degrees
+    return crossings[:, [1, d]]
+
+
 def system_start_points(system, params) -> np.ndarray:
-    if system.degrees != 2:
-        raise EplabError(f"{system.name} has {system.degrees} degrees of freedom: its section is not a plane")
     if params["start"] != "points":
         raise EplabError("a system's section starts from its `points` (start = points)")
-    X0 = system.lift(params["points"], params["E0"])
+    X0 = system.lift(in_slice(system, params["points"], params["slice"]), params["E0"])
     off = np.flatnonzero(~np.all(np.isfinite(X0), axis=1))
     if off.size:
         raise EplabError(f"start point {off[0]} {params['points'][off[0]]} is off the level H = {params['E0']:g}")
@@ -107,13 +127,13 @@ SERIES_POINTS = 4096  # per orbit; a longer run logs a min/max envelope of H - H
 def energy_series(method: str, k: int, c: np.ndarray, t_end: float) -> list[Series]:
     """H - H(0) at orbit k's crossings: every one, or min and max in SERIES_POINTS / 2 time bins."""
     if len(c) <= SERIES_POINTS:
-        return [Series(method, f"energy/orbit_{k}", c[:, 0], c[:, 3], f"orbit {k}", orbit=k)] if len(c) else []
+        return [Series(method, f"energy/orbit_{k}", c[:, 0], c[:, -1], f"orbit {k}", orbit=k)] if len(c) else []
     bins = SERIES_POINTS // 2
     which = np.minimum((c[:, 0] / (t_end / bins)).astype(int), bins - 1)
     starts = np.flatnonzero(np.r_[True, np.diff(which) != 0])  # crossing times are sorted
     centres = (which[starts] + 0.5) * (t_end / bins)
     return [
-        Series(method, f"energy/orbit_{k}/{edge}", centres, reduce.reduceat(c[:, 3], starts), f"orbit {k} {edge}", orbit=k)
+        Series(method, f"energy/orbit_{k}/{edge}", centres, reduce.reduceat(c[:, -1], starts), f"orbit {k} {edge}", orbit=k)
         for edge, reduce in (("min", np.minimum), ("max", np.maximum))
     ]
 
@@ -178,7 +198,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
         every = np.concatenate(crossings)
         orbit = np.concatenate([np.full(len(c), k) for k, c in enumerate(crossings)])
         order = np.argsort(every[:, 0], kind="stable")
-        points.append(PointSet(method.name, "section", every[order, 1:3], orbit[order], every[order, 0]))
+        points.append(PointSet(method.name, "section", drawn(model, every[order]), orbit[order], every[order, 0]))
         series += [s for k, c in enumerate(crossings) for s in energy_series(method.name, k, c, params["t_end"])]
     if isinstance(model, Model):
         radius = 1.05 * math.sqrt(2.0 * params["E0"] / model.frequencies[1])
@@ -189,10 +209,11 @@ def run(params, progress=None, stop=None) -> StudyResult:
     unrolled, unrolled_panel, report = unroll(params["zoom"], metrics, points) if isinstance(model, Model) else (
         [], [], {"reason": "a system's section is not unrolled"})  # fmt: skip
     x, y = coordinates(model)
+    projected = "" if system_of(model).degrees == 2 else ", projected"
     figure = [
         Panel("zoom", "section", box=tuple(params["zoom"])),
         *unrolled_panel,
-        Panel(f"section ({x}, {y})", "section", box=(-radius, radius, -radius, radius)),
+        Panel(f"section ({x}, {y}){projected}", "section", box=(-radius, radius, -radius, radius)),
         Panel("H - H(0) at the crossings", "energy", t_range=(0.0, params["t_end"])),
     ]
     return StudyResult("poincare-section", dict(params), trajectories, metrics, figure, series, points + unrolled,
