@@ -179,4 +179,5 @@ def test_every_shipped_recipe_resolves():
         for r in params.get("resonances", [params.get("resonance")]):
             # each truncated at its resonant degree (deps-fit: degree 0 means each one's own)
             assert params["degree"] in (0, Resonance.parse(r).order)
-    assert systems == 7  # Henon-Heiles: section, chaos map, work-precision; the swinging spring: those and precession
+    assert systems == 8  # Henon-Heiles: section, chaos map, work-precision, energy drift; the swinging spring: the
+    # first three and precession

@@ -292,6 +292,21 @@ def test_a_recipe_names_a_system_and_its_study_records_and_draws(tmp_path):
         eplab.run("work-precision", x0=[0.0, 0.1, 0.2, 0.3])
 
 
+def test_the_energy_drift_of_a_chaotic_henon_heiles_orbit_is_bounded_for_si_and_linear_for_rk4():
+    """The paper's Fig. 3 on another system: on a chaotic orbit at E = 1/8, SI keeps a modified
+    Hamiltonian, so |H - H(0)| is as large over [1e4, 2e4] as over [0, 1e4]; RK4's energy decays
+    at a steady rate, so its largest error doubles with the time (measured 1.0009 and 2.058)."""
+    run = eplab.run("henon-heiles-energy-drift", t_end=2e4, methods=["si", "rk4"], bins=100)
+    growth = {}
+    for method in ("si", "rk4"):
+        error = np.max(np.abs(run.computed.trajectories[method][0].envelope), axis=1)
+        growth[method] = error[50:].max() / error[:50].max()
+    assert growth["si"] < 1.2 and 1.7 < growth["rk4"] < 2.4
+    assert run.metrics["rk4"]["final_energy_error"] < 0 < run.metrics["si"]["max_abs_energy_error"] < 1e-7
+    with pytest.raises(eplab.EplabError, match=r"x0 = \[0.0, 0.1\] must have 4 entries"):
+        eplab.run("henon-heiles-energy-drift", x0=[0.0, 0.1])
+
+
 @pytest.mark.slow
 def test_a_section_of_its_own_is_crossed_in_its_direction():
     """y = 0 crossed downward: every crossing on y = 0 with p_y < 0, the same crossings whichever

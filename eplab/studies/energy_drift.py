@@ -3,12 +3,17 @@
 4:1, eps = 0.05, start z = 0, phi = 1.55, p_phi = 0 with p_z > 0 from H^3 = H2 = 5;
 H(t) - H(0) for t up to 1e5, at full resolution over the last 10 s and as a min/max
 envelope over the whole run. The paper: RK4's energy decays, SI's stays bounded and close
-to RK78's (dt = 0.01, and dt = 0.05 for its second panel).
+to RK78's (dt = 0.01, and dt = 0.05 for its second panel). On a system of eplab.models the
+orbit starts at its x0.
 """
 
 from __future__ import annotations
 
+import numpy as np
+
+from eplab.errors import EplabError
 from eplab.integration import Probe
+from eplab.pendulum import Model
 from eplab.studies.base import (
     COMMON,
     Panel,
@@ -17,6 +22,7 @@ from eplab.studies.base import (
     Study,
     StudyResult,
     check_methods,
+    check_model,
     envelope_series,
     max_abs,
     model_of,
@@ -25,13 +31,31 @@ from eplab.studies.base import (
 
 PARAMETERS = {
     **COMMON,
-    "E0": Parameter("energy of the start point: H2 (the paper's H^3), or H with surface = H"),
-    "surface": Parameter("H2: p_z from H2 = E0 (the paper); H: from H = E0 of the integrated model", str),
-    "z0": Parameter("start z"),
-    "phi0": Parameter("start phi"),
-    "p_phi0": Parameter("start p_phi"),
+    "E0": Parameter("energy of the start point: H2 (the paper's H^3), or H with surface = H", belongs="pendulum"),
+    "surface": Parameter("H2: p_z from H2 = E0 (the paper); H: from H = E0 of the integrated model", str,
+                         belongs="pendulum"),
+    "z0": Parameter("start z", belongs="pendulum"),
+    "phi0": Parameter("start phi", belongs="pendulum"),
+    "p_phi0": Parameter("start p_phi", belongs="pendulum"),
+    "x0": Parameter("the start state (q..., p...) of a system's orbit", list, item=float, belongs="system"),
     "tail": Parameter("seconds at the end kept at every step", positive=True),
 }
+
+
+def check(params):
+    model = check_model(params)
+    if not isinstance(model, Model) and len(params["x0"]) != model.dimension:
+        raise EplabError(f"x0 = {params['x0']} must have {model.dimension} entries ({', '.join(map(str, model.state))})")
+    check_methods(params)
+    return params
+
+
+def start(model, params) -> np.ndarray:
+    """The paper's start point on E0, or a system's x0."""
+    if isinstance(model, Model):
+        return model.on_surface(params["E0"], params["z0"], params["phi0"], params["p_phi0"], params["surface"])
+    return np.array(params["x0"], dtype=float)
+
 
 # the paper's CPU seconds for t = 1e5, by dt (its sec. 4.2); RK78 ran with its own steps
 PAPER_CPU_S = {0.01: {"rk78": 667.42, "rk4": 377.35, "si": 807.01}, 0.05: {"si": 149.74, "rk4": 76.07}}
@@ -40,7 +64,7 @@ PAPER_CPU_S = {0.01: {"rk78": 667.42, "rk4": 377.35, "si": 807.01}, 0.05: {"si":
 def run(params, progress=None, stop=None) -> StudyResult:
     model = model_of(params)
     methods = check_methods(params)
-    x0 = model.on_surface(params["E0"], params["z0"], params["phi0"], params["p_phi0"], params["surface"])
+    x0 = start(model, params)
     h0 = float(model.energy(x0)[0])
     t_end, tail = params["t_end"], min(params["tail"], params["t_end"])  # a tail longer than the run is the run
     probe = Probe("energy", bins=params["bins"], tail=tail)
@@ -51,7 +75,7 @@ def run(params, progress=None, stop=None) -> StudyResult:
             "max_abs_energy_error": max_abs(tr.envelope),
             "final_energy_error": float(model.energy(tr.state)[0] - h0),
         }
-        series.append(Series(name, "energy/tail", tr.tail[:, 0], tr.tail[:, 5], name))
+        series.append(Series(name, "energy/tail", tr.tail[:, 0], tr.tail[:, -1], name))
         series += envelope_series(name, tr, "energy/envelope")
     figure = [
         Panel(f"H - H(0), last {tail:g} s", "energy/tail", (t_end - tail, t_end)),
@@ -69,5 +93,5 @@ def draw(recordings: list):
     return time_figure(recordings, "energy")
 
 
-STUDY = Study("energy-drift", "Energy against time (paper Fig. 3)", PARAMETERS, METRICS, run, figure=draw,
-              figure_of_several=True)
+STUDY = Study("energy-drift", "Energy against time (paper Fig. 3)", PARAMETERS, METRICS, run, check=check,
+              figure=draw, figure_of_several=True)
