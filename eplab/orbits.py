@@ -280,11 +280,18 @@ def crossing(step, fill_table, surface, s, new, h, run, scratch, tolerance):
 
 
 @njit(inline="always")
+def crosses_up(g0, r0, g1, r1):
+    """Whether a step with the section's (g, dg/dt) = (g0, r0) at its start and (g1, r1) at its
+    end can hold an upward crossing (decided without a partial step)."""
+    return g0 < 0.0 and (g1 >= 0.0 or (r0 > 0.0 and r1 < 0.0))
+
+
+@njit(inline="always")
 def may_cross(surface, s, new, c):
-    """Whether a step from s to new can hold an upward crossing (decided without a partial step)."""
+    """Whether a step from s to new can hold an upward crossing."""
     g0, r0 = surface(s, c)
     g1, r1 = surface(new, c)
-    return g0 < 0.0 and (g1 >= 0.0 or (r0 > 0.0 and r1 < 0.0))
+    return crosses_up(g0, r0, g1, r1)
 
 
 @njit(inline="always")
@@ -302,8 +309,13 @@ def keep(crossings, i, record, t, y):
 @njit(**INLINE)
 def kept(step, fill_table, surface, t, s, new, h, run, scratch, crossings, i, record, tolerance=STEP_TOLERANCE):
     """Keep orbit i's upward crossing in the step from s (at time t) to new, if there is one and room."""
-    if not may_cross(surface, s, new, run.c):
-        return
+    if may_cross(surface, s, new, run.c):
+        located(step, fill_table, surface, t, s, new, h, run, scratch, crossings, i, record, tolerance)
+
+
+@njit(**INLINE)
+def located(step, fill_table, surface, t, s, new, h, run, scratch, crossings, i, record, tolerance=STEP_TOLERANCE):
+    """kept, for a step that crosses_up has already said may cross."""
     tau, y = crossing(step, fill_table, surface, s, new, h, run, scratch, tolerance)
     if tau >= 0.0:
         keep(crossings, i, record, t + tau, y)
@@ -323,6 +335,7 @@ def fixed_orbit(step, output, fill_table, energy, surface, load, i, n1, run, buf
     next_sample = buf.sample_t[k] if k < buf.sample_t.size else np.inf
     sectioning = buf.crossings.shape[1] > 0
     h = run.h
+    done = record.accepted  # written back at the end, not every step
     for n in range(record.accepted, n1):
         t = n * h
         while next_sample < t + h * (1.0 - 1e-9):
@@ -340,9 +353,10 @@ def fixed_orbit(step, output, fill_table, energy, surface, load, i, n1, run, buf
         if sectioning:
             kept(step, fill_table, surface, t, s, new, h, run, scratch, buf.crossings, i, record)
         s = new
-        record.accepted = n + 1
+        done = n + 1
         if run.watch != UNWATCHED:
             watched(energy, (n + 1) * h, output(s, h, run.post, run.c), run, record, buf, i)
+    record.accepted = done
     store(buf.X, i, s)
     record.samples = k
 
@@ -352,14 +366,16 @@ def block_orbits(step_block, step, output, fill_table, energy, surface, load, co
     """Orbits lo..hi-1 at fixed steps to n1 together, as the columns of a block (coordinates,
     orbits): a composition's flows each one SIMD loop over them; then each orbit's checks,
     crossings and energy watch. No samples (fixed_orbit takes those). The running orbits of a
-    block share their step count."""
+    block share their step count. The states before the step are a copy of the block made by
+    one loop, and the section's g, dg/dt at the step's start are kept per orbit."""
     m, D = hi - lo, buf.X.shape[1]
     W, before = np.empty((D, m)), np.empty((D, m))
     running = np.empty(m, dtype=np.bool_)
+    g0, r0 = np.empty(m), np.empty(m)
     for i in range(m):
         store_column(W, i, load(buf.X, lo + i))
         running[i] = buf.orbit[lo + i].status == RUNNING
-    before[:] = W
+        g0[i], r0[i] = surface(column(W, i), run.c)
     alive = running.sum()
     scratch = np.empty_like(run.table)
     h = run.h
@@ -368,24 +384,28 @@ def block_orbits(step_block, step, output, fill_table, energy, surface, load, co
     for n in range(steps, n1):
         if alive == 0:
             break
+        before[:] = W
         step_block(W, h, run.table, run.c)
         for i in range(m):
             if not running[i]:
                 continue
             o = lo + i
-            record = buf.orbit[o]
-            s, new = column(before, i), column(W, i)
+            new = column(W, i)
             if not finite(new):
                 running[i] = False
                 alive -= 1
+                record = buf.orbit[o]
                 record.status, record.failed_at, record.accepted = NONFINITE, (n + 1) * h, n
-                store(buf.X, o, s)
+                store(buf.X, o, column(before, i))
                 continue
             if sectioning:
-                kept(step, fill_table, surface, n * h, s, new, h, run, scratch, buf.crossings, o, record)
+                g1, r1 = surface(new, run.c)
+                if crosses_up(g0[i], r0[i], g1, r1):
+                    located(step, fill_table, surface, n * h, column(before, i), new, h, run, scratch, buf.crossings, o,
+                            buf.orbit[o])  # fmt: skip
+                g0[i], r0[i] = g1, r1
             if run.watch != UNWATCHED:
-                watched(energy, (n + 1) * h, output(new, h, run.post, run.c), run, record, buf, o)
-            store_column(before, i, new)
+                watched(energy, (n + 1) * h, output(new, h, run.post, run.c), run, buf.orbit[o], buf, o)
         steps = n + 1
     for i in range(m):
         if running[i]:
@@ -444,17 +464,15 @@ def adaptive_orbit(pair, step, fill_table, energy, surface, load, i, t_stop, t_e
 
 
 @njit(**INLINE)
-def returned(step, fill_table, surface, s, new, h, run, scratch, crossings, i, record, stride) -> bool:
-    """Whether the step from s to new crosses the section going up: counted in record.returns,
-    and kept as a crossing row if it is a stride-th one."""
-    if not may_cross(surface, s, new, run.c):
-        return False
+def returned(step, fill_table, surface, s, new, t, h, run, scratch, crossings, i, record, stride) -> bool:
+    """Whether the step from s (at time t) to new, which crosses_up says may cross the section,
+    does: counted in record.returns, and kept as a crossing row if it is a stride-th one."""
     tau, y = crossing(step, fill_table, surface, s, new, h, run, scratch, STEP_TOLERANCE)
     if tau < 0.0:
         return False
     record.returns += 1
     if record.returns % stride == 0:
-        keep(crossings, i, record, record.accepted * h + tau, y)
+        keep(crossings, i, record, t + tau, y)
     return True
 
 
@@ -463,61 +481,80 @@ def returns_orbit(step, fill_table, surface, load, i, n_returns, stride, patienc
     """Fixed steps of orbit i until its n_returns-th upward crossing (record.returns counts
     them), every stride-th of them kept in buf.crossings[i]; or until `patience` steps pass
     without one, or it leaves finite values. The orbit goes on from where it is: a later call
-    continues the same trajectory, never restarted at a section point."""
+    continues the same trajectory, never restarted at a section point. The step count and the
+    section's g, dg/dt at the step's start are kept in locals: the record is written at the end
+    and at a crossing, not every step."""
     record = buf.orbit[i]
     scratch = np.empty_like(run.table)
     s = load(buf.X, i)
-    quiet = 0
+    g0, r0 = surface(s, run.c)
+    quiet, n = 0, record.accepted
     h = run.h
     while record.returns < n_returns and quiet < patience:
         new = step(s, h, run.table, run.c)
         if not finite(new):
             record.status = NONFINITE
             break
-        quiet = 0 if returned(step, fill_table, surface, s, new, h, run, scratch, buf.crossings, i, record, stride) else quiet + 1
-        s = new
-        record.accepted += 1
+        g1, r1 = surface(new, run.c)
+        made = crosses_up(g0, r0, g1, r1) and returned(step, fill_table, surface, s, new, n * h, h, run, scratch,
+                                                       buf.crossings, i, record, stride)  # fmt: skip
+        quiet = 0 if made else quiet + 1
+        s, g0, r0 = new, g1, r1
+        n += 1
+    record.accepted = n
     store(buf.X, i, s)
 
 
 @njit(**INLINE)
 def block_returns(step_block, step, fill_table, surface, load, column, lo, hi, n_returns, stride, patience, run, buf):
     """returns_orbit for orbits lo..hi-1 together, as the columns of a block (see block_orbits):
-    an orbit that has made its returns, stopped returning or left finite values keeps its state
-    and drops out; its column goes on being stepped, unread, until the block is done."""
+    an orbit that has made its returns, stopped returning or left finite values is written back
+    and drops out; its column goes on being stepped, unread, until the block is done. Per orbit
+    the steps taken here and the section's g, dg/dt at the step's start are kept in arrays, and
+    the states before the step in a copy of the block made by one loop."""
     m, D = hi - lo, buf.X.shape[1]
     W, before = np.empty((D, m)), np.empty((D, m))
     running = np.empty(m, dtype=np.bool_)
     quiet = np.zeros(m, dtype=np.int64)
+    start = np.empty(m, dtype=np.int64)
+    g0, r0 = np.empty(m), np.empty(m)
     for i in range(m):
         store_column(W, i, load(buf.X, lo + i))
-        running[i] = buf.orbit[lo + i].status == RUNNING and buf.orbit[lo + i].returns < n_returns
-    before[:] = W
+        record = buf.orbit[lo + i]
+        running[i] = record.status == RUNNING and record.returns < n_returns
+        start[i] = record.accepted
+        g0[i], r0[i] = surface(column(W, i), run.c)
     alive = running.sum()
     scratch = np.empty_like(run.table)
     h = run.h
+    n = 0  # the steps of the block so far
     while alive > 0:
+        before[:] = W
         step_block(W, h, run.table, run.c)
         for i in range(m):
             if not running[i]:
                 continue
             o = lo + i
-            record = buf.orbit[o]
-            s, new = column(before, i), column(W, i)
+            new = column(W, i)
             if not finite(new):
-                record.status = NONFINITE
+                record = buf.orbit[o]
+                record.status, record.accepted = NONFINITE, start[i] + n
                 running[i] = False
                 alive -= 1
+                store(buf.X, o, column(before, i))
                 continue
-            made = returned(step, fill_table, surface, s, new, h, run, scratch, buf.crossings, o, record, stride)
+            g1, r1 = surface(new, run.c)
+            made = crosses_up(g0[i], r0[i], g1, r1) and returned(
+                step, fill_table, surface, column(before, i), new, (start[i] + n) * h, h, run, scratch, buf.crossings, o,
+                buf.orbit[o], stride)  # fmt: skip
+            g0[i], r0[i] = g1, r1
             quiet[i] = 0 if made else quiet[i] + 1
-            record.accepted += 1
-            store_column(before, i, new)
-            if record.returns >= n_returns or quiet[i] >= patience:
+            if buf.orbit[o].returns >= n_returns or quiet[i] >= patience:
+                buf.orbit[o].accepted = start[i] + n + 1
                 running[i] = False
                 alive -= 1
-    for i in range(m):
-        store(buf.X, lo + i, column(before, i))
+                store(buf.X, o, new)
+        n += 1
 
 
 @njit(inline="always")
@@ -566,17 +603,22 @@ def tangent_blocks(tangent_step_block, load, column, lo, hi, n1, run, buf, tange
         store_column(U, i, load(tangents.V, lo + i))
         g = tangents.growth[lo + i]
         L[i], S[i], M[i], F[i] = g.log_growth, g.weighted, g.megno_sum, g.fli
+    n2, r = np.empty(m), np.empty(m)
     h = run.h
     for n in range(buf.orbit[lo].accepted, n1):
         tangent_step_block(W, U, h, run.table, run.c)
+        # |v|^2, 1 / |v| and the renormalised vectors, each a loop over the orbits (SIMD lanes)
+        n2[:] = 0.0
+        for k in range(D):
+            for i in range(m):
+                n2[i] += U[k, i] * U[k, i]
         for i in range(m):
-            n2 = 0.0
-            for k in range(D):
-                n2 += U[k, i] * U[k, i]
-            r = 1.0 / math.sqrt(n2)
-            for k in range(D):
-                U[k, i] *= r
-            L[i], S[i], M[i], F[i] = folded(L[i], S[i], M[i], F[i], n2, (n + 1) * h, h)
+            r[i] = 1.0 / math.sqrt(n2[i])
+        for k in range(D):
+            for i in range(m):
+                U[k, i] *= r[i]
+        for i in range(m):
+            L[i], S[i], M[i], F[i] = folded(L[i], S[i], M[i], F[i], n2[i], (n + 1) * h, h)
     for i in range(m):
         record, g = buf.orbit[lo + i], tangents.growth[lo + i]
         record.accepted = max(record.accepted, n1)
