@@ -336,6 +336,7 @@ def fixed_orbit(step, output, fill_table, energy, surface, load, i, n1, run, buf
     sectioning = buf.crossings.shape[1] > 0
     h = run.h
     done = record.accepted  # written back at the end, not every step
+    g0, r0 = surface(s, run.c)  # the section's g and dg/dt at the step's start
     for n in range(record.accepted, n1):
         t = n * h
         while next_sample < t + h * (1.0 - 1e-9):
@@ -351,7 +352,10 @@ def fixed_orbit(step, output, fill_table, energy, surface, load, i, n1, run, buf
             record.failed_at = t + h
             break
         if sectioning:
-            kept(step, fill_table, surface, t, s, new, h, run, scratch, buf.crossings, i, record)
+            g1, r1 = surface(new, run.c)
+            if crosses_up(g0, r0, g1, r1):
+                located(step, fill_table, surface, t, s, new, h, run, scratch, buf.crossings, i, record)
+            g0, r0 = g1, r1
         s = new
         done = n + 1
         if run.watch != UNWATCHED:
