@@ -41,9 +41,11 @@ app = typer.Typer(
 @app.command("list")
 def list_recipes() -> None:
     """The shipped recipes, one line each."""
-    for name, path in recipes.available().items():
-        r = recipes.load(str(path))
-        typer.echo(f"{name:<16} {r.study.name:<17} {r.title}")
+    loaded = {name: recipes.load(str(path)) for name, path in recipes.available().items()}
+    width = max(map(len, loaded))
+    study = max(len(r.study.name) for r in loaded.values())
+    for name, r in loaded.items():
+        typer.echo(f"{name:<{width}}  {r.study.name:<{study}}  {r.title}")
 
 
 @app.command()
