@@ -335,8 +335,6 @@ def fixed_orbit(step, output, fill_table, energy, surface, load, i, n1, run, buf
     next_sample = buf.sample_t[k] if k < buf.sample_t.size else np.inf
     sectioning = buf.crossings.shape[1] > 0
     h = run.h
-    done = record.accepted  # written back at the end, not every step
-    g0, r0 = surface(s, run.c)  # the section's g and dg/dt at the step's start
     for n in range(record.accepted, n1):
         t = n * h
         while next_sample < t + h * (1.0 - 1e-9):
@@ -351,16 +349,12 @@ def fixed_orbit(step, output, fill_table, energy, surface, load, i, n1, run, buf
             record.status = NONFINITE
             record.failed_at = t + h
             break
-        if sectioning:
-            g1, r1 = surface(new, run.c)
-            if crosses_up(g0, r0, g1, r1):
-                located(step, fill_table, surface, t, s, new, h, run, scratch, buf.crossings, i, record)
-            g0, r0 = g1, r1
+        if sectioning:  # g at both ends: carried from step to step, g and n slowed SI's orbit from 75 to 111 ns a step
+            kept(step, fill_table, surface, t, s, new, h, run, scratch, buf.crossings, i, record)
         s = new
-        done = n + 1
+        record.accepted = n + 1
         if run.watch != UNWATCHED:
             watched(energy, (n + 1) * h, output(s, h, run.post, run.c), run, record, buf, i)
-    record.accepted = done
     store(buf.X, i, s)
     record.samples = k
 
