@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import integrate, ndimage, signal
 
 from eplab.errors import EplabError
 
@@ -143,6 +142,8 @@ class Modulation:
 
     def _over_a_period(self, f) -> float:
         """int f(Z) dt over one period of Z, by Z = Z1 + (Z2 - Z1) sin^2 u."""
+        from scipy import integrate  # scipy's submodules load when used: not on every command's import
+
         Z3 = self.roots[2]
         value, _ = integrate.quad(lambda u: f(self.Z(u)) / math.sqrt(Z3 - self.Z(u)), 0.0, math.pi / 2,
                                   epsabs=0.0, epsrel=1e-12)  # fmt: skip
@@ -172,6 +173,8 @@ def measure(spring: Spring, t: np.ndarray, states: np.ndarray) -> Measured:
     evenly spaced times t. Z and phi are averaged over one swing period 2 pi / w, which removes
     the fast oscillations about the slow modulation; the steps are read between Z's minima, where
     the plane hardly turns, each minimum placed by a parabola through its three samples."""
+    from scipy import ndimage, signal
+
     dt = float(t[1] - t[0])
     width = max(1, round(2 * math.pi / spring.w / dt))
     Z, phi = (ndimage.uniform_filter1d(v, width, mode="nearest") for v in (spring.springing(states),
