@@ -233,6 +233,7 @@ def tangents(repeat: int) -> None:
             numba.set_num_threads(threads)
             try:
                 TangentRun(model, METHODS["si"], X0[:2], 0.05).advance(0.1)  # compile outside the timing
+                integrate_ensemble(model, METHODS["si"], X0[:2], 0.1, dt=0.05, probe=Probe("none", bins=1, tail=0.0))
                 walls, plain = [], []
                 for _ in range(repeat):
                     run = TangentRun(model, METHODS["si"], X0, 0.05)
