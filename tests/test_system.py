@@ -430,3 +430,24 @@ def test_the_swinging_spring_work_precision_recipe_keeps_the_orders_against_its_
     order = lambda m: np.log2(runs[m, 0.1]["final_error"] / runs[m, 0.05]["final_error"])
     assert abs(order("si") - 4) < 0.4 and abs(order("yoshida6") - 6) < 0.6
     assert runs["rk78", 1e-10]["final_error"] < 1e-7
+
+
+def test_the_studies_of_the_pendulums_own_objects_refuse_a_system_in_one_line(tmp_path):
+    """error-vs-time (the normal mode's exact solution), deps-fit and continuation (the m:n
+    chains) have nothing to measure on another system: a recipe that names one is refused."""
+    from helpers import eplab as cli
+
+    from eplab import recipes
+
+    for study, message in (("error-vs-time", "error-vs-time measures the elastic pendulum's normal mode"),
+                           ("deps-fit", "model = 'henon-heiles' must be truncated, full or both"),
+                           ("continuation", "continuation follows the elastic pendulum's resonance chains")):  # fmt: skip
+        text = recipes.available()[study].read_text().replace("[parameters]", '[parameters]\nmodel = "henon-heiles"', 1)
+        # the recipe's own model goes, and error-vs-time's pendulum parameters, refused by name otherwise
+        dropped = ("model = ", *(("resonance ", "w_z ", "w_phi ", "eps ", "degree ") if study == "error-vs-time" else ()))
+        lines = [line for line in text.splitlines() if line == 'model = "henon-heiles"' or not line.startswith(dropped)]
+        path = tmp_path / f"{study}.toml"
+        path.write_text("\n".join(lines) + "\n")
+        refused = cli("run", str(path), "--out", str(tmp_path))
+        assert refused.returncode == 2 and message in refused.stderr and len(refused.stderr.splitlines()) == 1, study
+    assert not list(tmp_path.glob("*.rrd"))

@@ -29,7 +29,7 @@ from eplab.analysis.symmetric_orbits import FAMILIES, symmetric_orbits
 from eplab.errors import EplabError
 from eplab.methods import get_method
 from eplab.pendulum import Model, Resonance
-from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, is_full
+from eplab.studies.base import Panel, Parameter, Shape, Study, StudyResult, is_full, is_system
 from eplab.studies.deps_fit import Task, compile_tasks, measure
 from eplab.style import CHAOTIC, ELLIPTIC, GREY, HYPERBOLIC, TRACE_VIEW
 
@@ -64,6 +64,9 @@ METRICS: dict[str, str] = {}
 
 
 def check(params: dict[str, Any]) -> dict[str, Any]:
+    if is_system(params):
+        raise EplabError(f"continuation follows the elastic pendulum's resonance chains; model = "
+                         f"{params['model']!r} is a system of `eplab models`")  # fmt: skip
     for name in params["resonances"]:
         r = Resonance.parse(name)
         Model(r, params["eps"], params["degree"] or r.degree, full=is_full(params["model"])).check_energy(params["E0"])

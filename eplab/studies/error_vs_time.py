@@ -22,8 +22,10 @@ from eplab.studies.base import (
     Series,
     Study,
     StudyResult,
+    check_integration,
     check_methods,
     envelope_series,
+    is_system,
     max_abs,
     model_of,
     run_methods,
@@ -39,6 +41,13 @@ PARAMETERS = {
 # the paper's CPU seconds (t = 1e5, dt = 0.025) and its reported errors (sec. 4.2)
 PAPER_CPU_S = {0.025: {"rk78": 667.75, "si": 446.72, "rk4": 149.83}}
 PAPER_ERROR = {"rk78": 1e-7, "si": 1e-5}
+
+
+def check(params):
+    if is_system(params):
+        raise EplabError(f"error-vs-time measures the elastic pendulum's normal mode against its exact solution; "
+                         f"model = {params['model']!r} is a system of `eplab models`")  # fmt: skip
+    return check_integration(params)
 
 
 def sample_times(params) -> np.ndarray:
@@ -86,4 +95,4 @@ def draw(recordings: list):
 
 
 STUDY = Study("error-vs-time", "Error against time on the normal mode (paper Fig. 2)", PARAMETERS, METRICS, run,
-              figure=draw, figure_of_several=True)
+              check=check, figure=draw, figure_of_several=True)
