@@ -219,6 +219,15 @@ def check_model(params: dict[str, Any]) -> Model | System:
     return model
 
 
+START_STATE = Parameter("the start state (q..., p...) of a system's orbit", list, item=float, belongs="system")
+
+
+def check_start(system: System, x0: list[float]) -> None:
+    """A system's start state x0: one value for each coordinate of its state."""
+    if len(x0) != system.dimension:
+        raise EplabError(f"x0 = {x0} must have {system.dimension} entries ({', '.join(map(str, system.state))})")
+
+
 def check_integration(params: dict[str, Any]) -> dict[str, Any]:
     """The checks of a study that integrates one model: degree 0 -> N, methods against t_end, dt."""
     check_model(params)

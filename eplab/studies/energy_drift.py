@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from eplab.errors import EplabError
 from eplab.integration import Probe
 from eplab.pendulum import Model
 from eplab.studies.base import (
     COMMON,
+    START_STATE,
     Panel,
     Parameter,
     Series,
@@ -23,6 +23,7 @@ from eplab.studies.base import (
     StudyResult,
     check_methods,
     check_model,
+    check_start,
     envelope_series,
     max_abs,
     model_of,
@@ -37,15 +38,15 @@ PARAMETERS = {
     "z0": Parameter("start z", belongs="pendulum"),
     "phi0": Parameter("start phi", belongs="pendulum"),
     "p_phi0": Parameter("start p_phi", belongs="pendulum"),
-    "x0": Parameter("the start state (q..., p...) of a system's orbit", list, item=float, belongs="system"),
+    "x0": START_STATE,
     "tail": Parameter("seconds at the end kept at every step", positive=True),
 }
 
 
 def check(params):
     model = check_model(params)
-    if not isinstance(model, Model) and len(params["x0"]) != model.dimension:
-        raise EplabError(f"x0 = {params['x0']} must have {model.dimension} entries ({', '.join(map(str, model.state))})")
+    if not isinstance(model, Model):
+        check_start(model, params["x0"])
     check_methods(params)
     return params
 

@@ -27,6 +27,7 @@ from eplab.studies.base import (
     Study,
     StudyResult,
     check_methods,
+    check_start,
     is_system,
     max_abs,
     model_of,
@@ -47,8 +48,7 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
                          "a system of `eplab models` (swinging-spring)")  # fmt: skip
     system = model_of(params)
     spring = Spring.of(system)
-    if len(params["x0"]) != system.dimension:
-        raise EplabError(f"x0 = {params['x0']} must have {system.dimension} entries ({', '.join(map(str, system.state))})")
+    check_start(system, params["x0"])
     period = Modulation.of(spring, params["x0"]).period  # refuses the equilibrium itself
     check_methods(params)
     if not params["t_end"] > 2 * period:

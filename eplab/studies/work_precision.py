@@ -27,7 +27,7 @@ from eplab.integration import Probe, check_run, integrate
 from eplab.methods import get_method
 from eplab.methods.base import Scipy
 from eplab.pendulum import Model
-from eplab.studies.base import COMMON, Parameter, Study, StudyResult, check_model, model_of
+from eplab.studies.base import COMMON, START_STATE, Parameter, Study, StudyResult, check_model, check_start, model_of
 from eplab.style import colour
 
 if TYPE_CHECKING:  # the figure's types; matplotlib loads only when it is drawn
@@ -45,7 +45,7 @@ PARAMETERS = {
     "z0": Parameter("start z of the energy-drift orbit", belongs="pendulum"),
     "phi0": Parameter("start phi of the energy-drift orbit", belongs="pendulum"),
     "p_phi0": Parameter("start p_phi of the energy-drift orbit", belongs="pendulum"),
-    "x0": Parameter("the start state (q..., p...) of a system's orbit", list, item=float, belongs="system"),
+    "x0": START_STATE,
     "methods": Parameter("integrators to compare", list),
     "dts": Parameter("steps of the fixed-step methods", list, item=float),
     "tolerances": Parameter("rtol = atol of the adaptive methods", list, item=float),
@@ -70,8 +70,8 @@ def check(params: dict[str, Any]) -> dict[str, Any]:
     for name in params["orbits"]:
         if name not in known:
             raise EplabError(f"orbit {shown(name)} is not one of {', '.join(known)}")
-    if not isinstance(model, Model) and len(params["x0"]) != model.dimension:
-        raise EplabError(f"x0 = {params['x0']} must have {model.dimension} entries ({', '.join(map(str, model.state))})")
+    if not isinstance(model, Model):
+        check_start(model, params["x0"])
     if params["cost"] not in COSTS:
         raise EplabError(f"cost = {shown(params['cost'])} must be one of {', '.join(COSTS)}")
     for values in ("dts", "tolerances", "scipy_tolerances"):
