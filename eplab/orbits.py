@@ -349,7 +349,7 @@ def fixed_orbit(step, output, fill_table, energy, surface, load, i, n1, run, buf
             record.status = NONFINITE
             record.failed_at = t + h
             break
-        if sectioning:  # g at both ends: carried from step to step, g and n slowed SI's orbit from 75 to 111 ns a step
+        if sectioning:  # g at both ends of the step: kept in locals across steps, it slowed SI from 75 to 111 ns
             kept(step, fill_table, surface, t, s, new, h, run, scratch, buf.crossings, i, record)
         s = new
         record.accepted = n + 1
@@ -480,8 +480,8 @@ def returns_orbit(step, fill_table, surface, load, i, n_returns, stride, patienc
     them), every stride-th of them kept in buf.crossings[i]; or until `patience` steps pass
     without one, or it leaves finite values. The orbit goes on from where it is: a later call
     continues the same trajectory, never restarted at a section point. The step count and the
-    section's g, dg/dt at the step's start are kept in locals: the record is written at the end
-    and at a crossing, not every step."""
+    section's g, dg/dt at the step's start are kept in locals: the record's step count is
+    written at the end, not every step."""
     record = buf.orbit[i]
     scratch = np.empty_like(run.table)
     s = load(buf.X, i)
