@@ -12,10 +12,12 @@ import itertools
 import logging
 import math
 import multiprocessing
+import os
 import signal
 import threading
 import time
 from collections.abc import Callable
+from concurrent import futures
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -74,17 +76,42 @@ def field(system: System, X) -> np.ndarray:
     return module.fields(X, module.coefficients(*system.values))
 
 
+# each calling thread's pool of helper threads, kept: starting threads on every call cost 2.4 s of
+# a 13 s deps-fit task (a thread start took 6-26 ms on a loaded machine)
+_helpers = threading.local()
+
+
+def helpers(count: int) -> ThreadPoolExecutor:
+    """The calling thread's pool of at least `count` threads, made once per thread and process
+    (a forked child has the pool but not its threads). A pool whose thread has ended is no
+    longer referenced, and its threads end with it."""
+    pool, size, pid = getattr(_helpers, "pool", (None, 0, None))
+    if size < count or pid != os.getpid():
+        if pool is not None and pid == os.getpid():
+            pool.shutdown()
+        pool = ThreadPoolExecutor(count, thread_name_prefix="eplab-core")
+        _helpers.pool = (pool, count, os.getpid())
+    return pool
+
+
 def on_cores(entry, n: int, *arguments) -> None:
-    """entry(lo, hi, *arguments) over blocks of the n orbits, one block per core, on threads:
-    the entry points release the GIL."""
+    """entry(lo, hi, *arguments) over blocks of the n orbits, one block per core, on the calling
+    thread's helpers (the entry points release the GIL). The calling thread waits, where a
+    signal's handler can run; on an exception there (KeyboardInterrupt) it waits for every block
+    to end before raising, as every block writes into the buffers."""
     cores = min(n, numba.get_num_threads())  # numba's setting: NUMBA_NUM_THREADS, or numba.set_num_threads
     if cores < 2:
         entry(0, n, *arguments)
         return
     edges = np.linspace(0, n, cores + 1).astype(int)
-    with ThreadPoolExecutor(cores) as pool:
-        for done in [pool.submit(entry, int(lo), int(hi), *arguments) for lo, hi in itertools.pairwise(edges)]:
+    pool = helpers(cores)
+    running = [pool.submit(entry, int(lo), int(hi), *arguments) for lo, hi in itertools.pairwise(edges)]
+    try:
+        for done in running:
             done.result()
+    except BaseException:
+        futures.wait(running)
+        raise
 
 
 def omega(system: System, watch: str) -> float:

@@ -148,17 +148,25 @@ def polish(P: SectionMap, xy: np.ndarray, returns: int, h: float):
     error of its returns (1e-5 widths for 4:1 at dt = 0.05), which M's libration stretches
     along a thin chain: 0.16 widths for 6:1 at e^-3, where DM taken there gave the traces of
     one orbit's points from 1.985 to 1.994. Steps go on while they halve the largest miss, at
-    most POLISH_STEPS."""
+    most POLISH_STEPS. DM - I is differenced once, at the start, and then updated by Broyden's
+    rank-one rule from each step and its change of M(x) - x: a step costs one evaluation of M a
+    point, not five, and converges superlinearly. DM is differenced again where the steps end."""
     x = np.asarray(xy, dtype=float).reshape(-1, 2)
     J, image = jacobian(P, x, returns, h, centre=True)
     first = last = np.hypot(*(image - x).T)
+    A, F = J - np.eye(2), image - x  # DF and F for F(x) = M(x) - x
+    moved = False
     for _ in range(POLISH_STEPS):
-        step = np.linalg.solve(J - np.eye(2), (image - x)[..., None])[..., 0]
-        J_new, image_new = jacobian(P, x - step, returns, h, centre=True)
-        miss = np.hypot(*(image_new - x + step).T)
+        step = -np.linalg.solve(A, F[..., None])[..., 0]
+        F_new = P(x + step, returns) - (x + step)
+        miss = np.hypot(*F_new.T)
         if not miss.max() < 0.5 * last.max():
             break
-        x, J, image, last = x - step, J_new, image_new, miss
+        s2 = np.maximum(np.einsum("ij,ij->i", step, step), np.finfo(float).tiny)[:, None, None]  # a point at rest: no update
+        A = A + np.einsum("ni,nj->nij", F_new - F - np.einsum("nij,nj->ni", A, step), step) / s2
+        x, F, last, moved = x + step, F_new, miss, True
+    if moved:
+        J = jacobian(P, x, returns, h)
     return x, J, first, last
 
 

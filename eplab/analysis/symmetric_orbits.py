@@ -57,9 +57,9 @@ def on_fixed_set(P: SectionMap, family: str, a: np.ndarray) -> np.ndarray:
     a = np.asarray(a, dtype=float)
     direction = np.stack([np.cos(a), np.sin(a)], axis=-1)
 
-    def states(rho):
-        X = np.zeros((a.size, 4))
-        X[:, slots] = rho[:, None] * direction
+    def states(rho):  # rho: one radius per direction, or per direction at each of several radii
+        X = np.zeros((rho.size, 4))
+        X[:, slots] = rho[:, None] * np.tile(direction, (rho.size // a.size, 1))
         return X
 
     def excess(rho):
@@ -67,7 +67,7 @@ def on_fixed_set(P: SectionMap, family: str, a: np.ndarray) -> np.ndarray:
 
     reach = 3.0 * np.sqrt(2.0 * P.energy / P.model.frequencies.min())
     scan = np.linspace(0.0, reach, 257)[1:]
-    above = np.array([excess(np.full(a.size, r)) > 0 for r in scan])  # (scan, a)
+    above = (excess(np.repeat(scan, a.size)) > 0).reshape(scan.size, a.size)  # (scan, a), in one evaluation
     first = np.where(above.any(axis=0), above.argmax(axis=0), -1)
     lo, hi = np.where(first > 0, scan[first - 1], np.nan), np.where(first >= 0, scan[first], np.nan)
     lo = np.where(first == 0, 0.0, lo)
