@@ -469,6 +469,26 @@ def test_2_5_falls_one_power_of_eps_faster_than_the_law():
     assert all(abs(x.d_check / x.d_eps - 1) < 0.02 for x in d.values())
 
 
+@pytest.mark.slow
+def test_2_5s_coupling_on_the_full_model_is_of_the_laws_order():
+    """On the untruncated H, 2:5's coupling A = omega_0^2 / (n^2 nu) grows like eps^(N - 2) = eps^5,
+    the law's order, where the model truncated at N = 7 has eps^N = eps^7 (measured between e^-2.1
+    and e^-1.7 with bm6, whose libration holds on the full model's thin chain: 5.11 and 7.03)."""
+    slopes = {}
+    for full in (True, False):
+        rows = []
+        for eps in (0.1224564, 0.1826835):
+            P = SectionMap(Model(Resonance.parse("2:5"), eps, 7, full=full), get_method("bm6"), 0.025, 5.0)
+            r_max = float(np.sqrt(2 * P.energy / P.model.frequencies[1]))
+            twist = locate_resonance(P, P.model.resonance, r_max, 1000, exclude=0.1 * r_max)
+            chain = find_chain(P, P.model.resonance, twist, r_max)
+            rows.append({"libration": chain.libration, "twist_slope": twist.slope,
+                         "periodic_points": [{"kind": p.kind, "xy": p.xy.tolist()} for p in chain.elliptic + chain.hyperbolic]})  # fmt: skip
+        A = deps_fit.couplings(Resonance.parse("2:5"), rows)
+        slopes[full] = float(np.log(A[1] / A[0]) / 0.4)
+    assert abs(slopes[True] - 5) < 0.5 and abs(slopes[False] - 7) < 0.5, slopes
+
+
 def test_2_3s_coupling_changes_sign_between_e_minus_3_5_and_e_minus_2_5():
     """2:3's third instability interval is open (eplab.analysis.normal_mode): a weak coupling of the
     law's order eps^(N - 2) beside the stronger eps^N one of the closed intervals. They cancel
