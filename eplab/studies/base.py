@@ -220,6 +220,15 @@ def check_model(params: dict[str, Any]) -> Model | System:
 
 
 START_STATE = Parameter("the start state (q..., p...) of a system's orbit", list, item=float, belongs="system")
+# the elastic pendulum's energy-drift orbit (paper sec. 4.1), for the studies that integrate it
+PENDULUM_START = {
+    "E0": Parameter("energy of the start point: H2 (the paper's H^3), or H with surface = H", belongs="pendulum"),
+    "surface": Parameter("H2: p_z from H2 = E0 (the paper); H: from H = E0 of the integrated model", str,
+                         belongs="pendulum"),
+    "z0": Parameter("start z of the energy-drift orbit", belongs="pendulum"),
+    "phi0": Parameter("start phi of the energy-drift orbit", belongs="pendulum"),
+    "p_phi0": Parameter("start p_phi of the energy-drift orbit", belongs="pendulum"),
+}
 
 
 def check_start(system: System, x0: list[float]) -> None:

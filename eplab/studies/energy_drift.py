@@ -15,6 +15,7 @@ from eplab.integration import Probe
 from eplab.pendulum import Model
 from eplab.studies.base import (
     COMMON,
+    PENDULUM_START,
     START_STATE,
     Panel,
     Parameter,
@@ -32,12 +33,7 @@ from eplab.studies.base import (
 
 PARAMETERS = {
     **COMMON,
-    "E0": Parameter("energy of the start point: H2 (the paper's H^3), or H with surface = H", belongs="pendulum"),
-    "surface": Parameter("H2: p_z from H2 = E0 (the paper); H: from H = E0 of the integrated model", str,
-                         belongs="pendulum"),
-    "z0": Parameter("start z", belongs="pendulum"),
-    "phi0": Parameter("start phi", belongs="pendulum"),
-    "p_phi0": Parameter("start p_phi", belongs="pendulum"),
+    **PENDULUM_START,
     "x0": START_STATE,
     "tail": Parameter("seconds at the end kept at every step", positive=True),
 }

@@ -27,7 +27,17 @@ from eplab.integration import Probe, check_run, integrate
 from eplab.methods import get_method
 from eplab.methods.base import Scipy
 from eplab.pendulum import Model
-from eplab.studies.base import COMMON, START_STATE, Parameter, Study, StudyResult, check_model, check_start, model_of
+from eplab.studies.base import (
+    COMMON,
+    PENDULUM_START,
+    START_STATE,
+    Parameter,
+    Study,
+    StudyResult,
+    check_model,
+    check_start,
+    model_of,
+)
 from eplab.style import colour
 
 if TYPE_CHECKING:  # the figure's types; matplotlib loads only when it is drawn
@@ -39,12 +49,7 @@ PARAMETERS = {
     **{k: COMMON[k] for k in ("resonance", "w_z", "w_phi", "model", "degree", "eps", "t_end", "h0", "h_max")},
     "orbits": Parameter("start points: energy-drift (z0, phi0, p_phi0 on E0) and/or normal-mode; x0 on a system",
                         list),
-    "E0": Parameter("energy of the start points: H2, or H with surface = H", belongs="pendulum"),
-    "surface": Parameter("H2: p_z from H2 = E0 (the paper); H: from H = E0 of the integrated model", str,
-                         belongs="pendulum"),
-    "z0": Parameter("start z of the energy-drift orbit", belongs="pendulum"),
-    "phi0": Parameter("start phi of the energy-drift orbit", belongs="pendulum"),
-    "p_phi0": Parameter("start p_phi of the energy-drift orbit", belongs="pendulum"),
+    **PENDULUM_START,
     "x0": START_STATE,
     "methods": Parameter("integrators to compare", list),
     "dts": Parameter("steps of the fixed-step methods", list, item=float),
