@@ -29,6 +29,20 @@ def domain(eps, dt=0.05, resonance=R41):
     return P, resonance_domain(P, resonance)
 
 
+def chain_at(resonance: str, eps: float, degree: int, method: str = "si", full: bool = False):
+    """The twist and the chain of a resonance at eps, at dt = 0.025 and E0 = 5 (no separatrices)."""
+    P = SectionMap(Model(Resonance.parse(resonance), eps, degree, full=full), get_method(method), 0.025, 5.0)
+    r_max = float(np.sqrt(2 * P.energy / P.model.frequencies[1]))
+    twist = locate_resonance(P, P.model.resonance, r_max, 1000, exclude=0.1 * r_max)
+    return twist, find_chain(P, P.model.resonance, twist, r_max)
+
+
+def coupling_row(twist, chain, **more) -> dict:
+    """What deps_fit.couplings reads of a measured point."""
+    return {"libration": chain.libration, "twist_slope": twist.slope,
+            "periodic_points": [{"kind": p.kind, "xy": p.xy.tolist()} for p in chain.elliptic + chain.hyperbolic], **more}  # fmt: skip
+
+
 @pytest.fixture(scope="module")
 def d05():
     return domain(0.05)
@@ -451,10 +465,7 @@ def test_k_is_chosen_again_where_polishing_moves_the_libration():
     """2:7 at e^-2.5: the shooting's points lie 0.24 widths off M's fixed points, where tr DM
     foretold k = 166; at the polished points M turns the elliptic points by k omega_0 close to
     0.1 only with k chosen again (825)."""
-    P = SectionMap(Model(Resonance.parse("2:7"), 0.082085, 9), get_method("si"), 0.025, 5.0)
-    r_max = float(np.sqrt(2 * P.energy / P.model.frequencies[1]))
-    twist = locate_resonance(P, P.model.resonance, r_max, 1000, exclude=0.1 * r_max)
-    chain = find_chain(P, P.model.resonance, twist, r_max)
+    _, chain = chain_at("2:7", 0.082085, 9)
     assert 0.05 < chain.k * chain.libration < 0.2, (chain.k, chain.libration)
 
 
@@ -476,14 +487,7 @@ def test_2_5s_coupling_on_the_full_model_is_of_the_laws_order():
     and e^-1.7 with bm6, whose libration holds on the full model's thin chain: 5.11 and 7.03)."""
     slopes = {}
     for full in (True, False):
-        rows = []
-        for eps in (0.1224564, 0.1826835):
-            P = SectionMap(Model(Resonance.parse("2:5"), eps, 7, full=full), get_method("bm6"), 0.025, 5.0)
-            r_max = float(np.sqrt(2 * P.energy / P.model.frequencies[1]))
-            twist = locate_resonance(P, P.model.resonance, r_max, 1000, exclude=0.1 * r_max)
-            chain = find_chain(P, P.model.resonance, twist, r_max)
-            rows.append({"libration": chain.libration, "twist_slope": twist.slope,
-                         "periodic_points": [{"kind": p.kind, "xy": p.xy.tolist()} for p in chain.elliptic + chain.hyperbolic]})  # fmt: skip
+        rows = [coupling_row(*chain_at("2:5", eps, 7, "bm6", full)) for eps in (0.1224564, 0.1826835)]
         A = deps_fit.couplings(Resonance.parse("2:5"), rows)
         slopes[full] = float(np.log(A[1] / A[0]) / 0.4)
     assert abs(slopes[True] - 5) < 0.5 and abs(slopes[False] - 7) < 0.5, slopes
@@ -495,12 +499,7 @@ def test_2_3s_coupling_changes_sign_between_e_minus_3_5_and_e_minus_2_5():
     between e^-3 and e^-2.5: the chain's elliptic points at e^-3.5 stand where its saddles stood
     at e^-2.5, and the other way round (measured 0.036 and 0.032 rad apart, where a half-island is
     pi / 2)."""
-    chains = {}
-    for eps in (0.082085, 0.0301974):
-        P = SectionMap(Model(Resonance.parse("2:3"), eps, 5), get_method("si"), 0.025, 5.0)
-        r_max = float(np.sqrt(2 * P.energy / P.model.frequencies[1]))
-        twist = locate_resonance(P, P.model.resonance, r_max, 1000, exclude=0.1 * r_max)
-        chains[eps] = find_chain(P, P.model.resonance, twist, r_max)
+    chains = {eps: chain_at("2:3", eps, 5)[1] for eps in (0.082085, 0.0301974)}
     wide, deep = chains[0.082085], chains[0.0301974]
     for e in deep.elliptic:
         assert min(abs(np.angle(np.exp(1j * (e.angle - h.angle)))) for h in wide.hyperbolic) < 0.1
@@ -513,14 +512,8 @@ def test_2_3s_coupling_vanishes_near_e_minus_2_77():
     chain's signed coupling A = omega_0^2 / (n^2 nu), read at five eps around it, changes sign
     between e^-2.8 and e^-2.7, and A / eps^3 lies on one line in eps^2 across the change (measured
     at ln eps = -3.5 .. -2.6: within 1% of it), so the root is the crossover's location."""
-    rows = []
-    for log_eps in (-3.0, -2.9, -2.8, -2.7, -2.6):
-        P = SectionMap(Model(Resonance.parse("2:3"), float(np.exp(log_eps)), 5), get_method("si"), 0.025, 5.0)
-        r_max = float(np.sqrt(2 * P.energy / P.model.frequencies[1]))
-        twist = locate_resonance(P, P.model.resonance, r_max, 1000, exclude=0.1 * r_max)
-        chain = find_chain(P, P.model.resonance, twist, r_max)
-        rows.append({"task": {"eps": float(np.exp(log_eps))}, "libration": chain.libration, "twist_slope": twist.slope,
-                     "periodic_points": [{"kind": p.kind, "xy": p.xy.tolist()} for p in chain.elliptic + chain.hyperbolic]})  # fmt: skip
+    rows = [coupling_row(*chain_at("2:3", float(np.exp(log_eps)), 5), task={"eps": float(np.exp(log_eps))})
+            for log_eps in (-3.0, -2.9, -2.8, -2.7, -2.6)]
     A = deps_fit.couplings(Resonance.parse("2:3"), rows)
     assert [np.sign(a) for a in A] == [1, 1, 1, -1, -1], A
     eps = np.array([r["task"]["eps"] for r in rows])
