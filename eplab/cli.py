@@ -388,7 +388,7 @@ def kernels_show(
         system = Model(Resonance(4, 1), 0.05, degree, full=full).system  # the module is the same at every resonance and eps
     else:
         system = models.get(model)
-    path = Path(codegen.method_module(system, chosen).__file__)
+    path = codegen.library(system, chosen, "orbits").source_path
     typer.echo(f"# {path}")
     typer.echo(path.read_text(), nl=False)
 

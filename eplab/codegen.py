@@ -1,26 +1,32 @@
-"""A system's compiled module, written from its sympy expressions and a method's data.
+"""A (system, method)'s translation unit: C99 written from its sympy expressions and the method's data.
 
-Two kinds of module, each one readable file in the kernel cache (`eplab kernels show`):
+One unit holds a system's kernels (eplab/core/eplab.h says what each gets), a method's step
+kernels and, included after them, the drivers of eplab/core/drivers.c, so the compiler
+inlines the kernels into every driver's loop. Three kinds (`Unit.kind`):
 
-- a system module: the contract's kernels of eplab.orbits (load, energy, field, its tangent,
-  the section's surface), the exact flows of the splitting's parts and the compositions'
-  step, which reads a method's flows from a table at run time, so that every composition
-  runs on it without compiling anything new; then the entry points of ENTRIES it can bind;
-- a module per system and Runge-Kutta tableau: its stages with only the non-zero entries,
-  beside them the same tableau on the variational equations, and the same entry points.
+- "kernels": the system's own (energy, field, its tangent, the section's surface) and the
+  coefficients, for energies and fields outside a run;
+- "compositions": the same, the exact flows of the splitting's parts and the compositions'
+  step, which reads a method's flows from a table at run time: every composition and
+  processed method runs on this one library, compiling nothing new;
+- a method's own: a Runge-Kutta tableau's stages with only the non-zero entries, beside them
+  the same tableau on the variational equations; or what a method of another kind writes
+  (its `c_kernels`: eplab.methods.gauss_legendre, .taylor, .extrapolated).
 
-The file name is a digest of what the text follows from: the system's expressions (srepr,
-not the parameters' values), the method's data, the generating code and the versions of
-sympy, numba and llvmlite.
+The unit's name holds a digest of all its text follows from: the system's expressions
+(srepr, not the parameters' values), the method's data and the generating code. Polynomials
+are written in Horner form with a coefficient slot for each constant of the parameters, and
+integer powers as products.
 """
 
 from __future__ import annotations
 
 import re
-import threading
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import sympy as sp
+from sympy.printing.c import C99CodePrinter
+from sympy.printing.precedence import PRECEDENCE
 
 from eplab import kernels, orbits
 from eplab.errors import EplabError
@@ -28,12 +34,40 @@ from eplab.methods.base import Composition, RungeKutta, merged
 from eplab.methods.processed import Processed
 from eplab.system import ROTATION, SplitError, System
 
-OPTIONS = 'nogil=True, fastmath={"contract"}'
-INLINE = f'{OPTIONS}, inline="always"'
-ENTRY = f"cache=True, {OPTIONS}"
-GENERATORS = ("codegen.py", "orbits.py", "flows.py", "system.py", "methods/taylor.py",
-              "methods/gauss_legendre.py")
+# every file whose text writes code: the cache key covers them all
+GENERATORS = ("codegen.py", "orbits.py", "system.py", "methods/taylor.py", "methods/gauss_legendre.py",
+              "methods/extrapolated.py", "core/eplab.h", "core/drivers.c")  # fmt: skip
 METHOD_PARTS = {"H3": 0, "H1": 1, "H2": 2}  # a composition's parts: A, then the perturbation's B_1, B_2
+SYSTEM_KERNELS = ("energy", "field", "field_tangent", "surface")
+
+
+class CPrinter(C99CodePrinter):
+    """sympy's C99 printer with integer powers as products (pow() is 7-9 times slower in the
+    kernels), floats to the last bit and the constants as numbers (M_PI is not C99)."""
+
+    def _print_Pow(self, e):
+        base, exponent = e.args
+        if exponent.is_Integer and 0 < abs(int(exponent)) <= 16:
+            b = self.parenthesize(base, PRECEDENCE["Mul"])
+            product = " * ".join([b] * abs(int(exponent)))
+            return f"({product})" if exponent > 0 else f"(1.0 / ({product}))"
+        return super()._print_Pow(e)
+
+    def _print_Indexed(self, e):  # c[i]: a flat array
+        return f"{e.base}[{', '.join(map(self._print, e.indices))}]"
+
+    def _print_Float(self, e):
+        return repr(float(e))
+
+    def _print_Pi(self, e):
+        return repr(float(sp.pi))
+
+    def _print_Exp1(self, e):
+        return repr(float(sp.E))
+
+
+def ccode(e) -> str:
+    return CPrinter().doprint(sp.sympify(e))
 
 
 def _code_digest() -> str:
@@ -52,6 +86,7 @@ class _Names:
         self.c = sp.IndexedBase("c")
         self.derived: list[sp.Expr] = []
         self.put = {**dict(zip(system.state, self.x)), **{s: self.c[i] for i, s in enumerate(system.symbols)}}
+        self.parts: dict = {}  # the method parts of the splitting, by code, once its flows are written
 
     def slot(self, expression: sp.Expr) -> sp.Expr:
         """A constant of the parameters as a coefficient slot, computed once per run (a number
@@ -82,80 +117,64 @@ class _Names:
         """(J v)_i for the rows i, each partial derivative folded apart (v is an argument)."""
         return [sp.Add(*(self.fold(J[i, j]) * v for j, v in enumerate(self.v) if J[i, j] != 0)) for i in rows]
 
-    def code(self, expressions, folded: bool = False) -> tuple[list[str], str]:
-        """Straight-line code for the expressions in the state, their parameters' constants in
-        slots (unless already folded): shared subexpressions first."""
+    def code(self, expressions, folded: bool = False) -> tuple[list[str], list[str]]:
+        """Straight-line C for the expressions in the state, their parameters' constants in slots
+        (unless already folded): the shared subexpressions' declarations, and each result."""
         expressions = expressions if folded else [self.fold(e) for e in expressions]
         written = [sp.sympify(e).subs(self.put, simultaneous=True) for e in expressions]
         shared, reduced = sp.cse(written, symbols=sp.numbered_symbols("t"))
-        body = [f"    {s} = {sp.pycode(e, fully_qualified_modules=True)}" for s, e in shared]
-        return body, ", ".join(sp.pycode(e, fully_qualified_modules=True) for e in reduced)
-
-    def unpack(self, variables=None, name: str = "s") -> str:
-        variables = self.x if variables is None else variables
-        return f"    {', '.join(map(str, variables))}{',' * (len(variables) == 1)} = {name}"
+        return [f"    const double {s} = {ccode(e)};" for s, e in shared], [ccode(e) for e in reduced]
 
 
-def _function(name: str, args: str, body: list[str], result: str, options: str = OPTIONS, doc: str = "") -> str:
-    lines = [f"@njit({options})", f"def {name}({args}):"]
-    if doc:
-        lines.append(f'    """{doc}"""')
-    return "\n".join([*lines, *body, f"    return {result}"])
+def unpack(variables, array: str) -> str:
+    """The named copies of an array's entries: const double x0 = s[0], x1 = s[1], ..."""
+    return "    const double " + ", ".join(f"{x} = {array}[{k}]" for k, x in enumerate(variables)) + ";"
 
 
-def _tuple(result: str, size: int) -> str:
-    return f"({result},)" if size == 1 else f"({result})"
-
-
-def _header(system: System, what: str, imports: list[str]) -> list[str]:
-    state = ", ".join(map(str, system.state))
-    names = ", ".join(f"x{k} = {s}" for k, s in enumerate(system.state))
-    params = ", ".join(f"c[{i}] = {s}" for i, s in enumerate(system.symbols)) or "none"
-    return [
-        f'"""{what}, written by eplab.codegen: do not edit.',
-        "",
-        f"H = {system.hamiltonian}",
-        f"state ({state}): {names}",
-        f"parameters: {params}",
-        f"section: {system.surface} = 0, crossed {'upward' if system.direction > 0 else 'downward'}",
-        '"""',
-        "import math",
-        "",
-        "import numpy as np",
-        "from numba import njit",
-        "",
-        "from eplab import orbits",
-        *imports,
-        "",
-        f"DIMENSION = {system.dimension}",
-    ]
+def function(head: str, body: list[str], doc: str) -> str:
+    return "\n".join([f"/* {doc} */", f"static inline {head} {{", *body, "}"])
 
 
 def _kernels(system: System, names: _Names) -> list[str]:
-    """load, column, energy, field, field_tangent and surface."""
+    """energy, field, field_tangent and surface."""
     D = system.dimension
-    out = [_function("load", "X, i", [], "(" + ", ".join(f"X[i, {k}]" for k in range(D)) + ",)", INLINE)]
-    column = "(" + ", ".join(f"W[{k}, i]" for k in range(D)) + ",)"
-    out.append(_function("column", "W, i", [], column, INLINE, "column i of a block (coordinates, orbits) as a state"))
-    body, result = names.code([system.hamiltonian])
-    out.append(_function("energy", "s, c", [names.unpack(), *body], result, doc="H(s)"))
-    body, result = names.code(system.field)
-    out.append(_function("field", "s, c", [names.unpack(), *body], _tuple(result, D),
-                         doc="Hamilton's equations: (dH/dp, -dH/dq)"))  # fmt: skip
-    J = system.jacobian
-    body, result = names.code(names.linear(J, range(D)), folded=True)
-    out.append(_function("field_tangent", "s, v, c", [names.unpack(), names.unpack(names.v, "v"), *body],
-                         _tuple(result, D), doc="Df(s) v"))  # fmt: skip
+    state = unpack(names.x, "s")
+    body, (result,) = names.code([system.hamiltonian])
+    out = [function("double energy(const double *s, const double *c)", [state, *body, f"    return {result};"], "H(s)")]
+    body, results = names.code(system.field)
+    out.append(function("void field(const double *s, const double *c, double *f)",
+                        [state, *body, *(f"    f[{k}] = {r};" for k, r in enumerate(results))],
+                        "Hamilton's equations: (dH/dp, -dH/dq)"))  # fmt: skip
+    body, results = names.code(names.linear(system.jacobian, range(D)), folded=True)
+    out.append(function("void field_tangent(const double *s, const double *v, const double *c, double *out)",
+                        [state, unpack(names.v, "v"), *body, *(f"    out[{k}] = {r};" for k, r in enumerate(results))],
+                        "Df(s) v"))  # fmt: skip
     sign = system.direction
-    body, result = names.code([sign * system.surface, sign * system.surface_rate])
-    out.append(_function("surface", "s, c", [names.unpack(), *body], f"({result})",
-                         doc="g and dg/dt, signed so that the crossings wanted go up"))  # fmt: skip
+    body, (g, rate) = names.code([sign * system.surface, sign * system.surface_rate])
+    out.append(function("void surface(const double *s, const double *c, double *g)",
+                        [state, *body, f"    g[0] = {g};", f"    g[1] = {rate};"],
+                        "g and dg/dt, signed so that the crossings wanted go up"))  # fmt: skip
     return out
 
 
-def _splitting(system: System, names: _Names) -> list[str]:
-    """The parts' exact flows, the flow table and the compositions' step, on one orbit and
-    its tangent vector."""
+def _coefficients(system: System, names: _Names) -> str:
+    """c: the parameters, then the constants derived from them (computed once per run)."""
+    p = sp.IndexedBase("p")
+    values = {s: p[i] for i, s in enumerate(system.symbols)}
+    n = len(system.symbols)
+    body = [f"    c[{i}] = p[{i}];" for i in range(n)]
+    body += [f"    c[{n + j}] = {ccode(e.subs(values, simultaneous=True))};" for j, e in enumerate(names.derived)]
+    return "\n".join(["/* c: the parameters p, then the constants derived from them (once per run) */",
+                      "void eplab_coefficients(const double *p, double *c) {", *body, "    (void)p, (void)c;", "}"])  # fmt: skip
+
+
+# ---------------------------------------------------------------- the splitting's flows
+
+
+def splitting(system: System, names: _Names) -> list[str]:
+    """The parts' exact flows, fill_table and the compositions' step (composition, and its
+    tangent and block forms), on one orbit or a block; the method parts the system has in
+    names.parts. SplitError if H has none."""
     parts = system.splitting.parts
     D = system.dimension
     out = []
@@ -167,156 +186,115 @@ def _splitting(system: System, names: _Names) -> list[str]:
             continue
         f = [*(sp.diff(part.expression, p) for p in system.p), *(-sp.diff(part.expression, q) for q in system.q)]
         moved = moves[code] = [k for k in range(D) if f[k] != 0]
-        body, result = names.code([f[k] for k in moved])
-        new = [f"x{k}" for k in range(D)]
-        for j, k in enumerate(moved):
-            new[k] = f"x{k} + t * f{j}"
-        lines = [names.unpack(), *body, f"    {', '.join(f'f{j}' for j in range(len(moved)))}, = {_tuple(result, len(moved))}"]
-        out.append(_function(f"flow_{code}", "s, row, c", [*lines, "    t = row.time"], f"({', '.join(new)},)", INLINE,
-                             f"the exact flow of the {part.name} {part.expression}: s + t f(s)"))  # fmt: skip
+        body, results = names.code([f[k] for k in moved])
+        out.append(function(f"void flow_{code}(double *s, const eplab_row *row, const double *c)",
+                            [unpack(names.x, "s"), *body, *(f"    const double f{j} = {r};" for j, r in enumerate(results)),
+                             "    const double t = row->time;",
+                             *(f"    s[{k}] = x{k} + t * f{j};" for j, k in enumerate(moved))],
+                            f"the exact flow of the {part.name} {part.expression}: s + t f(s)"))  # fmt: skip
         J = sp.Matrix(f).jacobian(system.state)
-        body, result = names.code(names.linear(J, moved), folded=True)
-        newv = [f"v{k}" for k in range(D)]
-        for j, k in enumerate(moved):
-            newv[k] = f"v{k} + t * d{j}"
-        lines = [names.unpack(), names.unpack(names.v, "v"), *body,
-                 f"    {', '.join(f'd{j}' for j in range(len(moved)))}, = {_tuple(result, len(moved))}", "    t = row.time"]
-        out.append(_function(f"flow_{code}_tangent", "s, v, row, c", lines,
-                             f"flow_{code}(s, row, c), ({', '.join(newv)},)", INLINE,
-                             "the flow and its Jacobian 1 + t Df(s) on v"))  # fmt: skip
+        body, results = names.code(names.linear(J, moved), folded=True)
+        out.append(function(f"void flow_{code}_tangent(double *s, double *v, const eplab_row *row, const double *c)",
+                            [unpack(names.x, "s"), unpack(names.v, "v"), *body,
+                             *(f"    const double d{j} = {r};" for j, r in enumerate(results)),
+                             "    const double t = row->time;",
+                             *(f"    v[{k}] = v{k} + t * d{j};" for j, k in enumerate(moved)),
+                             f"    flow_{code}(s, row, c);"],
+                            "the flow and its Jacobian 1 + t Df(s) on v"))  # fmt: skip
     turns = []
     for k, omega, _ in system.rotations() if parts[0].kind == ROTATION else []:
-        turns.append(f"            table[k].tan_half[{k}], table[k].sine[{k}], table[k].sign[{k}] = "
-                     f"flows.shears({sp.pycode(names.slot(omega).subs(names.put))} * t)")  # fmt: skip
-    fill = [
-        "    for k in range(rows.shape[0]):",
-        "        part, t = rows[k].part, rows[k].fraction * h",
-        "        table[k].part, table[k].time = part, t",
-    ]
+        turns.append(f"            eplab_shears({ccode(names.slot(omega).subs(names.put))} * t, &table[k].tan_half[{k}], "
+                     f"&table[k].sine[{k}], &table[k].sign[{k}]);")  # fmt: skip
+    fill = ["    for (int64_t k = 0; k < rows; k++) {",
+            "        const int64_t part = flows[k].part;",
+            "        const double t = flows[k].fraction * h;",
+            "        table[k].part = part;",
+            "        table[k].time = t;"]  # fmt: skip
     if turns:
-        fill += ["        if part == 0:", *turns]
-    out.append(_function("fill_table", "table, rows, h, c", fill, "table", OPTIONS,
-                         "the flow table of a composition's flows at step h"))  # fmt: skip
-    out.append(_function("step", "s, h, table, c", _dispatch(len(parts), lambda k: f"s = flow_{k}(s, row, c)"), "s",
-                         INLINE, "one step of the composition whose flow table this is"))  # fmt: skip
-    out.append(_function("output", "s, h, table, c", [], "step(s, h, table, c)", INLINE,
-                         "a run's state as it is read: through the flows of `table`, a processed method's P^-1 "
-                         "(eplab.methods.processed); no flows for any other"))  # fmt: skip
-    out.append(_function("tangent_step", "s, v, h, table, c",
-                         _dispatch(len(parts), lambda k: f"s, v = flow_{k}_tangent(s, v, row, c)"), "s, v", INLINE,
-                         "the step and its tangent map: the product of the flows' Jacobians"))  # fmt: skip
-    each = lambda k: (f"for i in range(W.shape[1]):\n                y = flow_{k}(column(W, i), row, c)\n"
-                      + "\n".join(f"                W[{q}, i] = y[{q}]" for q in moves[k]))  # fmt: skip
-    out.append(_function("step_block", "W, h, table, c", _dispatch(len(parts), each), "W", INLINE,
-                         "the step on a block of orbits, a column each, in place: each flow one loop over "
-                         "them, which the compiler turns into SIMD lanes"))  # fmt: skip
-    turned = lambda k: ("for i in range(W.shape[1]):\n"
-                        f"                s, v = flow_{k}_tangent(column(W, i), column(U, i), row, c)\n"
-                        + "\n".join(f"                W[{q}, i], U[{q}, i] = s[{q}], v[{q}]" for q in moves[k]))  # fmt: skip
-    out.append(_function("tangent_step_block", "W, U, h, table, c", _dispatch(len(parts), turned), "W", INLINE,
-                         "the step and its tangent map on a block of orbits and their vectors (the columns "
-                         "of W and U), in place: each flow one loop over them"))  # fmt: skip
+        fill += ["        if (part == 0) {", *turns, "        }"]
+    fill += ["    }", "    (void)c;"]
+    out.append(function("void fill_table(eplab_row *table, const eplab_flow *flows, int64_t rows, double h, const double *c)",
+                        fill, "the flow table of a composition's flows at step h"))  # fmt: skip
+    table = "const eplab_row *table, int64_t rows, const double *c"
+    out.append(function(f"void composition(double *s, double h, {table})",
+                        [*_dispatch(len(parts), lambda k: f"flow_{k}(s, row, c);"), "    (void)h;"],
+                        "one step of the composition whose flow table this is"))  # fmt: skip
+    out.append(function(f"void composition_tangent(double *s, double *v, double h, {table})",
+                        [*_dispatch(len(parts), lambda k: f"flow_{k}_tangent(s, v, row, c);"), "    (void)h;"],
+                        "the step and its tangent map: the product of the flows' Jacobians"))  # fmt: skip
+    load = lambda W: f"double s[{D}] = {{{', '.join(f'{W}[{q} * m + i]' for q in range(D))}}};"
+    each = lambda k: (f"for (int64_t i = 0; i < m; i++) {{\n                {load('W')}\n"
+                      f"                flow_{k}(s, row, c);\n"
+                      + "\n".join(f"                W[{q} * m + i] = s[{q}];" for q in moves[k]) + "\n            }")  # fmt: skip
+    out.append(function(f"void composition_block(double *W, int64_t m, double h, {table})",
+                        [*_dispatch(len(parts), each), "    (void)h;"],
+                        "the step on a block of m orbits, a column each, in place: each flow one loop over them, "
+                        "which the compiler turns into SIMD lanes"))  # fmt: skip
+    turned = lambda k: (f"for (int64_t i = 0; i < m; i++) {{\n                {load('W')}\n"
+                        f"                double u[{D}] = {{{', '.join(f'U[{q} * m + i]' for q in range(D))}}};\n"
+                        f"                flow_{k}_tangent(s, u, row, c);\n"
+                        + "\n".join(f"                W[{q} * m + i] = s[{q}], U[{q} * m + i] = u[{q}];" for q in moves[k])
+                        + "\n            }")  # fmt: skip
+    out.append(function(f"void composition_tangent_block(double *W, double *U, int64_t m, double h, {table})",
+                        [*_dispatch(len(parts), turned), "    (void)h;"],
+                        "the step and its tangent map on a block of orbits and their vectors (the columns of W "
+                        "and U), in place: each flow one loop over them"))  # fmt: skip
+    names.parts = {name: code for name, code in METHOD_PARTS.items() if code < len(parts)}
     return out
 
 
 def _dispatch(parts: int, call) -> list[str]:
     """The loop over a flow table's rows, each row's part by its code."""
-    lines = ["    for k in range(table.shape[0]):", "        row = table[k]"]
+    lines = ["    for (int64_t k = 0; k < rows; k++) {", "        const eplab_row *row = &table[k];"]
     if parts == 1:
-        return [*lines, f"        {call(0)}"]
+        return [*lines, f"        {call(0)}", "    }"]
     for code in range(parts):
-        head = "        else:" if code == parts - 1 else f"        {'if' if code == 0 else 'elif'} row.part == {code}:"
-        lines += [head, f"            {call(code)}"]
-    return lines
+        head = "        else" if code == parts - 1 else f"        {'if' if code == 0 else 'else if'} (row->part == {code})"
+        lines += [f"{head} {{", f"            {call(code)}", "        }"]
+    return [*lines, "    }"]
 
 
 def _rotation(system: System, names: _Names, code: int) -> list[str]:
     """A = sum_k a_k q_k^2 + b_k p_k^2: (q_k, r_k p_k) turns by omega_k t, r_k = sqrt(b_k / a_k),
-    by three shears of determinant one (eplab.flows.rotate)."""
+    by three shears of determinant one (eplab_rotate)."""
     d = system.degrees
-    body, turned = [], []
+    body = {"s": [], "v": []}
     for k, _, r in system.rotations():
-        if r == 1:
-            body.append(f"    x{k}, x{d + k} = flows.rotate(x{k}, x{d + k}, row.tan_half[{k}], row.sine[{k}], row.sign[{k}])")
-            turned.append(f"    v{k}, v{d + k} = flows.rotate(v{k}, v{d + k}, row.tan_half[{k}], row.sine[{k}], row.sign[{k}])")
-            continue
-        slot = sp.pycode(names.slot(r).subs(names.put))
-        body += [f"    x{k}, w = flows.rotate(x{k}, {slot} * x{d + k}, row.tan_half[{k}], row.sine[{k}], row.sign[{k}])",
-                 f"    x{d + k} = w / {slot}"]  # fmt: skip
-        turned += [f"    v{k}, w = flows.rotate(v{k}, {slot} * v{d + k}, row.tan_half[{k}], row.sine[{k}], row.sign[{k}])",
-                   f"    v{d + k} = w / {slot}"]  # fmt: skip
-    state = ", ".join(f"x{k}" for k in range(system.dimension))
-    vector = ", ".join(f"v{k}" for k in range(system.dimension))
-    flow = _function(f"flow_{code}", "s, row, c", [names.unpack(), *body], f"({state},)", INLINE,
-                     f"the exact flow of the oscillators {system.splitting.a.expression}")  # fmt: skip
-    tangent = _function(f"flow_{code}_tangent", "s, v, row, c", [names.unpack(names.v, "v"), *turned],
-                        f"flow_{code}(s, row, c), ({vector},)", INLINE, "linear: v turns as the state does")  # fmt: skip
+        shears = f"row->tan_half[{k}], row->sine[{k}], row->sign[{k}]"
+        for x, lines in body.items():
+            if r == 1:
+                lines.append(f"    eplab_rotate(&{x}[{k}], &{x}[{d + k}], {shears});")
+                continue
+            slot = ccode(names.slot(r).subs(names.put))
+            lines += [f"    {{ double w = {slot} * {x}[{d + k}];", f"      eplab_rotate(&{x}[{k}], &w, {shears});",
+                        f"      {x}[{d + k}] = w / {slot}; }}"]  # fmt: skip
+    flow = function(f"void flow_{code}(double *s, const eplab_row *row, const double *c)", [*body["s"], "    (void)c;"],
+                    f"the exact flow of the oscillators {system.splitting.a.expression}")  # fmt: skip
+    tangent = function(f"void flow_{code}_tangent(double *s, double *v, const eplab_row *row, const double *c)",
+                       [*body["v"], f"    flow_{code}(s, row, c);"], "linear: v turns as the state does")  # fmt: skip
     return [flow, tangent]
 
 
-def _coefficients(system: System, names: _Names) -> str:
-    """Python: the coefficient tuple c at the parameters' values, the derived constants after."""
-    params = [f"p{i}" for i in range(len(system.symbols))]
-    values = {s: sp.Symbol(p) for s, p in zip(system.symbols, params)}
-    derived = [sp.pycode(e.subs(values), fully_qualified_modules=True) for e in names.derived]
-    lines = [
-        f"def coefficients({', '.join(params)}):",
-        '    """c: the parameters, then the constants derived from them (computed once per run)."""',
-        f"    return ({''.join(f'{item}, ' for item in [*params, *(f'float({e})' for e in derived)])})",
-    ]
-    return "\n".join(lines)
-
-
-def _entries(available: set) -> list[str]:
-    out = []
-    for entry in orbits.ENTRIES:
-        if set(entry.kernels) <= available:
-            out.append("\n".join([
-                f"@njit({ENTRY})",
-                f"def {entry.name}({entry.arguments}):",
-                f"    return orbits.{entry.driver.__name__}({', '.join(entry.kernels)}, {entry.arguments})",
-            ]))  # fmt: skip
-    return out
-
-
-def system_source(system: System) -> str:
-    """The system module's text: its kernels, its splitting's flows if it has one, its entries."""
-    names = _Names(system)
-    functions = _kernels(system, names)
-    available = {"load", "column", "energy", "field", "field_tangent", "surface"}
-    try:
-        functions += _splitting(system, names)
-        available |= {"step", "output", "tangent_step", "fill_table", "step_block", "tangent_step_block"}
-        parts = {name: code for name, code in METHOD_PARTS.items() if code < len(system.splitting.parts)}
-    except SplitError as e:
-        parts = {}
-        functions.append(f"SPLIT_ERROR = {str(e)!r}")
-    imports = ["from eplab import flows"] if available & {"step"} else []
-    header = _header(system, f"The system {system.name}", imports) + [f"PARTS = {parts!r}"]
-    text = "\n\n\n".join(["\n".join(header), _coefficients(system, names), *functions, *_entries(available)]) + "\n"
-    return text
-
-
-_LOADING = threading.RLock()  # a tableau's module loads its system's inside
-_LOADED: dict = {}  # modules by name: one import per process, whatever the instance
-
-
-def _loaded(name: str, source):
-    """The module `name`, imported once a process. Keyed by its whole name, which holds the
-    system's name as well as the digests: a tableau's module imports its system's by that name."""
-    with _LOADING:  # the methods of a study run on threads: one import of a module, whichever asks first
-        if name not in _LOADED:
-            _LOADED[name] = kernels.load(name, source)
-        return _LOADED[name]
-
-
-def system_module(system: System):
-    name = f"eplab_system_{_slug(system.name)}_{kernels.digest(_code_digest(), system.digest)}"
-    return _loaded(name, lambda: system_source(system))
-
-
-def _slug(name: str) -> str:
-    return re.sub(r"\W", "_", name)[:40]
+COMPOSITION_STEP = [
+    function("void step(double *s, double h, const eplab_row *table, int64_t rows, const double *c)",
+             ["    composition(s, h, table, rows, c);"], "a composition's step: its flows, from the table"),
+    function("void output(double *s, double h, const eplab_row *post, int64_t rows, const double *c)",
+             ["    composition(s, h, post, rows, c);"],
+             "a run's state as it is read: through the flows of `post`, a processed method's P^-1 (none for any other)"),
+    function("void tangent_step(double *s, double *v, double h, const eplab_row *table, int64_t rows, const double *c)",
+             ["    composition_tangent(s, v, h, table, rows, c);"], "the step and its tangent map"),
+    function("void step_block(double *W, int64_t m, double h, const eplab_row *table, int64_t rows, const double *c)",
+             ["    composition_block(W, m, h, table, rows, c);"], "the step on a block of orbits"),
+    function("void tangent_step_block(double *W, double *U, int64_t m, double h, const eplab_row *table, int64_t rows, "
+             "const double *c)", ["    composition_tangent_block(W, U, m, h, table, rows, c);"],
+             "the step and its tangent map on a block"),
+]  # fmt: skip
+NO_TABLE = [
+    function("void fill_table(eplab_row *table, const eplab_flow *flows, int64_t rows, double h, const double *c)",
+             ["    (void)table, (void)flows, (void)rows, (void)h, (void)c;"], "no flow table: not a composition"),
+    function("void output(double *s, double h, const eplab_row *post, int64_t rows, const double *c)",
+             ["    (void)s, (void)h, (void)post, (void)rows, (void)c;"], "a run's state as it is read: itself"),
+]  # fmt: skip
 
 
 # ---------------------------------------------------------------- Runge-Kutta tableaus
@@ -335,95 +313,184 @@ def _advanced(weights, q: int) -> str:
 
 def _stages(method: RungeKutta, size: int, tangent: bool) -> list[str]:
     """k_i = f(y + h sum_j a_ij k_j) over the state (and with the tangent, the vector beside it:
-    y{D}.. and Df v, one tuple of 2 D entries, so the state's stages are the step's own)."""
+    y{D}.. and Df v, 2 D entries, so the state's stages are the step's own)."""
     lines = []
     for i, row in enumerate(method.A, start=1):
-        y = ", ".join(_advanced(row, q) for q in range(size))
+        lines.append(f"    double k{i}[{size}];")
         if not tangent:
-            lines.append(f"    k{i} = field(({y},), c)")
+            lines.append(f"    {{ const double x[{size}] = {{{', '.join(_advanced(row, q) for q in range(size))}}};"
+                         f" field(x, c, k{i}); }}")  # fmt: skip
             continue
         half = size // 2
         x = ", ".join(_advanced(row, q) for q in range(half))
         v = ", ".join(_advanced(row, q) for q in range(half, size))
-        lines += [f"    x{i} = ({x},)", f"    k{i} = field(x{i}, c) + field_tangent(x{i}, ({v},), c)"]
+        lines.append(f"    {{ const double x[{half}] = {{{x}}}, u[{half}] = {{{v}}};"
+                     f" field(x, c, k{i}); field_tangent(x, u, c, k{i} + {half}); }}")  # fmt: skip
     return lines
 
 
 def runge_kutta_kernels(method: RungeKutta, D: int) -> list[str]:
     """A tableau's step kernels: step, or pair and step; tangent_step, and tangent_pair."""
-    unpack = f"    {', '.join(f'y{q}' for q in range(D))}{',' * (D == 1)} = s"
-    new = ", ".join(_advanced(method.b, q) for q in range(D))
-    error = ", ".join(f"h * ({_weighted([x - y for x, y in zip(method.b, method.b_hat)], q)})"
-                      for q in range(D)) if method.adaptive else ""  # fmt: skip
-    functions = []
-    stages = _stages(method, D, tangent=False)
+    y = unpack([f"y{q}" for q in range(D)], "s")
+    yv = [y, unpack([f"y{q}" for q in range(D, 2 * D)], "v")]
+    table = "const eplab_row *table, int64_t rows, const double *c"
+    error = [f"    err[{q}] = h * ({_weighted([x - z for x, z in zip(method.b, method.b_hat)], q)});"
+             for q in range(D)] if method.adaptive else []  # fmt: skip
+    new = lambda name, offset=0: [f"    {name}[{q}] = {_advanced(method.b, q + offset)};" for q in range(D)]
+    out = []
     if method.adaptive:
-        functions.append(_function("pair", "s, h, c", [unpack, *stages], f"({new},), ({error},)", OPTIONS,
-                                   "the pair's step and its error estimate"))  # fmt: skip
-        functions.append(_function("step", "s, h, table, c", [], "pair(s, h, c)[0]", INLINE))
+        out.append(function("void pair(const double *s, double h, const double *c, double *new, double *err)",
+                            [y, *_stages(method, D, False), *new("new"), *error], "the pair's step and its error estimate"))
+        out.append(function(f"void step(double *s, double h, {table})",
+                            [f"    double err[{D}];", "    pair(s, h, c, s, err);", "    (void)table, (void)rows;"],
+                            "the pair's step"))  # fmt: skip
     else:
-        functions.append(_function("step", "s, h, table, c", [unpack, *stages], f"({new},)", INLINE))
-    tangent_unpack = [unpack, f"    {', '.join(f'y{q}' for q in range(D, 2 * D))}{',' * (D == 1)} = v"]
-    stages = _stages(method, 2 * D, tangent=True)
-    state = ", ".join(_advanced(method.b, q) for q in range(D))
-    vector = ", ".join(_advanced(method.b, q) for q in range(D, 2 * D))
-    functions.append(_function("tangent_step", "s, v, h, table, c", [*tangent_unpack, *stages], f"({state},), ({vector},)",
-                               OPTIONS if method.adaptive else INLINE, "the tableau on (y, v) with dv/dt = Df v"))  # fmt: skip
+        out.append(function(f"void step(double *s, double h, {table})",
+                            [y, *_stages(method, D, False), *new("s"), "    (void)table, (void)rows;"], "one step"))
+    stages = _stages(method, 2 * D, True)
+    out.append(function(f"void tangent_step(double *s, double *v, double h, {table})",
+                        [*yv, *stages, *new("s"), *new("v", D), "    (void)table, (void)rows;"],
+                        "the tableau on (y, v) with dv/dt = Df v"))  # fmt: skip
     if method.adaptive:
-        functions.append(_function("tangent_pair", "s, v, h, c", [*tangent_unpack, *stages],
-                                   f"({state},), ({vector},), ({error},)", OPTIONS,
-                                   "the pair on (y, v); the error is the state's"))  # fmt: skip
-    return functions
+        out.append(function("void tangent_pair(const double *s, const double *v, double h, const double *c, double *new, "
+                            "double *w, double *err)", [*yv, *stages, *new("new"), *new("w", D), *error],
+                            "the pair on (y, v); the error is the state's"))  # fmt: skip
+    return out
 
 
-def step_kernels(method, system: System) -> list[str]:
-    """A method's step kernels on the contract: a tableau's written here, any other kind's by
-    the method itself (its `step_kernels`: eplab.methods.gauss_legendre, eplab.methods.taylor)."""
-    if isinstance(method, RungeKutta):
-        return runge_kutta_kernels(method, system.dimension)
-    return method.step_kernels(system)
+# ---------------------------------------------------------------- units
 
 
-def method_source(system: System, method) -> str:
-    """The module of a method that is not a composition on this system: its step kernels on
-    the system module's, and the entry points they make."""
-    model = system_module(system).__name__
-    composes = hasattr(method, "segments")  # it steps the system's own flows (eplab.methods.extrapolated)
-    functions = [_function("output", "s, h, table, c", [], "s", INLINE, "a run's state as it is read: itself"),
-                 *step_kernels(method, system)]  # fmt: skip
-    if not composes:
-        functions.insert(0, _function("fill_table", "table, rows, h, c", [], "table", INLINE,
-                                      "no flow table: the method is not a composition"))  # fmt: skip
-    defined = {re.match(r"(?:@njit\(.*\)\ndef )?(\w+)", f).group(1) for f in functions}  # functions and constants
-    available = {"load", "column", "energy", "field", "field_tangent", "surface"} | defined
-    imports = [f"from {model} import coefficients, column, energy, field, field_tangent, load, surface"]
-    if composes:
-        if not system_module(system).PARTS:
-            raise SplitError(f"{method.name} needs a splitting of H: {system_module(system).SPLIT_ERROR}")
-        available.add("fill_table")
-        imports.append(f"from {model} import fill_table, step as composition, tangent_step as composition_tangent")
-    header = _header(system, f"{method.name} on the system {system.name} ({method.source})", imports)
-    return "\n\n\n".join(["\n".join(header), *functions, *_entries(available)]) + "\n"
+@dataclass
+class Unit:
+    """One translation unit's text and what a run needs of it, besides the library: the
+    entry points it defines, the coefficients' count and the splitting's parts."""
+
+    name: str
+    text: str
+    entries: dict[str, str | None]  # each entry point's use (ENTRIES)
+    coefficients: int
+    parts: dict = field(default_factory=dict)
+
+    def data(self) -> dict:
+        return {"entries": self.entries, "coefficients": self.coefficients, "parts": self.parts}
 
 
-def _own_module(system: System, method):
-    system_module(system)  # imported first: the method's module imports it by name
-    data = repr(sorted(vars(method).items()))
-    name = f"eplab_{_slug(method.name)}_{_slug(system.name)}_{kernels.digest(_code_digest(), system.digest, data)}"
-    return _loaded(name, lambda: method_source(system, method))
+# the entry points of drivers.c: the kind of kernel each needs (its #ifdef), and the use whose
+# library holds it (None: every library of the unit)
+ENTRIES = {
+    "energies": ("", None), "fields": ("", None), "watched_rows": ("", None), "flow_table": ("EPLAB_HAS_STEP", None),
+    "flowed": ("EPLAB_HAS_STEP", "orbits"), "step": ("EPLAB_HAS_STEP", "orbits"),
+    "run_fixed": ("EPLAB_HAS_STEP", "orbits"), "run_returns": ("EPLAB_HAS_STEP", "returns"),
+    "run_tangents": ("EPLAB_HAS_STEP", "tangents"), "run_blocks": ("EPLAB_HAS_BLOCK", "orbits"),
+    "run_block_returns": ("EPLAB_HAS_BLOCK", "returns"), "run_tangent_blocks": ("EPLAB_HAS_BLOCK", "tangents"),
+    "run_adaptive": ("EPLAB_HAS_PAIR", "orbits"), "run_adaptive_tangents": ("EPLAB_HAS_PAIR", "tangents"),
+    "run_taylor": ("EPLAB_HAS_TAYLOR", "orbits"), "run_taylor_blocks": ("EPLAB_HAS_TAYLOR", "orbits"),
+    "run_taylor_tangents": ("EPLAB_HAS_TAYLOR", "tangents"),
+}  # fmt: skip
 
 
-def method_module(system: System, method):
-    """The module a method runs on: the system's own for a composition (its flows are data),
-    one of its own for a tableau."""
+def _unit(system: System, kind: str, title: str, step_kernels) -> Unit:
+    """The text: its header comment, the sizes, eplab.h, the system's kernels, the method's
+    (step_kernels(names) -> (functions, has)), the coefficients, drivers.c."""
+    names = _Names(system)
+    functions = _kernels(system, names)
+    extra, has = step_kernels(names)
+    functions += extra
+    state = ", ".join(f"x{k} = {s}" for k, s in enumerate(system.state))
+    params = ", ".join(f"c[{i}] = {s}" for i, s in enumerate(system.symbols)) or "none"
+    head = [
+        f"/* {title}, written by eplab.codegen: do not edit.",
+        " *",
+        f" * H = {system.hamiltonian}",
+        f" * state: {state}",
+        f" * parameters: {params}",
+        f" * section: {system.surface} = 0, crossed {'upward' if system.direction > 0 else 'downward'}",
+        " */",
+        f"#define EPLAB_DIM {system.dimension}",
+        f"#define EPLAB_DEGREES {system.degrees}",
+        *(f"#define {k} 1" for k in has),
+        '#include "eplab.h"',
+    ]
+    entries = {e: use for e, (flag, use) in ENTRIES.items() if flag in ("", *has)}
+    text = "\n\n".join(["\n".join(head), *functions, _coefficients(system, names), '#include "drivers.c"']) + "\n"
+    return Unit(kind, text, entries, len(system.symbols) + len(names.derived), names.parts)
+
+
+def kernels_unit(system: System) -> Unit:
+    return _unit(system, "kernels", f"The kernels of the system {system.name}", lambda names: ([], ()))
+
+
+def compositions_unit(system: System) -> Unit:
+    """The system's kernels and its splitting's flows, on which every composition runs."""
+    kernels_ = lambda names: ([*splitting(system, names), *COMPOSITION_STEP], ("EPLAB_HAS_STEP", "EPLAB_HAS_BLOCK"))
+    return _unit(system, "compositions", f"The compositions on the system {system.name}", kernels_)
+
+
+def method_unit(system: System, method) -> Unit:
+    """A method that is not a composition: its step kernels on the system's."""
+
+    def kernels_(names):
+        if isinstance(method, RungeKutta):
+            has = ("EPLAB_HAS_STEP", "EPLAB_HAS_PAIR") if method.adaptive else ("EPLAB_HAS_STEP",)
+            return [*NO_TABLE, *runge_kutta_kernels(method, system.dimension)], has
+        return method.c_kernels(system, names)
+
+    return _unit(system, method.name, f"{method.name} on the system {system.name} ({method.source})", kernels_)
+
+
+def _slug(name: str) -> str:
+    return re.sub(r"\W", "_", name)[:40]
+
+
+def kind_of(method) -> str:
+    """Which unit a method runs on: "compositions" for a composition or a processed method
+    (their flows are data), its own for any other kind that writes C."""
+    if method is None:
+        return "kernels"
     if isinstance(method, (Composition, Processed)):
-        module = system_module(system)
-        if not module.PARTS:
-            raise SplitError(f"{method.name} needs a splitting of H: {module.SPLIT_ERROR}")
-        return module
-    if isinstance(method, RungeKutta) or hasattr(method, "step_kernels"):
-        return _own_module(system, method)
+        return "compositions"
+    if isinstance(method, RungeKutta) or hasattr(method, "c_kernels"):
+        return "own"
     raise EplabError(f"method {method.name!r} does not run on a system given by its Hamiltonian")
+
+
+def stem(system: System, method=None) -> str:
+    """The name of the unit a method runs on (kind_of), with the digest of what its text follows from."""
+    kind = kind_of(method)
+    if kind == "own":
+        data = repr(sorted(vars(method).items()))
+        return f"eplab_{_slug(method.name)}_{_slug(system.name)}_{kernels.digest(_code_digest(), system.digest, data)}"
+    return f"eplab_{kind}_{_slug(system.name)}_{kernels.digest(_code_digest(), system.digest)}"
+
+
+def library(system: System, method=None, use: str | None = None) -> kernels.Library:
+    """The compiled library a method runs on for one use (orbits, returns or tangents; the
+    system's kernels alone for method None), compiled and cached at its first call."""
+    kind = kind_of(method)
+    unit = {"kernels": kernels_unit, "compositions": compositions_unit}.get(kind, lambda s: method_unit(s, method))
+    try:
+        return kernels.library(stem(system, method), lambda: unit(system), use)
+    except SplitError as e:
+        raise SplitError(f"{method.name} needs a splitting of H: {e}") from None
+
+
+def flow_rows(system: System, method, flows=None):
+    """A composition's flows (or the method's other `flows`) on this system's parts, as FLOW
+    rows; a part the system does not have (H2 of a system with one perturbation part) is no
+    flow, and its neighbours join."""
+    import numpy as np
+
+    flows = method.flows if flows is None else flows
+    unknown = {p for p, _ in flows} - set(METHOD_PARTS)
+    if unknown:
+        raise EplabError(f"method {method.name}: unknown parts {sorted(unknown)} (the parts are H1, H2, H3)")
+    codes = library(system, method, "orbits").parts
+    rows = merged((p, a) for p, a in flows if p in codes)
+    out = np.zeros(len(rows), dtype=orbits.FLOW)
+    out["part"] = [codes[p] for p, _ in rows]
+    out["fraction"] = [a for _, a in rows]
+    return out
 
 
 def method_flows(system: System, method):
@@ -438,24 +505,6 @@ def method_flows(system: System, method):
     return np.zeros(0, dtype=orbits.FLOW)
 
 
-def flow_rows(system: System, method, flows=None):
-    """A composition's flows (or the method's other `flows`) on this system's parts, as FLOW
-    rows; a part the system does not have (H2 of a system with one perturbation part) is no
-    flow, and its neighbours join."""
-    import numpy as np
-
-    flows = method.flows if flows is None else flows
-    parts = system_module(system).PARTS
-    unknown = {p for p, _ in flows} - set(METHOD_PARTS)
-    if unknown:
-        raise EplabError(f"method {method.name}: unknown parts {sorted(unknown)} (the parts are H1, H2, H3)")
-    rows = merged((p, a) for p, a in flows if p in parts)
-    out = np.zeros(len(rows), dtype=orbits.FLOW)
-    out["part"] = [parts[p] for p, _ in rows]
-    out["fraction"] = [a for _, a in rows]
-    return out
-
-
 def source(system: System, method) -> str:
-    """The text of the module this method runs on this system (what `eplab kernels show` prints)."""
-    return Path(method_module(system, method).__file__).read_text()
+    """The C this method runs on this system (what `eplab kernels show` prints)."""
+    return library(system, method).source_path.read_text()

@@ -1,8 +1,8 @@
-"""The Python side of a system's compiled module: allocation, chunking, progress and stop.
+"""The Python side of the compiled core: allocation, chunking, progress and stop.
 
 An Engine runs one method on one system (eplab.system). Every run advances in chunks, each a
-call of an entry point of eplab.orbits, so that progress is reported and a stop request is
-honoured between them; what the chunks computed is kept, so a stopped run returns it all.
+call of an entry point of eplab/core/drivers.c, so that progress is reported and a stop request
+is honoured between them; what the chunks computed is kept, so a stopped run returns it all.
 """
 
 from __future__ import annotations
@@ -11,9 +11,7 @@ import dataclasses
 import itertools
 import logging
 import math
-import multiprocessing
 import os
-import signal
 import threading
 import time
 from collections.abc import Callable
@@ -21,7 +19,6 @@ from concurrent import futures
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from eplab import codegen, kernels, orbits
@@ -38,8 +35,28 @@ STATUS = {RUNNING: "complete", NONFINITE: "nonfinite", STEP_UNDERFLOW: "step_und
 WATCHES = {"none": orbits.UNWATCHED, "energy": orbits.ENERGY, "mode": orbits.MODE}  # what a run watches every step
 PATIENCE = 100_000  # steps without a crossing after which an orbit counts as no longer returning
 Progress = Callable[[float], None]
-USES = ("orbits", "returns", "tangents")  # what a run calls of a method's module (Engine.warm)
+USES = ("orbits", "returns", "tangents")  # what a run calls of a method's library (Engine.warm)
 log = logging.getLogger(__name__)
+
+
+def _available_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+_threads = int(os.environ.get("EPLAB_NUM_THREADS") or 0) or _available_cores()
+
+
+def threads() -> int:
+    """The threads a run's blocks of orbits take: one per core ($EPLAB_NUM_THREADS, or set_threads)."""
+    return _threads
+
+
+def set_threads(n: int) -> None:
+    global _threads
+    _threads = max(1, int(n))
 
 
 @dataclass
@@ -62,18 +79,22 @@ class Ensemble:
         return float(self.orbit[i]["t"])
 
 
-def energy(system: System, X) -> np.ndarray:
-    """H at each row of X, compiled."""
+def energy(system: System, X, library: kernels.Library | None = None) -> np.ndarray:
+    """H at each row of X, compiled (on the system's kernels, or on any library of the system)."""
     X = np.ascontiguousarray(X, dtype=float).reshape(-1, system.dimension)
-    module = codegen.system_module(system)
-    return module.energies(X, module.coefficients(*system.values))
+    library = library or codegen.library(system)
+    out = np.empty(len(X))
+    library.call("energies", X, len(X), library.coefficients(system.values), out)
+    return out
 
 
 def field(system: System, X) -> np.ndarray:
     """The vector field at each row of X, compiled."""
     X = np.ascontiguousarray(X, dtype=float).reshape(-1, system.dimension)
-    module = codegen.system_module(system)
-    return module.fields(X, module.coefficients(*system.values))
+    library = codegen.library(system)
+    out = np.empty_like(X)
+    library.call("fields", X, len(X), library.coefficients(system.values), out)
+    return out
 
 
 # each calling thread's pool of helper threads, kept: starting threads on every call cost 2.4 s of
@@ -94,18 +115,18 @@ def helpers(count: int) -> ThreadPoolExecutor:
     return pool
 
 
-def on_cores(entry, n: int, *arguments) -> None:
-    """entry(lo, hi, *arguments) over blocks of the n orbits, one block per core, on the calling
+def on_cores(entry, n: int) -> None:
+    """entry(lo, hi) over blocks of the n orbits, one block per core, on the calling
     thread's helpers (the entry points release the GIL). The calling thread waits, where a
     signal's handler can run; on an exception there (KeyboardInterrupt) it waits for every block
     to end before raising, as every block writes into the buffers."""
-    cores = min(n, numba.get_num_threads())  # numba's setting: NUMBA_NUM_THREADS, or numba.set_num_threads
+    cores = min(n, threads())
     if cores < 2:
-        entry(0, n, *arguments)
+        entry(0, n)
         return
     edges = np.linspace(0, n, cores + 1).astype(int)
     pool = helpers(cores)
-    running = [pool.submit(entry, int(lo), int(hi), *arguments) for lo, hi in itertools.pairwise(edges)]
+    running = [pool.submit(entry, int(lo), int(hi)) for lo, hi in itertools.pairwise(edges)]
     try:
         for done in running:
             done.result()
@@ -121,15 +142,16 @@ def omega(system: System, watch: str) -> float:
 
 
 def buffers(system: System, X0, sample_t=(), crossings: int = 0, h0: float = 0.01, t_end: float = 1.0,
-            bins: int = 1, tail: tuple[float, int] = (np.inf, 0), watch: str = "none") -> orbits.Buffers:  # fmt: skip
+            bins: int = 1, tail: tuple[float, int] = (np.inf, 0), watch: str = "none",
+            library: kernels.Library | None = None) -> orbits.Buffers:  # fmt: skip
     """A run's Buffers for the orbits X0: their states and ORBIT records (the watch's start
-    values among them), `sample_t` and room for their samples, `crossings` crossing rows an
-    orbit, the envelope's `bins` and a tail of tail = (from, rows)."""
+    values among them, H by `library`), `sample_t` and room for their samples, `crossings`
+    crossing rows an orbit, the envelope's `bins` and a tail of tail = (from, rows)."""
     X = np.array(X0, dtype=float).reshape(-1, system.dimension)
     n = X.shape[0]
     record = np.zeros(n, dtype=orbits.ORBIT)
     record["h"], record["h_min"], record["failed_at"] = h0, np.inf, np.nan
-    record["h0"], record["bin_width"], record["tail_from"] = energy(system, X), t_end / bins, tail[0]
+    record["h0"], record["bin_width"], record["tail_from"] = energy(system, X, library), t_end / bins, tail[0]
     if watch == "mode":
         record["mode_cos"], record["mode_sin"] = X[:, 0], system.mode[1] * X[:, system.degrees]
     sample_t = np.asarray(sample_t, dtype=float)
@@ -143,30 +165,43 @@ def watched(system: System, x0, t, X, t_end: float, *, bins: int, tail: tuple[fl
     """The watch of one orbit computed elsewhere (scipy's): its states X at the times t after the
     start x0 folded into `bins` envelope bins and a tail of tail = (from, rows) by the compiled
     watch, as a run of the engine folds its own steps."""
-    module = codegen.system_module(system)
-    c = module.coefficients(*system.values)
-    buf = buffers(system, x0, t_end=t_end, bins=bins, tail=tail, watch=watch)
+    library = codegen.library(system)
+    buf = buffers(system, x0, t_end=t_end, bins=bins, tail=tail, watch=watch, library=library)
     none = np.zeros(0, dtype=orbits.table_row(system.degrees))
-    run = orbits.Fixed(np.zeros(0, dtype=orbits.FLOW), none, none, 0.0, c, WATCHES[watch], omega(system, watch))
-    module.watched_rows(np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(X, dtype=float), run, buf)
+    run = orbits.Run(library.coefficients(system.values), np.zeros(0, dtype=orbits.FLOW), none, none,
+                     watch=WATCHES[watch], omega=omega(system, watch))  # fmt: skip
+    X = np.ascontiguousarray(X, dtype=float).reshape(-1, system.dimension)
+    library.call("watched_rows", np.ascontiguousarray(t, dtype=float), X, len(X), run, buf)
     return Engine._ensemble(buf)
 
 
 class Engine:
-    """One method on one system: the compiled module, the coefficients and the flow rows."""
+    """One method on one system: its compiled library, the coefficients and the flow rows."""
 
     def __init__(self, system: System, method):
         self.system, self.method = system, method
-        self.module = codegen.method_module(system, method)
-        self.c = codegen.system_module(system).coefficients(*system.values)
-        self._series: dict = {}  # a self-stepping method's modules by order
+        codegen.kind_of(method)  # a method of no kind that writes C is refused here
+        self.kernels = codegen.library(system)  # the system's own: energies, coefficients
+        self.c = self.kernels.coefficients(system.values)
         self.flows = codegen.method_flows(system, method)
         # a processed method's P^-1, which every state read passes through; no flows for any other
         self.post = (codegen.flow_rows(system, method, method.output) if isinstance(method, Processed)
                      else np.zeros(0, dtype=orbits.FLOW))  # fmt: skip
 
     def energy(self, X) -> np.ndarray:
-        return energy(self.system, X)
+        return energy(self.system, X, self.kernels)
+
+    def library(self, use: str, tolerance: float = 1e-12) -> kernels.Library:
+        """The method's library of one use (eplab.codegen.library): a self-stepping method's
+        at the series order of `tolerance`."""
+        return codegen.library(self.system, self._at(tolerance), use)
+
+    def _at(self, tolerance: float):
+        """The method as it compiles: a self-stepping one at the series order of this tolerance
+        (its kernels are written out for that order, as heyoka's are)."""
+        if not self.self_stepping:
+            return self.method
+        return dataclasses.replace(self.method, series_order=self.order(tolerance))
 
     @property
     def self_stepping(self) -> bool:
@@ -179,88 +214,70 @@ class Engine:
 
         return min(order_for(tolerance), self.method.max_order)
 
-    def series(self, tolerance: float):
-        """A self-stepping method's module at the order of this tolerance (its kernels are
-        written out for that order, as heyoka's are), and the order."""
-        order = self.order(tolerance)
-        if order not in self._series:
-            self._series[order] = codegen.method_module(self.system, dataclasses.replace(self.method, series_order=order))
-        return self._series[order], order
-
     def step(self, x, h: float) -> np.ndarray:
         """One step of size h (negative h steps backwards) from the state x."""
-        s = tuple(float(v) for v in np.asarray(x, dtype=float).reshape(self.system.dimension))
-        return np.array(self.module.step(s, float(h), self._table(self.flows, h), self.c))
+        s = np.array(x, dtype=float).reshape(self.system.dimension)
+        library = self.library("orbits")
+        table = self._table(self.flows, h, library)
+        library.call("step", s, float(h), table, len(table), self.c)
+        return s
 
     def _entry(self, use: str, n: int = 1, samples: bool = False, tolerance: float = 1e-12):
-        """The entry point that `use` (one of USES) calls for n orbits, with samples or without,
-        and what it takes after its clock: a self-stepping method's series order at `tolerance`.
-        A composition's orbits run in blocks, a SIMD loop per flow (and its Jacobian): an ensemble
+        """The library and entry point that `use` (one of USES) calls for n orbits, with samples
+        or without, and a self-stepping method's series order at `tolerance` (else 0). A
+        composition's orbits run in blocks, a SIMD loop per flow (and its Jacobian): an ensemble
         without samples, the section map's returns where a core gets two or more orbits, and
         tangent vectors; Taylor's ensembles in blocks of SIMD lanes."""
-        adaptive, composition = self.method.adaptive, isinstance(self.method, Composition)
-        module, series = self.module, ()
+        adaptive = self.method.adaptive
+        blocks = isinstance(self.method, (Composition, Processed))
         if self.self_stepping:
-            module, order = self.series(tolerance)
-            series = (order,)
+            order = self.order(tolerance)
             names = {"orbits": "run_taylor_blocks" if n > 1 and not samples else "run_taylor",
                      "tangents": "run_taylor_tangents"}  # fmt: skip
         else:
+            order = 0
             names = {
-                "orbits": "run_adaptive" if adaptive else "run_blocks" if n > 1 and not samples and isinstance(
-                    self.method, (Composition, Processed)) else "run_fixed",
-                "returns": "run_block_returns" if composition and -(-n // numba.get_num_threads()) >= 2 else "run_returns",
-                "tangents": "run_adaptive_tangents" if adaptive else "run_tangent_blocks" if composition else "run_tangents",
+                "orbits": "run_adaptive" if adaptive else "run_blocks" if n > 1 and not samples and blocks else "run_fixed",
+                "returns": "run_block_returns" if blocks and -(-n // threads()) >= 2 else "run_returns",
+                "tangents": "run_adaptive_tangents" if adaptive else "run_tangent_blocks" if blocks else "run_tangents",
             }  # fmt: skip
-        if use not in names or not hasattr(module, names[use]):
+        library = self.library(use, tolerance) if use in names else None
+        if library is None or not library.has(names[use]):
             raise EplabError(f"{self.method.name} has no {use} on {self.system.name}")
-        return getattr(module, names[use]), series
+        return library, names[use], order
 
     def warm(self, uses=("orbits",), n: int = 1, samples: bool = False, tolerance: float = 1e-12) -> None:
-        """Compile, or load from the kernel cache, the entry points that these uses (of USES) call
-        for n orbits, with samples or without, at `tolerance` (see _entry); "returns" takes both
-        of a section map's entries. Each is called on no orbit: its argument types are those of
-        every run, so the one call compiles it for all of them."""
-        D = self.system.dimension
-        field(self.system, np.zeros((0, D)))  # the system's own kernels: its field, and its energy (buffers)
-        buf = buffers(self.system, np.zeros((0, D)), sample_t=[0.0] if samples else (), crossings=1)
-        tangents = orbits.Tangents(np.zeros((0, D)), np.zeros(0, orbits.GROWTH))
-        fixed = None if self.method.adaptive else self._fixed(1e-3, "none")
+        """Compile, or load from the kernel cache, the library that these uses (of USES) call for
+        n orbits, with samples or without, at `tolerance` (see _entry)."""
         for use in uses:
-            for m in (1, 2 * numba.get_num_threads()) if use == "returns" else (n,):
-                entry, series = self._entry(use, m, samples, tolerance)
-                if use == "returns":
-                    entry(0, 0, 0, 1, PATIENCE, fixed, buf)
-                    continue
-                run, clock = (self._adaptive(1.0, tolerance, tolerance, "none"), (0.0, 1.0, *series)) if fixed is None else (
-                    fixed, (0,))  # fmt: skip
-                entry(0, 0, *clock, run, buf, *((tangents,) if use == "tangents" else ()))
-            if use == "orbits":
-                self._processed(buf.X, 1e-3, inverse=False)
-                self._processed(buf.X, 1e-3, inverse=True)
+            self._entry(use, n, samples, tolerance)
 
-    def _table(self, flows, h: float) -> np.ndarray:
+    def _table(self, flows, h: float, library: kernels.Library) -> np.ndarray:
+        """The flow table of these flows at step h, by any library of the method."""
         table = np.zeros(len(flows), dtype=orbits.table_row(self.system.degrees))
         if len(flows):
-            self.module.flow_table(table, flows, h, self.c)
+            library.call("flow_table", table, np.ascontiguousarray(flows), len(flows), float(h), self.c)
         return table
 
-    def _fixed(self, h: float, watch: str) -> orbits.Fixed:
-        return orbits.Fixed(self.flows, self._table(self.flows, h), self._table(self.post, h), float(h), self.c,
-                            WATCHES[watch], omega(self.system, watch))  # fmt: skip
+    def _fixed(self, h: float, watch: str, library: kernels.Library) -> orbits.Run:
+        return orbits.Run(self.c, self.flows, self._table(self.flows, h, library), self._table(self.post, h, library),
+                          h=float(h), watch=WATCHES[watch], omega=omega(self.system, watch))  # fmt: skip
 
     def _processed(self, X, h: float, inverse: bool) -> None:
         """A processed method's states, in place: into the kernel's variables by P, or back by P^-1."""
         if isinstance(self.method, Processed):
             flows = self.post if inverse else codegen.flow_rows(self.system, self.method, self.method.processor)
-            self.module.flowed(X, self._table(flows, h), float(h), self.c)
+            library = self.library("orbits")
+            table = self._table(flows, h, library)
+            library.call("flowed", X, len(X), table, len(table), float(h), self.c)
 
-    def _adaptive(self, t_end: float, rtol: float, atol: float, watch: str, h_max: float = np.inf) -> orbits.Adaptive:
-        control = orbits.Control(rtol=float(rtol), atol=float(atol), h_min=1e-12 * t_end, h_max=float(h_max),
-                                 safety=0.9, factor_min=0.2, factor_max=5.0,
-                                 exponent=1.0 / (self.method.order + 1))  # fmt: skip
+    def _adaptive(self, t_end: float, rtol: float, atol: float, watch: str, h_max: float = np.inf,
+                  order: int = 0) -> orbits.Run:  # fmt: skip
+        control = {"rtol": float(rtol), "atol": float(atol), "h_min": 1e-12 * t_end, "h_max": float(h_max),
+                   "safety": 0.9, "factor_min": 0.2, "factor_max": 5.0, "exponent": 1.0 / (self.method.order + 1)}
         table = np.zeros(0, dtype=orbits.table_row(self.system.degrees))
-        return orbits.Adaptive(self.flows, table, self.c, control, WATCHES[watch], omega(self.system, watch))
+        return orbits.Run(self.c, self.flows, table, table, control=control, watch=WATCHES[watch],
+                          omega=omega(self.system, watch), order=order)  # fmt: skip
 
     def integrate(self, X0, t_end: float, *, dt: float | None = None, rtol: float = 1e-12, atol: float = 1e-12,
                   h0: float = 0.01, h_max: float = np.inf, times=(), crossings: int = 0, bins: int = 1,
@@ -278,28 +295,29 @@ class Engine:
         if crossings and isinstance(self.method, Processed):
             raise EplabError(f"{self.method.name} is a processed method: it finds no section crossings (take its "
                              "kernel's peers, such as aba864 or yoshida8)")  # fmt: skip
-        buf = buffers(self.system, X0, times, crossings, h0, t_end, bins, tail, watch)
+        n = np.asarray(X0).size // self.system.dimension
+        library, entry, order = self._entry("orbits", n, len(times) > 0, rtol)
+        buf = buffers(self.system, X0, times, crossings, h0, t_end, bins, tail, watch, self.kernels)
         report = progress or (lambda fraction: None)
         running = lambda: bool(np.any(buf.orbit["status"] == RUNNING))
-        entry, series = self._entry("orbits", len(buf.X), len(buf.sample_t) > 0, rtol)
         if self.method.adaptive:
-            run = self._adaptive(t_end, rtol, atol, watch, h_max)
+            run = self._adaptive(t_end, rtol, atol, watch, h_max, order)
             t_stop, span = 0.0, t_end / ADAPTIVE_CHUNKS
             while t_stop < t_end and running() and not (stop and stop.is_set()):
                 t_stop = min(t_end, t_stop + span)
                 chunk0 = time.perf_counter()
-                on_cores(entry, len(buf.X), t_stop, t_end, *series, run, buf)
+                on_cores(library.bind(entry, t_stop, t_end, run, buf), len(buf.X))
                 report(float(buf.orbit["t"].min()) / t_end)
                 if time.perf_counter() - chunk0 < CHUNK_S:  # each call returns to Python, which may wait
                     span *= 2  # for the GIL (rerun importing on a thread): short chunks grow
         else:
             n_end = round(t_end / dt)
-            run = self._fixed(dt, watch)
+            run = self._fixed(dt, watch, library)
             self._processed(buf.X, dt, inverse=False)
             n1 = 0
             while n1 < n_end and running() and not (stop and stop.is_set()):
                 n1 = min(n_end, n1 + max(1, FIXED_CHUNK // len(buf.X)))
-                on_cores(entry, len(buf.X), n1, run, buf)
+                on_cores(library.bind(entry, n1, run, buf), len(buf.X))
                 report(n1 / n_end)
             buf.orbit["t"] = buf.orbit["accepted"] * dt
             self._processed(buf.X, dt, inverse=True)
@@ -319,9 +337,10 @@ class Engine:
         (`patience` steps without a crossing) or leaves finite values."""
         if isinstance(self.method, Processed):
             raise EplabError(f"{self.method.name} is a processed method: it finds no section crossings")
-        buf = buffers(self.system, X, crossings=n_returns // stride)
-        entry, _ = self._entry("returns", len(buf.X))
-        on_cores(entry, len(buf.X), n_returns, stride, patience, self._fixed(dt, "none"), buf)
+        buf = buffers(self.system, X, crossings=n_returns // stride, library=self.kernels)
+        library, entry, _ = self._entry("returns", len(buf.X))
+        run = self._fixed(dt, "none", library)
+        on_cores(library.bind(entry, n_returns, stride, patience, run, buf), len(buf.X))
         return self._ensemble(buf)
 
     def tangents(self, X, V, t_end: float, *, dt: float | None = None, rtol: float = 1e-12, atol: float = 1e-12,
@@ -330,8 +349,9 @@ class Engine:
         the vectors, renormalised every step, with the ORBIT records and the final states.
         resume: the (buffers, tangents) of an earlier call, continued from where they are (X and
         V are then not read). Returns the buffers, the tangents and the times reached."""
+        library, entry, order = self._entry("tangents", tolerance=rtol)
         if resume is None:
-            buf = buffers(self.system, X)
+            buf = buffers(self.system, X, library=self.kernels)
             tangents = orbits.Tangents(np.array(V, dtype=float).reshape(buf.X.shape), np.zeros(len(buf.X), orbits.GROWTH))
         else:
             buf, tangents = resume
@@ -342,16 +362,14 @@ class Engine:
         n_end = None if self.method.adaptive else check_fixed(t_end, dt)
         report = progress or (lambda fraction: None)
         chunks = int(np.clip(math.ceil(len(buf.X) * (t_end - t0) / (dt or 0.01) / FIXED_CHUNK), 1, 1000))
-        entry, series = self._entry("tangents", tolerance=rtol)
+        run = (self._adaptive(t_end, rtol, atol, "none", order=order) if self.method.adaptive
+               else self._fixed(dt, "none", library))  # fmt: skip
         for k in range(1, chunks + 1):
             if stop and stop.is_set():
                 break
             t_stop = t_end if k == chunks else t0 + (t_end - t0) * k / chunks
-            if self.method.adaptive:
-                on_cores(entry, len(buf.X), t_stop, t_end, *series, self._adaptive(t_end, rtol, atol, "none"), buf, tangents)
-            else:
-                n1 = n_end if k == chunks else round(t_stop / dt)
-                on_cores(entry, len(buf.X), n1, self._fixed(dt, "none"), buf, tangents)
+            clock = (t_stop, t_end) if self.method.adaptive else (n_end if k == chunks else round(t_stop / dt),)
+            on_cores(library.bind(entry, *clock, run, buf, tangents), len(buf.X))
             report((float(reached().min()) - t0) / (t_end - t0))
         if not self.method.adaptive:
             buf.orbit["t"] = buf.orbit["accepted"] * dt
@@ -368,7 +386,7 @@ def check_fixed(t_end: float, dt: float) -> int:
 
 @dataclass(frozen=True)
 class Warm:
-    """What a run will call of one method's module, to compile before it starts (compile_ahead):
+    """What a run will call of one method, to compile before it starts (compile_ahead):
     Engine.warm's uses, orbits, samples and tolerance."""
 
     system: System
@@ -385,49 +403,28 @@ class Warm:
 
 def compile_ahead(warms: list[Warm]) -> None:
     """Compile, or load from the kernel cache, what each Warm says a run will call, before the
-    run starts. The methods whose modules this machine has no machine code of are said in the
-    log ("first run on this machine") and compiled in spawned processes, each use a job, one
-    per core (numba compiles one function at a time in a process); then every Warm is loaded
-    here."""
-    fresh: dict = {}
-    for w in warms:
-        module = codegen.method_module(w.system, w.method)
-        if not kernels.is_compiled(module):
-            fresh.setdefault((w.system.name, module.__name__), []).append(w)
+    run starts: the methods whose libraries the cache lacks are said in the log ("first run on
+    this machine", with the compiler), and compiled at once on threads, one per core (each
+    compile is a process of the C compiler)."""
+    fresh = [w for w in warms if not _is_cached(w)]
     if fresh:
         names: dict = {}
-        for (system, _), group in fresh.items():
-            names.setdefault(system, []).extend(dict.fromkeys(w.method.name for w in group))
-        said = "; ".join(f"{', '.join(methods)} for {system}" for system, methods in names.items())
-        log.info("compiling %s: first run on this machine", said)
-    on_every_core(Warm.__call__, [dataclasses.replace(w, uses=(use,)) for group in fresh.values() for w in group
-                                  for use in w.uses])  # fmt: skip
+        for w in fresh:
+            names.setdefault(w.system.name, []).append(w.method.name)
+        said = "; ".join(f"{', '.join(dict.fromkeys(methods))} for {system}" for system, methods in names.items())
+        log.info("compiling %s with %s: first run on this machine", said, kernels.compiler().name)
+        with ThreadPoolExecutor(max(1, min(_available_cores(), len(fresh)))) as pool:
+            list(pool.map(Warm.__call__, fresh))
     for w in warms:
         w()
 
 
-def on_every_core(function, jobs: list) -> None:
-    """function(job) for every job in spawned processes, one per core: for compiling, which
-    numba does one function at a time in a process. In this process if one core or job, or
-    in a daemon process (a dask worker), which may have no children. A job whose function
-    returns a name is said in the log as it finishes, so a first run's wait shows progress."""
-    start = time.perf_counter()
-    cores = numba.config.NUMBA_NUM_THREADS
+def _is_cached(w: Warm) -> bool:
+    """Whether every library the Warm loads is in the cache (a Taylor series' at its order)."""
+    method = w.method
+    if getattr(method, "self_stepping", False):
+        from eplab.methods.taylor import order_for
 
-    def finished(name) -> None:
-        if name:
-            log.info("compiled %s (%.1f s)", name, time.perf_counter() - start)
-
-    if len(jobs) < 2 or cores < 2 or multiprocessing.current_process().daemon:
-        for job in jobs:
-            finished(function(job))
-        return
-    context = multiprocessing.get_context("spawn")
-    # leaving the block terminates the processes: an interrupt stops their compiling at once
-    with context.Pool(min(cores, len(jobs)), initializer=_quiet) as pool:
-        for name in pool.imap_unordered(function, jobs):
-            finished(name)
-
-
-def _quiet() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt stops
+        method = dataclasses.replace(method, series_order=min(order_for(w.tolerance), method.max_order))
+    stem = codegen.stem(w.system, method)
+    return kernels.is_cached(codegen.stem(w.system), None) and all(kernels.is_cached(stem, use) for use in w.uses)

@@ -78,7 +78,7 @@ class Reference:
 def series(system: System, arithmetic: Arithmetic):
     """The function (s, order, W, c) -> h of the system's series in this arithmetic, and the
     rows of W it fills."""
-    rows, source = _series("taylor", system, list(system.state), list(system.field), system.dimension, form="python")
+    rows, source = _series("taylor", system, list(system.state), list(system.field), system.dimension)
     namespace = {"math": arithmetic.math, "dot": np.dot}
     exec(rows + "\n" + source, namespace)  # noqa: S102 -- source written from the system's sympy field
     return namespace["taylor"], namespace["TAYLOR_ROWS"]
@@ -96,7 +96,7 @@ def integrate(system: System, x0, t_end: float, *, times=(), tolerance: float = 
     kind = arithmetic.number
     order = min(order_for(tolerance), 2 * Taylor.max_order)
     taylor, rows = series(system, arithmetic)
-    c = [kind(float(v)) for v in codegen.system_module(system).coefficients(*system.values)]
+    c = [kind(float(v)) for v in codegen.library(system).coefficients(system.values)]
     W = arithmetic.array((rows, order + 1))
     s = [kind(float(v)) for v in np.asarray(x0, dtype=float)]
     t, end = kind(0.0), kind(float(t_end))

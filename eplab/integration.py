@@ -229,13 +229,19 @@ def _integrate_scipy(system, method, x0, t_end, rtol, atol, h0, h_max, probe, sa
 
     from eplab import codegen, engine
 
-    module = codegen.system_module(system)
-    c = module.coefficients(*system.values)
+    library = codegen.library(system)
+    c = library.coefficients(system.values)
+    f = np.empty(system.dimension)
+
+    def field(t, y):
+        library.call("fields", np.ascontiguousarray(y, dtype=float), 1, c, f)
+        return f.copy()
+
     if rtol < SCIPY_RTOL_FLOOR:  # scipy would raise it with a warning of two lines; one here
         log.info("%s: rtol = %g raised to scipy's floor %.3g", method.name, rtol, SCIPY_RTOL_FLOOR)
         rtol = SCIPY_RTOL_FLOOR
     cpu0, wall0 = time.thread_time(), time.perf_counter()
-    sol = solve_ivp(lambda t, y: module.fields(y.reshape(1, -1), c)[0], (0.0, t_end), x0, method=method.scipy_name,
+    sol = solve_ivp(field, (0.0, t_end), x0, method=method.scipy_name,
                     rtol=rtol, atol=atol, first_step=h0, max_step=h_max, dense_output=samples.size > 0)  # fmt: skip
     cpu, wall = time.thread_time() - cpu0, time.perf_counter() - wall0  # scipy's own work, not the observing
     t, states = sol.t[1:], np.ascontiguousarray(sol.y[:, 1:].T)

@@ -10,6 +10,7 @@ from importlib.metadata import version
 from pathlib import Path
 
 import eplab
+from eplab import kernels
 
 
 @lru_cache(maxsize=1)
@@ -32,7 +33,7 @@ def code_digest() -> str:
     """A hash of eplab's own source files: results cached under it go stale with any change of the code."""
     root = Path(eplab.__file__).parent
     h = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
+    for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".h", ".c")):
         h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
     return h.hexdigest()[:16]
 
@@ -42,7 +43,8 @@ def provenance() -> dict[str, str]:
     return {
         "eplab": eplab.__version__,
         "python": platform.python_version(),
-        **{name: version(name) for name in ("numpy", "scipy", "sympy", "numba", "llvmlite")},
+        **{name: version(name) for name in ("numpy", "scipy", "sympy", "cffi")},
+        "compiler": kernels.compiler().name,  # the kernels' machine code: eplab.kernels
         "rerun": version("rerun-sdk"),
         "git_commit": git_commit(),
         "machine": f"{platform.machine()} {platform.system()}",

@@ -114,7 +114,7 @@ def scheduler_address(scheduler: str | None) -> str | None:
 
 class _Setup:
     """Every worker, present or joining later: the client's own methods known by their names,
-    and one numba thread (the parallelism is across tasks)."""
+    and one thread for the compiled core (the parallelism is across tasks)."""
 
     name = "eplab"
 
@@ -122,13 +122,12 @@ class _Setup:
         self.methods = methods
 
     def setup(self, worker) -> None:
-        import numba
-
+        from eplab import engine
         from eplab.methods import register
 
         for method in self.methods:
             register(method)
-        numba.set_num_threads(1)
+        engine.set_threads(1)
 
 
 @contextmanager

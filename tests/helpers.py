@@ -1,8 +1,8 @@
-"""The command line as the tests call it, and what numba has compiled in a process.
+"""The command line as the tests call it, and what a process has compiled.
 
 `eplab(...)` runs the command line's own entry point, `eplab.cli.main`, in this process: its exit
 code, stdout and stderr as a process would give them, without the second or two a fresh Python
-spends importing numpy, numba and the kernels. `eplab_process(...)` and `start(...)` run
+spends importing numpy and loading the kernels. `eplab_process(...)` and `start(...)` run
 `python -m eplab` in a real subprocess, for what only a process shows: signals, concurrent
 writers, the console script, a clean exit.
 """
@@ -12,8 +12,6 @@ import io
 import subprocess
 import sys
 from unittest import mock
-
-import numba
 
 from eplab import cli
 
@@ -65,8 +63,9 @@ def pixels_of(image, rgb: tuple[int, int, int]) -> int:
     return int((abs(image * 255 - rgb) <= 1.5).all(axis=-1).sum())
 
 
-def signatures(*modules) -> dict:
-    """Each numba dispatcher's compiled signatures in these modules, by (module, name): a run that
-    compiles nothing leaves them as they were."""
-    return {(m.__name__, name): set(f.overloads) for m in modules for name, f in vars(m).items()
-            if isinstance(f, numba.core.registry.CPUDispatcher)}  # fmt: skip
+def libraries() -> set:
+    """The compiled libraries this process has loaded, by (unit, use): a run that compiles
+    nothing new leaves them as they were."""
+    from eplab import kernels
+
+    return set(kernels._LOADED)

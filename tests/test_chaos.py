@@ -13,10 +13,10 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-from helpers import eplab, signatures
+from helpers import eplab, libraries
 from rerun.chunk import RrdReader
 
-from eplab import api, codegen, recipes, review
+from eplab import api, recipes, review
 from eplab.analysis.chaos import TangentRun, indicators, layer_across, tangent_directions, tangent_map
 from eplab.analysis.resonance_domain import resonance_domain
 from eplab.analysis.section_map import SectionMap
@@ -225,15 +225,14 @@ def test_chaos_map_run_its_recording_and_json(tmp_path):
 def test_a_chaos_map_runs_only_what_it_compiled_before_it_started():
     """A first chaos-map compiles each method's tangents, its drawn orbits and the chain's
     section map one per core before the map starts (it used to compile them one at a time in
-    the map's own clock, in silence): after that, no driver gains a signature while it runs."""
+    the map's own clock, in silence): after that, the map loads no library it had not."""
     params = recipes.resolve(recipes.load("chaos-map"), {"grid": [4, 4], "t_end": 10.0, "methods": ["si", "rk78"]})
     model = model_of(params)
-    modules = [codegen.method_module(model.system, get_method(m)) for m in params["methods"]]
     compile_ahead(map_warms(model, [get_method(m) for m in params["methods"]], params))
-    before = signatures(*modules)
+    before = libraries()
     result = chaos_map.run(params)
     assert result.report["chaos"]["chains"]["si"]["found"] and len(result.trajectories["rk78"]) == 4
-    assert signatures(*modules) == before
+    assert libraries() == before
 
 
 @pytest.mark.parametrize("args, message", [

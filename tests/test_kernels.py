@@ -11,10 +11,12 @@ from fractions import Fraction as F
 
 import numpy as np
 import pytest
+from helpers import libraries
 
-from eplab import codegen
-from eplab.engine import on_every_core
+from eplab import codegen, kernels, models, orbits
+from eplab.engine import Warm, compile_ahead
 from eplab.integration import Probe, integrate
+from eplab.kernels import _verdict
 from eplab.methods import METHODS
 from eplab.methods.base import Composition, RungeKutta, compose, tableau_rows
 from eplab.pendulum import Model, Resonance
@@ -70,31 +72,46 @@ def test_a_users_own_tableau_runs_unregistered(coupled):
 
 def test_compositions_share_the_models_kernels_and_keep_their_own_flows(model41, energy_start):
     """A composition is data: any number of them, a user's own with a registered name among
-    them, run on the model's one compiled module, each with its own flows."""
+    them, run on the model's one compiled library, each with its own flows."""
     other = Composition("si", 4, compose(METHODS["strang"].flows, (0.5, 0.5)), "two half Strang steps")
     system = model41.system
-    module = codegen.method_module(system, METHODS["si"])
-    assert codegen.method_module(system, SUZUKI4) is module and codegen.method_module(system, other) is module
+    library = codegen.library(system, METHODS["si"], "orbits")
+    assert codegen.library(system, SUZUKI4, "orbits") is library and codegen.library(system, other, "orbits") is library
     integrate(model41, METHODS["si"], energy_start, 1.0, dt=0.05, probe=Probe("none"))
-    compiled = len(module.run_fixed.overloads)
+    loaded = libraries()
     runs = {m.flows: integrate(model41, m, energy_start, 1.0, dt=0.05, probe=Probe("none")).state
             for m in (METHODS["si"], SUZUKI4, other)}  # fmt: skip
-    assert len(module.run_fixed.overloads) == compiled  # nothing compiled for the other two
+    assert libraries() == loaded  # nothing compiled for the other two
     si, suzuki, halves = runs.values()
     assert np.abs(si - halves).max() > 1e-9 and np.abs(si - suzuki).max() > 1e-9
 
 
 def test_a_tableau_is_keyed_by_its_data_not_its_name(model41):
     renamed = dataclasses.replace(KUTTA3, b=(F(1, 4), F(1, 2), F(1, 4)))
-    a, b = codegen.method_module(model41.system, KUTTA3), codegen.method_module(model41.system, renamed)
-    assert a.__name__ != b.__name__ and a.__name__.startswith("eplab_kutta3_elastic_pendulum_degree_5_")
+    a, b = codegen.library(model41.system, KUTTA3, "orbits"), codegen.library(model41.system, renamed, "orbits")
+    assert a.stem != b.stem and a.stem.startswith("eplab_kutta3_elastic_pendulum_degree_5_")
 
 
-# a fresh process: integrates with Strang and RK4 (quick to compile), then reports numba's
-# cache statistics of the entry points it called
+def test_the_header_and_its_mirrors_agree(model41):
+    """Every struct of eplab/core/eplab.h that Python hands the drivers has the size and the
+    offsets its numpy mirror (eplab.orbits) says, on one degree of freedom and on three."""
+    spring = models.get("swinging-spring")
+    for system in (model41.system, spring):
+        library = codegen.library(system)
+        assert library.layout()[: len(orbits.layout(system.degrees))].tolist() == orbits.layout(system.degrees)
+
+
+# a fresh process: integrates with Strang and RK4 (quick to compile), then reports its state and
+# the libraries it compiled (eplab.kernels logs each)
 PROBE_RUN = textwrap.dedent("""
-    import json, sys
-    from eplab import codegen
+    import json, logging
+    compiled, warned = [], []
+    class Count(logging.Handler):
+        def emit(self, record):
+            compiled.extend([record.getMessage()] if record.getMessage().startswith("compiled ") else [])
+            warned.extend([record.getMessage()] if record.levelno >= logging.WARNING else [])
+    logging.getLogger("eplab").addHandler(Count())
+    logging.getLogger("eplab").setLevel(logging.INFO)
     from eplab.integration import Probe, integrate
     from eplab.methods import METHODS
     from eplab.pendulum import Model, Resonance
@@ -102,73 +119,78 @@ PROBE_RUN = textwrap.dedent("""
     x0 = model.on_h2_surface(5.0, 0.0, 1.55, 0.0)
     si = integrate(model, METHODS["strang"], x0, 5.0, dt=0.05, probe=Probe("energy"))
     rk = integrate(model, METHODS["rk4"], x0, 5.0, dt=0.05, probe=Probe("energy"))
-    entries = [codegen.method_module(model.system, METHODS[m]).run_fixed for m in ("strang", "rk4")]
-    entries.append(codegen.system_module(model.system).energies)
-    print(json.dumps({"state": [*si.state, *rk.state],
-                      "hits": sum(sum(e.stats.cache_hits.values()) for e in entries),
-                      "misses": sum(sum(e.stats.cache_misses.values()) for e in entries)}))
+    print(json.dumps({"state": [*si.state, *rk.state], "compiled": len(compiled), "warned": warned}))
 """)
 
 
-# a fresh process that compiles only the model's energy (quicker still), with the same report
-PROBE_ENERGY = textwrap.dedent("""
-    import json
-    from eplab import codegen
-    from eplab.pendulum import Model, Resonance
-    model = Model(Resonance.parse("4:1"), 0.05, 5)
-    energy = model.energy(model.on_h2_surface(5.0, 0.0, 1.55, 0.0))
-    entry = codegen.system_module(model.system).energies
-    print(json.dumps({"state": energy.ravel().tolist(), "hits": sum(entry.stats.cache_hits.values()),
-                      "misses": sum(entry.stats.cache_misses.values())}))
-""")
-
-
-def fresh_run(cache, numba_cache=None, script=PROBE_RUN):
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    env["EPLAB_CACHE_DIR"] = str(cache)
-    if numba_cache is not None:
-        env["NUMBA_CACHE_DIR"] = str(numba_cache)
+def fresh_run(cache, script=PROBE_RUN, **env):
+    env = {**os.environ, "EPLAB_CACHE_DIR": str(cache), **env}
     return subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)  # fmt: skip
 
 
-def finish(process) -> dict:
+def finish(process, code: int = 0) -> dict:
     out, err = process.communicate(timeout=600)
-    assert process.returncode == 0, err
-    return json.loads(out.splitlines()[-1])
+    assert process.returncode == code, err
+    return json.loads(out.splitlines()[-1]) if code == 0 else {"stderr": err}
 
 
-@pytest.mark.slow
 def test_two_cold_processes_at_once_then_a_warm_one(tmp_path):
-    """Started together on an empty cache, both compile and agree to the bit; the text of each
-    module is linked into place whole, and a third process loads everything numba cached."""
+    """Started together on an empty cache, both finish and agree to the bit; the cache holds one
+    whole copy of each library, its record beside it, and no file half written; a third process
+    compiles nothing."""
     first, second = fresh_run(tmp_path), fresh_run(tmp_path)
     a, b = finish(first), finish(second)
-    # the later of the two may find a kernel the other has already written (seen on a busy
-    # host): each compiled or loaded all three, one of them compiled all three, and they agree
-    assert a["misses"] + a["hits"] == b["misses"] + b["hits"] == 3 and max(a["misses"], b["misses"]) == 3
-    assert a["state"] == b["state"]
+    assert a["state"] == b["state"] and max(a["compiled"], b["compiled"]) == 3  # kernels, compositions, rk4
     root = tmp_path / "kernels"
-    assert sorted(p.name.split("_")[1] for p in root.glob("*.py")) == ["rk4", "system"]  # Strang runs on the system's
+    libraries_ = sorted(p.name.split("_")[1] for p in root.glob("*.so"))
+    assert libraries_ == ["compositions", "kernels", "rk4"], libraries_
+    assert all(p.with_name(p.name + ".json").exists() for p in root.glob("*.so"))
     assert not list(root.glob(".*.tmp"))
-    assert list((root / "__pycache__").glob("*.nbi"))  # numba's code lives beside the modules
     warm = finish(fresh_run(tmp_path))
-    assert (warm["hits"], warm["misses"], warm["state"]) == (3, 0, a["state"])
+    assert (warm["compiled"], warm["state"]) == (0, a["state"])
 
 
-@pytest.mark.slow
-def test_numba_cache_dir_holds_the_machine_code_when_set(tmp_path):
-    cold = finish(fresh_run(tmp_path / "eplab", tmp_path / "numba", PROBE_ENERGY))
-    assert not (tmp_path / "eplab" / "kernels" / "__pycache__").exists()
-    assert list((tmp_path / "numba").rglob("eplab_system_elastic_pendulum_degree_5_*.energies-*.nbi"))
-    warm = finish(fresh_run(tmp_path / "eplab", tmp_path / "numba", PROBE_ENERGY))
-    assert (cold["misses"], warm["hits"], warm["misses"], warm["state"]) == (1, 1, 0, cold["state"])
+@pytest.mark.parametrize("damage", ["truncated", "corrupt", "another CPU"])
+def test_a_damaged_library_is_rebuilt_and_never_loaded(tmp_path, damage):
+    """A library cut short, one whose bytes changed, or one built for another CPU (recorded
+    beside it): the next process says so in one line, compiles it again and runs as before."""
+    cold = finish(fresh_run(tmp_path))
+    library = next((tmp_path / "kernels").glob("eplab_rk4_*.so"))
+    if damage == "truncated":
+        library.write_bytes(library.read_bytes()[:4096])
+    elif damage == "corrupt":
+        data = bytearray(library.read_bytes())
+        data[len(data) // 2] ^= 0xFF
+        library.write_bytes(bytes(data))
+    else:
+        record = library.with_name(library.name + ".json")
+        record.write_text(json.dumps({**json.loads(record.read_text()), "cpu": "a-cpu-of-another-kind"}))
+    again = finish(fresh_run(tmp_path))
+    assert again["state"] == cold["state"] and again["compiled"] == 1
+    why = {"truncated": "truncated or corrupt", "corrupt": "truncated or corrupt", "another CPU": "a-cpu-of-another-kind"}
+    assert len(again["warned"]) == 1 and library.name in again["warned"][0] and why[damage] in again["warned"][0]
+    assert _verdict(library, kernels.compiler()) is None and not list((tmp_path / "kernels").glob(".*.tmp"))
 
 
-def test_a_first_run_says_each_compile_as_it_finishes(caplog):
-    """The wait before a first run's progress shows: each job that returns a name is logged as
-    it finishes, from the spawned processes that compile one method per core."""
+def test_no_compiler_is_one_line_naming_how_to_get_one(tmp_path):
+    """CC naming a program that does not exist: the command line says so in one line, exit 2."""
+    process = subprocess.run([sys.executable, "-m", "eplab", "run", "energy-drift", "--t-end", "10", "--out",
+                              str(tmp_path)], capture_output=True, text=True, timeout=300, check=False,
+                             env={**os.environ, "EPLAB_CACHE_DIR": str(tmp_path), "CC": str(tmp_path / "no-such-cc")})  # fmt: skip
+    assert process.returncode == 2, process.stderr
+    lines = process.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no-such-cc" in lines[0] and "gcc or clang" in lines[0], process.stderr
+    assert not list(tmp_path.glob("*.rrd"))
+
+
+def test_a_first_run_says_what_it_compiles_and_with_what(caplog, model41):
+    """compile_ahead names the methods a run compiles and the compiler before it starts, and
+    each library as it is done."""
+    fresh = dataclasses.replace(KUTTA3, name="kutta3-fresh", source=f"a fresh copy {os.getpid()} {id(caplog)}")
     with caplog.at_level(logging.INFO, logger="eplab.engine"):
-        on_every_core(os.path.basename, ["/kernels/si", "/kernels/rk4"])
-    said = sorted(r.getMessage().split(" (")[0] for r in caplog.records)
-    assert said == ["compiled rk4", "compiled si"]
+        compile_ahead([Warm(model41.system, fresh)])
+    said = [r.getMessage() for r in caplog.records]
+    cc = kernels.compiler().name
+    assert any(m.startswith("compiling kutta3-fresh for elastic-pendulum-degree-5 with " + cc) for m in said), said
+    assert any(m.startswith("compiled eplab_kutta3_fresh_") and f"with {cc}" in m for m in said), said

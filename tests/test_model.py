@@ -105,17 +105,19 @@ def test_each_exact_subflow_conserves_its_own_part(resonance, full, rng):
     """Every part of the splitting the system derives (the rotations of H2, the kick of H^1,
     the shear g(Z) P_phi^2) is conserved by its own compiled flow, at any time, backwards too."""
     model = Model(resonance, 0.2, resonance.degree, full=full)
-    system, module = model.system, codegen.system_module(model.system)
-    c = module.coefficients(*system.values)
+    system = model.system
+    library = codegen.library(system, METHODS["si"], "orbits")
+    c = library.coefficients(system.values)
     values = dict(system.parameters)
     parts = [sp.lambdify(m.STATE, part.expression.subs(values)) for part in system.splitting.parts]
     for code, H in enumerate(parts):
         for _ in range(20):
             x = tuple(rng.uniform(-1.5, 1.5, 4))
             t = rng.uniform(-3, 3)
-            table = np.zeros(1, dtype=orbits.table_row(2))
-            module.flow_table(table, np.array([(code, 1.0)], dtype=orbits.FLOW), t, c)
-            before, after = H(*x), H(*module.step(x, t, table, c))
+            table, s = np.zeros(1, dtype=orbits.table_row(2)), np.array(x)
+            library.call("flow_table", table, np.array([(code, 1.0)], dtype=orbits.FLOW), 1, t, c)
+            library.call("step", s, t, table, 1, c)
+            before, after = H(*x), H(*s)
             assert abs(after - before) <= 1e-14 * max(1.0, abs(before)), (code, x, t)
     # and the parts add up to the compiled energy
     x = rng.uniform(-1, 1, 4)

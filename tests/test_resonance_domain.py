@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from eplab import codegen
 from eplab.analysis import resonance_domain as domains
 from eplab.analysis.periodic_orbits import find_chain, jacobian, locate_resonance, pendulum_width
 from eplab.analysis.resonance_domain import FLAGGED_JOIN, SEED_DISTANCE, island_length, resonance_domain
@@ -542,14 +541,13 @@ def test_a_deps_fit_task_calls_only_what_compile_tasks_made_ready():
     """compile_tasks compiles, or loads, every driver a task calls before the workers start,
     so the workers only load them (each used to compile the symmetric orbits' sampled
     ensemble and MEGNO's tangents itself: 20 s each per model on the AMD EPYC). In one
-    process: no driver of the model's module gains a signature while the task runs."""
+    process: the task loads no library that compile_tasks had not."""
     task = Task("4:1", 0.05, "truncated", 5, 5.0, 0.05, "si", 10000, 100.0, 4.0)
-    module = codegen.method_module(Model(Resonance(4, 1), 0.05, 5).system, get_method("si"))
     compile_tasks([task])
-    before = helpers.signatures(module)
+    before = helpers.libraries()
     measured = measure(task)
     assert measured["error"] is None and "layer" in measured
-    assert helpers.signatures(module) == before
+    assert helpers.libraries() == before
 
 
 @pytest.mark.slow

@@ -104,7 +104,7 @@ def test_gauss_legendre_keeps_its_order_and_the_energy_where_no_splitting_fits(m
 def test_a_harmonic_oscillator_rotates_exactly_at_any_step_and_its_frequency_compiles_nothing():
     q, p, w = sp.symbols("q p omega", real=True)
     oscillators = [eplab.model(p**2 / 2 + w**2 * q**2 / 2, [q], [p], parameters={w: value}) for value in (1.0, 3.0)]
-    assert codegen.system_module(oscillators[0]) is codegen.system_module(oscillators[1])
+    assert codegen.library(oscillators[0]) is codegen.library(oscillators[1])
     for system, omega in zip(oscillators, (1.0, 3.0)):
         orbit = eplab.integrate("si", [1.0, 0.0], 100.0, dt=0.5, model=system, times=[37.5])
         t = orbit.times
@@ -209,7 +209,7 @@ def test_a_system_pickled_to_another_process_names_the_same_module():
         assert sp.srepr(again.hamiltonian) == sp.srepr(system.hamiltonian)
         assert sp.srepr(again.section) == sp.srepr(system.section)
         assert again.digest == system.digest and again.values == system.values
-        assert codegen.method_module(again, get_method("si")) is codegen.method_module(system, get_method("si"))
+        assert codegen.library(again, get_method("si"), "orbits") is codegen.library(system, get_method("si"), "orbits")
     expanded = Model(Resonance.parse("4:1"), 0.1, 5).system.hamiltonian
     assert sp.srepr(pickle.loads(pickle.dumps(expanded))) != sp.srepr(expanded)  # sympy's pickling reorders it
 
@@ -217,10 +217,10 @@ def test_a_system_pickled_to_another_process_names_the_same_module():
 def test_the_cache_key_is_the_expressions_not_the_values():
     changed = eplab.model(HH.hamiltonian + x**4, list(HH.q), list(HH.p), name="henon-heiles")
     assert changed.digest != HH.digest
-    a, b = (Path(codegen.system_module(s).__file__).name for s in (HH, changed))
+    a, b = (codegen.library(s).stem for s in (HH, changed))
     assert a != b and HH.digest[:4] not in b
     again = models.get("henon-heiles")
-    assert codegen.system_module(again) is codegen.system_module(HH)
+    assert codegen.library(again) is codegen.library(HH)
 
 
 def test_the_reversors_are_detected():
@@ -354,8 +354,8 @@ from eplab.pendulum import Model, Resonance
 hh = models.get("henon-heiles")
 twins = [eplab.model(hh.hamiltonian, list(hh.q), list(hh.p), name=name) for name in sys.argv[1:]]
 for twin in twins:
-    codegen.method_module(twin, get_method("rk4"))
-print(codegen.method_module(twins[-1], get_method("rk4")).__name__)
+    codegen.library(twin, get_method("rk4"), "orbits")
+print(codegen.library(twins[-1], get_method("rk4"), "orbits").stem)
 """
 
 

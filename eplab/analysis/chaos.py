@@ -94,9 +94,7 @@ class TangentRun:
             raise EplabError(f"dt = {dt} must be positive")
         system = system_of(model)
         self.engine = Engine(system, method)
-        entry = "run_adaptive_tangents" if method.adaptive and not self.engine.self_stepping else "run_tangents"
-        if not self.engine.self_stepping and not hasattr(self.engine.module, entry):
-            raise EplabError(f"{method.name} has no tangent map")
+        self.engine.warm(("tangents",), tolerance=rtol)  # EplabError if it has no tangent map
         self.method, self.dt, self.rtol, self.atol = method, dt, rtol, atol
         X = np.array(X0, dtype=float).reshape(-1, system.dimension)
         V = tangent_directions(system, X) if V0 is None else np.array(V0, dtype=float).reshape(X.shape)

@@ -12,7 +12,7 @@ step by step, extrapolation of symplectic integrators that S. Blanes, F. Casas &
 The combination is not symplectic, and neither is it time-symmetric. Its energy error therefore
 drifts, where a splitting's stays bounded: docs/work-precision.md measures both over long runs.
 
-On the contract of eplab.orbits, the method composes the system's own flows. Its flow table
+On the contract of eplab/core/eplab.h, the method composes the system's own flows. Its flow table
 holds one segment per n_i, the base's flows at a step of h / n_i. Its step runs each segment
 n_i times and forms the combination (as differences from the last result, to keep round-off
 small). The tangent step is the same combination of the base's tangent maps, the exact
@@ -67,11 +67,15 @@ class Extrapolated:
         """Kicks by H^1 a step: the base's, sum n_i times."""
         return sum(part == "H1" for part, _ in self.base.flows) * sum(self.substeps)
 
-    def step_kernels(self, system) -> list[str]:
-        """step and tangent_step on the system's composition step (imported as `composition`)."""
+    def c_kernels(self, system, names) -> tuple[list[str], tuple[str, ...]]:
+        """The system's flows and composition step (eplab.codegen), and on them step and
+        tangent_step in C: each segment of the flow table run n_i times, then combined."""
         from eplab import codegen
+        from eplab.methods.base import merged
 
-        rows = len(codegen.flow_rows(system, self.base))
+        flows = codegen.splitting(system, names)
+        # a segment's rows: the base's flows on the parts the system has (codegen.flow_rows)
+        rows = len(merged((p, a) for p, a in self.base.flows if p in names.parts))
         D = system.dimension
         g = [float(x) for x in self.weights]
         last = len(self.substeps) - 1
@@ -80,23 +84,29 @@ class Extrapolated:
             return f"{results}{last}[{k}] + " + " + ".join(f"{g[i]!r} * ({results}{i}[{k}] - {results}{last}[{k}])"
                                                            for i in range(last))  # fmt: skip
 
-        def kernel(name: str, tangent: bool) -> str:
-            lines = ['@njit(nogil=True, fastmath={"contract"}, inline="always")',
-                     f"def {name}(s, {'v, ' * tangent}h, table, c):",
-                     f'    """One step of {self.base.name} extrapolated over {self.substeps} substeps{" on (s, v)" * tangent}."""']  # fmt: skip
+        def kernel(tangent: bool) -> str:
+            lines = []
             for i, n in enumerate(self.substeps):
-                segment = f"table[{i * rows}:{(i + 1) * rows}]"
-                lines += ["    y = s", *(["    w = v"] if tangent else []), f"    for _ in range({n}):",
-                          f"        y, w = composition_tangent(y, w, h, {segment}, c)" if tangent else
-                          f"        y = composition(y, h, {segment}, c)",
-                          f"    T{i} = y", *([f"    V{i} = w"] if tangent else [])]  # fmt: skip
-            state = ", ".join(combined("T", k) for k in range(D))
+                segment = f"table + {i * rows}, {rows}, c"
+                lines += [f"    double T{i}[{D}];", f"    for (int q = 0; q < {D}; q++) T{i}[q] = s[q];"]
+                if tangent:
+                    lines += [f"    double V{i}[{D}];", f"    for (int q = 0; q < {D}; q++) V{i}[q] = v[q];",
+                              f"    for (int k = 0; k < {n}; k++) composition_tangent(T{i}, V{i}, h, {segment});"]  # fmt: skip
+                else:
+                    lines.append(f"    for (int k = 0; k < {n}; k++) composition(T{i}, h, {segment});")
+            lines += [f"    s[{k}] = {combined('T', k)};" for k in range(D)]
             if tangent:
-                vector = ", ".join(combined("V", k) for k in range(D))
-                return "\n".join([*lines, f"    return ({state},), ({vector},)"])
-            return "\n".join([*lines, f"    return ({state},)"])
+                lines += [f"    v[{k}] = {combined('V', k)};" for k in range(D)]
+            head = f"void {'tangent_step(double *s, double *v' if tangent else 'step(double *s'}, double h, "
+            return codegen.function(head + "const eplab_row *table, int64_t rows, const double *c)",
+                                    [*lines, "    (void)rows;"],
+                                    f"one step of {self.base.name} extrapolated over {self.substeps} substeps"
+                                    + " on (s, v)" * tangent)  # fmt: skip
 
-        return [kernel("step", False), kernel("tangent_step", True)]
+        output = codegen.function("void output(double *s, double h, const eplab_row *post, int64_t rows, const double *c)",
+                                  ["    (void)s, (void)h, (void)post, (void)rows, (void)c;"],
+                                  "a run's state as it is read: itself")  # fmt: skip
+        return [*flows, output, kernel(False), kernel(True)], ("EPLAB_HAS_STEP",)
 
 
 EXTRAP8 = Extrapolated("extrap8", STRANG, (1, 2, 3, 4),

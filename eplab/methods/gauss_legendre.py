@@ -12,8 +12,8 @@ MAX_ITERATIONS times: converged to round-off, the step is symplectic to round-of
 map iterates the stages' derivatives dK_i = Df(Y_i)(v + h sum_j a_ij dK_j) beside them, the
 derivative of the converged step.
 
-A method of this kind is this file: its data (Collocation) and the writer of its step
-kernels on a system's contract (eplab.orbits), which eplab.codegen calls.
+A method of this kind is this file: its data (Collocation) and the writer of its C step
+kernels on a system's contract (eplab/core/eplab.h), which eplab.codegen calls.
 """
 
 from __future__ import annotations
@@ -58,68 +58,65 @@ class Collocation:
     def stages(self) -> int:
         return len(self.b)
 
-    def step_kernels(self, system) -> list[str]:
-        """step(s, h, table, c) and tangent_step(s, v, h, table, c) as Python source on the
-        contract's field and field_tangent."""
+    def c_kernels(self, system, names) -> tuple[list[str], tuple[str, ...]]:
+        """step(s, h, ...) and tangent_step(s, v, h, ...) in C on the contract's field and
+        field_tangent (eplab/core/eplab.h)."""
+        from eplab.codegen import NO_TABLE, function, unpack
+
         s, D = self.stages, system.dimension
         A, b = self.A, self.b
-        at = lambda row, k, q: " + ".join(f"{A[row][j]!r} * {k}{j}[{q}]" for j in range(s))
-        stage = lambda row, k, y: f"({', '.join(f'{y}{q} + h * ({at(row, k, q)})' for q in range(D))},)"
+        at = lambda row, k, q: " + ".join(f"{float(A[row][j])!r} * {k}{j}[{q}]" for j in range(s))
+        stage = lambda row, k, y: "{" + ", ".join(f"{y}{q} + h * ({at(row, k, q)})" for q in range(D)) + "}"
+        advance = lambda out, y, k: [f"    {out}[{q}] = {y}{q} + h * (" + " + ".join(f"{float(b[j])!r} * {k}{j}[{q}]" for j in range(s))
+                                     + ");" for q in range(D)]  # fmt: skip
         moved = lambda new, old: " + ".join(f"moved({new}{j}, {old}{j})" for j in range(s))
-        scale = " + ".join(f"abs(y{q})" for q in range(D))
-        advance = lambda y, k: f"({', '.join(f'{y}{q} + h * (' + ' + '.join(f'{b[j]!r} * {k}{j}[{q}]' for j in range(s)) + ')' for q in range(D))},)"
-        unpack = f"    {', '.join(f'y{q}' for q in range(D))}{',' * (D == 1)} = s"
-        start = "    " + ", ".join(f"k{j}" for j in range(s)) + " = " + ", ".join("f0" for _ in range(s))
+        scale = " + ".join(f"fabs(y{q})" for q in range(D))
+        table = "const eplab_row *table, int64_t rows, const double *c"
+        copy = lambda to, frm: f"for (int q = 0; q < {D}; q++) {{ {' '.join(f'{to}{j}[q] = {frm}[q];' for j in range(s))} }}"
+        copy_all = lambda to, frm: f"for (int q = 0; q < {D}; q++) {{ {' '.join(f'{to}{j}[q] = {frm}{j}[q];' for j in range(s))} }}"
+        start = [f"    double f0[{D}], {', '.join(f'k{j}[{D}], n{j}[{D}]' for j in range(s))};", "    field(s, c, f0);",
+                 f"    {copy('k', 'f0')}",
+                 f"    const double tolerance = {ITERATION_TOLERANCE!r} * (1.0 + {scale}) / eplab_max(fabs(h), 1e-300);"]  # fmt: skip
         step = [
-            "@njit(nogil=True, fastmath={\"contract\"})",
-            "def step(s, h, table, c):",
-            f'    """{self.name}: the stages by fixed-point iteration, then the step."""',
-            unpack,
-            "    f0 = field(s, c)",
-            start,
-            f"    tolerance = {ITERATION_TOLERANCE!r} * (1.0 + {scale}) / max(abs(h), 1e-300)",
-            f"    for _ in range({MAX_ITERATIONS}):",
-            *(f"        n{j} = field({stage(j, 'k', 'y')}, c)" for j in range(s)),
-            f"        change = {moved('n', 'k')}",
-            "        " + ", ".join(f"k{j}" for j in range(s)) + " = " + ", ".join(f"n{j}" for j in range(s)),
-            "        if change <= tolerance:",
-            "            break",
-            f"    return {advance('y', 'k')}",
+            unpack([f"y{q}" for q in range(D)], "s"),
+            *start,
+            f"    for (int iteration = 0; iteration < {MAX_ITERATIONS}; iteration++) {{",
+            *(f"        {{ const double x[{D}] = {stage(j, 'k', 'y')}; field(x, c, n{j}); }}" for j in range(s)),
+            f"        const double change = {moved('n', 'k')};",
+            f"        {copy_all('k', 'n')}",
+            "        if (change <= tolerance) break;",
+            "    }",
+            *advance("s", "y", "k"),
+            "    (void)table, (void)rows;",
         ]
-        vs = f"    {', '.join(f'v{q}' for q in range(D))}{',' * (D == 1)} = v"
         tangent = [
-            "@njit(nogil=True, fastmath={\"contract\"})",
-            "def tangent_step(s, v, h, table, c):",
-            '    """The step and its derivative on v: the stages\' derivatives iterated beside them."""',
-            unpack,
-            vs,
-            "    f0 = field(s, c)",
-            "    g0 = field_tangent(s, v, c)",
-            start,
-            "    " + ", ".join(f"d{j}" for j in range(s)) + " = " + ", ".join("g0" for _ in range(s)),
-            f"    tolerance = {ITERATION_TOLERANCE!r} * (1.0 + {scale}) / max(abs(h), 1e-300)",
-            f"    for _ in range({MAX_ITERATIONS}):",
-            *(line for j in range(s) for line in (
-                f"        x{j} = {stage(j, 'k', 'y')}",
-                f"        n{j} = field(x{j}, c)",
-                f"        e{j} = field_tangent(x{j}, {stage(j, 'd', 'v')}, c)",
-            )),
-            f"        change = {moved('n', 'k')}",
-            "        " + ", ".join(f"k{j}" for j in range(s)) + " = " + ", ".join(f"n{j}" for j in range(s)),
-            "        " + ", ".join(f"d{j}" for j in range(s)) + " = " + ", ".join(f"e{j}" for j in range(s)),
-            "        if change <= tolerance:",
-            "            break",
-            f"    return {advance('y', 'k')}, {advance('v', 'd')}",
+            unpack([f"y{q}" for q in range(D)], "s"),
+            unpack([f"v{q}" for q in range(D)], "v"),
+            *start,
+            f"    double g0[{D}], {', '.join(f'd{j}[{D}], e{j}[{D}]' for j in range(s))};",
+            "    field_tangent(s, v, c, g0);",
+            f"    {copy('d', 'g0')}",
+            f"    for (int iteration = 0; iteration < {MAX_ITERATIONS}; iteration++) {{",
+            *(f"        {{ const double x[{D}] = {stage(j, 'k', 'y')}, u[{D}] = {stage(j, 'd', 'v')};"
+              f" field(x, c, n{j}); field_tangent(x, u, c, e{j}); }}" for j in range(s)),
+            f"        const double change = {moved('n', 'k')};",
+            f"        {copy_all('k', 'n')}",
+            f"        {copy_all('d', 'e')}",
+            "        if (change <= tolerance) break;",
+            "    }",
+            *advance("s", "y", "k"),
+            *advance("v", "v", "d"),
+            "    (void)table, (void)rows;",
         ]
-        moved_ = [
-            "@njit(nogil=True, fastmath={\"contract\"}, inline=\"always\")",
-            "def moved(new, old):",
-            "    change = 0.0",
-            "    for q in range(len(new)):",
-            "        change = max(change, abs(new[q] - old[q]))",
-            "    return change",
-        ]
-        return ["\n".join(moved_), "\n".join(step), "\n".join(tangent)]
+        moved_ = function("double moved(const double *new, const double *old)",
+                          ["    double change = 0.0;",
+                           f"    for (int q = 0; q < {D}; q++) change = eplab_max(change, fabs(new[q] - old[q]));",
+                           "    return change;"], "the largest change of a stage between iterations")  # fmt: skip
+        return [*NO_TABLE, moved_,
+                function(f"void step(double *s, double h, {table})", step,
+                         f"{self.name}: the stages by fixed-point iteration, then the step"),
+                function(f"void tangent_step(double *s, double *v, double h, {table})", tangent,
+                         "the step and its derivative on v: the stages' derivatives iterated beside them")], ("EPLAB_HAS_STEP",)
 
 
 def gauss(stages: int) -> Collocation:
