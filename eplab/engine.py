@@ -181,8 +181,7 @@ class Engine:
     def __init__(self, system: System, method):
         self.system, self.method = system, method
         codegen.kind_of(method)  # a method of no kind that writes C is refused here
-        self.kernels = codegen.library(system)  # the system's own: energies, coefficients
-        self.c = self.kernels.coefficients(system.values)
+        self.kernels = codegen.library(system)  # the system's own: energies
         self.flows = codegen.method_flows(system, method)
         # a processed method's P^-1, which every state read passes through; no flows for any other
         self.post = (codegen.flow_rows(system, method, method.output) if isinstance(method, Processed)
@@ -195,6 +194,11 @@ class Engine:
         """The method's library of one use (eplab.codegen.library): a self-stepping method's
         at the series order of `tolerance`."""
         return codegen.library(self.system, self._at(tolerance), use)
+
+    def coefficients(self, library: kernels.Library) -> np.ndarray:
+        """c of a library of the method: the parameters' values and the constants its unit
+        derives from them (every unit's kernels come first, so the kernels' c is a prefix)."""
+        return library.coefficients(self.system.values)
 
     def _at(self, tolerance: float):
         """The method as it compiles: a self-stepping one at the series order of this tolerance
@@ -219,7 +223,7 @@ class Engine:
         s = np.array(x, dtype=float).reshape(self.system.dimension)
         library = self.library("orbits")
         table = self._table(self.flows, h, library)
-        library.call("step", s, float(h), table, len(table), self.c)
+        library.call("step", s, float(h), table, len(table), self.coefficients(library))
         return s
 
     def _entry(self, use: str, n: int = 1, samples: bool = False, tolerance: float = 1e-12):
@@ -256,11 +260,12 @@ class Engine:
         """The flow table of these flows at step h, by any library of the method."""
         table = np.zeros(len(flows), dtype=orbits.table_row(self.system.degrees))
         if len(flows):
-            library.call("flow_table", table, np.ascontiguousarray(flows), len(flows), float(h), self.c)
+            library.call("flow_table", table, np.ascontiguousarray(flows), len(flows), float(h), self.coefficients(library))
         return table
 
     def _fixed(self, h: float, watch: str, library: kernels.Library) -> orbits.Run:
-        return orbits.Run(self.c, self.flows, self._table(self.flows, h, library), self._table(self.post, h, library),
+        return orbits.Run(self.coefficients(library), self.flows, self._table(self.flows, h, library),
+                          self._table(self.post, h, library),
                           h=float(h), watch=WATCHES[watch], omega=omega(self.system, watch))  # fmt: skip
 
     def _processed(self, X, h: float, inverse: bool) -> None:
@@ -269,14 +274,14 @@ class Engine:
             flows = self.post if inverse else codegen.flow_rows(self.system, self.method, self.method.processor)
             library = self.library("orbits")
             table = self._table(flows, h, library)
-            library.call("flowed", X, len(X), table, len(table), float(h), self.c)
+            library.call("flowed", X, len(X), table, len(table), float(h), self.coefficients(library))
 
-    def _adaptive(self, t_end: float, rtol: float, atol: float, watch: str, h_max: float = np.inf,
-                  order: int = 0) -> orbits.Run:  # fmt: skip
+    def _adaptive(self, t_end: float, rtol: float, atol: float, watch: str, library: kernels.Library,
+                  h_max: float = np.inf, order: int = 0) -> orbits.Run:  # fmt: skip
         control = {"rtol": float(rtol), "atol": float(atol), "h_min": 1e-12 * t_end, "h_max": float(h_max),
                    "safety": 0.9, "factor_min": 0.2, "factor_max": 5.0, "exponent": 1.0 / (self.method.order + 1)}
         table = np.zeros(0, dtype=orbits.table_row(self.system.degrees))
-        return orbits.Run(self.c, self.flows, table, table, control=control, watch=WATCHES[watch],
+        return orbits.Run(self.coefficients(library), self.flows, table, table, control=control, watch=WATCHES[watch],
                           omega=omega(self.system, watch), order=order)  # fmt: skip
 
     def integrate(self, X0, t_end: float, *, dt: float | None = None, rtol: float = 1e-12, atol: float = 1e-12,
@@ -301,7 +306,7 @@ class Engine:
         report = progress or (lambda fraction: None)
         running = lambda: bool(np.any(buf.orbit["status"] == RUNNING))
         if self.method.adaptive:
-            run = self._adaptive(t_end, rtol, atol, watch, h_max, order)
+            run = self._adaptive(t_end, rtol, atol, watch, library, h_max, order)
             t_stop, span = 0.0, t_end / ADAPTIVE_CHUNKS
             while t_stop < t_end and running() and not (stop and stop.is_set()):
                 t_stop = min(t_end, t_stop + span)
@@ -362,7 +367,7 @@ class Engine:
         n_end = None if self.method.adaptive else check_fixed(t_end, dt)
         report = progress or (lambda fraction: None)
         chunks = int(np.clip(math.ceil(len(buf.X) * (t_end - t0) / (dt or 0.01) / FIXED_CHUNK), 1, 1000))
-        run = (self._adaptive(t_end, rtol, atol, "none", order=order) if self.method.adaptive
+        run = (self._adaptive(t_end, rtol, atol, "none", library, order=order) if self.method.adaptive
                else self._fixed(dt, "none", library))  # fmt: skip
         for k in range(1, chunks + 1):
             if stop and stop.is_set():

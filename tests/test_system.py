@@ -246,15 +246,16 @@ def test_bad_systems_are_refused_by_name():
         eplab.integrate("rk4", [0.1, 0.0, 0.0, 0.0], 1.0, dt=0.1, model=eplab.model(p**2 / 2 + q**2 / 2, [q], [p]))
 
 
-def test_eplab_kernels_show_prints_the_module_a_method_runs_on():
+def test_eplab_kernels_show_prints_the_c_a_method_runs_on():
     from helpers import eplab as cli
 
     shown = cli("kernels", "show", "henon-heiles", "rk4")
     assert shown.returncode == 0, shown.stderr
     path = Path(shown.stdout.splitlines()[0].removeprefix("# "))
     assert shown.stdout.split("\n", 1)[1] == path.read_text()
-    assert path.name.startswith("eplab_rk4_henon_heiles_") and "def run_fixed(lo, hi, n1, run, buf):" in shown.stdout
-    assert "x**2*y" in shown.stdout.splitlines()[3]  # the module says the H it was written from
+    assert path.name.startswith("eplab_rk4_henon_heiles_") and path.suffix == ".c"
+    assert "static inline void step(double *s, double h, " in shown.stdout and '#include "drivers.c"' in shown.stdout
+    assert "x**2*y" in shown.stdout.splitlines()[3]  # the unit says the H it was written from
     pendulum = cli("kernels", "show", "elastic-pendulum", "gauss4", "--degree", "6")  # every method runs on every model
     assert pendulum.returncode == 0 and "eplab_gauss4_elastic_pendulum_degree_6_" in pendulum.stdout.splitlines()[0]
     listed = cli("models")
