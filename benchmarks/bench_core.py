@@ -1,12 +1,11 @@
 """Speed of the compiled integrators and of the paper's studies, measured in one run.
 
-    python benchmarks/bench_core.py [--repeat 5] [--only tangents ...]
+    python benchmarks/bench_core.py [--repeat 5] [--only tangents ...] [--short]
 
-Prints the cold compile time of the model and of each method with the driver it runs (each
-in a fresh process with an empty kernel cache), ns/step per method on the 4:1 degree-5 model
+Prints ns/step per method on the 4:1 degree-5 model
 (pure stepping, and with the energy probe a study uses), each study's CPU seconds per method
 next to the paper's, orbit-steps per second of section ensembles and the 4:1 section
-figure's wall time, the section map's returns, SI with its tangent vector against the plain ensemble and the default
+figure's wall time, section-4-1's ensemble on one core, the section map's returns, SI with its tangent vector against the plain ensemble and the default
 chaos map's wall time, and the wall time of `eplab run` end to end with a cold and a warm
 kernel cache (energy-drift, section-4-1, section-3-1).
 Medians over --repeat runs; the machine is named at the top, since absolute numbers mean
@@ -25,43 +24,21 @@ import sys
 import tempfile
 import time
 
-import numba
 import numpy as np
 
-from eplab import recipes
+from eplab import engine, recipes
 from eplab.integration import Probe, integrate, integrate_ensemble
 from eplab.methods import METHODS
 from eplab.pendulum import Model, Resonance
 from eplab.studies import energy_drift, error_vs_time
 
-TARGET_NS = {"si": 60, "rk4": 30, "rk78": 160}
-# a fresh process: the model's kernels, then one method with one driver, each compile timed
-COMPILE = """
-import sys, time
-import numpy as np
-from eplab.analysis.section_map import SectionMap
-from eplab.integration import Probe, integrate, integrate_ensemble
-from eplab.methods import METHODS
-from eplab.pendulum import Model, Resonance
-name, driver = sys.argv[1:]
-model = Model(Resonance.parse("4:1"), 0.05, 5)
-X = np.array([model.in_section(5.0, phi, 0.0) for phi in (1.0, 1.5)])
-t0 = time.perf_counter()
-model.energy(X)
-t1 = time.perf_counter()
-method = METHODS[name]
-dt = None if method.adaptive else 0.05
-if driver == "one orbit":
-    integrate(model, method, X[0], 1.0, dt=dt, probe=Probe("energy"))
-elif driver == "ensemble":
-    integrate_ensemble(model, method, X, 1.0, dt=dt, probe=Probe("energy", bins=10, tail=0.0, section=True))
-else:
-    SectionMap(model, method, dt, 5.0).compile()
-print(t1 - t0, time.perf_counter() - t1)
-"""
-COMPILED = (("si", "one orbit"), ("si", "ensemble"), ("si", "section map"), ("strang", "one orbit"),
-            ("yoshida8", "one orbit"), ("sabac4", "one orbit"), ("rk4", "one orbit"), ("rk4", "ensemble"),
-            ("rk78", "one orbit"), ("rk78", "ensemble"))  # fmt: skip
+TARGET_NS = {"si": 75, "rk4": 30, "rk78": 160}
+SHORT = False  # --short: every part at a small size, to show it still runs (CI's slow tier)
+
+
+def scaled(n, short):
+    """n, or in the short mode the smaller size given beside it."""
+    return short if SHORT else n
 
 
 def machine() -> str:
@@ -97,18 +74,6 @@ def parallel_capacity(repeat: int) -> float:
     return statistics.median(ratios)
 
 
-def compile_times() -> None:
-    print("\n## Cold compile, each in a fresh process with an empty kernel cache (s)")
-    print(f"{'method':<9} {'driver':<12} {'model':>6} {'method + driver':>16}")
-    for name, driver in COMPILED:
-        with tempfile.TemporaryDirectory() as cold:
-            env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-            out = subprocess.run([sys.executable, "-c", COMPILE, name, driver], check=True, capture_output=True,
-                                 text=True, env={**env, "EPLAB_CACHE_DIR": cold}).stdout  # fmt: skip
-        model_s, method_s = map(float, out.split())
-        print(f"{name:<9} {driver:<12} {model_s:>6.2f} {method_s:>16.2f}")
-
-
 def ns_per_step(repeat: int) -> None:
     model = Model(Resonance.parse("4:1"), 0.05, 5)
     x0 = model.on_h2_surface(5.0, 0.0, 1.55, 0.0)
@@ -117,7 +82,7 @@ def ns_per_step(repeat: int) -> None:
     for name, kw in (("si", {"dt": 0.05}), ("strang", {"dt": 0.05}), ("rk4", {"dt": 0.05}),
                      ("rk78", {"rtol": 1e-14, "atol": 1e-14})):  # fmt: skip
         method = METHODS[name]
-        t_end = 1e5 if name != "rk78" else 4e4
+        t_end = scaled(1e5 if name != "rk78" else 4e4, 100.0)
         row = []
         for observable in ("none", "energy"):
             integrate(model, method, x0, 10.0, probe=Probe(observable), **kw)  # compile outside the timing
@@ -138,7 +103,7 @@ def studies(repeat: int) -> None:
              ("energy-drift", {"dt": 0.05}, energy_drift.PAPER_CPU_S[0.05]))  # fmt: skip
     for name, overrides, paper in cases:
         recipe = recipes.load(name)
-        params = recipes.resolve(recipe, overrides)
+        params = recipes.resolve(recipe, {**overrides, **({"t_end": 1e3} if SHORT else {})})
         runs, walls = [], []
         for _ in range(repeat):
             t0 = time.perf_counter()
@@ -160,7 +125,8 @@ def sections(repeat: int) -> None:
                                       ("energy", True, "section + energy")):  # fmt: skip
         probe = Probe(observable, bins=100, tail=0.0, section=section)
         # long enough (about 0.2 s) that the calls' own cost does not count
-        for name, t_end, kw in (("si", 5e4, {"dt": 0.05}), ("rk78", 5e3, {"rtol": 1e-14, "atol": 1e-14})):
+        for name, t_end, kw in (("si", scaled(5e4, 100.0), {"dt": 0.05}),
+                                ("rk78", scaled(5e3, 10.0), {"rtol": 1e-14, "atol": 1e-14})):  # fmt: skip
             integrate_ensemble(model, METHODS[name], X0[:2], 10.0, probe=probe, **kw)  # compile outside the timing
             walls = []
             for _ in range(repeat):
@@ -174,26 +140,45 @@ def sections(repeat: int) -> None:
                   f"orbit-step per core (target for si: 12)")
     for section in (False, True):
         probe = Probe("none", bins=1, tail=0.0, section=section)
-        numba.set_num_threads(1)  # the whole ensemble as one block on one core
+        cores = engine.threads()
+        engine.set_threads(1)  # the whole ensemble as one block on one core
         try:
             integrate_ensemble(model, METHODS["si"], X0, 10.0, dt=0.05, probe=probe)
             walls = []
             for _ in range(repeat):
                 t0 = time.perf_counter()
-                orbits = integrate_ensemble(model, METHODS["si"], X0, 5e4, dt=0.05, probe=probe)
+                orbits = integrate_ensemble(model, METHODS["si"], X0, scaled(5e4, 100.0), dt=0.05, probe=probe)
                 walls.append(time.perf_counter() - t0)
         finally:
-            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+            engine.set_threads(cores)
         steps = sum(tr.steps for tr in orbits)
         print(f"  si    {'section' if section else 'stepping':<16}: on one core, 20 orbits in one block: "
               f"{statistics.median(walls) / steps * 1e9:.1f} ns per orbit-step (target {25 if section else 10})")
     recipe = recipes.load("section-4-1")
-    params = recipes.resolve(recipe, {"methods": "si,rk78"})
+    params = recipes.resolve(recipe, {"methods": "si,rk78", **({"t_end": 100.0} if SHORT else {})})
     recipe.study.run(params)
     t0 = time.perf_counter()
     recipe.study.run(params)
     print(f"  the 4:1 section figure (section-4-1, si and rk78): {time.perf_counter() - t0:.2f} s wall (target 3; "
           f"the paper: {energy_drift_paper_section()} s CPU)")
+    section_ensemble(repeat)
+
+
+def section_ensemble(repeat: int) -> None:
+    """`eplab run section-4-1 --methods si --set orbits=200 --t-end 20000` on one core: SI with
+    the crossing search and the energy watch, the study's own orbit_steps_per_s (target 1.64e7,
+    as before the engine of 1ee5155 slowed it 3.5-4.6 times)."""
+    recipe = recipes.load("section-4-1")
+    params = recipes.resolve(recipe, {"methods": "si", "orbits": 200, "t_end": scaled(20000.0, 200.0)})
+    cores = engine.threads()
+    engine.set_threads(1)
+    try:
+        recipe.study.run(params)  # loaded outside the timing
+        rates = [recipe.study.run(params).metrics["si"]["orbit_steps_per_s"] for _ in range(repeat)]
+    finally:
+        engine.set_threads(cores)
+    print(f"  section-4-1, si, 200 orbits to t = {params['t_end']:g} on one core: {statistics.median(rates):.3g} "
+          "orbit-steps/s (target 1.64e7)")
 
 
 def section_map(repeat: int) -> None:
@@ -204,7 +189,7 @@ def section_map(repeat: int) -> None:
         model = Model(Resonance.parse(resonance), eps, Resonance.parse(resonance).degree)
         P = SectionMap(model, METHODS["si"], dt, 5.0)
         P.compile()
-        returns = round(2e5 * dt * model.frequencies[0] / (2 * np.pi))  # 2e5 steps an orbit
+        returns = round(scaled(2e5, 2e3) * dt * model.frequencies[0] / (2 * np.pi))  # 2e5 steps an orbit
         steps = returns * 2 * np.pi / model.frequencies[0] / dt
         for n in (2, 10, 40):
             xy = np.column_stack([np.linspace(0.9, 1.1, n), np.zeros(n)])
@@ -227,10 +212,11 @@ def tangents(repeat: int) -> None:
     from eplab.studies.chaos_map import grid_points
 
     model = Model(Resonance.parse("4:1"), 0.05, 5)
-    for n, steps in ((20, 50_000), (2048, 5_000)):  # long enough that per-run costs do not count
+    for n, steps in ((20, scaled(50_000, 200)), (scaled(2048, 64), scaled(5_000, 50))):  # per-run costs do not count
         X0 = np.array([model.in_section(5.0, phi, 0.0, "H") for phi in np.linspace(0.3, 2.9, n)])
-        for threads in (1, numba.config.NUMBA_NUM_THREADS):
-            numba.set_num_threads(threads)
+        cores = engine.threads()
+        for threads in (1, cores):
+            engine.set_threads(threads)
             try:
                 TangentRun(model, METHODS["si"], X0[:2], 0.05).advance(0.1)  # compile outside the timing
                 integrate_ensemble(model, METHODS["si"], X0[:2], 0.1, dt=0.05, probe=Probe("none", bins=1, tail=0.0))
@@ -244,11 +230,11 @@ def tangents(repeat: int) -> None:
                     integrate_ensemble(model, METHODS["si"], X0, steps * 0.05, dt=0.05, probe=Probe("none", bins=1, tail=0.0))
                     plain.append(time.perf_counter() - t0)
             finally:
-                numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+                engine.set_threads(cores)
             tangent, bare = (statistics.median(w) * threads / (n * steps) * 1e9 for w in (walls, plain))
             print(f"  si  {n:>5} orbits on {threads} core(s): with tangent {tangent:5.1f}, plain {bare:5.1f} "
                   f"ns per orbit-step and core (ratio {tangent / bare:.2f}; target with tangent: 30)")
-    params = resolve(load("chaos-map"), {})
+    params = resolve(load("chaos-map"), {"grid": [4, 4], "t_end": 20.0} if SHORT else {})
     xy, _ = grid_points(model_of(params), params)
     t0 = time.perf_counter()
     load("chaos-map").study.run(params)
@@ -271,11 +257,11 @@ def timed(cmd: list[str], env: dict) -> float:
 def end_to_end(repeat: int) -> None:
     print("\n## `eplab run`, wall seconds end to end: an empty kernel cache, then warm (median)")
     print(f"{'command':<32} {'cold':>6} {'warm':>6} {'cold - warm':>12}  targets: cold, warm")
-    targets = {"energy-drift --dt 0.05": "15, 2", "section-4-1": "20", "section-3-1": "cold - warm 20"}
+    targets = {"energy-drift --dt 0.05": "5, 1.5", "section-4-1": "8", "section-3-1": ""}
     for args in (["energy-drift", "--dt", "0.05"], ["section-4-1"], ["section-3-1"]):
         with tempfile.TemporaryDirectory() as out, tempfile.TemporaryDirectory() as cold:
-            cmd = [sys.executable, "-m", "eplab", "run", *args, "--out", out, "--json"]
-            env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+            cmd = [sys.executable, "-m", "eplab", "run", *args, "--out", out, "--json", *(["--t-end", "100"] * SHORT)]
+            env = dict(os.environ)
 
             first = timed(cmd, {**env, "EPLAB_CACHE_DIR": cold})
             warm = statistics.median(timed(cmd, {**env, "EPLAB_CACHE_DIR": cold})
@@ -287,10 +273,13 @@ def end_to_end(repeat: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
-    parts = {"compile": lambda r: compile_times(), "steps": ns_per_step, "studies": studies, "sections": sections,
-             "section-map": section_map, "tangents": tangents, "end-to-end": end_to_end}  # fmt: skip
+    parts = {"steps": ns_per_step, "studies": studies, "sections": sections, "section-map": section_map,
+             "tangents": tangents, "end-to-end": end_to_end}  # fmt: skip
     parser.add_argument("--only", choices=list(parts), action="append", help="these parts only (repeatable)")
+    parser.add_argument("--short", action="store_true", help="every part at a small size: does it still run?")
     args = parser.parse_args()
+    global SHORT
+    SHORT = args.short
     print(f"# eplab core benchmark on {machine()}")
     print(f"two busy processes get {parallel_capacity(args.repeat):.2f} cores' worth now (2.00: two free cores)")
     for name in args.only or parts:

@@ -1,6 +1,6 @@
 """eplab against its peers on one problem, at matched accuracy, measured in one run.
 
-    python benchmarks/bench_peers.py [--t-end 1000] [--repeat 3] [--skip-cold]
+    python benchmarks/bench_peers.py [--t-end 1000] [--repeat 3] [--skip-cold] [--short]
 
 The problem: the 4:1 resonance (eps = 0.05, H2 = 5), truncated at degree 5, to t_end, from the
 energy-drift start (phi(0) = 1.55) and from the normal mode. Every run is measured against the
@@ -46,6 +46,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_core import machine
 
 from eplab import codegen, orbits, recipes
+from eplab.methods import get_method
 from eplab import hamiltonian as symbolic
 from eplab.studies.base import model_of
 
@@ -137,18 +138,19 @@ def pyhamsys_runs(model, x0, t_end, ref, dts, repeat) -> list[dict] | str:
     except ImportError:
         return "not installed (pip install pyhamsys)"
     system = model.system
-    module = codegen.system_module(system)
-    c = module.coefficients(*system.values)
-    parts = module.PARTS
+    library = codegen.library(system, get_method("si"), "orbits")  # the compositions' library: its exact flows
+    c = library.coefficients(system.values)
     tables = {}
 
     def flowed(order, h, y):
-        """y through the flows of the parts in `order`, each for time h: one step of the system's module."""
+        """y through the flows of the parts in `order`, each for time h: one step of the compositions' library."""
         if (order, h) not in tables:
-            rows = np.array([(parts[p], 1.0) for p in order], dtype=orbits.FLOW)
+            rows = np.array([(library.parts[p], 1.0) for p in order], dtype=orbits.FLOW)
             tables[order, h] = np.zeros(len(rows), dtype=orbits.table_row(2))
-            module.flow_table(tables[order, h], rows, h, c)
-        return np.array(module.step(tuple(y), h, tables[order, h], c))
+            library.call("flow_table", tables[order, h], rows, len(rows), h, c)
+        s = np.array(y, dtype=float)
+        library.call("step", s, h, tables[order, h], len(tables[order, h]), c)
+        return s
 
     # chi(h) = exp(h X_n) ... exp(h X_1) with X_1, X_2, X_3 the flows of H^3, H^2, H^1: eplab's
     # chi (eplab.methods.base), so that both step the same method; chi* the reverse
@@ -197,22 +199,20 @@ def comparison(title, curves, measure, targets, ours, theirs) -> None:
 
 def batch(model, t_end: float, repeat: int) -> None:
     """64 orbits to t_end at tolerance 1e-12: eplab's Taylor lanes against heyoka's batch mode."""
-    import numba
-
+    from eplab import engine as core
     from eplab.engine import Engine
-    from eplab.methods import get_method
 
     print("\n## a batch of 64 orbits at tolerance 1e-12 (ms an orbit, one core)")
     X = np.array([model.on_surface(5.0, 0.0, phi, 0.0, "H2") for phi in np.linspace(1.53, 1.57, 64)])
     engine = Engine(model.system, get_method("taylor"))
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    engine.integrate(X[:2], 1.0, rtol=1e-12, atol=1e-12, watch=False)  # compiled outside the clock
-    lanes = timed(lambda: engine.integrate(X, t_end, rtol=1e-12, atol=1e-12, watch=False), repeat) / 64
-    alone = timed(lambda: [engine.integrate(X[i : i + 1], t_end, rtol=1e-12, atol=1e-12, watch=False) for i in range(8)],
+    threads = core.threads()
+    core.set_threads(1)
+    engine.integrate(X[:2], 1.0, rtol=1e-12, atol=1e-12, watch="none")  # compiled outside the clock
+    lanes = timed(lambda: engine.integrate(X, t_end, rtol=1e-12, atol=1e-12, watch="none"), repeat) / 64
+    alone = timed(lambda: [engine.integrate(X[i : i + 1], t_end, rtol=1e-12, atol=1e-12, watch="none") for i in range(8)],
                   repeat) / 8  # fmt: skip
-    numba.set_num_threads(threads)
-    both = timed(lambda: engine.integrate(X, t_end, rtol=1e-12, atol=1e-12, watch=False), repeat) / 64
+    core.set_threads(threads)
+    both = timed(lambda: engine.integrate(X, t_end, rtol=1e-12, atol=1e-12, watch="none"), repeat) / 64
     print(f"  eplab taylor, one orbit at a time: {alone * 1e3:.3g}; in lanes of {orbits.LANES}: {lanes * 1e3:.3g} "
           f"({alone / lanes:.2f}x); in lanes on {threads} cores: {both * 1e3:.3g} wall")  # fmt: skip
     try:
@@ -264,7 +264,7 @@ def first_run() -> None:
     import tempfile
 
     with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "EPLAB_CACHE_DIR": f"{cache}/eplab", "NUMBA_CACHE_DIR": f"{cache}/numba"}
+        env = {**os.environ, "EPLAB_CACHE_DIR": f"{cache}/eplab"}
         walls = [float(subprocess.run([sys.executable, "-c", COLD], env=env, capture_output=True, text=True,
                                       check=True).stdout) for _ in range(2)]  # fmt: skip
     print(f"\n## the first Taylor run in a fresh process: {walls[0]:.1f} s with empty caches (its compile), "
@@ -276,9 +276,13 @@ def main() -> None:
     ap.add_argument("--t-end", type=float, default=1000.0)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--skip-cold", action="store_true", help="leave out the first run with empty caches")
+    ap.add_argument("--short", action="store_true", help="t_end 10, one repeat, the reference in long double, no "
+                    "first run: does it still run?")  # fmt: skip
     ap.add_argument("--reference-digits", type=int, default=34,
                     help="the energy-drift reference in mpmath at these digits (minutes); 0: in long double (seconds)")  # fmt: skip
     args = ap.parse_args()
+    if args.short:
+        args.t_end, args.repeat, args.reference_digits, args.skip_cold = 10.0, 1, 0, True
     print(f"# eplab against its peers: {machine()}")
     recipe = recipes.load("work-precision")
     params = recipes.resolve(recipe, {"t_end": args.t_end, "repeats": args.repeat, "methods": METHODS, "dts": DTS,

@@ -376,16 +376,19 @@ class Unit:
         return {"entries": self.entries, "coefficients": self.coefficients, "parts": self.parts}
 
 
+# a unit's libraries, one a use, each compiled when a run first calls it: orbits one at a time,
+# ensembles in blocks (SIMD over the orbits), the section map's returns, tangent vectors
+USES = ("orbits", "ensembles", "returns", "tangents")
 # the entry points of drivers.c: the kind of kernel each needs (its #ifdef), and the use whose
 # library holds it (None: every library of the unit)
 ENTRIES = {
     "energies": ("", None), "fields": ("", None), "watched_rows": ("", None), "flow_table": ("EPLAB_HAS_STEP", None),
     "flowed": ("EPLAB_HAS_STEP", "orbits"), "step": ("EPLAB_HAS_STEP", "orbits"),
     "run_fixed": ("EPLAB_HAS_STEP", "orbits"), "run_returns": ("EPLAB_HAS_STEP", "returns"),
-    "run_tangents": ("EPLAB_HAS_STEP", "tangents"), "run_blocks": ("EPLAB_HAS_BLOCK", "orbits"),
+    "run_tangents": ("EPLAB_HAS_STEP", "tangents"), "run_blocks": ("EPLAB_HAS_BLOCK", "ensembles"),
     "run_block_returns": ("EPLAB_HAS_BLOCK", "returns"), "run_tangent_blocks": ("EPLAB_HAS_BLOCK", "tangents"),
     "run_adaptive": ("EPLAB_HAS_PAIR", "orbits"), "run_adaptive_tangents": ("EPLAB_HAS_PAIR", "tangents"),
-    "run_taylor": ("EPLAB_HAS_TAYLOR", "orbits"), "run_taylor_blocks": ("EPLAB_HAS_TAYLOR", "orbits"),
+    "run_taylor": ("EPLAB_HAS_TAYLOR", "orbits"), "run_taylor_blocks": ("EPLAB_HAS_TAYLOR", "ensembles"),
     "run_taylor_tangents": ("EPLAB_HAS_TAYLOR", "tangents"),
 }  # fmt: skip
 
@@ -465,8 +468,8 @@ def stem(system: System, method=None) -> str:
 
 
 def library(system: System, method=None, use: str | None = None) -> kernels.Library:
-    """The compiled library a method runs on for one use (orbits, returns or tangents; the
-    system's kernels alone for method None), compiled and cached at its first call."""
+    """The compiled library a method runs on for one use (USES; the system's kernels alone for
+    method None), compiled and cached at its first call."""
     kind = kind_of(method)
     unit = {"kernels": kernels_unit, "compositions": compositions_unit}.get(kind, lambda s: method_unit(s, method))
     try:

@@ -191,8 +191,8 @@ class Engine:
         return energy(self.system, X, self.kernels)
 
     def library(self, use: str, tolerance: float = 1e-12) -> kernels.Library:
-        """The method's library of one use (eplab.codegen.library): a self-stepping method's
-        at the series order of `tolerance`."""
+        """The method's library of one use (eplab.codegen.USES): a self-stepping method's at the
+        series order of `tolerance`."""
         return codegen.library(self.system, self._at(tolerance), use)
 
     def coefficients(self, library: kernels.Library) -> np.ndarray:
@@ -228,27 +228,13 @@ class Engine:
 
     def _entry(self, use: str, n: int = 1, samples: bool = False, tolerance: float = 1e-12):
         """The library and entry point that `use` (one of USES) calls for n orbits, with samples
-        or without, and a self-stepping method's series order at `tolerance` (else 0). A
-        composition's orbits run in blocks, a SIMD loop per flow (and its Jacobian): an ensemble
-        without samples, the section map's returns where a core gets two or more orbits, and
-        tangent vectors; Taylor's ensembles in blocks of SIMD lanes."""
-        adaptive = self.method.adaptive
-        blocks = isinstance(self.method, (Composition, Processed))
-        if self.self_stepping:
-            order = self.order(tolerance)
-            names = {"orbits": "run_taylor_blocks" if n > 1 and not samples else "run_taylor",
-                     "tangents": "run_taylor_tangents"}  # fmt: skip
-        else:
-            order = 0
-            names = {
-                "orbits": "run_adaptive" if adaptive else "run_blocks" if n > 1 and not samples and blocks else "run_fixed",
-                "returns": "run_block_returns" if blocks and -(-n // threads()) >= 2 else "run_returns",
-                "tangents": "run_adaptive_tangents" if adaptive else "run_tangent_blocks" if blocks else "run_tangents",
-            }  # fmt: skip
-        library = self.library(use, tolerance) if use in names else None
-        if library is None or not library.has(names[use]):
+        or without (entry_point), and a self-stepping method's series order at `tolerance`
+        (else 0)."""
+        entry = entry_point(self.method, use, n, samples)
+        library = self.library(codegen.ENTRIES[entry][1], tolerance) if entry else None
+        if library is None or not library.has(entry):
             raise EplabError(f"{self.method.name} has no {use} on {self.system.name}")
-        return library, names[use], order
+        return library, entry, self.order(tolerance) if self.self_stepping else 0
 
     def warm(self, uses=("orbits",), n: int = 1, samples: bool = False, tolerance: float = 1e-12) -> None:
         """Compile, or load from the kernel cache, the library that these uses (of USES) call for
@@ -381,6 +367,26 @@ class Engine:
         return buf, tangents, reached()
 
 
+def entry_point(method, use: str, n: int = 1, samples: bool = False) -> str | None:
+    """The entry point of drivers.c that `use` (one of USES) calls for n orbits of the method,
+    with samples or without; None if it has none. A composition's orbits run in blocks, a SIMD
+    loop per flow (and its Jacobian): an ensemble without samples, the section map's returns
+    where a core gets two or more orbits, and tangent vectors; Taylor's ensembles in blocks of
+    SIMD lanes."""
+    adaptive = method.adaptive
+    blocks = isinstance(method, (Composition, Processed))
+    if getattr(method, "self_stepping", False):
+        names = {"orbits": "run_taylor_blocks" if n > 1 and not samples else "run_taylor",
+                 "tangents": "run_taylor_tangents"}  # fmt: skip
+    else:
+        names = {
+            "orbits": "run_adaptive" if adaptive else "run_blocks" if n > 1 and not samples and blocks else "run_fixed",
+            "returns": "run_block_returns" if blocks and -(-n // threads()) >= 2 else "run_returns",
+            "tangents": "run_adaptive_tangents" if adaptive else "run_tangent_blocks" if blocks else "run_tangents",
+        }  # fmt: skip
+    return names.get(use)
+
+
 def check_fixed(t_end: float, dt: float) -> int:
     """The number of steps of dt in t_end, which must be whole."""
     n = round(t_end / dt)
@@ -432,4 +438,6 @@ def _is_cached(w: Warm) -> bool:
 
         method = dataclasses.replace(method, series_order=min(order_for(w.tolerance), method.max_order))
     stem = codegen.stem(w.system, method)
-    return kernels.is_cached(codegen.stem(w.system), None) and all(kernels.is_cached(stem, use) for use in w.uses)
+    entries = [entry_point(w.method, use, w.n, w.samples) for use in w.uses]
+    uses = {codegen.ENTRIES[e][1] for e in entries if e}
+    return kernels.is_cached(codegen.stem(w.system), None) and all(kernels.is_cached(stem, use) for use in uses)

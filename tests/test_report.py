@@ -49,7 +49,7 @@ def test_the_bundle_says_the_command_the_numbers_versions_and_the_replay(bundle,
     for run in runs:
         rec = review.read(run)
         assert f"    {rec.command}" in text
-        assert "| si | complete |" in text and "| numba |" in text
+        assert "| si | complete |" in text and "| compiler |" in text
     assert text.count("Replayed: identical.") == 2
     assert "## Comparison of the energy-drift runs" in text and "dt = 0.01 vs 0.05" in text
     compared = review.check_recording(folder / "recordings" / "compare_energy-drift.rrd")

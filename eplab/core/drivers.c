@@ -8,9 +8,10 @@
  *
  * Entry points: orbits lo..hi-1 of the buffers, each call continuing where the last one left
  * them (a fixed-step orbit from its record's step count, an adaptive one from its clock). A
- * library holds the entries of one use, EPLAB_USE_ORBITS, _RETURNS or _TANGENTS (the section
- * map's returns, tangent vectors), so that a run compiles only what it calls; every library
- * has the system's own kernels (energies, fields, the watch) and the flow table.
+ * library holds the entries of one use, EPLAB_USE_ORBITS, _ENSEMBLES (blocks of orbits, SIMD
+ * over them), _RETURNS (the section map's) or _TANGENTS, so that a run compiles only what it
+ * calls; every library has the system's own kernels (energies, fields, the watch) and the
+ * flow table.
  */
 #define D EPLAB_DIM
 
@@ -472,7 +473,7 @@ void eplab_run_tangents(int64_t lo, int64_t hi, int64_t n1, const eplab_run *run
 
 #ifdef EPLAB_HAS_BLOCK
 
-#ifdef EPLAB_USE_ORBITS
+#ifdef EPLAB_USE_ENSEMBLES
 
 /* Orbits lo..hi-1 at fixed steps to n1 together, as the columns of a block (coordinates,
  * orbits): each flow one SIMD loop over them; then each orbit's checks, crossings and watch.
@@ -541,7 +542,7 @@ void eplab_run_blocks(int64_t lo, int64_t hi, int64_t n1, const eplab_run *run, 
     free(W), free(before), free(g0), free(running), free(scratch);
 }
 
-#endif /* EPLAB_USE_ORBITS */
+#endif /* EPLAB_USE_ENSEMBLES */
 
 #ifdef EPLAB_USE_RETURNS
 
@@ -795,6 +796,10 @@ void eplab_run_taylor(int64_t lo, int64_t hi, double t_stop, double t_end, const
     free(W);
 }
 
+#endif /* EPLAB_USE_ORBITS */
+
+#ifdef EPLAB_USE_ENSEMBLES
+
 /* Orbits lo..hi-1 by Taylor's method EPLAB_LANES at a time, as the lanes of one block
  * (heyoka's batch mode): every recurrence one SIMD loop over them, each lane its own step from
  * its own coefficients. Then each orbit's checks, crossings (on its series) and watch. A lane
@@ -865,7 +870,9 @@ void eplab_run_taylor_blocks(int64_t lo, int64_t hi, double t_stop, double t_end
     free(W);
 }
 
-#endif /* EPLAB_USE_ORBITS */
+
+
+#endif /* EPLAB_USE_ENSEMBLES */
 
 #ifdef EPLAB_USE_TANGENTS
 
