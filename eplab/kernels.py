@@ -77,9 +77,10 @@ class Compiler:
 
     @property
     def name(self) -> str:
-        """As a log line says it: the program and its version (cc 12.2.0, zig cc 0.13.0)."""
-        program = "zig cc" if "ziglang" in self.command else Path(self.command[0]).name
-        return f"{program} {self.version.split()[-1]}"
+        """As a log line says it: the program and its version (cc 12.2.0, zig cc 0.15.1)."""
+        if "ziglang" in self.command:
+            return f"zig cc {importlib.metadata.version('ziglang')}"
+        return f"{Path(self.command[0]).name} {self.version.split()[-1]}"
 
 
 def _candidates() -> list[tuple[str, ...]]:

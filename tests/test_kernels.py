@@ -184,6 +184,41 @@ def test_no_compiler_is_one_line_naming_how_to_get_one(tmp_path):
     assert not list(tmp_path.glob("*.rrd"))
 
 
+def test_a_full_disk_while_compiling_is_one_line_and_exit_code_2(tmp_path):
+    """The kernel cache on a file system of 256 kB, nearly full: the command line says so in one
+    line naming the cache, exits with 2, and leaves no temporary file and no recording."""
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(cache)], capture_output=True,
+                             check=False)  # fmt: skip
+    if mounted.returncode != 0:
+        pytest.skip("a small file system needs mount (root): " + mounted.stderr.decode().strip())
+    try:
+        (cache / "filler").write_bytes(b"\0" * (256 - 24) * 1024)  # room for the C text, not for a library
+        process = subprocess.run([sys.executable, "-m", "eplab", "run", "energy-drift", "--t-end", "10", "--out",
+                                  str(tmp_path / "out")], capture_output=True, text=True, timeout=300, check=False,
+                                 env={**os.environ, "EPLAB_CACHE_DIR": str(cache)})  # fmt: skip
+        assert process.returncode == 2, process.stderr
+        lines = process.stderr.strip().splitlines()
+        assert "no room left in the kernel cache" in lines[-1] and "Traceback" not in process.stderr, process.stderr
+        assert not list((cache / "kernels").glob(".*.tmp")) and not list((cache / "kernels").glob("*.so"))
+        assert not (tmp_path / "out").exists() or not list((tmp_path / "out").glob("*.rrd"))
+    finally:
+        subprocess.run(["umount", str(cache)], check=False)
+
+
+@pytest.mark.slow
+def test_zigs_c_compiler_from_pypi_builds_the_same_numbers(tmp_path):
+    """eplab[cc]: with CC naming zig's compiler (no gcc needed), a first run compiles, says zig
+    did, and gives the energy errors the paper's figure has to 1e-12 of gcc's."""
+    pytest.importorskip("ziglang")
+    gcc = finish(fresh_run(tmp_path / "gcc"))
+    zig = finish(fresh_run(tmp_path / "zig", CC=f"{sys.executable} -m ziglang cc"))
+    assert zig["compiled"] == 3 and np.allclose(zig["state"], gcc["state"], rtol=0, atol=1e-12)
+    records = [json.loads(p.read_text()) for p in (tmp_path / "zig" / "kernels").glob("*.so.json")]
+    assert records and all("clang" in r["compiler"] for r in records)
+
+
 def test_a_first_run_says_what_it_compiles_and_with_what(caplog, model41):
     """compile_ahead names the methods a run compiles and the compiler before it starts, and
     each library as it is done."""
