@@ -1,6 +1,6 @@
 """deps-fit and sweeps on the dask cluster, measured in one run:
 
-    python benchmarks/bench_deps_fit.py [--quick] [--only overhead|sweep|fit] [--workers 2 1]
+    python benchmarks/bench_deps_fit.py [--quick] [--only overhead|sweep|fit] [--workers 2 1] [--short]
 
 - the scheduler's overhead per task: 200 tasks that do nothing, through eplab.tasks on a
   LocalCluster of 2 workers (the cluster's start timed apart);
@@ -8,7 +8,8 @@
 - the whole default deps-fit from an empty task cache with 1 and 2 workers: wall, the task
   sum, the costliest task (each (resonance, eps) is two tasks, dt and dt/2; before the split
   the pair was one task), and what N machines would give: max(task sum / N, costliest task).
-  --quick fits 4:1 and 3:1 only.
+  --quick fits 4:1 and 3:1 only; --short runs every part at a small size (10 empty tasks, 2
+  sweep points to t = 100, 4:1 at one eps on 2 workers), to show it still runs.
 
 Kernels are compiled beforehand, so the times are the work's. The machine, and how many
 cores' worth two busy processes get on it now, are printed first.
@@ -60,7 +61,7 @@ def eplab(*args: str) -> tuple[dict, float]:
     return json.loads(p.stdout), wall
 
 
-def overhead(n: int = 200) -> None:
+def overhead(n: int) -> None:
     t0 = time.perf_counter()
     run_tasks(nothing, [Nothing(0)], TaskCache(""), workers=2)
     start = time.perf_counter() - t0
@@ -72,23 +73,26 @@ def overhead(n: int = 200) -> None:
           f"{n} empty tasks take {wall:.2f} s: {1e3 * (wall - start) / n:.1f} ms per task beyond the start")
 
 
-def sweep() -> None:
+def sweep(short: bool) -> None:
     eplab("run", "energy-drift", "--set", "t_end=10.0", "--out", tempfile.mkdtemp())  # compile its methods
+    grid, t_end = ("0.1,0.05", "100") if short else (SWEEP_DT, "1e4")
     walls = {}
     for workers in (1, 2):
         out = tempfile.mkdtemp()
-        _, walls[workers] = eplab("sweep", "energy-drift", "--grid", f"dt={SWEEP_DT}", "--set", "t_end=1e4",
+        _, walls[workers] = eplab("sweep", "energy-drift", "--grid", f"dt={grid}", "--set", f"t_end={t_end}",
                                   "--workers", str(workers), "--out", out)  # fmt: skip
-    print(f"sweep of 16 energy-drift points (si, rk4, rk78) to t = 1e4: 1 worker {walls[1]:.1f} s, "
-          f"2 workers {walls[2]:.1f} s wall: speedup {walls[1] / walls[2]:.2f}")
+    print(f"sweep of {len(grid.split(','))} energy-drift points (si, rk4, rk78) to t = {t_end}: 1 worker "
+          f"{walls[1]:.1f} s, 2 workers {walls[2]:.1f} s wall: speedup {walls[1] / walls[2]:.2f}")
 
 
 def load() -> str:
     return "/".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def fit(quick: bool, workers_list: tuple[int, ...]) -> None:
+def fit(quick: bool, workers_list: tuple[int, ...], short: bool = False) -> None:
     sets = ["--set", "resonances=4:1,3:1"] if quick else []
+    if short:
+        sets = ["--set", "resonances=4:1", "--set", "eps=[0.3]"]
     eplab("run", "deps-fit", *sets, "--set", "eps=[0.3]", "--set", "cache=", "--out", tempfile.mkdtemp())  # compile
     for workers in workers_list:
         out = tempfile.mkdtemp()
@@ -120,15 +124,16 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="deps-fit of 4:1 and 3:1 only")
     ap.add_argument("--only", choices=["overhead", "sweep", "fit"], help="one part")
     ap.add_argument("--workers", type=int, nargs="+", default=[2, 1], help="the fit's worker counts (default 2 1)")
+    ap.add_argument("--short", action="store_true", help="every part at a small size: does it still run?")
     args = ap.parse_args()
     print(f"# cluster benchmark on {machine()}; two busy processes get {parallel_capacity(3):.2f} cores' worth; "
           f"load average (1/5/15 min) {load()}")
     if args.only in (None, "overhead"):
-        overhead()
+        overhead(10 if args.short else 200)
     if args.only in (None, "sweep"):
-        sweep()
+        sweep(args.short)
     if args.only in (None, "fit"):
-        fit(args.quick, tuple(args.workers))
+        fit(args.quick, (2,) if args.short else tuple(args.workers), args.short)
 
 
 if __name__ == "__main__":

@@ -55,13 +55,17 @@ def moved_coordinates(text: str, parts: int, dimension: int) -> dict[int, list[i
     return out
 
 
-def build(stem: str, text: str, data: dict, root: Path) -> kernels.Library:
+def build(stem: str, text: str, data: dict, root: Path) -> dict[str, kernels.Library]:
+    """The unit's libraries of one orbit at a time and of blocks of orbits, by entry point."""
     source = root / f"{stem}.c"
     source.write_text(text)
     (root / f"{stem}.json").write_text(json.dumps(data))
-    target = root / f"{stem}.so"
-    kernels._compile(source, target, kernels.compiler(), "orbits")
-    return kernels.Library(stem, "orbits", target, source, data)
+    out = {}
+    for entry, use in (("run_fixed", "orbits"), ("run_blocks", "ensembles")):
+        target = root / f"{stem}-{use}.so"
+        kernels._compile(source, target, kernels.compiler(), use)
+        out[entry] = kernels.Library(stem, use, target, source, data)
+    return out
 
 
 def median_ns(run, steps: int, orbits_: int, repeat: int) -> float:
@@ -89,16 +93,16 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as root:
         libraries = [build(f"bench_{name}", text, unit.data(), Path(root))
                      for name, text in (("written", written), ("table", unit.text))]  # fmt: skip
-        c = libraries[1].coefficients(system.values)
+        c = libraries[1]["run_fixed"].coefficients(system.values)
         table = np.zeros(len(rows), dtype=orbits.table_row(system.degrees))
-        libraries[1].call("flow_table", table, rows, len(rows), h, c)
+        libraries[1]["run_fixed"].call("flow_table", table, rows, len(rows), h, c)
         none = np.zeros(0, dtype=orbits.table_row(system.degrees))
         run = orbits.Run(c, rows, table, none, h=h)
 
         def steps(library, X0, entry):
             def go(n: int) -> np.ndarray:
                 buf = engine.buffers(system, X0)
-                library.call(entry, 0, len(X0), n, run, buf)
+                library[entry].call(entry, 0, len(X0), n, run, buf)
                 return buf.X
 
             return go

@@ -1,7 +1,7 @@
 """Long-time energy behaviour: a splitting's energy error stays bounded; Taylor's method's and an
 extrapolated splitting's grow. Measured in one run, side by side.
 
-    python benchmarks/bench_long_energy.py [--t-end 100000] [--bins 5]
+    python benchmarks/bench_long_energy.py [--t-end 100000] [--bins 5] [--short]
 
 The energy-drift orbit of the 4:1 resonance (eps = 0.05, truncated at degree 5), to t_end, by
 methods of about the same accuracy at t = 1000: Taylor's method at 1e-13 and 1e-15, extrap8 at
@@ -35,7 +35,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--t-end", type=float, default=1e5)
     ap.add_argument("--bins", type=int, default=5)
+    ap.add_argument("--short", action="store_true", help="t_end 100 in 2 bins: does it still run?")
     args = ap.parse_args()
+    if args.short:
+        args.t_end, args.bins = 100.0, 2
     print(f"# long-time energy: {machine()}")
     model = model_of(recipes.resolve(recipes.load("work-precision"), {}))
     x0 = model.on_surface(5.0, 0.0, 1.55, 0.0, "H2")

@@ -46,8 +46,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_core import machine
 
 from eplab import codegen, orbits, recipes
-from eplab.methods import get_method
 from eplab import hamiltonian as symbolic
+from eplab.methods import get_method
 from eplab.studies.base import model_of
 
 ENERGY_TARGETS = (1e-6, 1e-8, 1e-10, 1e-12, 1e-13, 1e-14)
