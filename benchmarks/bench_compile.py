@@ -3,9 +3,8 @@
     python benchmarks/bench_compile.py [--short]
 
 For every shipped system and every method that runs on it: the seconds sympy takes to write
-the unit's C (eplab.codegen) and the seconds the C compiler takes on each library a run
-compiles (the orbits; the section map's returns and the tangents beside them for a
-composition), each compile alone on one core. Taylor's method at the default tolerance 1e-12
+the unit's C (eplab.codegen) and the seconds the C compiler takes on each of its libraries (one
+a use, eplab.codegen.USES: a run compiles only those it calls), each compile alone on one core. Taylor's method at the default tolerance 1e-12
 (order 15) and at order 20. The compiler and the machine are named at the top. --short: two
 systems and four methods, to show it still runs.
 """
@@ -38,12 +37,12 @@ def units(system, methods) -> list[tuple[str, object, tuple[str, ...]]]:
         if kind == "compositions":
             shared.append(name)
         elif name == "taylor":
-            out += [(f"taylor at order {order}", dataclasses.replace(method, series_order=order), ("orbits",))
-                    for order in (15, 20)]  # fmt: skip
+            out += [(f"taylor at order {order}", dataclasses.replace(method, series_order=order),
+                     ("orbits", "ensembles")) for order in (15, 20)]  # fmt: skip
         else:
             out.append((name, method, ("orbits", "tangents")))
     if shared:
-        out.insert(0, (f"compositions ({len(shared)} methods)", methods[shared[0]], ("orbits", "returns", "tangents")))
+        out.insert(0, (f"compositions ({len(shared)} methods)", methods[shared[0]], codegen.USES))
     return out
 
 
@@ -78,7 +77,7 @@ def main() -> None:
         methods = {name: methods[name] for name in ("si", "rk4", "gauss4", "taylor")}
     print(f"# compile times from an empty cache: {machine()}; {kernels.compiler().name}, flags "
           f"{' '.join(kernels.FLAGS)}, -march=native = {kernels.compiler().cpu}")
-    print(f"{'system':<34} {'unit':<26} {'write C s':>9} {'orbits s':>9} {'returns s':>9} {'tangents s':>10}")
+    print(f"{'system':<34} {'unit':<26} {'write C s':>9} " + " ".join(f"{u + ' s':>11}" for u in codegen.USES))
     every = []
     with tempfile.TemporaryDirectory() as root:
         for label, system in systems.items():
@@ -88,8 +87,7 @@ def main() -> None:
                 except SplitError:
                     continue  # a composition on a system with no splitting
                 every += list(compiled.values())
-                cells = [f"{compiled[u]:>9.2f}" if u in compiled else f"{'':>9}" for u in ("orbits", "returns")]
-                cells.append(f"{compiled['tangents']:>10.2f}" if "tangents" in compiled else f"{'':>10}")
+                cells = [f"{compiled[u]:>11.2f}" if u in compiled else f"{'':>11}" for u in codegen.USES]
                 print(f"{label:<34} {what:<26} {text_s:>9.2f} {' '.join(cells)}")
     print(f"\n{len(every)} libraries: median {statistics.median(every):.2f} s, largest {max(every):.2f} s")
 

@@ -86,7 +86,7 @@ def main() -> None:
     model, si, h = Model(Resonance.parse("4:1"), 0.05, 5), METHODS["si"], 0.05
     system = model.system
     unit = codegen.compositions_unit(system)
-    rows = codegen.flow_rows(system, si)
+    rows = engine.flow_rows(system, si)
     D = system.dimension
     written = written_out(unit.text, list(rows["part"]), D, moved_coordinates(unit.text, len(unit.parts), D))
     engine.set_threads(1)

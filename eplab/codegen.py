@@ -28,10 +28,8 @@ import sympy as sp
 from sympy.printing.c import C99CodePrinter
 from sympy.printing.precedence import PRECEDENCE
 
-from eplab import kernels, orbits
+from eplab import kernels
 from eplab.errors import EplabError
-from eplab.methods.base import Composition, RungeKutta, merged
-from eplab.methods.processed import Processed
 from eplab.system import ROTATION, SplitError, System
 
 # every file whose text writes code: the cache key covers them all
@@ -311,7 +309,7 @@ def _advanced(weights, q: int) -> str:
     return " + ".join([f"y{q}", *(f"h * {float(a)!r} * k{j + 1}[{q}]" for j, a in enumerate(weights) if a != 0)])
 
 
-def _stages(method: RungeKutta, size: int, tangent: bool) -> list[str]:
+def _stages(method, size: int, tangent: bool) -> list[str]:
     """k_i = f(y + h sum_j a_ij k_j) over the state (and with the tangent, the vector beside it:
     y{D}.. and Df v, 2 D entries, so the state's stages are the step's own)."""
     lines = []
@@ -329,7 +327,7 @@ def _stages(method: RungeKutta, size: int, tangent: bool) -> list[str]:
     return lines
 
 
-def runge_kutta_kernels(method: RungeKutta, D: int) -> list[str]:
+def runge_kutta_kernels(method, D: int) -> list[str]:
     """A tableau's step kernels: step, or pair and step; tangent_step, and tangent_pair."""
     y = unpack([f"y{q}" for q in range(D)], "s")
     yv = [y, unpack([f"y{q}" for q in range(D, 2 * D)], "v")]
@@ -433,12 +431,7 @@ def compositions_unit(system: System) -> Unit:
 def method_unit(system: System, method) -> Unit:
     """A method that is not a composition: its step kernels on the system's."""
 
-    def kernels_(names):
-        if isinstance(method, RungeKutta):
-            has = ("EPLAB_HAS_STEP", "EPLAB_HAS_PAIR") if method.adaptive else ("EPLAB_HAS_STEP",)
-            return [*NO_TABLE, *runge_kutta_kernels(method, system.dimension)], has
-        return method.c_kernels(system, names)
-
+    kernels_ = lambda names: method.c_kernels(system, names)
     return _unit(system, method.name, f"{method.name} on the system {system.name} ({method.source})", kernels_)
 
 
@@ -447,15 +440,15 @@ def _slug(name: str) -> str:
 
 
 def kind_of(method) -> str:
-    """Which unit a method runs on: "compositions" for a composition or a processed method
-    (their flows are data), its own for any other kind that writes C."""
+    """Which unit a method runs on (its `unit`, eplab.methods.base): "compositions" for a
+    composition or a processed method (their flows are data), "own" for a kind that writes
+    its C; "kernels" for None, the system's own."""
     if method is None:
         return "kernels"
-    if isinstance(method, (Composition, Processed)):
-        return "compositions"
-    if isinstance(method, RungeKutta) or hasattr(method, "c_kernels"):
-        return "own"
-    raise EplabError(f"method {method.name!r} does not run on a system given by its Hamiltonian")
+    unit = getattr(method, "unit", None)
+    if unit not in ("compositions", "own"):
+        raise EplabError(f"method {method.name!r} does not run on a system given by its Hamiltonian")
+    return unit
 
 
 def stem(system: System, method=None) -> str:
@@ -467,45 +460,30 @@ def stem(system: System, method=None) -> str:
     return f"eplab_{kind}_{_slug(system.name)}_{kernels.digest(_code_digest(), system.digest)}"
 
 
+def _unit_of(system: System, method):
+    """The factory of the unit a method runs on."""
+    kind = kind_of(method)
+    return {"kernels": kernels_unit, "compositions": compositions_unit}.get(kind, lambda s: method_unit(s, method))
+
+
+def parts(system: System, method) -> dict[str, int]:
+    """The method parts (H3, H1, H2) that the unit a method runs on has, by their codes: its
+    data in the cache, with nothing compiled; SplitError if H has no splitting."""
+    try:
+        data = kernels.written(stem(system, method), lambda: _unit_of(system, method)(system))[1]
+    except SplitError as e:
+        raise SplitError(f"{method.name} needs a splitting of H: {e}") from None
+    return {name: int(code) for name, code in data["parts"].items()}
+
+
 def library(system: System, method=None, use: str | None = None) -> kernels.Library:
     """The compiled library a method runs on for one use (USES; the system's kernels alone for
     method None), compiled and cached at its first call."""
-    kind = kind_of(method)
-    unit = {"kernels": kernels_unit, "compositions": compositions_unit}.get(kind, lambda s: method_unit(s, method))
+    unit = _unit_of(system, method)
     try:
         return kernels.library(stem(system, method), lambda: unit(system), use)
     except SplitError as e:
         raise SplitError(f"{method.name} needs a splitting of H: {e}") from None
-
-
-def flow_rows(system: System, method, flows=None):
-    """A composition's flows (or the method's other `flows`) on this system's parts, as FLOW
-    rows; a part the system does not have (H2 of a system with one perturbation part) is no
-    flow, and its neighbours join."""
-    import numpy as np
-
-    flows = method.flows if flows is None else flows
-    unknown = {p for p, _ in flows} - set(METHOD_PARTS)
-    if unknown:
-        raise EplabError(f"method {method.name}: unknown parts {sorted(unknown)} (the parts are H1, H2, H3)")
-    codes = library(system, method, "orbits").parts
-    rows = merged((p, a) for p, a in flows if p in codes)
-    out = np.zeros(len(rows), dtype=orbits.FLOW)
-    out["part"] = [codes[p] for p, _ in rows]
-    out["fraction"] = [a for _, a in rows]
-    return out
-
-
-def method_flows(system: System, method):
-    """The FLOW rows a method's flow table is filled from: a composition's (or a processed
-    method's kernel), one segment after another for a method of segments, none for the rest."""
-    import numpy as np
-
-    if isinstance(method, (Composition, Processed)):
-        return flow_rows(system, method)
-    if hasattr(method, "segments"):
-        return np.concatenate([flow_rows(system, method, segment) for segment in method.segments])
-    return np.zeros(0, dtype=orbits.FLOW)
 
 
 def source(system: System, method) -> str:

@@ -23,7 +23,7 @@ import numpy as np
 
 from eplab import codegen, kernels, orbits
 from eplab.errors import EplabError
-from eplab.methods.base import Composition
+from eplab.methods.base import merged
 from eplab.methods.processed import Processed
 from eplab.orbits import NONFINITE, RUNNING, STEP_UNDERFLOW
 from eplab.system import System
@@ -182,9 +182,9 @@ class Engine:
         self.system, self.method = system, method
         codegen.kind_of(method)  # a method of no kind that writes C is refused here
         self.kernels = codegen.library(system)  # the system's own: energies
-        self.flows = codegen.method_flows(system, method)
+        self.flows = method_flows(system, method)
         # a processed method's P^-1, which every state read passes through; no flows for any other
-        self.post = (codegen.flow_rows(system, method, method.output) if isinstance(method, Processed)
+        self.post = (flow_rows(system, method, method.output) if isinstance(method, Processed)
                      else np.zeros(0, dtype=orbits.FLOW))  # fmt: skip
 
     def energy(self, X) -> np.ndarray:
@@ -210,7 +210,7 @@ class Engine:
     @property
     def self_stepping(self) -> bool:
         """Whether the method picks its own steps (Taylor's): run by run_taylor, not run_adaptive."""
-        return getattr(self.method, "self_stepping", False)
+        return self.method.self_stepping
 
     def order(self, tolerance: float) -> int:
         """A self-stepping method's order at this tolerance."""
@@ -257,7 +257,7 @@ class Engine:
     def _processed(self, X, h: float, inverse: bool) -> None:
         """A processed method's states, in place: into the kernel's variables by P, or back by P^-1."""
         if isinstance(self.method, Processed):
-            flows = self.post if inverse else codegen.flow_rows(self.system, self.method, self.method.processor)
+            flows = self.post if inverse else flow_rows(self.system, self.method, self.method.processor)
             library = self.library("orbits")
             table = self._table(flows, h, library)
             library.call("flowed", X, len(X), table, len(table), float(h), self.coefficients(library))
@@ -369,22 +369,32 @@ class Engine:
 
 def entry_point(method, use: str, n: int = 1, samples: bool = False) -> str | None:
     """The entry point of drivers.c that `use` (one of USES) calls for n orbits of the method,
-    with samples or without; None if it has none. A composition's orbits run in blocks, a SIMD
-    loop per flow (and its Jacobian): an ensemble without samples, the section map's returns
-    where a core gets two or more orbits, and tangent vectors; Taylor's ensembles in blocks of
-    SIMD lanes."""
-    adaptive = method.adaptive
-    blocks = isinstance(method, (Composition, Processed))
-    if getattr(method, "self_stepping", False):
-        names = {"orbits": "run_taylor_blocks" if n > 1 and not samples else "run_taylor",
-                 "tangents": "run_taylor_tangents"}  # fmt: skip
-    else:
-        names = {
-            "orbits": "run_adaptive" if adaptive else "run_blocks" if n > 1 and not samples and blocks else "run_fixed",
-            "returns": "run_block_returns" if blocks and -(-n // threads()) >= 2 else "run_returns",
-            "tangents": "run_adaptive_tangents" if adaptive else "run_tangent_blocks" if blocks else "run_tangents",
-        }  # fmt: skip
-    return names.get(use)
+    with samples or without, on this run's cores: the method's kind says (its `entry`)."""
+    return method.entry(use, n, samples, threads())
+
+
+def flow_rows(system: System, method, flows=None):
+    """A composition's flows (or the method's other `flows`) on this system's parts, as FLOW
+    rows; a part the system does not have (H2 of a system with one perturbation part) is no
+    flow, and its neighbours join."""
+    flows = method.flows if flows is None else flows
+    unknown = {p for p, _ in flows} - set(codegen.METHOD_PARTS)
+    if unknown:
+        raise EplabError(f"method {method.name}: unknown parts {sorted(unknown)} (the parts are H1, H2, H3)")
+    codes = codegen.parts(system, method)
+    rows = merged((p, a) for p, a in flows if p in codes)
+    out = np.zeros(len(rows), dtype=orbits.FLOW)
+    out["part"] = [codes[p] for p, _ in rows]
+    out["fraction"] = [a for _, a in rows]
+    return out
+
+
+def method_flows(system: System, method):
+    """The FLOW rows a method's flow table is filled from (its `table_flows`, one segment after
+    another): a composition's, a processed method's kernel, an extrapolation's substeps; none
+    for the rest."""
+    segments = [flow_rows(system, method, segment) for segment in method.table_flows]
+    return np.concatenate(segments) if segments else np.zeros(0, dtype=orbits.FLOW)
 
 
 def check_fixed(t_end: float, dt: float) -> int:
@@ -433,7 +443,7 @@ def compile_ahead(warms: list[Warm]) -> None:
 def _is_cached(w: Warm) -> bool:
     """Whether every library the Warm loads is in the cache (a Taylor series' at its order)."""
     method = w.method
-    if getattr(method, "self_stepping", False):
+    if method.self_stepping:
         from eplab.methods.taylor import order_for
 
         method = dataclasses.replace(method, series_order=min(order_for(w.tolerance), method.max_order))

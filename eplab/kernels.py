@@ -318,6 +318,24 @@ def is_cached(stem: str, use: str | None) -> bool:
     return target.exists() and _verdict(target, compiler()) is None
 
 
+def written(stem: str, unit) -> tuple[str, dict]:
+    """The unit's C text and data, from the cache, or written there from unit() (an
+    eplab.codegen.Unit) if it lacks them: nothing is compiled."""
+    source, data_path, _ = paths(stem)
+    try:
+        return source.read_text(), json.loads(data_path.read_text())
+    except (OSError, ValueError):
+        pass
+    text = unit()
+    try:
+        cache_dir().mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise _disk_error(e, source) from None
+    _write_once(source, text.text.encode())
+    _write_once(data_path, json.dumps(text.data()).encode())
+    return source.read_text(), json.loads(data_path.read_text())
+
+
 def library(stem: str, unit, use: str | None = None) -> Library:
     """The unit `stem`'s library of one use (None: the kernels, for energies and fields),
     loaded once a process: written from unit() (an eplab.codegen.Unit) and compiled if the
@@ -330,19 +348,8 @@ def library(stem: str, unit, use: str | None = None) -> Library:
     with lock:  # units compile on threads at once, each once
         if key in _LOADED:
             return _LOADED[key]
-        source, data_path, _ = paths(stem)
-        try:
-            text, data = source.read_text(), json.loads(data_path.read_text())
-        except (OSError, ValueError):
-            written = unit()
-            root = cache_dir()
-            try:
-                root.mkdir(parents=True, exist_ok=True)
-            except OSError as e:
-                raise _disk_error(e, source) from None
-            _write_once(source, written.text.encode())
-            _write_once(data_path, json.dumps(written.data()).encode())
-            text, data = source.read_text(), json.loads(data_path.read_text())
+        source, _, _ = paths(stem)
+        text, data = written(stem, unit)
         cc = compiler()
         _, _, target = paths(stem, text, use)
         why = _verdict(target, cc) if target.exists() else "absent"

@@ -1,13 +1,40 @@
 """What a method is: data. A composition of exact flows, or a Runge-Kutta tableau.
 
-eplab/codegen.py writes each method out as compiled code and eplab/orbits.py runs it;
-nothing here is compiled.
+Every kind of method says what the compiled core needs of it (eplab.codegen, eplab.engine
+ask it, as scipy's solvers say what an OdeSolver can do):
+
+- `unit`: the translation unit it runs on, "compositions" (the system's one unit, whose
+  compositions read their flows from a table) or "own" (a unit of its own, whose C the method
+  writes: `c_kernels(system, names) -> (functions, kinds of kernel)`);
+- `table_flows`: the flows its flow table is filled from, one segment after another;
+- `entry(use, n, samples, cores)`: the entry point of eplab/core/drivers.c that a use calls
+  for n orbits (with samples or without, on that many cores), or None if it cannot;
+- `self_stepping`: whether it picks its own steps (Taylor's), and so a series order.
+
+A new kind of method is one file with these.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from fractions import Fraction
+
+# what a fixed-step method's uses call: one orbit at a time; a composition's in blocks
+FIXED = {"orbits": "run_fixed", "returns": "run_returns", "tangents": "run_tangents"}
+ADAPTIVE = {"orbits": "run_adaptive", "tangents": "run_adaptive_tangents"}
+
+
+def fixed_entry(use: str, n: int, samples: bool, cores: int, blocks: bool) -> str | None:
+    """A fixed-step method's entry point for a use. With blocks (a composition's flows, each
+    one SIMD loop over the orbits): an ensemble without samples, the section map's returns
+    where a core gets two or more orbits, and tangent vectors."""
+    if blocks and use == "orbits" and n > 1 and not samples:
+        return "run_blocks"
+    if blocks and use == "returns" and -(-n // cores) >= 2:
+        return "run_block_returns"
+    if blocks and use == "tangents":
+        return "run_tangent_blocks"
+    return FIXED.get(use)
 
 
 @dataclass(frozen=True)
@@ -26,6 +53,16 @@ class Composition:
     # for H = A + eps B: global error O(eps h^s + eps^2 h^n + eps^3 h^m) as (s, n, m), the
     # notation of Blanes et al. (2013); () for a method blind to eps
     eps_orders: tuple[int, ...] = ()
+
+    unit = "compositions"
+    self_stepping = False
+
+    @property
+    def table_flows(self) -> tuple[tuple[tuple[str, float], ...], ...]:
+        return (self.flows,)
+
+    def entry(self, use: str, n: int = 1, samples: bool = False, cores: int = 1) -> str | None:
+        return fixed_entry(use, n, samples, cores, blocks=True)
 
 
 def strang_flows(*parts: str) -> tuple[tuple[str, float], ...]:
@@ -119,6 +156,10 @@ class RungeKutta:
     b_hat: tuple[Fraction, ...] | None = None
     family: str = "runge-kutta"
 
+    unit = "own"
+    self_stepping = False
+    table_flows = ()
+
     @property
     def adaptive(self) -> bool:
         return self.b_hat is not None
@@ -126,6 +167,16 @@ class RungeKutta:
     @property
     def stages(self) -> int:
         return len(self.b)
+
+    def entry(self, use: str, n: int = 1, samples: bool = False, cores: int = 1) -> str | None:
+        return ADAPTIVE.get(use) if self.adaptive else fixed_entry(use, n, samples, cores, blocks=False)
+
+    def c_kernels(self, system, names) -> tuple[list[str], tuple[str, ...]]:
+        """Its stages in C, with only the non-zero entries (eplab.codegen.runge_kutta_kernels)."""
+        from eplab.codegen import NO_TABLE, runge_kutta_kernels
+
+        has = ("EPLAB_HAS_STEP", "EPLAB_HAS_PAIR") if self.adaptive else ("EPLAB_HAS_STEP",)
+        return [*NO_TABLE, *runge_kutta_kernels(self, system.dimension)], has
 
 
 def tableau_rows(entries: dict[tuple[int, int], Fraction], stages: int) -> tuple[tuple[Fraction, ...], ...]:

@@ -24,7 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from fractions import Fraction
 
-from eplab.methods.base import Composition
+from eplab.methods.base import Composition, fixed_entry
 from eplab.methods.strang import STRANG
 
 
@@ -49,6 +49,12 @@ class Extrapolated:
     family: str = "extrapolated"
     adaptive: bool = False
 
+    unit = "own"  # its own step, on a copy of the system's flows
+    self_stepping = False
+
+    def entry(self, use: str, n: int = 1, samples: bool = False, cores: int = 1) -> str | None:
+        return fixed_entry(use, n, samples, cores, blocks=False)
+
     @property
     def order(self) -> int:
         return self.base.order + 2 * (len(self.substeps) - 1)
@@ -58,7 +64,7 @@ class Extrapolated:
         return weights(self.base.order, self.substeps)
 
     @property
-    def segments(self) -> tuple[tuple[tuple[str, float], ...], ...]:
+    def table_flows(self) -> tuple[tuple[tuple[str, float], ...], ...]:
         """The base's flows at a step of h / n_i, one segment per n_i: the flow table's rows."""
         return tuple(tuple((part, a / n) for part, a in self.base.flows) for n in self.substeps)
 
@@ -74,7 +80,7 @@ class Extrapolated:
         from eplab.methods.base import merged
 
         flows = codegen.splitting(system, names)
-        # a segment's rows: the base's flows on the parts the system has (codegen.flow_rows)
+        # a segment's rows: the base's flows on the parts the system has (eplab.engine.flow_rows)
         rows = len(merged((p, a) for p, a in self.base.flows if p in names.parts))
         D = system.dimension
         g = [float(x) for x in self.weights]

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial import Polynomial, legendre
 
+from eplab.methods.base import fixed_entry
+
 MAX_ITERATIONS = 60
 ITERATION_TOLERANCE = 4e-16  # two units of round-off: a converged stage moves by no less
 
@@ -53,6 +55,13 @@ class Collocation:
     source: str
     family: str = "collocation"
     adaptive: bool = False
+
+    unit = "own"
+    self_stepping = False
+    table_flows = ()
+
+    def entry(self, use: str, n: int = 1, samples: bool = False, cores: int = 1) -> str | None:
+        return fixed_entry(use, n, samples, cores, blocks=False)
 
     @property
     def stages(self) -> int:

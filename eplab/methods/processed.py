@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from eplab.methods.base import B_STEP, merged, splitting
+from eplab.methods.base import B_STEP, fixed_entry, merged, splitting
 
 
 @dataclass(frozen=True)
@@ -41,6 +41,17 @@ class Processed:
     eps_orders: tuple[int, ...] = ()
     family: str = "processed"
     adaptive: bool = False
+
+    unit = "compositions"  # the kernel and P are flows of the splitting's parts
+    self_stepping = False
+
+    @property
+    def table_flows(self) -> tuple[tuple[tuple[str, float], ...], ...]:
+        return (self.flows,)
+
+    def entry(self, use: str, n: int = 1, samples: bool = False, cores: int = 1) -> str | None:
+        """A composition's, but no section map: its crossings would need a search on P^-1."""
+        return None if use == "returns" else fixed_entry(use, n, samples, cores, blocks=True)
 
     @property
     def output(self) -> tuple[tuple[str, float], ...]:

@@ -64,6 +64,15 @@ class Taylor:
     # order it runs); None: the order at the default tolerance 1e-12
     series_order: int | None = None
 
+    unit = "own"
+    table_flows = ()
+
+    def entry(self, use: str, n: int = 1, samples: bool = False, cores: int = 1) -> str | None:
+        """One orbit, or an ensemble without samples in SIMD lanes; tangent vectors on the series
+        of the variational equations; no section map."""
+        lanes = "run_taylor_blocks" if n > 1 and not samples else "run_taylor"
+        return {"orbits": lanes, "tangents": "run_taylor_tangents"}.get(use)
+
     @property
     def order(self) -> int:  # the order at the default tolerance 1e-12, for catalogues
         return order_for(1e-12)
