@@ -33,7 +33,7 @@ from eplab.errors import EplabError
 from eplab.system import ROTATION, SplitError, System
 
 # every file whose text writes code: the cache key covers them all
-GENERATORS = ("codegen.py", "orbits.py", "system.py", "methods/taylor.py", "methods/gauss_legendre.py",
+GENERATORS = ("codegen.py", "orbits.py", "system.py", "methods/base.py", "methods/taylor.py", "methods/gauss_legendre.py",
               "methods/extrapolated.py", "core/eplab.h", "core/drivers.c")  # fmt: skip
 METHOD_PARTS = {"H3": 0, "H1": 1, "H2": 2}  # a composition's parts: A, then the perturbation's B_1, B_2
 SYSTEM_KERNELS = ("energy", "field", "field_tangent", "surface")
