@@ -40,7 +40,7 @@ import numpy as np
 from eplab.errors import EplabError
 
 CORE = Path(__file__).parent / "core"  # eplab.h and drivers.c
-# FMAs contracted across statements, as numba's `contract` did (gcc's ISO mode would leave them
+# FMAs contracted across statements (gcc's ISO mode would leave them
 # off, clang's `on` stops at a statement); no errno, so that sqrt loops vectorise; no -ffast-math
 FLAGS = ("-std=c99", "-O3", "-march=native", "-ffp-contract=fast", "-fno-math-errno", "-fPIC", "-shared")
 log = logging.getLogger("eplab.engine")

@@ -141,7 +141,8 @@ def test_two_cold_processes_at_once_then_a_warm_one(tmp_path):
     compiles nothing."""
     first, second = fresh_run(tmp_path), fresh_run(tmp_path)
     a, b = finish(first), finish(second)
-    assert a["state"] == b["state"] and max(a["compiled"], b["compiled"]) == 3  # kernels, compositions, rk4
+    # kernels, compositions, rk4: each compiled by one of them at least (by both, where they raced)
+    assert a["state"] == b["state"] and a["compiled"] + b["compiled"] >= 3
     root = tmp_path / "kernels"
     libraries_ = sorted(p.name.split("_")[1] for p in root.glob("*.so"))
     assert libraries_ == ["compositions", "kernels", "rk4"], libraries_
