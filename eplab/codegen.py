@@ -2,7 +2,7 @@
 
 One unit holds a system's kernels (eplab/core/eplab.h says what each gets), a method's step
 kernels and, included after them, the drivers of eplab/core/drivers.c, so the compiler
-inlines the kernels into every driver's loop. Three kinds (`Unit.kind`):
+inlines the kernels into every driver's loop. Three kinds (`kind_of`):
 
 - "kernels": the system's own (energy, field, its tangent, the section's surface) and the
   coefficients, for energies and fields outside a run;
@@ -364,7 +364,6 @@ class Unit:
     """One translation unit's text and what a run needs of it, besides the library: the
     entry points it defines, the coefficients' count and the splitting's parts."""
 
-    name: str
     text: str
     entries: dict[str, str | None]  # each entry point's use (ENTRIES)
     coefficients: int
@@ -391,7 +390,7 @@ ENTRIES = {
 }  # fmt: skip
 
 
-def _unit(system: System, kind: str, title: str, step_kernels) -> Unit:
+def _unit(system: System, title: str, step_kernels) -> Unit:
     """The text: its header comment, the sizes, eplab.h, the system's kernels, the method's
     (step_kernels(names) -> (functions, has)), the coefficients, drivers.c."""
     names = _Names(system)
@@ -415,24 +414,24 @@ def _unit(system: System, kind: str, title: str, step_kernels) -> Unit:
     ]
     entries = {e: use for e, (flag, use) in ENTRIES.items() if flag in ("", *has)}
     text = "\n\n".join(["\n".join(head), *functions, _coefficients(system, names), '#include "drivers.c"']) + "\n"
-    return Unit(kind, text, entries, len(system.symbols) + len(names.derived), names.parts)
+    return Unit(text, entries, len(system.symbols) + len(names.derived), names.parts)
 
 
 def kernels_unit(system: System) -> Unit:
-    return _unit(system, "kernels", f"The kernels of the system {system.name}", lambda names: ([], ()))
+    return _unit(system, f"The kernels of the system {system.name}", lambda names: ([], ()))
 
 
 def compositions_unit(system: System) -> Unit:
     """The system's kernels and its splitting's flows, on which every composition runs."""
     kernels_ = lambda names: ([*splitting(system, names), *COMPOSITION_STEP], ("EPLAB_HAS_STEP", "EPLAB_HAS_BLOCK"))
-    return _unit(system, "compositions", f"The compositions on the system {system.name}", kernels_)
+    return _unit(system, f"The compositions on the system {system.name}", kernels_)
 
 
 def method_unit(system: System, method) -> Unit:
     """A method that is not a composition: its step kernels on the system's."""
 
     kernels_ = lambda names: method.c_kernels(system, names)
-    return _unit(system, method.name, f"{method.name} on the system {system.name} ({method.source})", kernels_)
+    return _unit(system, f"{method.name} on the system {system.name} ({method.source})", kernels_)
 
 
 def _slug(name: str) -> str:
@@ -484,8 +483,3 @@ def library(system: System, method=None, use: str | None = None) -> kernels.Libr
         return kernels.library(stem(system, method), lambda: unit(system), use)
     except SplitError as e:
         raise SplitError(f"{method.name} needs a splitting of H: {e}") from None
-
-
-def source(system: System, method) -> str:
-    """The C this method runs on this system (what `eplab kernels show` prints)."""
-    return library(system, method).source_path.read_text()

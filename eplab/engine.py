@@ -182,6 +182,7 @@ class Engine:
         self.system, self.method = system, method
         codegen.kind_of(method)  # a method of no kind that writes C is refused here
         self.kernels = codegen.library(system)  # the system's own: energies
+        self._c: dict[str, np.ndarray] = {}  # coefficients by unit (coefficients)
         self.flows = method_flows(system, method)
         # a processed method's P^-1, which every state read passes through; no flows for any other
         self.post = (flow_rows(system, method, method.output) if isinstance(method, Processed)
@@ -197,8 +198,11 @@ class Engine:
 
     def coefficients(self, library: kernels.Library) -> np.ndarray:
         """c of a library of the method: the parameters' values and the constants its unit
-        derives from them (every unit's kernels come first, so the kernels' c is a prefix)."""
-        return library.coefficients(self.system.values)
+        derives from them (every unit's kernels come first, so the kernels' c is a prefix);
+        computed once per unit."""
+        if library.stem not in self._c:
+            self._c[library.stem] = library.coefficients(self.system.values)
+        return self._c[library.stem]
 
     def _at(self, tolerance: float):
         """The method as it compiles: a self-stepping one at the series order of this tolerance

@@ -273,6 +273,23 @@ static inline double renormalised(double *v, const double *w) {
     return n2;
 }
 
+/* An accepted step of an orbit and its tangent vector, to time t by a step of h: the state to
+ * new, the vector w renormalised into v, its growth folded in. */
+static inline void tangent_accepted(double *s, double *v, const double *new, const double *w, eplab_growth *g, double t,
+                                    double h) {
+    double n2 = renormalised(v, w);
+    copy_state(s, new);
+    folded(g, n2, t, h);
+}
+
+/* Orbit i's state s, tangent vector v and growth g back into the buffers. */
+static inline void tangent_stored(eplab_buffers *buf, eplab_tangents *tangents, int64_t i, const double *s,
+                                  const double *v, const eplab_growth *g) {
+    copy_state(buf->X + i * D, s);
+    copy_state(tangents->V + i * D, v);
+    tangents->growth[i] = *g;
+}
+
 /* ------------------------------------------------------------------ the system's own kernels */
 
 /* the structs' sizes and some offsets, for eplab.orbits to check its mirrors against */
@@ -457,13 +474,10 @@ void eplab_run_tangents(int64_t lo, int64_t hi, int64_t n1, const eplab_run *run
         copy_state(v, tangents->V + i * D);
         for (int64_t n = record->accepted; n < n1; n++) {
             tangent_step(s, v, h, run->table, run->n_table, run->c);
-            double n2 = renormalised(v, v);
-            folded(&g, n2, (n + 1) * h, h);
+            tangent_accepted(s, v, s, v, &g, (n + 1) * h, h);
         }
         if (n1 > record->accepted) record->accepted = n1;
-        copy_state(buf->X + i * D, s);
-        copy_state(tangents->V + i * D, v);
-        tangents->growth[i] = g;
+        tangent_stored(buf, tangents, i, s, v, &g);
     }
 }
 
@@ -722,15 +736,11 @@ void eplab_run_adaptive_tangents(int64_t lo, int64_t hi, double t_stop, double t
                 continue;
             }
             accepted(&t, &comp, h_try, t_end, landing, record);
-            double n2 = renormalised(v, w);
-            copy_state(s, new);
-            folded(&g, n2, t, h_try);
+            tangent_accepted(s, v, new, w, &g, t, h_try);
             if (t >= t_end) break;
         }
-        copy_state(buf->X + i * D, s);
-        copy_state(tangents->V + i * D, v);
+        tangent_stored(buf, tangents, i, s, v, &g);
         record->t = t, record->compensation = comp, record->h = h;
-        tangents->growth[i] = g;
     }
 }
 
@@ -902,15 +912,11 @@ void eplab_run_taylor_tangents(int64_t lo, int64_t hi, double t_stop, double t_e
                 break;
             }
             accepted(&t, &comp, h_try, t_end, landing, record);
-            double n2 = renormalised(v, w);
-            copy_state(s, new);
-            folded(&g, n2, t, h_try);
+            tangent_accepted(s, v, new, w, &g, t, h_try);
             if (t >= t_end) break;
         }
-        copy_state(buf->X + i * D, s);
-        copy_state(tangents->V + i * D, v);
+        tangent_stored(buf, tangents, i, s, v, &g);
         record->t = t, record->compensation = comp;
-        tangents->growth[i] = g;
     }
     free(W);
 }
