@@ -23,13 +23,11 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
-
-import sympy as sp
-from sympy.printing.c import C99CodePrinter
-from sympy.printing.precedence import PRECEDENCE
+from functools import cache
 
 from eplab import kernels
 from eplab.errors import EplabError
+from eplab.symbolic import sp
 from eplab.system import ROTATION, SplitError, System
 
 # every file whose text writes code: the cache key covers them all
@@ -39,33 +37,39 @@ METHOD_PARTS = {"H3": 0, "H1": 1, "H2": 2}  # a composition's parts: A, then the
 SYSTEM_KERNELS = ("energy", "field", "field_tangent", "surface")
 
 
-class CPrinter(C99CodePrinter):
+@cache
+def _printer():
     """sympy's C99 printer with integer powers as products (pow() is 7-9 times slower in the
     kernels), floats to the last bit and the constants as numbers (M_PI is not C99)."""
+    from sympy.printing.c import C99CodePrinter
+    from sympy.printing.precedence import PRECEDENCE
 
-    def _print_Pow(self, e):
-        base, exponent = e.args
-        if exponent.is_Integer and 0 < abs(int(exponent)) <= 16:
-            b = self.parenthesize(base, PRECEDENCE["Mul"])
-            product = " * ".join([b] * abs(int(exponent)))
-            return f"({product})" if exponent > 0 else f"(1.0 / ({product}))"
-        return super()._print_Pow(e)
+    class CPrinter(C99CodePrinter):
+        def _print_Pow(self, e):
+            base, exponent = e.args
+            if exponent.is_Integer and 0 < abs(int(exponent)) <= 16:
+                b = self.parenthesize(base, PRECEDENCE["Mul"])
+                product = " * ".join([b] * abs(int(exponent)))
+                return f"({product})" if exponent > 0 else f"(1.0 / ({product}))"
+            return super()._print_Pow(e)
 
-    def _print_Indexed(self, e):  # c[i]: a flat array
-        return f"{e.base}[{', '.join(map(self._print, e.indices))}]"
+        def _print_Indexed(self, e):  # c[i]: a flat array
+            return f"{e.base}[{', '.join(map(self._print, e.indices))}]"
 
-    def _print_Float(self, e):
-        return repr(float(e))
+        def _print_Float(self, e):
+            return repr(float(e))
 
-    def _print_Pi(self, e):
-        return repr(float(sp.pi))
+        def _print_Pi(self, e):
+            return repr(float(sp.pi))
 
-    def _print_Exp1(self, e):
-        return repr(float(sp.E))
+        def _print_Exp1(self, e):
+            return repr(float(sp.E))
+
+    return CPrinter
 
 
 def ccode(e) -> str:
-    return CPrinter().doprint(sp.sympify(e))
+    return _printer()().doprint(sp.sympify(e))  # a printer a call: the units are written on threads
 
 
 def _code_digest() -> str:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, partial
 
 import numpy as np
 
@@ -67,6 +67,17 @@ class Resonance:
         return (self.order - 4) / 2
 
 
+def pendulum_system(name: str, full: bool, degree: int, values: tuple[float, float, float]):
+    """The System of Model.system: the paper's H (truncated at `degree`, or the full one) on the
+    state (Z, Phi, P_z, P_phi), its parameters eps, w_phi, w_z at `values`."""
+    from eplab import hamiltonian as ham
+    from eplab.system import System
+
+    H = ham.full_splitting().total if full else ham.truncated_hamiltonian(degree)
+    parameters = tuple(zip((ham.eps, ham.w_phi, ham.w_z), values))
+    return System(name, H, ham.STATE[:2], ham.STATE[2:], parameters)
+
+
 NAMED_RESONANCES = tuple(Resonance.parse(r) for r in ("4:1", "6:1", "4:3", "3:1"))
 
 
@@ -113,15 +124,16 @@ class Model:
         """This model as a system of eplab.model, which every method runs on: its Hamiltonian
         (truncated, or the full one in closed form), the state (Z, Phi, P_z, P_phi) and the
         section Z = 0 upward. The splitting it derives is the paper's: the rotations of H^3 = H2,
-        the kick of H^1 and the shear g(Z) P_phi^2 of H^2."""
-        from eplab import hamiltonian as ham
-        from eplab.system import System
+        the kick of H^1 and the shear g(Z) P_phi^2 of H^2. A Family keyed by the structure and
+        the code that expands H: the expansion runs only where the expressions are needed."""
+        from eplab import kernels
+        from eplab.system import Family
 
-        H = ham.full_splitting().total if self.full else ham.truncated_hamiltonian(self.degree)
-        wz, wp = map(float, self.frequencies)
-        parameters = ((ham.eps, float(self.eps)), (ham.w_phi, wp), (ham.w_z, wz))  # by name, as eplab.model orders them
         name = "elastic-pendulum-full" if self.full else f"elastic-pendulum-degree-{self.degree}"
-        return System(name, H, ham.STATE[:2], ham.STATE[2:], parameters)
+        wz, wp = map(float, self.frequencies)
+        values = (float(self.eps), wp, wz)  # eps, w_phi, w_z: by name, as eplab.model orders them
+        key = f"{name}\0{kernels.code_digest(('hamiltonian.py', 'pendulum.py'))}"
+        return Family(name, key, 2, values, partial(pendulum_system, name, self.full, self.degree, values))
 
     def energy(self, states: np.ndarray) -> np.ndarray:
         """Compiled H at each row of an (n, 4) array of states."""

@@ -25,10 +25,10 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-import sympy as sp
 
 from eplab.arguments import ArgumentTypeError, ArgumentValueError, shown
 from eplab.errors import EplabError
+from eplab.symbolic import sp
 
 ROTATION, SHEAR = "rotation", "shear"
 SPLITTINGS = ("auto", "rotation", "kinetic")
@@ -71,8 +71,10 @@ class Splitting:
 
 def _unpickled(name, texts, q, p, parameters, direction, splitting_kind) -> System:
     # eval(srepr(e)) gives e back (sympy's promise for srepr); unevaluated, the trees as they were
+    import sympy
+
     with sp.evaluate(False):
-        hamiltonian, section = (None if t is None else eval(t, vars(sp)) for t in texts)
+        hamiltonian, section = (None if t is None else eval(t, vars(sympy)) for t in texts)
     return System(name, hamiltonian, q, p, parameters, section, direction, splitting_kind)
 
 
@@ -375,3 +377,52 @@ class System:
             if self.direction * self._crossing_rate(y, self.values) > 0:
                 return float(r)
         return None
+
+
+class Family(System):
+    """A shipped system named by a key (a family's name and structure, and the code that builds
+    it) that says what it is more cheaply than its expressions: its degrees of freedom and
+    parameter values are known at once, its expressions are built by `build()` at their first
+    use. So a warm run finds its compiled kernels by the key, without building H in sympy.
+    Pickled as the key and the builder (a module-level function, or a partial of one)."""
+
+    def __init__(self, name: str, key: str, degrees: int, values: tuple[float, ...], build):
+        for attribute, value in (("name", name), ("key", key), ("_degrees", degrees),
+                                 ("_values", tuple(float(v) for v in values)), ("_build", build)):  # fmt: skip
+            object.__setattr__(self, attribute, value)
+
+    def __reduce__(self):
+        return Family, (self.name, self.key, self._degrees, self._values, self._build)
+
+    @cached_property
+    def built(self) -> System:
+        """The System the key stands for, its parameters' values this family's."""
+        system = self._build()
+        if system.degrees != self._degrees or system.values != self._values:
+            raise AssertionError(f"{self.name}: built with {system.degrees} degrees and values {system.values}")
+        return system
+
+    hamiltonian = property(lambda self: self.built.hamiltonian)
+    q = property(lambda self: self.built.q)
+    p = property(lambda self: self.built.p)
+    parameters = property(lambda self: self.built.parameters)
+    section = property(lambda self: self.built.section)
+    direction = property(lambda self: self.built.direction)
+    splitting_kind = property(lambda self: self.built.splitting_kind)
+
+    @property
+    def degrees(self) -> int:
+        return self._degrees
+
+    @property
+    def dimension(self) -> int:
+        return 2 * self._degrees
+
+    @property
+    def values(self) -> tuple[float, ...]:
+        return self._values
+
+    @cached_property
+    def digest(self) -> str:
+        """The key's, not the expressions': what a warm run can compute without them."""
+        return hashlib.sha256(f"family\0{self.key}".encode()).hexdigest()[:16]
